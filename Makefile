@@ -1,0 +1,91 @@
+# Entry points of the repository. From a fresh clone, `make demo` and `make test` do the whole set-up.
+# The ROS environment of every recipe comes from one place: scripts/ros_env.sh (via scripts/with_ros_env.sh).
+
+SHELL := bash
+.SHELLFLAGS := -euo pipefail -c
+.DEFAULT_GOAL := help
+.DELETE_ON_ERROR:
+
+# Discovery traffic must never leave this machine (scripts/ros_env.sh sets it too, for non-make callers).
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+
+PYTHON ?= python3.11
+DEMO_OUT ?= out/demo/
+BENCH_OUT ?= out/bench/
+PYTEST_ARGS ?=
+COLCON_ARGS ?=
+
+RUN := scripts/with_ros_env.sh
+
+# The venv is (re)installed when the content of what defines it changes: the stamp's name is its hash, so a
+# checkout that only touches mtimes does not reinstall, and a deleted .venv takes its stamp with it.
+SETUP_INPUTS := requirements/requirements.txt requirements/constraints.txt \
+                scripts/setup_venv.sh scripts/fix_wheel_cmake_paths.py
+SETUP_HASH := $(shell cat $(SETUP_INPUTS) | sha256sum | cut -c1-16)
+VENV_STAMP := .venv/.stamp-$(SETUP_HASH)
+
+# The workspace is rebuilt when a source file under ros_ws/src changes, or one is added or removed (the
+# file list is rewritten only when it differs, so its mtime marks a change of the set).
+WS_SOURCES := $(shell find ros_ws/src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' \
+                -not -path '*.egg-info/*' -not -name '*~' 2>/dev/null | LC_ALL=C sort)
+WS_SOURCE_LIST := ros_ws/build/.source-list
+BUILD_STAMP := ros_ws/install/.stamp-build
+
+.PHONY: help setup venv build test lint demo bench clean distclean FORCE
+
+help:
+	@echo "make demo    set up if needed, then run the demo (output in DEMO_OUT=$(DEMO_OUT))"
+	@echo "make test    set up if needed, then ruff check and the pytest suite (PYTEST_ARGS=...)"
+	@echo "make setup   .venv (Python 3.11, pinned ROS 2 Jazzy wheels) + colcon build of ros_ws/"
+	@echo "make lint    ruff check ."
+	@echo "make bench   scripts/bench.py, output in BENCH_OUT=$(BENCH_OUT)"
+	@echo "make clean   remove build outputs (keeps .venv); make distclean also removes .venv"
+
+setup: $(BUILD_STAMP)
+
+venv: $(VENV_STAMP)
+
+$(VENV_STAMP):
+	PYTHON=$(PYTHON) scripts/setup_venv.sh .venv
+	rm -f .venv/.stamp-*
+	touch $@
+
+$(WS_SOURCE_LIST): FORCE
+	@mkdir -p $(@D)
+	@printf '%s\n' $(WS_SOURCES) > $@.tmp
+	@if cmp -s $@.tmp $@; then rm -f $@.tmp; else mv -f $@.tmp $@; fi
+
+$(BUILD_STAMP): $(VENV_STAMP) $(WS_SOURCE_LIST) $(WS_SOURCES) scripts/build_ws.sh scripts/ros_env.sh
+	scripts/build_ws.sh $(COLCON_ARGS)
+	touch $@
+
+# Forces a colcon build even when nothing changed.
+build: $(VENV_STAMP)
+	scripts/build_ws.sh $(COLCON_ARGS)
+	touch $(BUILD_STAMP)
+
+lint: $(VENV_STAMP)
+	$(RUN) ruff check .
+
+test: setup lint
+	$(RUN) pytest tests $(PYTEST_ARGS)
+
+demo: setup
+	scripts/demo.sh $(DEMO_OUT)
+
+bench: setup
+	@if [[ -f scripts/bench.py ]]; then \
+	    $(RUN) python scripts/bench.py --out $(BENCH_OUT); \
+	else \
+	    echo "make bench: scripts/bench.py does not exist yet"; \
+	fi
+
+clean:
+	rm -rf ros_ws/build ros_ws/install ros_ws/log out .pytest_cache .ruff_cache
+	find . -path ./.venv -prune -o -type d -name __pycache__ -prune -exec rm -rf {} +
+	find ros_ws/src -type d -name '*.egg-info' -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf .venv
+
+FORCE:

@@ -1,0 +1,42 @@
+"""ament_python package of the incision planner (built by colcon; see the repository README)."""
+
+from __future__ import annotations
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "incision_planner"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "tests"]),
+    # The built-in scenes (scene.json + *.npy arrays) are read from the installed package.
+    package_data={f"{PACKAGE}.core": ["data/*/*.json", "data/*/*.npy"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+        (f"share/{PACKAGE}/launch", sorted(glob("launch/*.py"))),
+    ],
+    # Runtime dependencies (rclpy, numpy, pin, ...) are pinned in requirements/ at the repository root (or
+    # come from package.xml / rosdep in a full ROS install): setup.py must not make easy_install fetch them.
+    install_requires=["setuptools"],
+    extras_require={"test": ["pytest", "hypothesis"]},
+    zip_safe=False,
+    maintainer="incision planner maintainers",
+    maintainer_email="incision-planner@example.com",
+    description="Preoperative incision planning service (RCM-constrained robot + articulated tool).",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "planner = incision_planner.ros.planner_node:main",
+            "simulator = incision_planner.ros.simulator_node:main",
+            "scorer = incision_planner.ros.scorer_node:main",
+            "replay = incision_planner.bag.replay:main",
+            "plan_client = incision_planner.ros.plan_client:main",
+            "incision-plan = incision_planner.cli:main",
+        ],
+    },
+)
