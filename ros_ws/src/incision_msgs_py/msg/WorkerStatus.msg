@@ -1,0 +1,5 @@
+# Heartbeat of a simulator worker.
+std_msgs/Header header
+string worker
+uint32 queued                          # jobs waiting in its queue
+bool busy
