@@ -1,0 +1,296 @@
+"""The Scene value type, candidate grids (eq 28), and the built-in partial-nephrectomy scene.
+
+A scene directory holds a ``scene.json`` with every number and the point clouds / path as ``.npy`` files, all
+in the robot base frame, metres (see ``data/nephrectomy/README.md``). The built-in scene is *synthetic*: the
+paper publishes no geometry, so it was built to match the paper's description.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .admittance import AdmittanceGains
+from .chain import ChainSpec, RobotSpec, ToolSpec
+from .metrics import CostWeights
+from .proximity import RepulsionParams
+from .rollout import RolloutScene, SimulationSettings
+
+BUILTIN_SCENE_DIR = Path(__file__).resolve().parent / "data" / "nephrectomy"
+
+
+@dataclass(frozen=True)
+class CandidateGrid:
+    """``p(i, j) = origin + step * (i * axis_1 + j * axis_2)``, i in [i_min, i_max], j in [j_min, j_max].
+
+    The paper's grid (eq 28): origin p_u = [-0.29, -0.0944, 0.75] m, step 1 cm, axis_1 = y, axis_2 = z,
+    i = y_r in [1, 10], j = z_r in [1, 6]. Points are ordered with i outer, j inner.
+    """
+
+    origin: tuple[float, float, float] = (-0.29, -0.0944, 0.75)
+    axis_1: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    axis_2: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    step: float = 0.01
+    i_range: tuple[int, int] = (1, 10)
+    j_range: tuple[int, int] = (1, 6)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.step) and self.step > 0):
+            raise ValueError(f"grid.step: must be positive, got {self.step}")
+        for name in ("i_range", "j_range"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise ValueError(f"grid.{name}: empty range [{lo}, {hi}]")
+        for name in ("origin", "axis_1", "axis_2"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"grid.{name}: non-finite value")
+        a1, a2 = np.asarray(self.axis_1), np.asarray(self.axis_2)
+        if np.linalg.norm(np.cross(a1, a2)) < 1e-9:
+            raise ValueError("grid.axis_1/axis_2: the axes must be non-zero and not parallel")
+
+    def candidates(self) -> Candidates:
+        i = np.arange(self.i_range[0], self.i_range[1] + 1)
+        j = np.arange(self.j_range[0], self.j_range[1] + 1)
+        ii, jj = np.meshgrid(i, j, indexing="ij")
+        index = np.stack([ii.ravel(), jj.ravel()], axis=1)
+        points = (
+            np.asarray(self.origin)
+            + self.step * index[:, :1] * np.asarray(self.axis_1)
+            + self.step * index[:, 1:] * np.asarray(self.axis_2)
+        )
+        return Candidates(points=points, indices=index.astype(np.int64))
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Candidate incision points: points (K, 3) base frame, metres; indices (K, 2) grid index or -1."""
+
+    points: np.ndarray
+    indices: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.points.ndim != 2 or self.points.shape[1] != 3 or len(self.points) == 0:
+            raise ValueError(f"candidates: expected shape (K >= 1, 3), got {self.points.shape}")
+        if not np.all(np.isfinite(self.points)):
+            raise ValueError("candidates: non-finite coordinates")
+        if self.indices.shape != (len(self.points), 2):
+            raise ValueError("candidates.indices: expected one [i, j] per point")
+
+    @staticmethod
+    def from_points(points: np.ndarray) -> Candidates:
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        return Candidates(points=points, indices=np.full((len(points), 2), -1, dtype=np.int64))
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything a plan needs. Arrays in the base frame ``frame_id``, metres.
+
+    forbidden : (M, 3).  tumour_center : (3,).  tumour_radius : rho (<= 0 disables F_delta).
+    path_poses : (P, 7) tip poses x, y, z, qx, qy, qz, qw.  duration : t_o, seconds.
+    tumour_cloud, kidney_cloud : (T, 3) for display only (may be empty).
+    """
+
+    name: str
+    frame_id: str
+    forbidden: np.ndarray
+    tumour_center: np.ndarray
+    tumour_radius: float
+    path_poses: np.ndarray
+    duration: float
+    candidates: Candidates = field(default_factory=lambda: CandidateGrid().candidates())
+    settings: SimulationSettings = field(default_factory=SimulationSettings)
+    weights: CostWeights = field(default_factory=CostWeights)
+    tumour_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    kidney_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def rollout_scene(self) -> RolloutScene:
+        return RolloutScene(
+            forbidden=self.forbidden, tumour_center=self.tumour_center, tumour_radius=self.tumour_radius,
+            path_poses=self.path_poses, duration=self.duration,
+        )
+
+    def with_candidates(self, candidates: Candidates) -> Scene:
+        return replace(self, candidates=candidates)
+
+
+def _angle(value: float | str) -> float:
+    """Parse an angle given as a number or as a string like "+pi/2", "-pi/2", "0"."""
+    if isinstance(value, (int, float)):
+        return float(value)
+    text = value.replace(" ", "")
+    match = re.fullmatch(r"([+-]?)(\d*\.?\d*)\*?(pi)?(?:/(\d+\.?\d*))?", text)
+    if not match or not (match.group(2) or match.group(3)):
+        raise ValueError(f"angle: cannot parse {value!r}")
+    sign = -1.0 if match.group(1) == "-" else 1.0
+    number = float(match.group(2)) if match.group(2) else 1.0
+    number *= math.pi if match.group(3) else 1.0
+    number /= float(match.group(4)) if match.group(4) else 1.0
+    return sign * number
+
+
+def _load_cloud(directory: Path, name: str | None, what: str) -> np.ndarray:
+    if not name:
+        return np.zeros((0, 3))
+    cloud = np.load(directory / name)
+    if cloud.ndim != 2 or cloud.shape[1] != 3:
+        raise ValueError(f"{what}: expected an (M, 3) array in {name}, got {cloud.shape}")
+    return cloud.astype(float)
+
+
+def settings_from_json(spec: dict[str, Any]) -> tuple[SimulationSettings, CostWeights]:
+    """Simulation settings and weights from a scene.json-like dict (missing entries keep the defaults)."""
+    params = spec.get("params", {})
+    robot_spec = spec.get("robot", {})
+    model = robot_spec.get("model", "kuka_lwr4plus")
+    if model == "kuka_lwr4plus":
+        dh = robot_spec.get("dh_standard", {})
+        robot = RobotSpec()
+        if dh:
+            robot = RobotSpec(
+                dh_d=tuple(float(x) for x in dh["d"]), dh_a=tuple(float(x) for x in dh["a"]),
+                dh_alpha=tuple(_angle(x) for x in dh["alpha"]),
+            )
+    elif model == "panda":
+        robot = RobotSpec.panda()
+    else:
+        robot = RobotSpec(
+            model="urdf", urdf_path=robot_spec["urdf_path"], flange_frame=robot_spec["flange_frame"],
+            wrist_rpy=tuple(robot_spec.get("wrist_rpy", (0.0, -math.pi / 2, 0.0))),
+        )
+    tool_spec = spec.get("tool", {})
+    tool = ToolSpec(
+        shaft_length=float(params.get("L", tool_spec.get("shaft_length", 0.25))),
+        link_lengths=tuple(float(x) for x in tool_spec.get("link_lengths", (params.get("l1", 0.01),
+                                                                              params.get("l2", 0.01)))),
+        joint_axes=tuple(tool_spec.get("joint_axes", ("z", "y"))),
+    )
+    gains = AdmittanceGains(**{k: float(params[k]) for k in ("a", "k1", "k2", "d1", "d2") if k in params})
+    repulsion = RepulsionParams(
+        d_c=float(params.get("d_c", 0.002)), d_0=float(params.get("d_0", 0.00425)),
+        k_rep=float(params.get("k_rep", 1.0)),
+    )
+    simulation = spec.get("simulation", {})
+    initial = spec.get("initial_configuration", {})
+    defaults = SimulationSettings()
+    seed = tuple(float(x) for x in initial.get("seed_q", defaults.seed_q[: -tool.m]))
+    seed += tuple(float(x) for x in initial.get("seed_qa", defaults.seed_q[-tool.m :]))
+    exclusion = spec.get("exclusion_bounds", {})
+    settings = SimulationSettings(
+        chain=ChainSpec(robot=robot, tool=tool), gains=gains, repulsion=repulsion,
+        dt=float(simulation.get("dt", defaults.dt)), steps=int(simulation.get("steps", defaults.steps)),
+        seed_q=seed,
+        tip_error_bound=float(exclusion.get("tip_error_m", defaults.tip_error_bound)),
+        rcm_error_bound=float(exclusion.get("rcm_error_m", defaults.rcm_error_bound)),
+        record_every=int(simulation.get("record_every", defaults.record_every)),
+        transient_s=float(simulation.get("transient_s", defaults.transient_s)),
+        ik_tolerance=float(initial.get("ik_tolerance", defaults.ik_tolerance)),
+        ik_max_iterations=int(initial.get("ik_max_iterations", defaults.ik_max_iterations)),
+    )
+    weights = CostWeights(**{k: float(params[k]) for k in ("w_x", "w_tau", "w_a", "w_delta") if k in params})
+    return settings, weights
+
+
+def grid_from_json(spec: dict[str, Any]) -> CandidateGrid:
+    """A CandidateGrid from scene.json's ``candidates.grid`` (the y/z axes of eq 28 unless given)."""
+    return CandidateGrid(
+        origin=tuple(float(x) for x in spec["p_u"]),
+        axis_1=tuple(float(x) for x in spec.get("axis_1", (0.0, 1.0, 0.0))),
+        axis_2=tuple(float(x) for x in spec.get("axis_2", (0.0, 0.0, 1.0))),
+        step=float(spec.get("step", 0.01)),
+        i_range=tuple(int(x) for x in spec.get("y_r", (1, 10))),
+        j_range=tuple(int(x) for x in spec.get("z_r", (1, 6))),
+    )
+
+
+def load_scene(directory: str | Path) -> Scene:
+    """Load a scene directory (``scene.json`` + ``.npy`` files). Errors name the file and the field."""
+    directory = Path(directory)
+    json_path = directory / "scene.json"
+    if not json_path.is_file():
+        raise FileNotFoundError(f"scene: no scene.json in {directory}")
+    spec = json.loads(json_path.read_text())
+    settings, weights = settings_from_json(spec)
+    candidate_spec = spec.get("candidates", {})
+    if "points" in candidate_spec:
+        candidates = Candidates.from_points(np.asarray(candidate_spec["points"], dtype=float))
+    else:
+        candidates = grid_from_json(candidate_spec.get("grid", {"p_u": CandidateGrid().origin})).candidates()
+    tumour = spec.get("tumour", {})
+    path = spec["path"]
+    poses = np.load(directory / path["poses"]).astype(float)
+    if poses.ndim != 2 or poses.shape[1] != 7:
+        raise ValueError(f"path.poses: expected an (P, 7) array in {path['poses']}, got {poses.shape}")
+    return Scene(
+        name=spec.get("name", directory.name), frame_id=spec.get("frame_id", "base_link"),
+        forbidden=_load_cloud(directory, spec.get("forbidden", {}).get("cloud"), "forbidden.cloud"),
+        tumour_center=np.asarray(tumour.get("center", (0.0, 0.0, 0.0)), dtype=float),
+        tumour_radius=float(tumour.get("radius", spec.get("params", {}).get("rho", 0.0))),
+        path_poses=poses, duration=float(path["duration_s"]), candidates=candidates, settings=settings,
+        weights=weights, tumour_cloud=_load_cloud(directory, tumour.get("cloud"), "tumour.cloud"),
+        kidney_cloud=_load_cloud(directory, spec.get("kidney", {}).get("cloud"), "kidney.cloud"),
+    )
+
+
+def builtin_scene() -> Scene:
+    """The built-in (synthetic) partial-nephrectomy scene shipped with the package."""
+    return load_scene(BUILTIN_SCENE_DIR)
+
+
+def settings_to_json(settings: SimulationSettings, weights: CostWeights) -> dict[str, Any]:
+    """The inverse of :func:`settings_from_json`: the settings in scene.json's layout (round-trips exactly)."""
+    robot = settings.chain.robot
+    tool = settings.chain.tool
+    if robot.model == "kuka_lwr4plus":
+        robot_json: dict[str, Any] = {
+            "model": "kuka_lwr4plus",
+            "dh_standard": {"d": list(robot.dh_d), "a": list(robot.dh_a), "alpha": list(robot.dh_alpha)},
+        }
+    else:
+        robot_json = {"model": "urdf", "urdf_path": robot.urdf_path, "flange_frame": robot.flange_frame,
+                      "wrist_rpy": list(robot.wrist_rpy)}
+    m = tool.m
+    return {
+        "robot": robot_json,
+        "tool": {"shaft_length": tool.shaft_length, "link_lengths": list(tool.link_lengths),
+                 "joint_axes": list(tool.joint_axes)},
+        "params": {
+            "L": tool.shaft_length, "d_c": settings.repulsion.d_c, "d_0": settings.repulsion.d_0,
+            "k_rep": settings.repulsion.k_rep, "a": settings.gains.a, "k1": settings.gains.k1,
+            "k2": settings.gains.k2, "d1": settings.gains.d1, "d2": settings.gains.d2, "w_x": weights.w_x,
+            "w_tau": weights.w_tau, "w_a": weights.w_a, "w_delta": weights.w_delta,
+        },
+        "simulation": {"dt": settings.dt, "steps": settings.steps, "record_every": settings.record_every,
+                       "transient_s": settings.transient_s},
+        "initial_configuration": {"seed_q": list(settings.seed_q[:-m]), "seed_qa": list(settings.seed_q[-m:]),
+                                  "ik_tolerance": settings.ik_tolerance,
+                                  "ik_max_iterations": settings.ik_max_iterations},
+        "exclusion_bounds": {"tip_error_m": settings.tip_error_bound, "rcm_error_m": settings.rcm_error_bound},
+    }
+
+
+def enclosing_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """A sphere enclosing a tumour cloud: (centre (3,), radius), same frame as ``points`` (T, 3), T >= 4.
+
+    The centre is the least-squares sphere through the points (|p|^2 = 2 c.p + k is linear in c and k; exact
+    for a sampled sphere surface such as the built-in scene's tumour), the radius the distance to the farthest
+    point, so that every point is enclosed (the paper encloses the tumour in a sphere, section VI).
+    """
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) < 4:
+        raise ValueError(f"tumour: need at least 4 points (T, 3) to fit a sphere, got {points.shape}")
+    design = np.hstack([2.0 * points, np.ones((len(points), 1))])
+    solution, *_ = np.linalg.lstsq(design, np.einsum("ij,ij->i", points, points), rcond=None)
+    centre = solution[:3]
+    if not np.all(np.isfinite(centre)):
+        centre = points.mean(axis=0)
+    return centre, float(np.max(np.linalg.norm(points - centre, axis=1)))

@@ -1,0 +1,243 @@
+"""Evaluate candidate incisions, exclude the infeasible ones with their reason, rank by F (eq 26).
+
+The scoring is separated from the simulation: a :class:`CandidateRecord` keeps the per-step sets of its
+rollout, so :func:`rescore` applies other weights without simulating again.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from .metrics import CostTerms, CostWeights, StepSets, cost_terms
+from .rollout import Outcome, RolloutResult, RolloutScene, SimulationSettings, simulate_candidate
+from .scene import Scene
+
+
+@dataclass(frozen=True)
+class CandidateRecord:
+    """One candidate's evaluation.
+
+    candidate_id : position in the plan's candidate list.  index : (i, j) grid index or (-1, -1).
+    point : (3,) base frame, metres.  outcome / reason_text : feasibility and why.
+    cost : CostTerms, or None when excluded.  sets : the rollout's per-step sets (for re-scoring).
+    max_rcm_error_m, max_tip_error_m, min_forbidden_distance_m, steps_done, elapsed_s : rollout summaries.
+    """
+
+    candidate_id: int
+    index: tuple[int, int]
+    point: np.ndarray
+    outcome: Outcome
+    reason_text: str
+    cost: CostTerms | None
+    sets: StepSets
+    max_rcm_error_m: float
+    max_tip_error_m: float
+    min_forbidden_distance_m: float
+    steps_done: int
+    elapsed_s: float
+
+    @property
+    def feasible(self) -> bool:
+        return self.outcome is Outcome.FEASIBLE
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """All candidates of a plan and the optimum (``optimal_id`` is None when no candidate is feasible)."""
+
+    candidates: tuple[CandidateRecord, ...]
+    optimal_id: int | None
+    weights: CostWeights
+    settings: dict[str, Any]
+    wall_time_s: float
+
+    @property
+    def optimal(self) -> CandidateRecord | None:
+        return None if self.optimal_id is None else self.candidates[self.optimal_id]
+
+    def exclusion_counts(self) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for record in self.candidates:
+            if not record.feasible:
+                counts[record.outcome.label] = counts.get(record.outcome.label, 0) + 1
+        return counts
+
+
+def record_from_rollout(
+    candidate_id: int, index: Sequence[int], result: RolloutResult, weights: CostWeights
+) -> CandidateRecord:
+    """Score one rollout (F only for a feasible candidate)."""
+    cost = cost_terms(result.sets, weights) if result.feasible else None
+    return CandidateRecord(
+        candidate_id=candidate_id, index=(int(index[0]), int(index[1])), point=np.asarray(result.point, float),
+        outcome=result.outcome, reason_text=result.reason_text, cost=cost, sets=result.sets,
+        max_rcm_error_m=result.max_rcm_error_m, max_tip_error_m=result.max_tip_error_m,
+        min_forbidden_distance_m=result.min_forbidden_distance_m, steps_done=result.steps_done,
+        elapsed_s=result.elapsed_s,
+    )
+
+
+def rank(records: Sequence[CandidateRecord]) -> int | None:
+    """Id of the feasible candidate with the least F (the first one on a tie), or None."""
+    best: int | None = None
+    for position, record in enumerate(records):
+        if record.cost is None or not math.isfinite(record.cost.f):
+            continue
+        if best is None or record.cost.f < records[best].cost.f:  # type: ignore[union-attr]
+            best = position
+    return best
+
+
+def rescore(plan: PlanResult, weights: CostWeights) -> PlanResult:
+    """The same plan scored with other weights, from the stored per-step sets (no simulation)."""
+    records = tuple(
+        replace(r, cost=cost_terms(r.sets, weights) if r.feasible else None) for r in plan.candidates
+    )
+    return replace(plan, candidates=records, optimal_id=rank(records), weights=weights)
+
+
+# A rollout function: (scene geometry, incision point (3,), settings) -> RolloutResult. Lets the fast engine
+# replace the reference one without changing the search.
+RolloutFunction = Callable[[RolloutScene, np.ndarray, SimulationSettings], RolloutResult]
+
+_WORKER_CHAIN: dict[Any, Any] = {}
+
+
+def reference_rollout(scene: RolloutScene, point: np.ndarray, settings: SimulationSettings) -> RolloutResult:
+    """The reference engine, with the chain built once per process and per chain spec."""
+    chain = _WORKER_CHAIN.get(settings.chain)
+    if chain is None:
+        chain = _WORKER_CHAIN[settings.chain] = settings.chain.build()
+    return simulate_candidate(chain, scene, point, settings)
+
+
+def _run_one(args: tuple[RolloutFunction, RolloutScene, np.ndarray, SimulationSettings]) -> RolloutResult:
+    rollout, scene, point, settings = args
+    return rollout(scene, point, settings)
+
+
+def plan_scene(
+    scene: Scene, *, rollout: RolloutFunction = reference_rollout, processes: int = 1,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> PlanResult:
+    """Simulate every candidate of ``scene``, score and rank them.
+
+    Parameters
+    ----------
+    scene : Scene
+    rollout : the engine (default: the reference implementation).
+    processes : how many worker processes (1 = in this process).
+    progress : called as ``progress(done, total, elapsed_s)`` after each candidate.
+    """
+    started = time.perf_counter()
+    geometry = scene.rollout_scene()
+    total = len(scene.candidates)
+    jobs = [(rollout, geometry, scene.candidates.points[k], scene.settings) for k in range(total)]
+    results: list[RolloutResult] = []
+    if processes <= 1:
+        for job in jobs:
+            results.append(_run_one(job))
+            if progress:
+                progress(len(results), total, time.perf_counter() - started)
+    else:
+        with ProcessPoolExecutor(max_workers=processes) as pool:
+            for result in pool.map(_run_one, jobs):
+                results.append(result)
+                if progress:
+                    progress(len(results), total, time.perf_counter() - started)
+    records = tuple(
+        record_from_rollout(k, scene.candidates.indices[k], results[k], scene.weights) for k in range(total)
+    )
+    return PlanResult(
+        candidates=records, optimal_id=rank(records), weights=scene.weights,
+        settings=settings_summary(scene), wall_time_s=time.perf_counter() - started,
+    )
+
+
+def default_processes() -> int:
+    """Worker processes for an offline plan: every core but keep at least one."""
+    return max(1, len(os.sched_getaffinity(0)))
+
+
+def settings_summary(scene: Scene) -> dict[str, Any]:
+    """A JSON-serialisable description of everything that determined the plan."""
+    s = scene.settings
+    return {
+        "scene": scene.name,
+        "frame_id": scene.frame_id,
+        "robot": asdict(s.chain.robot),
+        "tool": asdict(s.chain.tool),
+        "gains": asdict(s.gains),
+        "repulsion": asdict(s.repulsion),
+        "weights": asdict(scene.weights),
+        "dt": s.dt,
+        "steps": s.steps,
+        "duration_s": scene.duration,
+        "seed_q": list(s.seed_q),
+        "tip_error_bound_m": s.tip_error_bound,
+        "rcm_error_bound_m": s.rcm_error_bound,
+        "transient_s": s.transient_s,
+        "tumour_center": [float(x) for x in scene.tumour_center],
+        "tumour_radius": scene.tumour_radius,
+        "forbidden_points": len(scene.forbidden),
+        "path_poses": len(scene.path_poses),
+        "candidates": len(scene.candidates),
+    }
+
+
+def _number(value: float) -> float | None:
+    """JSON has no NaN/inf: excluded costs are written as null."""
+    return float(value) if math.isfinite(value) else None
+
+
+def record_to_json(record: CandidateRecord) -> dict[str, Any]:
+    cost = record.cost
+    return {
+        "candidate_id": record.candidate_id,
+        "index": list(record.index),
+        "point": [float(x) for x in record.point],
+        "feasible": record.feasible,
+        "reason": record.outcome.label,
+        "reason_text": record.reason_text,
+        "F": _number(cost.f) if cost else None,
+        "F_f": _number(cost.f_f) if cost else None,
+        "F_delta": _number(cost.f_delta) if cost else None,
+        "F_kappa": _number(cost.f_kappa) if cost else None,
+        "kappa_max": _number(cost.kappa_max) if cost else None,
+        "kappa_mean": _number(cost.kappa_mean) if cost else None,
+        "max_rcm_error_m": _number(record.max_rcm_error_m),
+        "max_tip_error_m": _number(record.max_tip_error_m),
+        "min_forbidden_distance_m": _number(record.min_forbidden_distance_m),
+        "steps_done": record.steps_done,
+    }
+
+
+def plan_to_json(plan: PlanResult) -> dict[str, Any]:
+    """The plan as the documented JSON schema: ``{"optimal": ..., "candidates": [...], "settings": ...}``."""
+    optimal = plan.optimal
+    optimal_json = None
+    if optimal is not None and optimal.cost is not None:
+        optimal_json = {
+            "candidate_id": optimal.candidate_id,
+            "index": list(optimal.index),
+            "point": [float(x) for x in optimal.point],
+            "F": optimal.cost.f,
+            "F_f": optimal.cost.f_f,
+            "F_delta": optimal.cost.f_delta,
+            "F_kappa": optimal.cost.f_kappa,
+        }
+    return {
+        "optimal": optimal_json,
+        "candidates": [record_to_json(r) for r in plan.candidates],
+        "excluded": plan.exclusion_counts(),
+        "settings": plan.settings,
+        "wall_time_s": plan.wall_time_s,
+    }
