@@ -1,0 +1,187 @@
+"""Exact-length CDR serialization of rclpy messages.
+
+``rclpy.serialization.serialize_message`` returns the rmw's serialized buffer, whose length can exceed the
+real CDR message (rmw_fastrtps sizes it from an upper bound) and whose alignment padding bytes are
+uninitialised memory. Readers such as ``rosbags`` reject the over-long buffer ("CDR message size
+mismatch").
+
+This module walks the message with its rosidl introspection data (``get_fields_and_field_types`` and
+``SLOT_TYPES``) and computes the exact serialized size under the encoding that rmw_fastrtps emits: a
+4-byte encapsulation header (``00 01 00 00``, CDR little endian, XCDR1) followed by the payload, where every
+primitive is aligned to its own size (at most 8) relative to the payload start, strings are a ``uint32``
+length (including the terminating NUL) followed by the UTF-8 bytes and the NUL, sequences are a ``uint32``
+count followed by the elements, fixed arrays are the bare elements, and nothing is padded after the last
+member. The buffer is cut to that size and its padding bytes are zeroed, so the bytes written to a bag are
+deterministic.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rclpy.serialization import deserialize_message, serialize_message
+from rosidl_parser.definition import (
+    AbstractNestedType,
+    AbstractSequence,
+    AbstractString,
+    AbstractWString,
+    Array,
+    BasicType,
+    NamespacedType,
+)
+
+from .errors import CdrError
+
+__all__ = ["cdr_size", "serialize_exact", "trim_cdr"]
+
+_ENCAPSULATION_HEADER_SIZE = 4
+_CDR_LE = b"\x00\x01"
+
+_PRIMITIVE_SIZES: dict[str, int] = {
+    "boolean": 1,
+    "octet": 1,
+    "char": 1,
+    "int8": 1,
+    "uint8": 1,
+    "int16": 2,
+    "uint16": 2,
+    "int32": 4,
+    "uint32": 4,
+    "float": 4,
+    "int64": 8,
+    "uint64": 8,
+    "double": 8,
+}
+
+_FIELDS_CACHE: dict[type, tuple[tuple[str, Any], ...]] = {}
+
+
+def _fields(cls: type) -> tuple[tuple[str, Any], ...]:
+    cached = _FIELDS_CACHE.get(cls)
+    if cached is None:
+        try:
+            names = list(cls.get_fields_and_field_types())  # type: ignore[attr-defined]
+            slot_types = cls.SLOT_TYPES  # type: ignore[attr-defined]
+        except AttributeError:
+            raise TypeError(f"{cls.__name__} is not a rosidl generated message class") from None
+        cached = tuple(zip(names, slot_types, strict=True))
+        _FIELDS_CACHE[cls] = cached
+    return cached
+
+
+class _Layout:
+    """Running position in the payload plus the padding ranges met on the way."""
+
+    __slots__ = ("pads", "pos")
+
+    def __init__(self) -> None:
+        self.pos = 0
+        self.pads: list[tuple[int, int]] = []
+
+    def align(self, alignment: int) -> None:
+        aligned = (self.pos + alignment - 1) & ~(alignment - 1)
+        if aligned != self.pos:
+            self.pads.append((self.pos, aligned))
+            self.pos = aligned
+
+
+def _primitive_size(slot: BasicType) -> int:
+    try:
+        return _PRIMITIVE_SIZES[slot.typename]
+    except KeyError:
+        raise CdrError(f"CDR size of primitive type {slot.typename!r} is not supported") from None
+
+
+def _walk_value(slot: Any, value: Any, layout: _Layout) -> None:
+    if isinstance(slot, BasicType):
+        size = _primitive_size(slot)
+        layout.align(size)
+        layout.pos += size
+    elif isinstance(slot, AbstractString):
+        layout.align(4)
+        layout.pos += 4 + len(value.encode("utf-8")) + 1
+    elif isinstance(slot, AbstractWString):
+        raise CdrError("CDR size of wstring fields is not supported")
+    elif isinstance(slot, NamespacedType):
+        _walk_message(value, layout)
+    elif isinstance(slot, AbstractNestedType):
+        if isinstance(slot, AbstractSequence):
+            layout.align(4)
+            layout.pos += 4
+            count = len(value)
+        elif isinstance(slot, Array):
+            count = slot.size
+        else:  # pragma: no cover - rosidl has no other nested kinds
+            raise CdrError(f"unsupported nested type {slot!r}")
+        if count == 0:
+            return
+        element = slot.value_type
+        if isinstance(element, BasicType):
+            size = _primitive_size(element)
+            layout.align(size)
+            layout.pos += size * count
+        else:
+            for item in value:
+                _walk_value(element, item, layout)
+    else:  # pragma: no cover - defensive
+        raise CdrError(f"unsupported field type {slot!r}")
+
+
+def _walk_message(msg: Any, layout: _Layout) -> None:
+    for name, slot in _fields(type(msg)):
+        _walk_value(slot, getattr(msg, name), layout)
+
+
+def cdr_size(msg: Any) -> int:
+    """Exact length in bytes of ``msg`` serialized as CDR, encapsulation header included."""
+    layout = _Layout()
+    _walk_message(msg, layout)
+    return _ENCAPSULATION_HEADER_SIZE + layout.pos
+
+
+def _exact(msg: Any, raw: bytes) -> bytes:
+    if raw[:2] != _CDR_LE:
+        raise CdrError(f"unexpected CDR encapsulation {raw[:4].hex()} (expected little-endian XCDR1 0001)")
+    layout = _Layout()
+    _walk_message(msg, layout)
+    size = _ENCAPSULATION_HEADER_SIZE + layout.pos
+    if len(raw) < size:
+        raise CdrError(
+            f"serialized {type(msg).__name__} is {len(raw)} bytes but its CDR layout needs {size}: "
+            "the buffer does not have the expected encoding"
+        )
+    buf = bytearray(raw[:size])
+    buf[2:4] = b"\x00\x00"  # encapsulation options: no trailing padding
+    for start, end in layout.pads:
+        buf[_ENCAPSULATION_HEADER_SIZE + start : _ENCAPSULATION_HEADER_SIZE + end] = bytes(end - start)
+    return bytes(buf)
+
+
+def serialize_exact(msg: Any) -> bytes:
+    """Serialize an rclpy message to CDR with its exact length and zeroed padding.
+
+    Parameters
+    ----------
+    msg : rosidl message instance
+        Any generated ROS 2 message (no ``wstring``/``wchar`` fields).
+
+    Returns
+    -------
+    bytes
+        Encapsulation header + payload, byte-for-byte what a conforming CDR writer produces.
+
+    Raises
+    ------
+    CdrError
+        If the rmw output does not have the expected encoding or size.
+    """
+    return _exact(msg, bytes(serialize_message(msg)))
+
+
+def trim_cdr(data: bytes, msg_type: type) -> bytes:
+    """Cut a received CDR buffer (e.g. from a ``raw=True`` subscription) to its exact length.
+
+    The buffer is deserialized with rclpy to learn the sizes of its variable-length fields.
+    """
+    msg = deserialize_message(data, msg_type)
+    return _exact(msg, bytes(data))

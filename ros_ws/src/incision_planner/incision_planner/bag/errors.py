@@ -1,0 +1,20 @@
+"""Exceptions raised by the bag package."""
+
+from __future__ import annotations
+
+__all__ = ["BagError", "CdrError", "TypeNotFoundError"]
+
+
+class BagError(Exception):
+    """A bag cannot be created, written, read or repaired.
+
+    The message always names the path involved and the reason, so a caller can report it and carry on.
+    """
+
+
+class TypeNotFoundError(BagError, LookupError):
+    """A message type's definition or Python class cannot be found (ament index / import path)."""
+
+
+class CdrError(ValueError):
+    """A CDR buffer does not match the layout expected for its message type."""
