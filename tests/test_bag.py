@@ -29,6 +29,14 @@ rclpy = pytest.importorskip("rclpy")
 from builtin_interfaces.msg import Duration as DurationMsg  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+from rosbags.highlevel import AnyReader  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from sensor_msgs.msg import JointState, PointCloud2, PointField  # noqa: E402
+from std_msgs.msg import ColorRGBA, Header, String  # noqa: E402
+from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+
 from incision_planner.bag import writer as writer_module  # noqa: E402
 from incision_planner.bag.cdr import cdr_size, serialize_exact, trim_cdr  # noqa: E402
 from incision_planner.bag.errors import BagError  # noqa: E402
@@ -42,13 +50,6 @@ from incision_planner.bag.reader import (  # noqa: E402
 )
 from incision_planner.bag.schema import message_schema  # noqa: E402
 from incision_planner.bag.writer import BagWriter, message_type_name  # noqa: E402
-from mcap.reader import make_reader  # noqa: E402
-from rclpy.serialization import deserialize_message  # noqa: E402
-from rosbags.highlevel import AnyReader  # noqa: E402
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
-from sensor_msgs.msg import JointState, PointCloud2, PointField  # noqa: E402
-from std_msgs.msg import ColorRGBA, Header, String  # noqa: E402
-from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PKG_SRC = REPO / "ros_ws" / "src" / "incision_planner"
@@ -758,9 +759,10 @@ def test_replay_subprocess(tmp_path: Path, ros_context: tuple[Any, int]) -> None
 
 
 def test_replay_arguments() -> None:
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
     from incision_planner.bag.replay import parse_args, qos_profile_for
     from incision_planner.bag.writer import TopicRecord
-    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
     opts = parse_args(["bag", "--rate", "0.5", "--topics", "/a", "/b", "--wait-subscribers", "2", "--loop"])
     assert (opts.rate, opts.topics, opts.wait_subscribers, opts.loop) == (0.5, ("/a", "/b"), 2, True)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+
 from incision_planner.core.admittance import (
     AdmittanceModel,
     constraint_coordinates,

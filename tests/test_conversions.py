@@ -19,6 +19,9 @@ from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Header
+
 from incision_planner.ros.conversions import (
     CloudArray,
     PathArray,
@@ -34,8 +37,6 @@ from incision_planner.ros.conversions import (
     pose_array_to_array,
     scene_from_msgs,
 )
-from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import Header
 
 SCENE = Path("/work/shared/scenes/nephrectomy")
 F32, F64, U8, U32 = PointField.FLOAT32, PointField.FLOAT64, PointField.UINT8, PointField.UINT32

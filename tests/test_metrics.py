@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+
 from incision_planner.core.metrics import (
     CostTerms,
     CostWeights,

@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
 from incision_planner.core.admittance import rcm_error
 from incision_planner.core.chain import ToolChain
 from incision_planner.core.rollout import (

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+
 from incision_planner.core.linalg import matrix_to_quat, orientation_error, quat_to_matrix
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.trajectory import DesiredTrajectory, NaturalCubicSpline, minimum_jerk

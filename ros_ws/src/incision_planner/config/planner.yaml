@@ -1,0 +1,18 @@
+# Planner parameters (paper defaults come from the scene file; 0 / "" means "take the scene file's value").
+planner:
+  ros__parameters:
+    scene_file: ""            # scene.json with robot, tool, gains, dt, steps, seed, weights, grid ("" = built-in)
+    frame_id: ""              # frame every scene topic must be in ("" = any, as long as they agree)
+    robot: ""                 # "", "kuka_lwr4plus" or "panda"
+    steps: 0                  # N integration steps (built-in scene: 5000)
+    dt: 0.0                   # integration step, s (built-in scene: 0.002)
+    path_duration_s: 0.0      # t_o, s (built-in scene: 10.0); a PoseArray carries no timing
+    tumour_radius: 0.0        # rho, m (0 = the radius that encloses the tumour cloud; paper: 0.01)
+    always_record: false      # record every plan, even when the request does not ask
+    bag_dir: "plans"          # where plan bags are written (relative to the working directory)
+    worker_timeout_s: 3.0     # heartbeat silence after which a worker's jobs go to another worker
+    job_timeout_s: 0.0        # re-assign a job out longer than this (0 = never)
+    no_worker_timeout_s: 10.0 # fail a plan when no worker has been seen for this long
+    scorer_timeout_s: 10.0    # fail a plan when the scorer has not ranked it this long after the last result
+    plan_timeout_s: 1800.0    # fail a plan that takes longer than this
+    max_outstanding: 2        # jobs a worker holds at once

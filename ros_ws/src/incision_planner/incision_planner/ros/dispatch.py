@@ -1,0 +1,162 @@
+"""Which worker runs which candidate: the planner's job book (no ROS in here, so it is unit-testable).
+
+Pull-style load balancing: each live worker holds at most ``max_outstanding`` jobs; when one finishes, the
+next pending job goes to whichever worker has room, so a slow worker never holds up the plan. A job whose
+worker stopped sending heartbeats, or that has been out longer than ``job_timeout_s``, goes back to the queue
+with ``attempt + 1`` and is given to another worker when one is live. The first valid result per candidate
+wins; later duplicates (a slow worker finishing a re-assigned job) are ignored.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Job:
+    """One candidate of one plan. point : (3,) base frame."""
+
+    plan_id: str
+    job_id: int
+    candidate_id: int
+    index: tuple[int, int]
+    point: np.ndarray
+    attempt: int = 0
+    worker: str | None = None
+    assigned_at: float = 0.0
+
+
+@dataclass
+class _Plan:
+    jobs: dict[int, Job]
+    pending: deque[int]
+    done: set[int] = field(default_factory=set)
+    created_at: float = 0.0
+
+
+class Dispatcher:
+    """Thread-safe job book for all plans in flight.
+
+    Parameters
+    ----------
+    max_outstanding : jobs a worker may hold at once (>= 1; 2 hides the round trip between jobs).
+    worker_timeout_s : a worker whose last heartbeat is older than this is considered gone.
+    job_timeout_s : a job out longer than this is re-assigned (<= 0 disables).
+    """
+
+    def __init__(self, max_outstanding: int = 2, worker_timeout_s: float = 3.0, job_timeout_s: float = 0.0) -> None:
+        if max_outstanding < 1:
+            raise ValueError(f"max_outstanding: must be >= 1, got {max_outstanding}")
+        self.max_outstanding = max_outstanding
+        self.worker_timeout_s = worker_timeout_s
+        self.job_timeout_s = job_timeout_s
+        self._plans: dict[str, _Plan] = {}
+        self._heartbeats: dict[str, float] = {}
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ workers
+    def heartbeat(self, worker: str, now: float) -> None:
+        with self._lock:
+            self._heartbeats[worker] = now
+
+    def live_workers(self, now: float) -> list[str]:
+        with self._lock:
+            return self._live(now)
+
+    def _live(self, now: float) -> list[str]:
+        return sorted(w for w, seen in self._heartbeats.items() if now - seen <= self.worker_timeout_s)
+
+    # ------------------------------------------------------------------ plans
+    def add_plan(self, plan_id: str, points: np.ndarray, indices: np.ndarray, now: float) -> None:
+        """Queue one job per candidate; points (K, 3), indices (K, 2)."""
+        with self._lock:
+            if plan_id in self._plans:
+                raise ValueError(f"plan_id: {plan_id!r} already in flight")
+            jobs = {
+                k: Job(plan_id, k, k, (int(indices[k][0]), int(indices[k][1])), np.asarray(points[k], dtype=float))
+                for k in range(len(points))
+            }
+            self._plans[plan_id] = _Plan(jobs=jobs, pending=deque(jobs), created_at=now)
+
+    def remove_plan(self, plan_id: str) -> None:
+        with self._lock:
+            self._plans.pop(plan_id, None)
+
+    def job(self, plan_id: str, job_id: int) -> Job | None:
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            return None if plan is None else plan.jobs.get(job_id)
+
+    def progress(self, plan_id: str) -> tuple[int, int]:
+        """(done, total) of a plan; (0, 0) if unknown."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            return (0, 0) if plan is None else (len(plan.done), len(plan.jobs))
+
+    def is_complete(self, plan_id: str) -> bool:
+        done, total = self.progress(plan_id)
+        return total > 0 and done == total
+
+    # ------------------------------------------------------------------ scheduling
+    def assign(self, now: float) -> list[Job]:
+        """Give pending jobs to live workers with room; returns the new assignments (to publish)."""
+        with self._lock:
+            self._expire(now)
+            live = self._live(now)
+            if not live:
+                return []
+            load = {w: 0 for w in live}
+            for plan in self._plans.values():
+                for job in plan.jobs.values():
+                    if job.worker in load and job.job_id not in plan.done:
+                        load[job.worker] += 1
+            assigned: list[Job] = []
+            for plan in self._plans.values():  # plans in arrival order: first come, first served
+                while plan.pending:
+                    worker = min(live, key=lambda w: (load[w], w))
+                    if load[worker] >= self.max_outstanding:
+                        return assigned
+                    job = plan.jobs[plan.pending.popleft()]
+                    job.worker, job.assigned_at = worker, now
+                    load[worker] += 1
+                    assigned.append(job)
+            return assigned
+
+    def _expire(self, now: float) -> None:
+        live = set(self._live(now))
+        for plan in self._plans.values():
+            for job in plan.jobs.values():
+                if job.worker is None or job.job_id in plan.done:
+                    continue
+                timed_out = self.job_timeout_s > 0 and now - job.assigned_at > self.job_timeout_s
+                if job.worker not in live or timed_out:
+                    job.worker = None
+                    job.attempt += 1
+                    plan.pending.appendleft(job.job_id)
+
+    def reject(self, plan_id: str, job_id: int) -> None:
+        """A malformed result: run the job again (on whichever worker has room)."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is None or job_id not in plan.jobs or job_id in plan.done:
+                return
+            job = plan.jobs[job_id]
+            if job.worker is not None:
+                job.worker = None
+                job.attempt += 1
+                plan.pending.appendleft(job_id)
+
+    def complete(self, plan_id: str, job_id: int) -> bool:
+        """Mark a job done; False if it was already done (a duplicate) or is unknown."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is None or job_id not in plan.jobs or job_id in plan.done:
+                return False
+            plan.done.add(job_id)
+            if job_id in plan.pending:
+                plan.pending.remove(job_id)
+            return True

@@ -1,0 +1,108 @@
+"""``plan_client``: call PlanIncision on a running graph, print the candidate table, write plan.json.
+
+    plan_client [--json PATH] [--record] [--bag-dir DIR] [--grid X,Y,Z:STEP:I0-I1:J0-J1] [--weight w_x=5]
+                [--wait-service S] [--timeout S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from incision_msgs_py.srv import PlanIncision
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+
+from ..cli import _grid, format_summary, format_table
+from ..core.metrics import CostWeights
+from . import topics
+from .messages import plan_json_from_scores, weights_to_msg
+
+
+def build_request(args: argparse.Namespace) -> PlanIncision.Request:
+    request = PlanIncision.Request(record=args.record, bag_dir=args.bag_dir or "")
+    if args.grid:
+        grid = _grid(args.grid)
+        request.use_grid = True
+        request.grid.origin.x, request.grid.origin.y, request.grid.origin.z = grid.origin
+        request.grid.axis_1.x, request.grid.axis_1.y, request.grid.axis_1.z = grid.axis_1
+        request.grid.axis_2.x, request.grid.axis_2.y, request.grid.axis_2.z = grid.axis_2
+        request.grid.step = grid.step
+        request.grid.i_min, request.grid.i_max = grid.i_range
+        request.grid.j_min, request.grid.j_max = grid.j_range
+    if args.weight:
+        values = dict(item.split("=", 1) for item in args.weight)
+        request.override_weights = True
+        request.weights = weights_to_msg(CostWeights(**{k: float(v) for k, v in values.items()}))
+    return request
+
+
+def response_to_plan_json(response: PlanIncision.Response) -> dict[str, Any]:
+    """The response in the offline plan's plan.json schema (plus the service's own fields)."""
+    settings = json.loads(response.settings_json) if response.settings_json else {}
+    optimal = response.optimal_candidate_id if response.success else None
+    return plan_json_from_scores(
+        response.candidates, optimal, settings, response.planning_time_s,
+        extra={"plan_id": response.plan_id, "success": response.success, "message": response.message,
+               "bag_path": response.bag_path, "dropped_points": response.dropped_points},
+    )
+
+
+def call(node: Node, request: PlanIncision.Request, wait_service_s: float, timeout_s: float) -> PlanIncision.Response:
+    client = node.create_client(PlanIncision, topics.SERVICE)
+    if not client.wait_for_service(timeout_sec=wait_service_s):
+        raise TimeoutError(f"service {topics.SERVICE} not available after {wait_service_s:g} s (is `planner` running?)")
+    future = client.call_async(request)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
+    if not future.done():
+        raise TimeoutError(f"no answer from {topics.SERVICE} within {timeout_s:g} s")
+    return future.result()
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = remove_ros_args(args if args is not None else sys.argv)[1:]
+    parser = argparse.ArgumentParser(prog="plan_client", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--json", type=Path, help="write the plan (plan.json schema) to this file")
+    parser.add_argument("--record", action="store_true", help="record the plan to an MCAP bag")
+    parser.add_argument("--bag-dir", help="directory for the bag (default: the planner's bag_dir)")
+    parser.add_argument("--grid", help="candidate grid X,Y,Z:STEP:I0-I1:J0-J1 (axes y, z)")
+    parser.add_argument("--weight", action="append", default=[], help="weight override, e.g. w_x=5")
+    parser.add_argument("--wait-service", type=float, default=30.0, help="seconds to wait for the service")
+    parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the answer")
+    options = parser.parse_args(argv)
+    rclpy.init(args=args)
+    node = Node("plan_client")
+    try:
+        started = time.monotonic()
+        response = call(node, build_request(options), options.wait_service, options.timeout)
+        plan = response_to_plan_json(response)
+        if response.candidates:
+            print(format_table(plan))
+            print(format_summary(plan))
+        print(f"success: {response.success}; {response.message or 'ok'}; call took {time.monotonic() - started:.2f} s")
+        if response.bag_path:
+            print(f"bag: {response.bag_path}")
+        if options.json:
+            options.json.parent.mkdir(parents=True, exist_ok=True)
+            options.json.write_text(json.dumps(plan, indent=2))
+            print(f"wrote {options.json}")
+        return 0 if response.success else 1
+    except TimeoutError as error:
+        print(f"plan_client: {error}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,421 @@
+"""Planner: receives the scene, serves PlanIncision, farms the candidates out to the simulator workers.
+
+One call: validate the scene topics and the request -> publish the plan's scene (latched) -> queue one job per
+candidate and hand them to live workers as they have room (re-assigning the jobs of a worker that stops
+sending heartbeats, and re-running malformed results) -> wait for the scorer's complete ranking -> reply,
+publish the result, close the plan's bag.
+
+The service callback is a coroutine awaiting a future that other callbacks complete, so it never blocks an
+executor thread; several calls can be in flight at once and share the workers.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray
+from incision_msgs_py.msg import (
+    PlanProgress,
+    PlanResult,
+    PlanScene,
+    PlanScores,
+    RolloutJob,
+    RolloutResult,
+    WorkerStatus,
+)
+from incision_msgs_py.srv import PlanIncision
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.task import Future
+from sensor_msgs.msg import PointCloud2
+
+from ..bag.errors import BagError
+from ..core.chain import RobotSpec
+from ..core.metrics import CostWeights
+from ..core.rollout import Outcome, SimulationSettings
+from ..core.scene import BUILTIN_SCENE_DIR, Candidates, enclosing_sphere, load_scene, settings_to_json
+from . import topics
+from .conversions import SceneInputError, msgs_to_points, pose_array_to_array, scene_from_msgs
+from .dispatch import Dispatcher
+from .messages import grid_from_msg, make_job, make_plan_scene, point_msg, result_problem, weights_from_msg
+from .params import declare_parameters
+from .recorder import PlanRecorder
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The planner's ROS parameters (see config/planner.yaml). Zero/empty means "the scene file's value".
+
+    scene_file : scene.json whose settings (robot, tool, gains, dt, steps, seed, weights, grid) are the defaults.
+    frame_id : frame every scene topic must be in ("" = any, as long as they agree).
+    robot : "" | "kuka_lwr4plus" | "panda".   steps, dt, path_duration_s : simulation overrides.
+    tumour_radius : rho in metres (0 = the radius that encloses the tumour cloud).
+    always_record : record every plan even when the request does not ask.   bag_dir : where bags go.
+    worker_timeout_s : heartbeat silence after which a worker is gone and its jobs re-assigned.
+    job_timeout_s : a job out longer than this is re-assigned (0 = never).
+    no_worker_timeout_s : fail a plan when no worker has been seen for this long.
+    scorer_timeout_s : fail a plan when the scorer has not ranked it this long after the last result.
+    plan_timeout_s : fail a plan that takes longer than this in all.
+    max_outstanding : jobs a worker holds at once.
+    """
+
+    scene_file: str = ""
+    frame_id: str = ""
+    robot: str = ""
+    steps: int = 0
+    dt: float = 0.0
+    path_duration_s: float = 0.0
+    tumour_radius: float = 0.0
+    always_record: bool = False
+    bag_dir: str = "plans"
+    worker_timeout_s: float = 3.0
+    job_timeout_s: float = 0.0
+    no_worker_timeout_s: float = 10.0
+    scorer_timeout_s: float = 10.0
+    plan_timeout_s: float = 1800.0
+    max_outstanding: int = 2
+
+    def __post_init__(self) -> None:
+        if self.robot not in ("", "kuka_lwr4plus", "panda"):
+            raise ValueError(f"robot: expected '', 'kuka_lwr4plus' or 'panda', got {self.robot!r}")
+        for name in ("steps", "dt", "path_duration_s", "tumour_radius", "job_timeout_s"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        for name in ("worker_timeout_s", "no_worker_timeout_s", "scorer_timeout_s", "plan_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
+        if self.max_outstanding < 1:
+            raise ValueError(f"max_outstanding: must be >= 1, got {self.max_outstanding}")
+
+
+@dataclass
+class _Plan:
+    """One plan in flight."""
+
+    plan_id: str
+    frame_id: str
+    candidates: Candidates
+    steps: int
+    started: float
+    future: Future
+    recording: bool
+    notes: list[str] = field(default_factory=list)
+    scores: PlanScores | None = None
+    last_result_at: float = 0.0
+    dropped_points: int = 0
+    settings: dict[str, Any] = field(default_factory=dict)
+
+
+class PlannerNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("planner", **kwargs)
+        self.config: PlannerConfig = declare_parameters(self, PlannerConfig)
+        scene = load_scene(self.config.scene_file or BUILTIN_SCENE_DIR)
+        self.settings, self.weights, self.default_candidates, self.duration = self._defaults(scene)
+        self.dispatcher = Dispatcher(self.config.max_outstanding, self.config.worker_timeout_s,
+                                     self.config.job_timeout_s)
+        self._plans: dict[str, _Plan] = {}
+        self._lock = threading.Lock()
+        self._scene_msgs: dict[str, Any] = {}
+        self._plan_counter = itertools.count(1)
+        self._last_worker_seen = -math.inf
+
+        inputs = MutuallyExclusiveCallbackGroup()
+        self._graph_group = ReentrantCallbackGroup()
+        service_group = ReentrantCallbackGroup()
+        for topic, msg_type in ((topics.SCENE_FORBIDDEN, PointCloud2), (topics.SCENE_TUMOUR, PointCloud2),
+                                (topics.SCENE_PATH, PoseArray), (topics.SCENE_CANDIDATES, PoseArray)):
+            self.create_subscription(msg_type, topic, self._scene_callback(topic), topics.LATCHED,
+                                     callback_group=inputs)
+        self.create_subscription(WorkerStatus, topics.WORKER_STATUS, self._on_worker_status, topics.HEARTBEAT,
+                                 callback_group=self._graph_group)
+        self.create_subscription(RolloutResult, topics.RESULTS, self._on_result, topics.STREAM,
+                                 callback_group=self._graph_group)
+        self.create_subscription(PlanScores, topics.SCORES, self._on_scores, topics.PLAN_SCENE_QOS,
+                                 callback_group=self._graph_group)
+        self._plan_scene_pub = self.create_publisher(PlanScene, topics.PLAN_SCENE, topics.PLAN_SCENE_QOS)
+        self._jobs_pub = self.create_publisher(RolloutJob, topics.JOBS, topics.STREAM)
+        self._progress_pub = self.create_publisher(PlanProgress, topics.PROGRESS, topics.STREAM)
+        self._result_pub = self.create_publisher(PlanResult, topics.PLAN_RESULT, topics.LATCHED)
+        self.recorder = PlanRecorder(self, MutuallyExclusiveCallbackGroup(), self._on_recording_error)
+        self.create_timer(0.1, self._tick, callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_service(PlanIncision, topics.SERVICE, self._on_plan, callback_group=service_group)
+        self.get_logger().info(
+            f"planner ready: {len(self.default_candidates)} default candidates, {self.settings.steps} steps of "
+            f"{self.settings.dt} s, robot {self.settings.chain.robot.model}; service {topics.SERVICE}"
+        )
+
+    def _defaults(self, scene: Any) -> tuple[SimulationSettings, CostWeights, Candidates, float]:
+        settings = scene.settings
+        c = self.config
+        if c.steps:
+            settings = replace(settings, steps=c.steps)
+        if c.dt:
+            settings = replace(settings, dt=c.dt)
+        if c.robot == "panda":
+            settings = replace(settings, chain=replace(settings.chain, robot=RobotSpec.panda()))
+        elif c.robot == "kuka_lwr4plus":
+            settings = replace(settings, chain=replace(settings.chain, robot=RobotSpec()))
+        return settings, scene.weights, scene.candidates, c.path_duration_s or scene.duration
+
+    # ------------------------------------------------------------------ inputs
+    def _scene_callback(self, topic: str) -> Any:
+        def receive(msg: Any) -> None:
+            with self._lock:
+                self._scene_msgs[topic] = msg
+            self.get_logger().info(f"received {topic}")
+
+        return receive
+
+    def _on_worker_status(self, msg: WorkerStatus) -> None:
+        now = time.monotonic()
+        self.dispatcher.heartbeat(msg.worker, now)
+        self._last_worker_seen = now
+
+    def _on_result(self, msg: RolloutResult) -> None:
+        with self._lock:
+            plan = self._plans.get(msg.plan_id)
+        if plan is None:
+            return
+        job = self.dispatcher.job(msg.plan_id, msg.job_id)
+        if job is None or job.candidate_id != msg.candidate_id:
+            self.get_logger().warning(f"plan {msg.plan_id}: result for unknown job {msg.job_id} ignored")
+            return
+        problem = result_problem(msg, plan.steps, job.point)
+        if problem:
+            self.get_logger().warning(f"plan {msg.plan_id}: malformed result from {msg.worker} ({problem}): re-run")
+            self.dispatcher.reject(msg.plan_id, msg.job_id)
+            return
+        if not self.dispatcher.complete(msg.plan_id, msg.job_id):
+            return
+        plan.last_result_at = time.monotonic()
+        done, total = self.dispatcher.progress(msg.plan_id)
+        progress = PlanProgress(plan_id=msg.plan_id, done=done, total=total,
+                                workers=len(self.dispatcher.live_workers(time.monotonic())),
+                                elapsed_s=time.monotonic() - plan.started)
+        progress.header.stamp = self.get_clock().now().to_msg()
+        self._progress_pub.publish(progress)
+        self.get_logger().info(
+            f"plan {msg.plan_id}: {done}/{total} candidates ({Outcome(msg.reason).label} from {msg.worker})"
+        )
+        self._maybe_finish(plan)
+
+    def _on_scores(self, msg: PlanScores) -> None:
+        with self._lock:
+            plan = self._plans.get(msg.plan_id)
+        if plan is None:
+            return
+        plan.scores = msg
+        self._maybe_finish(plan)
+
+    def _on_recording_error(self, plan_id: str, message: str) -> None:
+        self.get_logger().error(f"plan {plan_id}: {message}")
+        with self._lock:
+            plan = self._plans.get(plan_id)
+        if plan is not None:
+            plan.notes.append(message)
+
+    # ------------------------------------------------------------------ the plan
+    def _maybe_finish(self, plan: _Plan) -> None:
+        scores = plan.scores
+        if scores is None or not scores.complete or not self.dispatcher.is_complete(plan.plan_id):
+            return
+        if not plan.future.done():
+            plan.future.set_result(("ok", scores))
+
+    def _fail(self, plan: _Plan, message: str) -> None:
+        if not plan.future.done():
+            plan.future.set_result(("error", message))
+
+    def _tick(self) -> None:
+        """Hand out jobs, and fail plans that cannot finish (no worker, no scorer, overall timeout)."""
+        now = time.monotonic()
+        for job in self.dispatcher.assign(now):
+            if job.attempt:
+                self.get_logger().warning(
+                    f"plan {job.plan_id}: candidate {job.candidate_id} re-assigned to {job.worker} "
+                    f"(attempt {job.attempt + 1})"
+                )
+            self._jobs_pub.publish(make_job(job.plan_id, job.job_id, job.worker or "", job.attempt,
+                                            job.candidate_id, job.index, job.point))
+        with self._lock:
+            plans = list(self._plans.values())
+        live = self.dispatcher.live_workers(now)
+        for plan in plans:
+            if plan.future.done():
+                continue
+            if not live and now - max(plan.started, self._last_worker_seen) > self.config.no_worker_timeout_s:
+                self._fail(plan, f"no simulator worker available for {self.config.no_worker_timeout_s:g} s "
+                                 f"(start one with `simulator`)")
+            elif now - plan.started > self.config.plan_timeout_s:
+                self._fail(plan, f"plan timed out after {self.config.plan_timeout_s:g} s")
+            elif (self.dispatcher.is_complete(plan.plan_id)
+                  and now - plan.last_result_at > self.config.scorer_timeout_s):
+                self._fail(plan, f"the scorer did not rank the plan within {self.config.scorer_timeout_s:g} s "
+                                 f"of the last result (is `scorer` running?)")
+
+    def _prepare(self, request: PlanIncision.Request) -> tuple[Any, Candidates, CostWeights, bool, list[str]]:
+        """Validate the scene and the request; raises SceneInputError / ValueError naming the field."""
+        with self._lock:
+            msgs = dict(self._scene_msgs)
+        missing = [t for t in (topics.SCENE_FORBIDDEN, topics.SCENE_PATH) if t not in msgs]
+        if missing:
+            raise ValueError(
+                f"scene: no message received yet on {', '.join(missing)} (publish them latched: reliable, "
+                f"transient local; {topics.SCENE_TUMOUR} and {topics.SCENE_CANDIDATES} are optional)"
+            )
+        arrays = scene_from_msgs(
+            msgs[topics.SCENE_FORBIDDEN], msgs.get(topics.SCENE_TUMOUR), msgs[topics.SCENE_PATH],
+            duration_s=self.duration, dt=self.settings.dt, expected_frame=self.config.frame_id or None,
+            k1=self.settings.gains.k1,
+        )
+        notes = list(arrays.notes)
+        if len(request.candidates):
+            candidates = Candidates.from_points(msgs_to_points(request.candidates, "request.candidates"))
+        elif request.use_grid:
+            candidates = grid_from_msg(request.grid).candidates()
+        elif topics.SCENE_CANDIDATES in msgs:
+            region = pose_array_to_array(msgs[topics.SCENE_CANDIDATES], "candidates", min_poses=1)
+            if region.frame_id and region.frame_id != arrays.frame_id:
+                raise SceneInputError("candidates.header.frame_id",
+                                      f"{region.frame_id!r} differs from the scene frame {arrays.frame_id!r}")
+            candidates = Candidates.from_points(region.poses[:, :3])
+        else:
+            candidates = self.default_candidates
+        weights = weights_from_msg(request.weights, "request.weights") if request.override_weights else self.weights
+        return arrays, candidates, weights, request.override_weights, notes
+
+    async def _on_plan(self, request: PlanIncision.Request, response: PlanIncision.Response) -> Any:
+        started = time.monotonic()
+        try:
+            arrays, candidates, weights, override, notes = self._prepare(request)
+        except (SceneInputError, ValueError) as error:
+            response.success = False
+            response.message = str(error)
+            self.get_logger().error(f"PlanIncision rejected: {error}")
+            return response
+
+        plan_id = f"plan_{time.strftime('%Y%m%d_%H%M%S')}_{next(self._plan_counter)}"
+        if arrays.f_delta_enabled:
+            centre, radius = enclosing_sphere(arrays.tumour.points)
+            radius = self.config.tumour_radius or radius
+        else:
+            centre, radius = np.zeros(3), 0.0
+        plan = _Plan(plan_id=plan_id, frame_id=arrays.frame_id, candidates=candidates, steps=self.settings.steps,
+                     started=started, future=Future(), recording=False, notes=notes,
+                     dropped_points=arrays.forbidden.dropped_nonfinite
+                     + (arrays.tumour.dropped_nonfinite if arrays.tumour is not None else 0))
+        bag_path = ""
+        if request.record or self.config.always_record:
+            path = Path(request.bag_dir or self.config.bag_dir).expanduser() / plan_id
+            try:
+                self.recorder.start(plan_id, path)
+                plan.recording = True
+                bag_path = str(path)
+            except (BagError, OSError) as error:
+                plan.notes.append(f"not recorded: {error}")
+                self.get_logger().error(f"plan {plan_id}: not recorded: {error}")
+        with self._lock:
+            self._plans[plan_id] = plan
+
+        plan_scene = make_plan_scene(
+            plan_id, arrays.frame_id, arrays.forbidden.points, centre, radius, arrays.path.poses, self.duration,
+            self.settings, weights, override, len(candidates), self.get_clock().now().to_msg(),
+        )
+        plan_scene.candidates = [point_msg(p) for p in candidates.points]
+        self._plan_scene_pub.publish(plan_scene)
+        self.dispatcher.add_plan(plan_id, candidates.points, candidates.indices, started)
+        self.get_logger().info(
+            f"plan {plan_id}: {len(candidates)} candidates, {len(arrays.forbidden)} forbidden points, "
+            f"{len(arrays.path)} path poses; workers: {self.dispatcher.live_workers(time.monotonic()) or 'none yet'}"
+        )
+        status, payload = await plan.future
+        elapsed = time.monotonic() - started
+        self.dispatcher.remove_plan(plan_id)
+        result = PlanResult(plan_id=plan_id, planning_time_s=elapsed, dropped_points=plan.dropped_points)
+        result.settings_json = json.dumps({
+            **settings_to_json(self.settings, weights), "frame_id": arrays.frame_id, "duration_s": self.duration,
+            "tumour_center": [float(x) for x in centre], "tumour_radius": radius,
+            "forbidden_points": len(arrays.forbidden), "path_poses": len(arrays.path), "candidates": len(candidates),
+        })
+        result.header.stamp = self.get_clock().now().to_msg()
+        result.header.frame_id = arrays.frame_id
+        if status == "ok":
+            self._fill_result(result, payload, candidates, arrays.frame_id)
+        else:
+            result.success = False
+            result.message = payload
+            self.get_logger().error(f"plan {plan_id} failed: {payload}")
+        if plan.notes:
+            result.message = "; ".join([result.message, *plan.notes]) if result.message else "; ".join(plan.notes)
+        if plan.recording:
+            result.bag_path = bag_path
+            self._result_pub.publish(result)
+            self.recorder.stop(plan_id)
+        else:
+            self._result_pub.publish(result)
+        with self._lock:
+            self._plans.pop(plan_id, None)
+        for name in ("success", "message", "plan_id", "optimal", "optimal_index", "optimal_candidate_id", "f",
+                     "f_f", "f_delta", "f_kappa", "candidates", "dropped_points", "bag_path", "planning_time_s",
+                     "settings_json"):
+            setattr(response, name, getattr(result, name))
+        return response
+
+    def _fill_result(self, result: PlanResult, scores: PlanScores, candidates: Candidates, frame_id: str) -> None:
+        result.candidates = list(scores.candidates)
+        best = scores.optimal_candidate_id
+        if best < 0:
+            result.success = False
+            counts: dict[str, int] = {}
+            for s in scores.candidates:
+                counts[Outcome(s.reason).label] = counts.get(Outcome(s.reason).label, 0) + 1
+            result.message = f"no feasible candidate (excluded: {counts})"
+            result.optimal_candidate_id = 0
+            result.f = result.f_f = result.f_delta = result.f_kappa = math.nan
+            return
+        score = next(s for s in scores.candidates if s.candidate_id == best)
+        result.success = True
+        result.optimal.header.frame_id = frame_id
+        result.optimal.header.stamp = result.header.stamp
+        result.optimal.point = score.point
+        result.optimal_index = list(score.index)
+        result.optimal_candidate_id = best
+        result.f, result.f_f, result.f_delta, result.f_kappa = score.f, score.f_f, score.f_delta, score.f_kappa
+        self.get_logger().info(
+            f"plan {result.plan_id}: optimal candidate {best} {list(score.index)} at "
+            f"[{score.point.x:.4f}, {score.point.y:.4f}, {score.point.z:.4f}] F = {score.f:.6g} "
+            f"in {result.planning_time_s:.2f} s"
+        )
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlannerNode()
+        executor = MultiThreadedExecutor(num_threads=4)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.recorder.close_all()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
+

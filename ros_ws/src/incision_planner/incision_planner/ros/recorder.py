@@ -1,0 +1,157 @@
+"""Records a plan's traffic to an MCAP bag (rosbag2 layout) from inside the planner node.
+
+Raw subscriptions to every topic of the graph deliver the serialized messages as they travelled; while a plan
+is being recorded they are written to its bag (trimmed to their exact CDR length, which independent readers
+such as rosbags require). The latest message of each latched scene topic is kept, so a bag starts with the
+scene its plan used. A failing bag (unwritable directory, full disk) is reported and the plan goes on.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from geometry_msgs.msg import PoseArray
+from incision_msgs_py.msg import (
+    PlanProgress,
+    PlanResult,
+    PlanScene,
+    PlanScores,
+    RolloutJob,
+    RolloutResult,
+    WorkerStatus,
+)
+from rclpy.callback_groups import CallbackGroup
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState, PointCloud2
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from ..bag.cdr import trim_cdr
+from ..bag.errors import BagError
+from ..bag.writer import BagWriter, message_type_name
+from . import topics
+
+# (topic, type, qos): everything a plan's bag holds.
+RECORDED: tuple[tuple[str, type, QoSProfile], ...] = (
+    (topics.SCENE_FORBIDDEN, PointCloud2, topics.LATCHED),
+    (topics.SCENE_TUMOUR, PointCloud2, topics.LATCHED),
+    (topics.SCENE_PATH, PoseArray, topics.LATCHED),
+    (topics.SCENE_CANDIDATES, PoseArray, topics.LATCHED),
+    (topics.PLAN_SCENE, PlanScene, topics.PLAN_SCENE_QOS),
+    (topics.JOBS, RolloutJob, topics.STREAM),
+    (topics.RESULTS, RolloutResult, topics.STREAM),
+    (topics.ROLLOUT_JOINT_STATES, JointState, topics.STREAM),
+    (topics.WORKER_STATUS, WorkerStatus, topics.HEARTBEAT),
+    (topics.SCORES, PlanScores, topics.PLAN_SCENE_QOS),
+    (topics.MARKERS, MarkerArray, topics.LATCHED),
+    (topics.PROGRESS, PlanProgress, topics.STREAM),
+    (topics.PLAN_RESULT, PlanResult, topics.LATCHED),
+    (topics.ROBOT_DESCRIPTION, String, topics.LATCHED),
+)
+_LATCHED_TOPICS = {name for name, _, qos in RECORDED if qos.durability == topics.LATCHED.durability}
+
+
+class PlanRecorder:
+    """Raw subscriptions of ``node`` feeding the bags of the plans being recorded.
+
+    Parameters
+    ----------
+    node : the planner node.  group : the callback group of the raw subscriptions.
+    on_error : called with a message when a bag fails (the recording of that plan stops, nothing else).
+    """
+
+    def __init__(self, node: Node, group: CallbackGroup, on_error: Callable[[str, str], None]) -> None:
+        self._node = node
+        self._on_error = on_error
+        self._lock = threading.Lock()
+        self._bags: dict[str, BagWriter] = {}
+        self._last_latched: dict[str, tuple[bytes, int]] = {}
+        self._types = {name: msg_type for name, msg_type, _ in RECORDED}
+        self._last_write = time.monotonic()
+        for name, msg_type, qos in RECORDED:
+            # A deep reader queue: the recorder must not lose messages while it is behind (latched topics
+            # have writer depth 1, but a burst of markers must still be recorded one by one).
+            deep = QoSProfile(history=qos.history, depth=max(qos.depth, 5000), reliability=qos.reliability,
+                              durability=qos.durability)
+            node.create_subscription(msg_type, name, self._callback(name), deep, raw=True, callback_group=group)
+
+    def _callback(self, topic: str) -> Callable[[bytes], None]:
+        def receive(data: bytes) -> None:
+            self._receive(topic, data)
+
+        return receive
+
+    def _receive(self, topic: str, data: bytes) -> None:
+        now = time.time_ns()
+        with self._lock:
+            if topic in _LATCHED_TOPICS:
+                self._last_latched[topic] = (bytes(data), now)
+            bags = list(self._bags.items())
+        if not bags:
+            return
+        exact = trim_cdr(bytes(data), self._types[topic])
+        for plan_id, bag in bags:
+            self._write(plan_id, bag, topic, exact, now)
+        if topic != topics.WORKER_STATUS:  # heartbeats never stop: they do not count as plan traffic
+            self._last_write = time.monotonic()
+
+    def _write(self, plan_id: str, bag: BagWriter, topic: str, data: bytes, stamp_ns: int) -> None:
+        try:
+            bag.write(topic, data, stamp_ns)
+        except BagError as error:
+            with self._lock:
+                self._bags.pop(plan_id, None)
+            self._on_error(plan_id, f"recording stopped: {error}")
+            try:
+                bag.close()
+            except BagError:
+                pass
+
+    def start(self, plan_id: str, path: Path) -> None:
+        """Open the plan's bag and write the scene it uses. Raises BagError if the bag cannot be created."""
+        bag = BagWriter(path)
+        try:
+            for name, msg_type, _ in RECORDED:
+                bag.add_topic(name, message_type_name(msg_type), latched=name in _LATCHED_TOPICS)
+            bag.set_custom_data("plan_id", plan_id)
+        except BagError:
+            bag.close()
+            raise
+        with self._lock:
+            latched = dict(self._last_latched)
+            self._bags[plan_id] = bag
+        for topic, (data, stamp) in sorted(latched.items(), key=lambda item: item[1][1]):
+            if topic in (topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.SCENE_CANDIDATES,
+                         topics.ROBOT_DESCRIPTION):
+                self._write(plan_id, bag, topic, trim_cdr(data, self._types[topic]), stamp)
+
+    def stop(self, plan_id: str, quiet_s: float = 0.5, max_wait_s: float = 10.0) -> Any:
+        """Close the plan's bag once no message has arrived for ``quiet_s`` (the recorder may be behind the
+        graph: the last joint states can still be queued when the plan completes); returns its path."""
+        deadline = time.monotonic() + max_wait_s
+        while time.monotonic() < deadline and time.monotonic() - self._last_write < quiet_s:
+            time.sleep(0.05)
+        with self._lock:
+            bag = self._bags.pop(plan_id, None)
+        if bag is None:
+            return None
+        try:
+            bag.close()
+        except BagError as error:
+            self._on_error(plan_id, f"closing the bag failed: {error}")
+        return bag.path
+
+    def close_all(self) -> None:
+        with self._lock:
+            bags = list(self._bags.values())
+            self._bags.clear()
+        for bag in bags:
+            try:
+                bag.close()
+            except BagError:
+                pass

@@ -1,0 +1,192 @@
+"""Scorer: aggregates the workers' metric sets into F per candidate, ranks, publishes scores and markers.
+
+The weights (eqs 22, 23) are ROS parameters with the paper's defaults; changing one re-scores every plan it
+holds from the stored per-step sets, without simulating again. A plan whose request overrode the weights
+keeps its own.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+import rclpy
+from incision_msgs_py.msg import PlanScene, PlanScores, RolloutResult
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ..core.metrics import CostWeights
+from ..core.search import CandidateRecord, rank
+from . import topics
+from .messages import record_from_result_msg, record_to_score, result_problem, weights_from_msg, weights_to_msg
+from .params import config_with, declare_parameters
+
+
+@dataclass(frozen=True)
+class ScorerConfig:
+    """w_x, w_tau, w_a, w_delta : the cost weights (paper: 10, 2, 0.15, 0.001). keep_plans : plans held."""
+
+    w_x: float = 10.0
+    w_tau: float = 2.0
+    w_a: float = 0.15
+    w_delta: float = 0.001
+    keep_plans: int = 32
+
+    def __post_init__(self) -> None:
+        self.weights()  # validates
+        if self.keep_plans < 1:
+            raise ValueError(f"keep_plans: must be >= 1, got {self.keep_plans}")
+
+    def weights(self) -> CostWeights:
+        return CostWeights(w_x=self.w_x, w_tau=self.w_tau, w_a=self.w_a, w_delta=self.w_delta)
+
+
+@dataclass
+class _PlanState:
+    total: int
+    steps: int
+    frame_id: str
+    weights: CostWeights | None  # the request's override, or None for the scorer's parameters
+    results: dict[int, RolloutResult] = field(default_factory=dict)
+
+
+class ScorerNode(Node):
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("scorer", **kwargs)
+        self.config: ScorerConfig = declare_parameters(self, ScorerConfig)
+        self._plans: OrderedDict[str, _PlanState] = OrderedDict()
+        self._lock = threading.Lock()
+        self._scores = self.create_publisher(PlanScores, topics.SCORES, topics.PLAN_SCENE_QOS)
+        self._markers = self.create_publisher(MarkerArray, topics.MARKERS, topics.LATCHED)
+        self.create_subscription(PlanScene, topics.PLAN_SCENE, self._on_plan_scene, topics.PLAN_SCENE_QOS)
+        self.create_subscription(RolloutResult, topics.RESULTS, self._on_result, topics.STREAM)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self.get_logger().info(f"scorer ready, weights {self.config.weights()}")
+
+    # ------------------------------------------------------------------ parameters
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        try:
+            config_with(self.config, {p.name: p.value for p in parameters})
+        except (TypeError, ValueError) as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters: list[Parameter]) -> None:
+        self.config = config_with(self.config, {p.name: p.value for p in parameters})
+        self.get_logger().info(f"weights now {self.config.weights()}: re-scoring {len(self._plans)} plan(s)")
+        with self._lock:
+            plan_ids = list(self._plans)
+        for plan_id in plan_ids:
+            self._publish(plan_id)
+
+    # ------------------------------------------------------------------ inputs
+    def _on_plan_scene(self, msg: PlanScene) -> None:
+        steps = 0
+        try:
+            import json
+
+            steps = int(json.loads(msg.settings_json)["simulation"]["steps"])
+            override = weights_from_msg(msg.weights) if msg.override_weights else None
+        except (ValueError, KeyError) as error:
+            self.get_logger().error(f"plan {msg.plan_id}: unusable plan scene: {error}")
+            return
+        with self._lock:
+            if msg.plan_id in self._plans:
+                return
+            self._plans[msg.plan_id] = _PlanState(msg.candidate_count, steps, msg.header.frame_id, override)
+            while len(self._plans) > self.config.keep_plans:
+                self._plans.popitem(last=False)
+
+    def _on_result(self, msg: RolloutResult) -> None:
+        with self._lock:
+            plan = self._plans.get(msg.plan_id)
+            if plan is None or msg.candidate_id in plan.results or msg.candidate_id >= plan.total:
+                return
+            problem = result_problem(msg, plan.steps)
+            if problem:
+                self.get_logger().warning(f"plan {msg.plan_id}: rejected result of {msg.worker}: {problem}")
+                return
+            plan.results[msg.candidate_id] = msg
+        self._publish(msg.plan_id)
+
+    # ------------------------------------------------------------------ outputs
+    def score(self, plan_id: str) -> tuple[list[CandidateRecord], int | None, CostWeights] | None:
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is None:
+                return None
+            weights = plan.weights or self.config.weights()
+            records = [record_from_result_msg(plan.results[k], weights) for k in sorted(plan.results)]
+        return records, rank(records), weights
+
+    def _publish(self, plan_id: str) -> None:
+        scored = self.score(plan_id)
+        if scored is None:
+            return
+        records, best, weights = scored
+        plan = self._plans[plan_id]
+        msg = PlanScores(plan_id=plan_id, done=len(records), total=plan.total)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = plan.frame_id
+        msg.complete = len(records) == plan.total
+        msg.optimal_candidate_id = -1 if best is None else records[best].candidate_id
+        msg.weights = weights_to_msg(weights)
+        msg.candidates = [record_to_score(r) for r in records]
+        self._scores.publish(msg)
+        self._markers.publish(candidate_markers(records, best, plan.frame_id, plan_id))
+
+
+def candidate_markers(records: list[CandidateRecord], best: int | None, frame_id: str, plan_id: str) -> MarkerArray:
+    """Spheres coloured by log F (green = low, yellow = high), excluded ones red, the optimum cyan and bigger."""
+    feasible = [r.cost.f for r in records if r.cost is not None and r.cost.f > 0]
+    low = math.log10(min(feasible)) if feasible else 0.0
+    high = math.log10(max(feasible)) if feasible else 1.0
+    markers = MarkerArray()
+    clear = Marker(action=Marker.DELETEALL)
+    clear.header.frame_id = frame_id
+    markers.markers.append(clear)
+    for position, record in enumerate(records):
+        marker = Marker(ns=f"candidates/{plan_id}", id=record.candidate_id, type=Marker.SPHERE, action=Marker.ADD)
+        marker.header.frame_id = frame_id
+        marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = (float(v) for v in record.point)
+        marker.pose.orientation.w = 1.0
+        size = 0.008 if position == best else 0.005
+        marker.scale.x = marker.scale.y = marker.scale.z = size
+        marker.color.a = 1.0
+        if record.cost is None:
+            marker.color.r = 1.0
+        elif position == best:
+            marker.color.g, marker.color.b = 1.0, 1.0
+        else:
+            value = math.log10(max(record.cost.f, 1e-9))
+            shade = 0.0 if high == low else float(np.clip((value - low) / (high - low), 0.0, 1.0))
+            marker.color.r, marker.color.g = shade, 1.0
+        markers.markers.append(marker)
+    return markers
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ScorerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

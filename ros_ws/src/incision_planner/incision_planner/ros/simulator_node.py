@@ -1,0 +1,182 @@
+"""Simulator worker: runs the core rollout for each job addressed to it (run several of them).
+
+Declares its parameters, keeps the plan scenes it has seen, and for each job: runs the rollout (fast engine
+by default), publishes the rollout's joint trajectory as ``sensor_msgs/JointState`` (decimated) and the
+candidate's metric sets as ``RolloutResult``. Heartbeats tell the planner it is alive. The rollouts run on a
+plain thread so that the executor keeps serving heartbeats and subscriptions while a rollout is computed.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+import rclpy
+from incision_msgs_py.msg import PlanScene, RolloutJob, RolloutResult, WorkerStatus
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ..core.rollout import RolloutScene, SimulationSettings
+from . import topics
+from .messages import plan_scene_to_core, point_array, rollout_result_to_msg
+from .params import declare_parameters
+
+ENGINES = ("fast", "reference")
+
+
+@dataclass(frozen=True)
+class SimulatorConfig:
+    """engine : "fast" or "reference".  heartbeat_period_s : s.  publish_joint_states : bool.
+    scene_wait_s : how long a job waits for its plan scene to arrive.  cache_plans : scenes kept."""
+
+    engine: str = "fast"
+    heartbeat_period_s: float = 0.5
+    publish_joint_states: bool = True
+    scene_wait_s: float = 10.0
+    cache_plans: int = 8
+
+    def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine: must be one of {ENGINES}, got {self.engine!r}")
+        if self.heartbeat_period_s <= 0:
+            raise ValueError(f"heartbeat_period_s: must be positive, got {self.heartbeat_period_s}")
+        if self.cache_plans < 1:
+            raise ValueError(f"cache_plans: must be >= 1, got {self.cache_plans}")
+
+
+def rollout_function(engine: str) -> Any:
+    if engine == "fast":
+        try:
+            from ..core.fast import fast_rollout
+        except ImportError:  # the fast engine is optional: fall back to the reference
+            from ..core.search import reference_rollout
+
+            return reference_rollout
+        return fast_rollout
+    from ..core.search import reference_rollout
+
+    return reference_rollout
+
+
+class SimulatorNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("simulator", **kwargs)
+        self.config: SimulatorConfig = declare_parameters(self, SimulatorConfig)
+        self.worker = self.get_fully_qualified_name()
+        self._rollout = rollout_function(self.config.engine)
+        self._scenes: OrderedDict[str, tuple[RolloutScene, SimulationSettings, list[str]]] = OrderedDict()
+        self._scene_ready = threading.Condition()
+        self._jobs: queue.Queue[RolloutJob | None] = queue.Queue()
+        self._busy = False
+
+        self._results = self.create_publisher(RolloutResult, topics.RESULTS, topics.STREAM)
+        self._joints = self.create_publisher(JointState, topics.ROLLOUT_JOINT_STATES, topics.STREAM)
+        self._status = self.create_publisher(WorkerStatus, topics.WORKER_STATUS, topics.HEARTBEAT)
+        self.create_subscription(PlanScene, topics.PLAN_SCENE, self._on_plan_scene, topics.PLAN_SCENE_QOS)
+        self.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
+        self.create_timer(self.config.heartbeat_period_s, self._heartbeat)
+        self._thread = threading.Thread(target=self._work, name="rollouts", daemon=True)
+        self._thread.start()
+        self.get_logger().info(f"worker {self.worker} ready (engine: {self.config.engine})")
+        self._heartbeat()
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_plan_scene(self, msg: PlanScene) -> None:
+        try:
+            scene, settings = plan_scene_to_core(msg)
+        except ValueError as error:
+            self.get_logger().error(f"plan {msg.plan_id}: unusable plan scene: {error}")
+            return
+        names = settings.chain.build().joint_names
+        with self._scene_ready:
+            self._scenes[msg.plan_id] = (scene, settings, names)
+            while len(self._scenes) > self.config.cache_plans:
+                self._scenes.popitem(last=False)
+            self._scene_ready.notify_all()
+
+    def _on_job(self, job: RolloutJob) -> None:
+        if job.worker == self.worker:
+            self._jobs.put(job)
+
+    def _heartbeat(self) -> None:
+        status = WorkerStatus(worker=self.worker, queued=self._jobs.qsize(), busy=self._busy)
+        status.header.stamp = self.get_clock().now().to_msg()
+        self._status.publish(status)
+
+    # ------------------------------------------------------------------ work
+    def _scene_for(self, plan_id: str) -> tuple[RolloutScene, SimulationSettings, list[str]] | None:
+        deadline = time.monotonic() + self.config.scene_wait_s
+        with self._scene_ready:
+            while plan_id not in self._scenes:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._scene_ready.wait(left)
+            return self._scenes[plan_id]
+
+    def _work(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            entry = self._scene_for(job.plan_id)
+            if entry is None:
+                self.get_logger().warning(f"plan {job.plan_id}: no plan scene, job {job.job_id} dropped")
+                continue
+            scene, settings, names = entry
+            self._busy = True
+            try:
+                result = self._rollout(scene, point_array(job.point), settings)
+            except Exception as error:  # a bug must not kill the worker: report and carry on
+                self.get_logger().error(f"plan {job.plan_id} job {job.job_id}: rollout failed: {error!r}")
+                self._busy = False
+                continue
+            if self.config.publish_joint_states:
+                self._publish_trajectory(job, names, result.times, result.joint_positions)
+            msg = rollout_result_to_msg(job, self.worker, result)
+            msg.header.stamp = self.get_clock().now().to_msg()
+            self._results.publish(msg)
+            self._busy = False
+            self.get_logger().info(
+                f"plan {job.plan_id} candidate {job.candidate_id} {list(job.index)}: {result.outcome.label} "
+                f"in {result.elapsed_s:.2f} s"
+            )
+
+    def _publish_trajectory(self, job: RolloutJob, names: list[str], times: Any, joints: Any) -> None:
+        """The rollout's (decimated) joint trajectory; frame_id tells plan and candidate apart."""
+        frame = f"{job.plan_id}/candidate_{job.candidate_id}"
+        for t, q in zip(times, joints, strict=True):
+            msg = JointState(name=names, position=[float(x) for x in q])
+            msg.header.frame_id = frame
+            msg.header.stamp.sec = int(t)
+            msg.header.stamp.nanosec = round((t - int(t)) * 1e9)
+            self._joints.publish(msg)
+
+    def stop(self) -> None:
+        self._jobs.put(None)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimulatorNode()
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,74 @@
+"""The main job on the built-in nephrectomy scene, through the ROS graph (what `make demo` runs).
+
+Starts planner + 2 simulator workers + scorer as separate processes (the installed executables, with the
+YAML parameters of config/), replays the scene bag bags/nephrectomy_scene into them, calls PlanIncision
+with recording on, prints the optimal incision and the candidate table, writes OUT/plan.json and the plan's
+bag under OUT/bag/, and stops every process cleanly.
+
+    scripts/with_ros_env.sh python scripts/demo.py OUT [--workers 2] [--steps N] [--engine fast|reference]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from incision_planner.bag.reader import bag_info
+from incision_planner.ros.graph import LocalGraph, executable
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENE_BAG = ROOT / "bags" / "nephrectomy_scene"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--steps", type=int, default=0, help="override N (0 = the scene's 5000)")
+    parser.add_argument("--engine", default="fast", choices=("fast", "reference"))
+    args = parser.parse_args()
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in (out / "bag").glob("plan_*"):
+        subprocess.run(["rm", "-rf", str(stale)], check=True)
+
+    started = time.monotonic()
+    planner_params = [f"bag_dir:={out / 'bag'}"] + ([f"steps:={args.steps}"] if args.steps else [])
+    graph = LocalGraph(workers=args.workers, log_dir=out / "logs", planner_params=planner_params,
+                       simulator_params=[f"engine:={args.engine}"])
+    graph.start()
+    try:
+        # Replay the recorded scene: it waits until the planner has subscribed, then publishes (latched).
+        subprocess.run([str(executable("replay")), str(SCENE_BAG), "--wait-subscribers", "1", "--hold", "1"],
+                       check=True, timeout=120)
+        graph.check_alive()
+        ready = time.monotonic()
+        client = subprocess.run(
+            [str(executable("plan_client")), "--json", str(out / "plan.json"), "--record",
+             "--bag-dir", str(out / "bag"), "--wait-service", "60"],
+            timeout=3600,
+        )
+        done = time.monotonic()
+    finally:
+        codes = graph.stop()
+    plan = json.loads((out / "plan.json").read_text()) if (out / "plan.json").exists() else {}
+    print(f"\nstart-up (processes, scene replay): {ready - started:.1f} s; planning call: {done - ready:.1f} s; "
+          f"planning time reported by the planner: {plan.get('wall_time_s', float('nan')):.2f} s")
+    if plan.get("bag_path"):
+        info = bag_info(plan["bag_path"])
+        print(f"bag {plan['bag_path']}: {info.size_bytes / 1e6:.2f} MB, {info.message_count} messages")
+        for record in info.topics:
+            print(f"  {record.name:45s} {record.type_name:40s} {record.message_count:6d}")
+    print(f"processes stopped: {codes}")
+    if any(code not in (0, None) for code in codes.values()):
+        print("demo: a process did not stop cleanly (see the logs in the output directory)", file=sys.stderr)
+        return 1
+    return client.returncode
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
