@@ -51,7 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--processes", type=int, default=default_processes(), help="worker processes")
     parser.add_argument("--steps", type=int, help="override the number of integration steps N")
     parser.add_argument("--dt", type=float, help="override the integration step (s)")
-    parser.add_argument("--grid", help="candidate grid X,Y,Z:STEP:I0-I1:J0-J1 (axes y, z)")
+    parser.add_argument("--grid", help="candidate grid X,Y,Z:STEP:I0-I1:J0-J1 (axes y, z); "
+                        "write --grid=... when X is negative")
     parser.add_argument("--candidates", type=Path, help="candidate points as an (K, 3) .npy file")
     parser.add_argument("--weight", action="append", default=[], help="override a weight, e.g. w_x=5")
     parser.add_argument("--robot", choices=("kuka_lwr4plus", "panda"), help="override the robot model")

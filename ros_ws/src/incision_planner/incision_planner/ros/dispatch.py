@@ -3,7 +3,8 @@
 Pull-style load balancing: each live worker holds at most ``max_outstanding`` jobs; when one finishes, the
 next pending job goes to whichever worker has room, so a slow worker never holds up the plan. A job whose
 worker stopped sending heartbeats, or that has been out longer than ``job_timeout_s``, goes back to the queue
-with ``attempt + 1`` and is given to another worker when one is live. The first valid result per candidate
+with ``attempt + 1`` and is given to another worker when one is live; so does a job held by a worker that
+reports itself idle well after the job was sent (the job never reached it). The first valid result per candidate
 wins; later duplicates (a slow worker finishing a re-assigned job) are ignored.
 """
 
@@ -48,20 +49,28 @@ class Dispatcher:
     job_timeout_s : a job out longer than this is re-assigned (<= 0 disables).
     """
 
-    def __init__(self, max_outstanding: int = 2, worker_timeout_s: float = 3.0, job_timeout_s: float = 0.0) -> None:
+    def __init__(self, max_outstanding: int = 2, worker_timeout_s: float = 3.0, job_timeout_s: float = 0.0,
+                 idle_grace_s: float = 2.0) -> None:
         if max_outstanding < 1:
             raise ValueError(f"max_outstanding: must be >= 1, got {max_outstanding}")
         self.max_outstanding = max_outstanding
         self.worker_timeout_s = worker_timeout_s
         self.job_timeout_s = job_timeout_s
+        self.idle_grace_s = idle_grace_s
+        self._idle_since: dict[str, float] = {}
         self._plans: dict[str, _Plan] = {}
         self._heartbeats: dict[str, float] = {}
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ workers
-    def heartbeat(self, worker: str, now: float) -> None:
+    def heartbeat(self, worker: str, now: float, idle: bool = False) -> None:
+        """A worker is alive; ``idle`` when it has no job running or queued."""
         with self._lock:
             self._heartbeats[worker] = now
+            if idle:
+                self._idle_since.setdefault(worker, now)
+            else:
+                self._idle_since.pop(worker, None)
 
     def live_workers(self, now: float) -> list[str]:
         with self._lock:
@@ -133,7 +142,9 @@ class Dispatcher:
                 if job.worker is None or job.job_id in plan.done:
                     continue
                 timed_out = self.job_timeout_s > 0 and now - job.assigned_at > self.job_timeout_s
-                if job.worker not in live or timed_out:
+                idle_since = self._idle_since.get(job.worker)
+                lost = idle_since is not None and now - max(idle_since, job.assigned_at) > self.idle_grace_s
+                if job.worker not in live or timed_out or lost:
                     job.worker = None
                     job.attempt += 1
                     plan.pending.appendleft(job.job_id)

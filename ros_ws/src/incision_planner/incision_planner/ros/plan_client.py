@@ -72,7 +72,8 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write the plan (plan.json schema) to this file")
     parser.add_argument("--record", action="store_true", help="record the plan to an MCAP bag")
     parser.add_argument("--bag-dir", help="directory for the bag (default: the planner's bag_dir)")
-    parser.add_argument("--grid", help="candidate grid X,Y,Z:STEP:I0-I1:J0-J1 (axes y, z)")
+    parser.add_argument("--grid", help="candidate grid X,Y,Z:STEP:I0-I1:J0-J1 (axes y, z); "
+                        "write --grid=... when X is negative")
     parser.add_argument("--weight", action="append", default=[], help="weight override, e.g. w_x=5")
     parser.add_argument("--wait-service", type=float, default=30.0, help="seconds to wait for the service")
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the answer")

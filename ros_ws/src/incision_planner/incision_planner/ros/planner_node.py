@@ -139,7 +139,7 @@ class PlannerNode(Node):
                                      callback_group=inputs)
         self.create_subscription(WorkerStatus, topics.WORKER_STATUS, self._on_worker_status, topics.HEARTBEAT,
                                  callback_group=self._graph_group)
-        self.create_subscription(RolloutResult, topics.RESULTS, self._on_result, topics.STREAM,
+        self.create_subscription(RolloutResult, topics.RESULTS, self._on_result, topics.RESULTS_QOS,
                                  callback_group=self._graph_group)
         self.create_subscription(PlanScores, topics.SCORES, self._on_scores, topics.PLAN_SCENE_QOS,
                                  callback_group=self._graph_group)
@@ -147,7 +147,7 @@ class PlannerNode(Node):
         self._jobs_pub = self.create_publisher(RolloutJob, topics.JOBS, topics.STREAM)
         self._progress_pub = self.create_publisher(PlanProgress, topics.PROGRESS, topics.STREAM)
         self._result_pub = self.create_publisher(PlanResult, topics.PLAN_RESULT, topics.LATCHED)
-        self.recorder = PlanRecorder(self, MutuallyExclusiveCallbackGroup(), self._on_recording_error)
+        self.recorder = PlanRecorder(f"{self.get_name()}_recorder", self.context, self._on_recording_error)
         self.create_timer(0.1, self._tick, callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(PlanIncision, topics.SERVICE, self._on_plan, callback_group=service_group)
         self.get_logger().info(
@@ -179,7 +179,7 @@ class PlannerNode(Node):
 
     def _on_worker_status(self, msg: WorkerStatus) -> None:
         now = time.monotonic()
-        self.dispatcher.heartbeat(msg.worker, now)
+        self.dispatcher.heartbeat(msg.worker, now, idle=not msg.busy and msg.queued == 0)
         self._last_worker_seen = now
 
     def _on_result(self, msg: RolloutResult) -> None:

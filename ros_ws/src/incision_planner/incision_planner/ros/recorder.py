@@ -4,6 +4,10 @@ Raw subscriptions to every topic of the graph deliver the serialized messages as
 is being recorded they are written to its bag (trimmed to their exact CDR length, which independent readers
 such as rosbags require). The latest message of each latched scene topic is kept, so a bag starts with the
 scene its plan used. A failing bag (unwritable directory, full disk) is reported and the plan goes on.
+
+The recorder is a node of its own with a single-threaded executor on its own thread: a plan's JointState
+stream is tens of thousands of messages, which rclpy's multi-threaded executor dispatches about 8x slower
+(measured here: 1.2k vs 10k messages/s).
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ from incision_msgs_py.msg import (
     RolloutResult,
     WorkerStatus,
 )
-from rclpy.callback_groups import CallbackGroup
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState, PointCloud2
@@ -44,8 +49,8 @@ RECORDED: tuple[tuple[str, type, QoSProfile], ...] = (
     (topics.SCENE_CANDIDATES, PoseArray, topics.LATCHED),
     (topics.PLAN_SCENE, PlanScene, topics.PLAN_SCENE_QOS),
     (topics.JOBS, RolloutJob, topics.STREAM),
-    (topics.RESULTS, RolloutResult, topics.STREAM),
-    (topics.ROLLOUT_JOINT_STATES, JointState, topics.STREAM),
+    (topics.RESULTS, RolloutResult, topics.RESULTS_QOS),
+    (topics.ROLLOUT_JOINT_STATES, JointState, topics.JOINT_STATES_QOS),
     (topics.WORKER_STATUS, WorkerStatus, topics.HEARTBEAT),
     (topics.SCORES, PlanScores, topics.PLAN_SCENE_QOS),
     (topics.MARKERS, MarkerArray, topics.LATCHED),
@@ -53,19 +58,21 @@ RECORDED: tuple[tuple[str, type, QoSProfile], ...] = (
     (topics.PLAN_RESULT, PlanResult, topics.LATCHED),
     (topics.ROBOT_DESCRIPTION, String, topics.LATCHED),
 )
-_LATCHED_TOPICS = {name for name, _, qos in RECORDED if qos.durability == topics.LATCHED.durability}
+# State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
+_LATCHED_TOPICS = {name for name, _, qos in RECORDED if qos.durability == topics.LATCHED.durability and qos.depth <= 16}
 
 
 class PlanRecorder:
-    """Raw subscriptions of ``node`` feeding the bags of the plans being recorded.
+    """A recorder node (raw subscriptions) feeding the bags of the plans being recorded.
 
     Parameters
     ----------
-    node : the planner node.  group : the callback group of the raw subscriptions.
+    name : node name.  context : the rclpy context (the planner's).
     on_error : called with a message when a bag fails (the recording of that plan stops, nothing else).
     """
 
-    def __init__(self, node: Node, group: CallbackGroup, on_error: Callable[[str, str], None]) -> None:
+    def __init__(self, name: str, context: Context | None, on_error: Callable[[str, str], None]) -> None:
+        node = Node(name, context=context)
         self._node = node
         self._on_error = on_error
         self._lock = threading.Lock()
@@ -78,7 +85,17 @@ class PlanRecorder:
             # have writer depth 1, but a burst of markers must still be recorded one by one).
             deep = QoSProfile(history=qos.history, depth=max(qos.depth, 5000), reliability=qos.reliability,
                               durability=qos.durability)
-            node.create_subscription(msg_type, name, self._callback(name), deep, raw=True, callback_group=group)
+            node.create_subscription(msg_type, name, self._callback(name), deep, raw=True)
+        self._executor = SingleThreadedExecutor(context=context)
+        self._executor.add_node(node)
+        self._thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self._executor.spin()
+        except ExternalShutdownException:
+            pass
 
     def _callback(self, topic: str) -> Callable[[bytes], None]:
         def receive(data: bytes) -> None:
@@ -147,6 +164,7 @@ class PlanRecorder:
         return bag.path
 
     def close_all(self) -> None:
+        """Close every open bag (a planner stopped mid-plan leaves complete, readable bags) and the node."""
         with self._lock:
             bags = list(self._bags.values())
             self._bags.clear()
@@ -155,3 +173,5 @@ class PlanRecorder:
                 bag.close()
             except BagError:
                 pass
+        self._executor.shutdown(timeout_sec=1.0)
+        self._node.destroy_node()

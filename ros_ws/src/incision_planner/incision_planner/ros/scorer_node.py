@@ -65,7 +65,7 @@ class ScorerNode(Node):
         self._scores = self.create_publisher(PlanScores, topics.SCORES, topics.PLAN_SCENE_QOS)
         self._markers = self.create_publisher(MarkerArray, topics.MARKERS, topics.LATCHED)
         self.create_subscription(PlanScene, topics.PLAN_SCENE, self._on_plan_scene, topics.PLAN_SCENE_QOS)
-        self.create_subscription(RolloutResult, topics.RESULTS, self._on_result, topics.STREAM)
+        self.create_subscription(RolloutResult, topics.RESULTS, self._on_result, topics.RESULTS_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.get_logger().info(f"scorer ready, weights {self.config.weights()}")

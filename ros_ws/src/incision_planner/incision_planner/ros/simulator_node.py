@@ -74,8 +74,8 @@ class SimulatorNode(Node):
         self._jobs: queue.Queue[RolloutJob | None] = queue.Queue()
         self._busy = False
 
-        self._results = self.create_publisher(RolloutResult, topics.RESULTS, topics.STREAM)
-        self._joints = self.create_publisher(JointState, topics.ROLLOUT_JOINT_STATES, topics.STREAM)
+        self._results = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
+        self._joints = self.create_publisher(JointState, topics.ROLLOUT_JOINT_STATES, topics.JOINT_STATES_QOS)
         self._status = self.create_publisher(WorkerStatus, topics.WORKER_STATUS, topics.HEARTBEAT)
         self.create_subscription(PlanScene, topics.PLAN_SCENE, self._on_plan_scene, topics.PLAN_SCENE_QOS)
         self.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
@@ -104,6 +104,7 @@ class SimulatorNode(Node):
             self._jobs.put(job)
 
     def _heartbeat(self) -> None:
+        # `busy` and `queued` let the planner notice a job that never reached this worker (it reports idle).
         status = WorkerStatus(worker=self.worker, queued=self._jobs.qsize(), busy=self._busy)
         status.header.stamp = self.get_clock().now().to_msg()
         self._status.publish(status)
@@ -124,12 +125,13 @@ class SimulatorNode(Node):
             job = self._jobs.get()
             if job is None:
                 return
+            self._busy = True
             entry = self._scene_for(job.plan_id)
             if entry is None:
                 self.get_logger().warning(f"plan {job.plan_id}: no plan scene, job {job.job_id} dropped")
+                self._busy = False
                 continue
             scene, settings, names = entry
-            self._busy = True
             try:
                 result = self._rollout(scene, point_array(job.point), settings)
             except Exception as error:  # a bug must not kill the worker: report and carry on

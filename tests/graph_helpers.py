@@ -1,0 +1,100 @@
+"""Test helpers: a private DDS domain per graph, an in-process rclpy client, the built-in scene as messages."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray
+from incision_msgs_py.msg import PlanProgress
+from incision_msgs_py.srv import PlanIncision
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+
+from incision_planner.core.scene import Scene
+from incision_planner.ros import topics
+from incision_planner.ros.conversions import array_to_cloud, array_to_pose_array
+
+_domains = itertools.count()
+
+
+def private_domain() -> int:
+    """A DDS domain for one graph of this test run: offset from the run's own ROS_DOMAIN_ID (set per run by
+    scripts/ros_env.sh), so graphs of one run never see each other and other runs most likely neither."""
+    base = int(os.environ.get("ROS_DOMAIN_ID", os.getpid() % 100 + 1))
+    return (base + 37 * (next(_domains) + 1)) % 100 + 1
+
+
+def graph_env(domain: int) -> dict[str, str]:
+    return {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+
+class Client:
+    """An rclpy node in its own context and domain: publishes the scene (latched), calls the service."""
+
+    def __init__(self, domain: int, name: str = "test_client") -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._publishers: dict[str, Any] = {}
+        self.progress: list[PlanProgress] = []
+        self.node.create_subscription(PlanProgress, topics.PROGRESS, self.progress.append, topics.STREAM)
+        self.client = self.node.create_client(PlanIncision, topics.SERVICE)
+
+    def publish(self, topic: str, msg: Any) -> None:
+        if topic not in self._publishers:
+            self._publishers[topic] = self.node.create_publisher(type(msg), topic, topics.LATCHED)
+        self._publishers[topic].publish(msg)
+
+    def publish_scene(self, scene: Scene, dtype: Any = np.float64) -> dict[str, Any]:
+        msgs: dict[str, PointCloud2 | PoseArray] = {
+            topics.SCENE_FORBIDDEN: array_to_cloud(scene.forbidden, scene.frame_id, dtype=dtype),
+            topics.SCENE_TUMOUR: array_to_cloud(scene.tumour_cloud, scene.frame_id, dtype=dtype),
+            topics.SCENE_PATH: array_to_pose_array(scene.path_poses, scene.frame_id),
+        }
+        for topic, msg in msgs.items():
+            self.publish(topic, msg)
+        return msgs
+
+    def spin_until(self, condition: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    def wait_for_service(self, timeout_s: float = 60.0) -> None:
+        if not self.spin_until(lambda: self.client.service_is_ready(), timeout_s):
+            raise TimeoutError(f"{topics.SERVICE} not available after {timeout_s} s")
+
+    def wait_for_planner_scene(self, timeout_s: float = 30.0) -> None:
+        """Until every latched scene publisher has matched the planner's subscriptions."""
+        ok = self.spin_until(lambda: all(p.get_subscription_count() >= 1 for p in self._publishers.values()),
+                             timeout_s)
+        if not ok:
+            raise TimeoutError("the planner did not subscribe to the scene topics")
+        time.sleep(0.5)  # delivery of the latched samples after matching
+
+    def call_async(self, request: PlanIncision.Request | None = None) -> Any:
+        self.wait_for_service()
+        return self.client.call_async(request or PlanIncision.Request())
+
+    def call(self, request: PlanIncision.Request | None = None, timeout_s: float = 600.0) -> PlanIncision.Response:
+        future = self.call_async(request)
+        if not self.spin_until(future.done, timeout_s):
+            raise TimeoutError(f"no answer within {timeout_s} s")
+        return future.result()
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)

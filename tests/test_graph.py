@@ -1,0 +1,255 @@
+"""The ROS graph end to end: real nodes in separate processes over DDS (localhost, private domains).
+
+A plan of the built-in scene (the whole 10 s path at dt = 0.01 s, 1000 steps, to keep the suite short):
+the service answer equals the offline plan of the same scene; the bag holds what was published (read with
+rosbags and with mcap); replaying the bag into a fresh planner reproduces the answer; a planner without
+workers answers with an error in bounded time; killing one of two workers mid-plan still yields every
+candidate.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from graph_helpers import Client, graph_env, private_domain
+from mcap.reader import make_reader
+from rosbags.highlevel import AnyReader
+
+from incision_planner.core.metrics import StepSets, cost_terms
+from incision_planner.core.rollout import Outcome
+from incision_planner.core.scene import builtin_scene
+from incision_planner.core.search import plan_scene, reference_rollout
+from incision_planner.ros import topics
+from incision_planner.ros.graph import LocalGraph, executable
+
+try:
+    from incision_planner.core.fast import fast_rollout
+
+    ENGINE, ROLLOUT = "fast", fast_rollout
+except ImportError:  # the graph test does not depend on which engine the workers run
+    ENGINE, ROLLOUT = "reference", reference_rollout
+
+STEPS, DT = 1000, 0.01
+PLANNER = [f"steps:={STEPS}", f"dt:={DT}"]
+
+
+def scene_for_test():
+    scene = builtin_scene()
+    return replace(scene, settings=replace(scene.settings, steps=STEPS, dt=DT))
+
+
+@pytest.fixture(scope="module")
+def offline():
+    """The offline plan of the same scene (same engine as the workers), the oracle of the graph."""
+    return plan_scene(scene_for_test(), rollout=ROLLOUT, processes=2)
+
+
+@pytest.fixture(scope="module")
+def first_graph(tmp_path_factory):
+    domain = private_domain()
+    logs = tmp_path_factory.mktemp("graph1_logs")
+    graph = LocalGraph(workers=2, log_dir=logs, planner_params=PLANNER, simulator_params=[f"engine:={ENGINE}"],
+                       env=graph_env(domain))
+    graph.start()
+    client = Client(domain)
+    try:
+        yield graph, client
+    finally:
+        client.close()
+        codes = graph.stop()
+        assert all(code == 0 for code in codes.values()), f"unclean stop {codes}; logs in {logs}"
+
+
+@pytest.fixture(scope="module")
+def first_answer(first_graph, tmp_path_factory):
+    graph, client = first_graph
+    published = client.publish_scene(scene_for_test())
+    client.wait_for_planner_scene()
+    bag_dir = tmp_path_factory.mktemp("bags")
+    from incision_msgs_py.srv import PlanIncision
+
+    response = client.call(PlanIncision.Request(record=True, bag_dir=str(bag_dir)), timeout_s=900)
+    graph.check_alive()
+    return response, published
+
+
+def assert_same_scores(response, plan, rel: float = 1e-9) -> None:
+    assert len(response.candidates) == len(plan.candidates)
+    for score, record in zip(response.candidates, plan.candidates, strict=True):
+        assert score.candidate_id == record.candidate_id
+        assert Outcome(score.reason) is record.outcome, (score.reason_text, record.reason_text)
+        np.testing.assert_allclose([score.point.x, score.point.y, score.point.z], record.point, rtol=0, atol=1e-15)
+        if record.cost is None:
+            assert not score.feasible and math.isnan(score.f)
+            continue
+        for got, want in ((score.f, record.cost.f), (score.f_f, record.cost.f_f),
+                          (score.f_delta, record.cost.f_delta), (score.f_kappa, record.cost.f_kappa)):
+            assert got == pytest.approx(want, rel=rel, abs=1e-300)
+
+
+def test_service_answer_equals_the_offline_plan(first_answer, offline) -> None:
+    response, _ = first_answer
+    assert response.success, response.message
+    assert response.optimal_candidate_id == offline.optimal_id
+    best = offline.optimal
+    assert list(response.optimal_index) == list(best.index)
+    assert response.optimal.header.frame_id == "base_link"
+    assert response.f == pytest.approx(best.cost.f, rel=1e-9)
+    assert_same_scores(response, offline)
+    assert any(not s.feasible for s in response.candidates), "the scene excludes some candidates"
+    settings = json.loads(response.settings_json)
+    assert settings["simulation"]["steps"] == STEPS
+
+
+def _cloud_points(msg) -> np.ndarray:
+    """x, y, z of a rosbags-deserialised PointCloud2 (float64, packed as the test published it)."""
+    offsets = {f.name: f.offset for f in msg.fields}
+    data = np.frombuffer(bytes(msg.data), dtype=np.uint8).reshape(-1, msg.point_step)
+    return np.stack([data[:, offsets[a]: offsets[a] + 8].copy().view("<f8")[:, 0] for a in "xyz"], axis=1)
+
+
+def test_the_bag_holds_what_was_published(first_answer) -> None:
+    response, _ = first_answer
+    bag = Path(response.bag_path)
+    assert (bag / "metadata.yaml").is_file()
+    scene = scene_for_test()
+    counts: dict[str, int] = {}
+    joint_frames: dict[str, int] = {}
+    results = {}
+    with AnyReader([bag]) as reader:
+        for connection, _, raw in reader.messages():
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            msg = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == topics.SCENE_FORBIDDEN:
+                np.testing.assert_array_equal(_cloud_points(msg), scene.forbidden)
+            elif connection.topic == topics.SCENE_PATH:
+                poses = np.array([[p.position.x, p.position.y, p.position.z, p.orientation.x, p.orientation.y,
+                                   p.orientation.z, p.orientation.w] for p in msg.poses])
+                np.testing.assert_array_equal(poses, scene.path_poses)
+            elif connection.topic == topics.RESULTS:
+                results[msg.candidate_id] = msg
+            elif connection.topic == topics.ROLLOUT_JOINT_STATES:
+                joint_frames[msg.header.frame_id] = joint_frames.get(msg.header.frame_id, 0) + 1
+                assert list(msg.name)[-2:] == ["tool_joint_1", "tool_joint_2"] and len(msg.position) == 9
+            elif connection.topic == topics.PLAN_RESULT:
+                assert msg.plan_id == response.plan_id and msg.f == response.f
+    assert counts[topics.SCENE_FORBIDDEN] == counts[topics.SCENE_PATH] == counts[topics.SCENE_TUMOUR] == 1
+    assert counts[topics.JOBS] >= 60 and counts[topics.PLAN_RESULT] == 1 and counts[topics.PLAN_SCENE] == 1
+    assert sorted(results) == list(range(60))
+    by_id = {s.candidate_id: s for s in response.candidates}
+    for candidate_id, msg in results.items():
+        # The recorded metric sets re-score to the service's answer (eq 22-26), and every rollout's
+        # trajectory is there: one JointState every 10th step up to the step where it stopped.
+        if msg.reason == Outcome.FEASIBLE:
+            sets = StepSets(k_c=np.asarray(msg.k_c), k_tau=np.asarray(msg.k_tau), k_a=np.asarray(msg.k_a),
+                            k_delta=np.asarray(msg.k_delta), k_kappa=np.asarray(msg.k_kappa))
+            assert cost_terms(sets, scene.weights).f == by_id[candidate_id].f
+            expected = STEPS // 10
+        elif msg.reason == Outcome.VIOLATES_FORBIDDEN_REGION:
+            expected = msg.steps_done // 10 + 1
+        else:
+            expected = 0
+        assert joint_frames.get(f"{response.plan_id}/candidate_{candidate_id}", 0) == expected
+    # The same file through the mcap library: profile, encodings, and the counts of metadata.yaml.
+    import yaml
+
+    metadata = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert metadata["version"] == 9 and metadata["storage_identifier"] == "mcap"
+    (mcap_file,) = bag.glob("*.mcap")
+    with mcap_file.open("rb") as stream:
+        reader = make_reader(stream)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        assert header.profile == "ros2"
+        assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+        assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+        per_topic = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
+    for entry in metadata["topics_with_message_count"]:
+        name = entry["topic_metadata"]["name"]
+        assert per_topic.get(name, 0) == entry["message_count"] == counts.get(name, 0)
+
+
+def test_without_workers_a_fresh_planner_errs_then_replay_reproduces_the_answer(first_answer, tmp_path) -> None:
+    """A second graph, no workers at first: (1) called before any scene, the error names the missing topics;
+    (2) with the scene replayed from the first plan's bag but no worker, an error after a bounded wait;
+    (3) with two workers started, the same answer as the first graph, bit for bit."""
+    from incision_msgs_py.srv import PlanIncision
+
+    response, _ = first_answer
+    domain = private_domain()
+    graph = LocalGraph(workers=0, log_dir=tmp_path / "logs", planner_params=[*PLANNER, "no_worker_timeout_s:=2.0"],
+                       simulator_params=[f"engine:={ENGINE}"], env=graph_env(domain))
+    graph.start()
+    client = Client(domain, "replay_test_client")
+    try:
+        early = client.call(PlanIncision.Request(), timeout_s=60)
+        assert not early.success
+        assert topics.SCENE_FORBIDDEN in early.message and topics.SCENE_PATH in early.message
+
+        replay = subprocess.run(
+            [str(executable("replay")), response.bag_path, "--topics", topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR,
+             topics.SCENE_PATH, "--wait-subscribers", "1", "--hold", "1"],
+            env={**os.environ, **graph_env(domain)}, timeout=120, capture_output=True, text=True,
+        )
+        assert replay.returncode == 0, replay.stderr
+        started = time.monotonic()
+        lonely = client.call(PlanIncision.Request(), timeout_s=60)
+        assert not lonely.success and "no simulator worker" in lonely.message
+        assert time.monotonic() - started < 30
+
+        graph.start_worker("simulator_a")
+        graph.start_worker("simulator_b")
+        again = client.call(PlanIncision.Request(), timeout_s=900)
+        assert again.success, again.message
+        assert again.optimal_candidate_id == response.optimal_candidate_id
+        for a, b in zip(again.candidates, response.candidates, strict=True):
+            assert a.reason == b.reason
+            assert (a.f == b.f) or (math.isnan(a.f) and math.isnan(b.f))
+    finally:
+        client.close()
+        graph.stop()
+
+
+def test_killing_a_worker_mid_plan_still_yields_every_candidate(first_answer, tmp_path) -> None:
+    """SIGKILL one of two workers once the plan is under way: its jobs go to the other, every candidate is
+    answered, and the scores are those of the undisturbed plan. The reference engine keeps each rollout long
+    enough (about a second) for the kill to land mid-plan."""
+    from incision_msgs_py.srv import PlanIncision
+
+    response, _ = first_answer
+    domain = private_domain()
+    graph = LocalGraph(workers=2, log_dir=tmp_path / "logs", planner_params=[*PLANNER, "worker_timeout_s:=1.5"],
+                       simulator_params=["engine:=reference"], env=graph_env(domain))
+    graph.start()
+    client = Client(domain, "kill_test_client")
+    try:
+        client.publish_scene(scene_for_test())
+        client.wait_for_planner_scene()
+        future = client.call_async(PlanIncision.Request())
+        assert client.spin_until(lambda: any(p.done >= 4 for p in client.progress), 300)
+        victim = graph.process("simulator_1")
+        victim.popen.send_signal(signal.SIGKILL)
+        victim.popen.wait(timeout=10)
+        assert client.spin_until(future.done, 900)
+        answer = future.result()
+        assert answer.success, answer.message
+        assert max(p.done for p in client.progress) == 60
+        assert not any(s.reason == Outcome.NOT_EVALUATED for s in answer.candidates)
+        for a, b in zip(answer.candidates, response.candidates, strict=True):
+            # bit-identical with the same engine; the fast engine agrees with the reference to 1e-6 (issue 4)
+            assert a.reason == b.reason
+            assert (math.isnan(a.f) and math.isnan(b.f)) or a.f == pytest.approx(b.f, rel=1e-6)
+        log = (tmp_path / "logs" / "planner.log").read_text()
+        assert "re-assigned" in log
+    finally:
+        client.close()
+        graph.stop()
