@@ -178,6 +178,80 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
         assert per_topic.get(name, 0) == entry["message_count"] == counts.get(name, 0)
 
 
+def _f_by_hand(msg, w) -> float:
+    """Eqs 22-26 evaluated in the test from a recorded RolloutResult: (max^2 + mean^2) / w per force set."""
+    total = 0.0
+    for values, weight in ((msg.k_c, w["w_x"]), (msg.k_tau, w["w_tau"]), (msg.k_a, w["w_a"])):
+        v = np.asarray(values)
+        total += (v.max() ** 2 + v.mean() ** 2) / weight
+    d = np.asarray(msg.k_delta)
+    total += (d.max() / w["w_delta"]) ** 2 + (d.mean() / w["w_delta"]) ** 2
+    k = np.asarray(msg.k_kappa)
+    return total + k.max() ** 2 + k.mean() ** 2
+
+
+def test_offline_rescore_of_the_recorded_plan(first_answer, tmp_path) -> None:
+    from incision_planner.bag.reader import read_messages
+    from incision_planner.bag.rescore import rescore_bag
+
+    response, _ = first_answer
+    same = rescore_bag(response.bag_path)
+    by_id = {s.candidate_id: s for s in response.candidates}
+    assert same["complete"] and same["optimal"]["candidate_id"] == response.optimal_candidate_id
+    for row in same["candidates"]:
+        if row["feasible"]:
+            assert row["F"] == by_id[row["candidate_id"]].f
+    weights = {"w_x": 1e-4, "w_tau": 3.0, "w_a": 1e-3, "w_delta": 0.5}
+    out = tmp_path / "rescored.json"
+    result = subprocess.run([str(executable("rescore")), response.bag_path, *[f"--weight={k}={v}" for k, v in
+                             weights.items()], "--json", str(out)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    rescored = {row["candidate_id"]: row for row in json.loads(out.read_text())["candidates"]}
+    recorded = {m.candidate_id: m for topic, m, _ in read_messages(response.bag_path, [topics.RESULTS])}
+    for candidate_id, msg in recorded.items():
+        if msg.reason == Outcome.FEASIBLE:
+            assert rescored[candidate_id]["F"] == pytest.approx(_f_by_hand(msg, weights), rel=1e-12)
+
+
+def test_a_weight_change_rescores_without_simulating(first_graph, first_answer) -> None:
+    """Set the scorer's w_x parameter: it re-publishes the plan's scores with the new F, and no job is sent."""
+    from incision_msgs_py.msg import PlanScores, RolloutJob
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    _, client = first_graph
+    response, _ = first_answer
+    scores: list = []
+    jobs: list = []
+    client.node.create_subscription(PlanScores, topics.SCORES, scores.append, topics.PLAN_SCENE_QOS)
+    client.node.create_subscription(RolloutJob, topics.JOBS, jobs.append, topics.STREAM)
+    setter = client.node.create_client(SetParameters, "/scorer/set_parameters")
+    assert client.spin_until(setter.service_is_ready, 30)
+    value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=0.5)
+    future = setter.call_async(SetParameters.Request(parameters=[Parameter(name="w_x", value=value)]))
+    assert client.spin_until(future.done, 30) and future.result().results[0].successful
+
+    def rescored() -> bool:
+        return any(s.plan_id == response.plan_id and s.weights.w_x == 0.5 and s.complete for s in scores)
+
+    assert client.spin_until(rescored, 30)
+    latest = [s for s in scores if s.plan_id == response.plan_id and s.weights.w_x == 0.5][-1]
+    from incision_planner.bag.reader import read_messages
+
+    recorded = {m.candidate_id: m for _, m, _ in read_messages(response.bag_path, [topics.RESULTS])}
+    weights = {"w_x": 0.5, "w_tau": 2.0, "w_a": 0.15, "w_delta": 0.001}
+    for score in latest.candidates:
+        if score.feasible:
+            assert score.f == pytest.approx(_f_by_hand(recorded[score.candidate_id], weights), rel=1e-12)
+    assert not jobs
+    # a bad value is refused with the parameter named
+    bad = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=-1.0)
+    future = setter.call_async(SetParameters.Request(parameters=[Parameter(name="w_tau", value=bad)]))
+    assert client.spin_until(future.done, 30)
+    refused = future.result().results[0]
+    assert not refused.successful and "w_tau" in refused.reason
+
+
 def test_without_workers_a_fresh_planner_errs_then_replay_reproduces_the_answer(first_answer, tmp_path) -> None:
     """A second graph, no workers at first: (1) called before any scene, the error names the missing topics;
     (2) with the scene replayed from the first plan's bag but no worker, an error after a bounded wait;

@@ -35,6 +35,7 @@ setup(
             "simulator = incision_planner.ros.simulator_node:main",
             "scorer = incision_planner.ros.scorer_node:main",
             "replay = incision_planner.bag.replay:main",
+            "rescore = incision_planner.bag.rescore:main",
             "plan_client = incision_planner.ros.plan_client:main",
             "incision-plan = incision_planner.cli:main",
         ],

@@ -393,7 +393,7 @@ class PlannerNode(Node):
         result.optimal_candidate_id = best
         result.f, result.f_f, result.f_delta, result.f_kappa = score.f, score.f_f, score.f_delta, score.f_kappa
         self.get_logger().info(
-            f"plan {result.plan_id}: optimal candidate {best} {list(score.index)} at "
+            f"plan {result.plan_id}: optimal candidate {best} {[int(v) for v in score.index]} at "
             f"[{score.point.x:.4f}, {score.point.y:.4f}, {score.point.z:.4f}] F = {score.f:.6g} "
             f"in {result.planning_time_s:.2f} s"
         )

@@ -145,8 +145,8 @@ class SimulatorNode(Node):
             self._results.publish(msg)
             self._busy = False
             self.get_logger().info(
-                f"plan {job.plan_id} candidate {job.candidate_id} {list(job.index)}: {result.outcome.label} "
-                f"in {result.elapsed_s:.2f} s"
+                f"plan {job.plan_id} candidate {job.candidate_id} {[int(v) for v in job.index]}: "
+                f"{result.outcome.label} in {result.elapsed_s:.2f} s"
             )
 
     def _publish_trajectory(self, job: RolloutJob, names: list[str], times: Any, joints: Any) -> None:

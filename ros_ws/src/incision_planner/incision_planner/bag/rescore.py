@@ -1,0 +1,101 @@
+"""``rescore``: re-score a recorded plan with other weights, offline, from the metric sets in its bag.
+
+    rescore BAG [--weight w_x=5 ...] [--json PATH] [--plan-id ID]
+
+The bag's ``RolloutResult`` messages carry every candidate's full-rate per-step sets (K_c, K_tau, K_a,
+K_delta, K_kappa), so eqs 22-26 are evaluated again with the new weights; nothing is simulated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from ..core.metrics import CostWeights
+from ..core.search import CandidateRecord, rank, record_to_json
+from ..ros import topics
+from ..ros.messages import point_array, record_from_result_msg, result_problem, weights_from_msg
+from .reader import read_messages
+
+
+def rescore_bag(path: str | os.PathLike[str], weights: CostWeights | None = None,
+                plan_id: str | None = None) -> dict[str, Any]:
+    """The recorded plan scored with ``weights`` (default: the weights the plan ran with), in the plan.json schema.
+
+    Raises
+    ------
+    ValueError
+        If the bag holds no plan scene, or no result for the plan.
+    """
+    scene = None
+    results: dict[int, Any] = {}
+    for topic, msg, _ in read_messages(path, [topics.PLAN_SCENE, topics.RESULTS]):
+        if topic == topics.PLAN_SCENE and scene is None and (plan_id is None or msg.plan_id == plan_id):
+            scene = msg
+        elif topic == topics.RESULTS and scene is not None and msg.plan_id == scene.plan_id:
+            results.setdefault(msg.candidate_id, msg)  # the first valid result wins, as in the scorer
+    if scene is None:
+        raise ValueError(f"bag {path}: no {topics.PLAN_SCENE} message{f' for plan {plan_id}' if plan_id else ''}")
+    steps = json.loads(scene.settings_json)["simulation"]["steps"]
+    weights = weights or weights_from_msg(scene.weights, "plan_scene.weights")
+    records: list[CandidateRecord] = []
+    for candidate_id in sorted(results):
+        msg = results[candidate_id]
+        expected = point_array(scene.candidates[candidate_id]) if candidate_id < len(scene.candidates) else None
+        if result_problem(msg, steps, expected):
+            continue
+        records.append(record_from_result_msg(msg, weights))
+    if not records:
+        raise ValueError(f"bag {path}: no usable rollout result for plan {scene.plan_id}")
+    best = rank(records)
+    optimal = records[best] if best is not None else None
+    return {
+        "plan_id": scene.plan_id,
+        "optimal": None if optimal is None or optimal.cost is None else {
+            "candidate_id": optimal.candidate_id, "index": list(optimal.index),
+            "point": [float(x) for x in optimal.point], "F": optimal.cost.f, "F_f": optimal.cost.f_f,
+            "F_delta": optimal.cost.f_delta, "F_kappa": optimal.cost.f_kappa,
+        },
+        "candidates": [record_to_json(r) for r in records],
+        "complete": len(records) == scene.candidate_count,
+        "weights": {"w_x": weights.w_x, "w_tau": weights.w_tau, "w_a": weights.w_a, "w_delta": weights.w_delta},
+        "settings": json.loads(scene.settings_json),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    from ..cli import format_summary, format_table
+
+    parser = argparse.ArgumentParser(prog="rescore", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("bag", type=Path)
+    parser.add_argument("--weight", action="append", default=[], help="weight override, e.g. w_x=5")
+    parser.add_argument("--plan-id", help="which plan of the bag (default: the first)")
+    parser.add_argument("--json", type=Path, help="write the re-scored plan here")
+    args = parser.parse_args(argv)
+    try:
+        base = rescore_bag(args.bag, plan_id=args.plan_id)
+        values = {**base["weights"]}
+        for item in args.weight:
+            key, _, value = item.partition("=")
+            if key not in values or not value:
+                raise ValueError(f"--weight: expected w_x|w_tau|w_a|w_delta=VALUE, got {item!r}")
+            values[key] = float(value)
+        plan = rescore_bag(args.bag, CostWeights(**values), plan_id=args.plan_id)
+    except (ValueError, OSError) as error:
+        print(f"rescore: {error}")
+        return 2
+    print(format_table(plan))
+    print(format_summary({**plan, "wall_time_s": 0.0}).rsplit("\n", 1)[0])
+    print(f"weights: {plan['weights']}")
+    if args.json:
+        args.json.write_text(json.dumps(plan, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
