@@ -31,7 +31,7 @@ WS_SOURCES := $(shell find ros_ws/src -type f -not -path '*/__pycache__/*' -not 
 WS_SOURCE_LIST := ros_ws/build/.source-list
 BUILD_STAMP := ros_ws/install/.stamp-build
 
-.PHONY: help setup venv build test lint demo bench clean distclean FORCE
+.PHONY: help setup venv build test lint demo bench plan graph scene plan-client clean distclean FORCE
 
 help:
 	@echo "make demo    set up if needed, then run the demo (output in DEMO_OUT=$(DEMO_OUT))"
@@ -39,6 +39,10 @@ help:
 	@echo "make setup   .venv (Python 3.11, pinned ROS 2 Jazzy wheels) + colcon build of ros_ws/"
 	@echo "make lint    ruff check ."
 	@echo "make bench   scripts/bench.py, output in BENCH_OUT=$(BENCH_OUT)"
+	@echo "make plan    offline plan of the built-in scene (no ROS graph; PLAN_ARGS=...)"
+	@echo "make graph   run planner + 2 simulators + scorer in the foreground (Ctrl-C stops)"
+	@echo "make scene   publish the built-in scene (replay bags/nephrectomy_scene) to a running graph"
+	@echo "make plan-client   call PlanIncision on a running graph (CLIENT_ARGS=..., e.g. --record)"
 	@echo "make clean   remove build outputs (keeps .venv); make distclean also removes .venv"
 
 setup: $(BUILD_STAMP)
@@ -79,6 +83,24 @@ bench: setup
 	else \
 	    echo "make bench: scripts/bench.py does not exist yet"; \
 	fi
+
+PLAN_ARGS ?=
+CLIENT_ARGS ?=
+# graph, scene and plan-client run in different terminals: they must share one domain (default 42).
+GRAPH_DOMAIN = ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-42}
+
+plan: setup
+	$(RUN) python -m incision_planner.cli $(PLAN_ARGS)
+
+graph: setup
+	$(GRAPH_DOMAIN) $(RUN) python scripts/run_graph.py
+
+scene: setup
+	$(GRAPH_DOMAIN) $(RUN) ros_ws/install/incision_planner/lib/incision_planner/replay bags/nephrectomy_scene \
+	    --wait-subscribers 1 --hold 1
+
+plan-client: setup
+	$(GRAPH_DOMAIN) $(RUN) ros_ws/install/incision_planner/lib/incision_planner/plan_client $(CLIENT_ARGS)
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log out .pytest_cache .ruff_cache
