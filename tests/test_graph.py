@@ -123,6 +123,8 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
     assert (bag / "metadata.yaml").is_file()
     scene = scene_for_test()
     counts: dict[str, int] = {}
+    by_id_for_trace = {s.candidate_id: s for s in response.candidates}
+    urdf = ""
     joint_frames: dict[str, int] = {}
     results = {}
     with AnyReader([bag]) as reader:
@@ -142,8 +144,27 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
                 assert list(msg.name)[-2:] == ["tool_joint_1", "tool_joint_2"] and len(msg.position) == 9
             elif connection.topic == topics.PLAN_RESULT:
                 assert msg.plan_id == response.plan_id and msg.f == response.f
+            elif connection.topic == topics.ROBOT_DESCRIPTION:
+                urdf = msg.data
+            elif connection.topic == topics.SCENE_MARKERS:
+                by_ns = {m.ns: m for m in msg.markers}
+                assert len(by_ns["scene/forbidden"].points) == len(scene.forbidden)
+                assert len(by_ns["scene/path"].points) == len(scene.path_poses)
+                assert by_ns["scene/tumour"].scale.x == pytest.approx(0.02, rel=1e-6)
+            elif connection.topic == topics.TRACE_MARKERS:
+                dot = next(m for m in msg.markers if m.ns == "trace/incision")
+                best = by_id_for_trace[response.optimal_candidate_id]
+                assert (dot.pose.position.x, dot.pose.position.y, dot.pose.position.z) == (
+                    best.point.x, best.point.y, best.point.z)
     assert counts[topics.SCENE_FORBIDDEN] == counts[topics.SCENE_PATH] == counts[topics.SCENE_TUMOUR] == 1
     assert counts[topics.JOBS] >= 60 and counts[topics.PLAN_RESULT] == 1 and counts[topics.PLAN_SCENE] == 1
+    # what RViz / Foxglove need to replay the optimum: the robot + tool URDF and its joint trajectory
+    import pinocchio as pin
+
+    model = pin.buildModelFromXML(urdf)
+    assert [model.names[j] for j in range(1, model.njoints)][-2:] == ["tool_joint_1", "tool_joint_2"]
+    assert counts[topics.OPTIMAL_JOINT_STATES] == STEPS // 10
+    assert counts[topics.TRACE_MARKERS] == 1 and counts[topics.SCENE_MARKERS] == 1
     assert sorted(results) == list(range(60))
     by_id = {s.candidate_id: s for s in response.candidates}
     for candidate_id, msg in results.items():

@@ -119,6 +119,20 @@ def reference_rollout(scene: RolloutScene, point: np.ndarray, settings: Simulati
     return simulate_candidate(chain, scene, point, settings)
 
 
+def rollout_engine(name: str) -> RolloutFunction:
+    """The rollout function of an engine: "reference" (equation by equation) or "fast" (compiled; the
+    reference is used if the fast engine cannot be imported, e.g. without numba)."""
+    if name == "fast":
+        try:
+            from .fast import fast_rollout
+        except ImportError:
+            return reference_rollout
+        return fast_rollout
+    if name == "reference":
+        return reference_rollout
+    raise ValueError(f"engine: expected 'fast' or 'reference', got {name!r}")
+
+
 def _run_one(args: tuple[RolloutFunction, RolloutScene, np.ndarray, SimulationSettings]) -> RolloutResult:
     rollout, scene, point, settings = args
     return rollout(scene, point, settings)

@@ -37,19 +37,24 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
-from sensor_msgs.msg import PointCloud2
+from sensor_msgs.msg import JointState, PointCloud2
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
 
 from ..bag.errors import BagError
 from ..core.chain import RobotSpec
 from ..core.metrics import CostWeights
-from ..core.rollout import Outcome, SimulationSettings
+from ..core.rollout import Outcome, RolloutScene, SimulationSettings
 from ..core.scene import BUILTIN_SCENE_DIR, Candidates, enclosing_sphere, load_scene, settings_to_json
+from ..core.search import rollout_engine
+from ..core.urdf import chain_urdf
 from . import topics
 from .conversions import SceneInputError, msgs_to_points, pose_array_to_array, scene_from_msgs
 from .dispatch import Dispatcher
 from .messages import grid_from_msg, make_job, make_plan_scene, point_msg, result_problem, weights_from_msg
 from .params import declare_parameters
 from .recorder import PlanRecorder
+from .visualization import scene_markers, trace_markers
 
 
 @dataclass(frozen=True)
@@ -147,6 +152,13 @@ class PlannerNode(Node):
         self._jobs_pub = self.create_publisher(RolloutJob, topics.JOBS, topics.STREAM)
         self._progress_pub = self.create_publisher(PlanProgress, topics.PROGRESS, topics.STREAM)
         self._result_pub = self.create_publisher(PlanResult, topics.PLAN_RESULT, topics.LATCHED)
+        self._scene_markers_pub = self.create_publisher(MarkerArray, topics.SCENE_MARKERS, topics.LATCHED)
+        self._trace_markers_pub = self.create_publisher(MarkerArray, topics.TRACE_MARKERS, topics.LATCHED)
+        self._optimal_joints_pub = self.create_publisher(JointState, topics.OPTIMAL_JOINT_STATES,
+                                                         topics.JOINT_STATES_QOS)
+        self._chain = self.settings.chain.build()
+        self._description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, topics.LATCHED)
+        self._description_pub.publish(String(data=chain_urdf(self._chain)))
         self.recorder = PlanRecorder(f"{self.get_name()}_recorder", self.context, self._on_recording_error)
         self.create_timer(0.1, self._tick, callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(PlanIncision, topics.SERVICE, self._on_plan, callback_group=service_group)
@@ -334,6 +346,8 @@ class PlannerNode(Node):
         )
         plan_scene.candidates = [point_msg(p) for p in candidates.points]
         self._plan_scene_pub.publish(plan_scene)
+        self._scene_markers_pub.publish(
+            scene_markers(arrays.frame_id, arrays.forbidden.points, centre, radius, arrays.path.poses))
         self.dispatcher.add_plan(plan_id, candidates.points, candidates.indices, started)
         self.get_logger().info(
             f"plan {plan_id}: {len(candidates)} candidates, {len(arrays.forbidden)} forbidden points, "
@@ -352,6 +366,11 @@ class PlannerNode(Node):
         result.header.frame_id = arrays.frame_id
         if status == "ok":
             self._fill_result(result, payload, candidates, arrays.frame_id)
+            if result.success:
+                geometry = RolloutScene(forbidden=arrays.forbidden.points, tumour_center=centre,
+                                        tumour_radius=radius, path_poses=arrays.path.poses, duration=self.duration)
+                self._publish_optimum(geometry, candidates.points[result.optimal_candidate_id], arrays.frame_id,
+                                      plan_id)
         else:
             result.success = False
             result.message = payload
@@ -371,6 +390,20 @@ class PlannerNode(Node):
                      "settings_json"):
             setattr(response, name, getattr(result, name))
         return response
+
+    def _publish_optimum(self, geometry: RolloutScene, point: np.ndarray, frame_id: str, plan_id: str) -> None:
+        """The optimum's rollout as a JointState stream (RViz RobotModel / Foxglove URDF replay with
+        /robot_description) and its tool trace as markers. Simulated again here (deterministic, one rollout)
+        rather than kept from the workers' streams."""
+        rollout = rollout_engine("fast")(geometry, point, self.settings)
+        for t, q in zip(rollout.times, rollout.joint_positions, strict=True):
+            msg = JointState(name=self._chain.joint_names, position=[float(x) for x in q])
+            msg.header.frame_id = f"{plan_id}/optimum"
+            msg.header.stamp.sec = int(t)
+            msg.header.stamp.nanosec = round((t - int(t)) * 1e9)
+            self._optimal_joints_pub.publish(msg)
+        if len(rollout.joint_positions):
+            self._trace_markers_pub.publish(trace_markers(frame_id, self._chain, rollout.joint_positions, point))
 
     def _fill_result(self, result: PlanResult, scores: PlanScores, candidates: Candidates, frame_id: str) -> None:
         result.candidates = list(scores.candidates)

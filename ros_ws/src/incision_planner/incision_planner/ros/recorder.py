@@ -57,6 +57,9 @@ RECORDED: tuple[tuple[str, type, QoSProfile], ...] = (
     (topics.PROGRESS, PlanProgress, topics.STREAM),
     (topics.PLAN_RESULT, PlanResult, topics.LATCHED),
     (topics.ROBOT_DESCRIPTION, String, topics.LATCHED),
+    (topics.SCENE_MARKERS, MarkerArray, topics.LATCHED),
+    (topics.TRACE_MARKERS, MarkerArray, topics.LATCHED),
+    (topics.OPTIMAL_JOINT_STATES, JointState, topics.JOINT_STATES_QOS),
 )
 # State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
 _LATCHED_TOPICS = {name for name, _, qos in RECORDED if qos.durability == topics.LATCHED.durability and qos.depth <= 16}

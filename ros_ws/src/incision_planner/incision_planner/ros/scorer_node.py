@@ -144,7 +144,8 @@ class ScorerNode(Node):
 
 
 def candidate_markers(records: list[CandidateRecord], best: int | None, frame_id: str, plan_id: str) -> MarkerArray:
-    """Spheres coloured by log F (green = low, yellow = high), excluded ones red, the optimum cyan and bigger."""
+    """Spheres coloured by log F (green = low, yellow = high), excluded ones red, the optimum cyan and bigger,
+    with a text label (F, or why the candidate is excluded) above each."""
     feasible = [r.cost.f for r in records if r.cost is not None and r.cost.f > 0]
     low = math.log10(min(feasible)) if feasible else 0.0
     high = math.log10(max(feasible)) if feasible else 1.0
@@ -169,6 +170,14 @@ def candidate_markers(records: list[CandidateRecord], best: int | None, frame_id
             shade = 0.0 if high == low else float(np.clip((value - low) / (high - low), 0.0, 1.0))
             marker.color.r, marker.color.g = shade, 1.0
         markers.markers.append(marker)
+        label = Marker(ns=f"labels/{plan_id}", id=record.candidate_id, type=Marker.TEXT_VIEW_FACING,
+                       action=Marker.ADD, pose=marker.pose)
+        label.header.frame_id = frame_id
+        label.pose.position.z += 0.006
+        label.scale.z = 0.003
+        label.color.r = label.color.g = label.color.b = label.color.a = 1.0
+        label.text = f"F={record.cost.f:.3g}" if record.cost is not None else record.outcome.label
+        markers.markers.append(label)
     return markers
 
 

@@ -22,6 +22,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ..core.rollout import RolloutScene, SimulationSettings
+from ..core.search import rollout_engine
 from . import topics
 from .messages import plan_scene_to_core, point_array, rollout_result_to_msg
 from .params import declare_parameters
@@ -49,26 +50,12 @@ class SimulatorConfig:
             raise ValueError(f"cache_plans: must be >= 1, got {self.cache_plans}")
 
 
-def rollout_function(engine: str) -> Any:
-    if engine == "fast":
-        try:
-            from ..core.fast import fast_rollout
-        except ImportError:  # the fast engine is optional: fall back to the reference
-            from ..core.search import reference_rollout
-
-            return reference_rollout
-        return fast_rollout
-    from ..core.search import reference_rollout
-
-    return reference_rollout
-
-
 class SimulatorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("simulator", **kwargs)
         self.config: SimulatorConfig = declare_parameters(self, SimulatorConfig)
         self.worker = self.get_fully_qualified_name()
-        self._rollout = rollout_function(self.config.engine)
+        self._rollout = rollout_engine(self.config.engine)
         self._scenes: OrderedDict[str, tuple[RolloutScene, SimulationSettings, list[str]]] = OrderedDict()
         self._scene_ready = threading.Condition()
         self._jobs: queue.Queue[RolloutJob | None] = queue.Queue()

@@ -21,6 +21,9 @@ MARKERS = "/incision_planner/markers"  # visualization_msgs/MarkerArray (latched
 PROGRESS = "/incision_planner/progress"  # incision_msgs_py/PlanProgress
 PLAN_RESULT = "/incision_planner/plan_result"  # incision_msgs_py/PlanResult (latched)
 ROBOT_DESCRIPTION = "/robot_description"  # std_msgs/String (latched): URDF of robot + tool
+SCENE_MARKERS = "/incision_planner/scene_markers"  # visualization_msgs/MarkerArray (latched)
+TRACE_MARKERS = "/incision_planner/trace_markers"  # visualization_msgs/MarkerArray (latched): optimum's trace
+OPTIMAL_JOINT_STATES = "/incision_planner/optimal_joint_states"  # sensor_msgs/JointState: optimum's rollout
 
 SERVICE = "/incision_planner/plan_incision"  # incision_msgs_py/srv/PlanIncision
 
