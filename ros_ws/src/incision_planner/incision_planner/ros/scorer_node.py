@@ -171,9 +171,10 @@ def candidate_markers(records: list[CandidateRecord], best: int | None, frame_id
             marker.color.r, marker.color.g = shade, 1.0
         markers.markers.append(marker)
         label = Marker(ns=f"labels/{plan_id}", id=record.candidate_id, type=Marker.TEXT_VIEW_FACING,
-                       action=Marker.ADD, pose=marker.pose)
+                       action=Marker.ADD)
         label.header.frame_id = frame_id
-        label.pose.position.z += 0.006
+        label.pose.position.x, label.pose.position.y = marker.pose.position.x, marker.pose.position.y
+        label.pose.position.z = marker.pose.position.z + 0.006
         label.scale.z = 0.003
         label.color.r = label.color.g = label.color.b = label.color.a = 1.0
         label.text = f"F={record.cost.f:.3g}" if record.cost is not None else record.outcome.label
