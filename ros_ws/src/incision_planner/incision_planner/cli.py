@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--weight", action="append", default=[], help="override a weight, e.g. w_x=5")
     parser.add_argument("--robot", choices=("kuka_lwr4plus", "panda"), help="override the robot model")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--report", type=Path, metavar="DIR",
+                        help="write a report (heat maps, 3-D tool trace, report.md) into DIR")
     return parser
 
 
@@ -152,6 +154,11 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(plan_json, indent=2))
         print(f"wrote {args.json}")
+    if args.report:
+        from .report import write_report  # matplotlib only when a report is asked for
+
+        files = write_report(plan_json, scene, args.report)
+        print(f"wrote {files.report_md} and {len(files.paths) - 1} figures")
     return 0
 
 

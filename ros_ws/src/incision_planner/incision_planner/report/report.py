@@ -1,0 +1,225 @@
+"""The plan report: heat maps, the scene with the tool's trace, and ``report.md`` in one directory.
+
+``write_report(plan, scene, out_dir)`` takes a plan in the plan.json schema (``core.search.plan_to_json``, also
+what the ROS service returns as JSON), so a plan can be reported long after it was made.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..core.scene import Scene
+from ..core.search import RolloutFunction
+from .figures import (
+    LOG_FLOOR,
+    METRICS,
+    HeatmapImage,
+    candidates_on_grid,
+    is_synthetic,
+    save_heatmap,
+    save_heatmaps,
+    save_scene_figure,
+)
+from .trace import Trace, optimal_trace
+
+__all__ = ["ReportFiles", "format_markdown", "write_report"]
+
+SYNTHETIC_NOTE = (
+    "**Synthetic scene.** The paper publishes no geometry: this scene was built to match its description "
+    "(section VI). Its numbers show what the planner does, not a clinical result."
+)
+
+
+@dataclass(frozen=True)
+class ReportFiles:
+    """What :func:`write_report` wrote.
+
+    report_md : the markdown report.   heatmaps : {metric key: HeatmapImage} (``heatmap_<key>.png``).
+    heatmaps_grid : the 2x2 figure ``heatmaps.png``.   scene_3d : ``scene_3d.png``.
+    trace : the trace drawn in scene_3d (None when there was no optimum or it was not re-simulated).
+    """
+
+    out_dir: Path
+    report_md: Path
+    heatmaps: dict[str, HeatmapImage] = field(default_factory=dict)
+    heatmaps_grid: Path | None = None
+    scene_3d: Path | None = None
+    trace: Trace | None = None
+
+    @property
+    def paths(self) -> list[Path]:
+        """Every file written, the report first."""
+        found = [self.report_md, *(h.path for h in self.heatmaps.values())]
+        return found + [p for p in (self.heatmaps_grid, self.scene_3d) if p is not None]
+
+
+def _cell(text: Any) -> str:
+    """A markdown table cell: pipes escaped, newlines flattened."""
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def _num(value: Any, digits: int = 4) -> str:
+    if value is None:
+        return "-"
+    value = float(value)
+    return f"{value:.{digits}g}" if math.isfinite(value) else "-"
+
+
+def _index_text(row: Mapping[str, Any]) -> str:
+    i, j = (int(v) for v in row.get("index", (-1, -1)))
+    return f"({i}, {j})" if i >= 0 and j >= 0 else "-"
+
+
+def _settings_lines(settings: Mapping[str, Any]) -> list[str]:
+    lines = []
+    for key, value in settings.items():
+        text = json.dumps(value, sort_keys=True) if isinstance(value, (dict, list)) else str(value)
+        lines.append(f"- `{key}`: {_cell(text)}")
+    return lines
+
+
+def format_markdown(
+    plan: Mapping[str, Any], *, scene_name: str | None = None, figures: Mapping[str, str] | None = None,
+    notes: Sequence[str] = (),
+) -> str:
+    """The report's markdown: optimum, exclusions by reason, figures, candidate table, settings.
+
+    Parameters
+    ----------
+    plan : the plan.json dict.   scene_name : shown in the title (default: ``plan["settings"]["scene"]``).
+    figures : {caption: relative path} of the images to link.   notes : extra lines under the figures.
+    """
+    rows = plan["candidates"]
+    settings = plan.get("settings") or {}
+    name = scene_name or settings.get("scene") or "scene"
+    optimal = plan.get("optimal")
+    lines = [f"# Incision plan: {name}", ""]
+    if is_synthetic(name):
+        lines += [SYNTHETIC_NOTE, ""]
+    feasible = sum(1 for r in rows if r.get("feasible"))
+    wall = plan.get("wall_time_s")
+    lines += [f"{len(rows)} candidates, {feasible} feasible, {len(rows) - feasible} excluded"
+              + (f"; planned in {float(wall):.1f} s." if wall is not None else "."), ""]
+
+    lines += ["## Optimum", ""]
+    if not optimal:
+        lines += ["No feasible candidate: every candidate was excluded.", ""]
+    else:
+        best = next((r for r in rows if r["candidate_id"] == optimal["candidate_id"]), {})
+        point = ", ".join(f"{float(x):.4f}" for x in optimal["point"])
+        lines += [
+            f"- candidate {optimal['candidate_id']}, grid index (i, j) = {_index_text(optimal)}",
+            f"- incision point [{point}] m" + (f" (frame {settings['frame_id']})" if settings.get("frame_id") else ""),
+            f"- F = {_num(optimal.get('F'), 6)} (F_f = {_num(optimal.get('F_f'))}, "
+            f"F_delta = {_num(optimal.get('F_delta'))}, F_kappa = {_num(optimal.get('F_kappa'))})",
+        ]
+        if best:
+            lines += [
+                f"- isotropy kappa: max {_num(best.get('kappa_max'), 3)}, mean {_num(best.get('kappa_mean'), 3)}",
+                f"- largest RCM error {_num(best.get('max_rcm_error_m'), 3)} m, "
+                f"largest tip error {_num(best.get('max_tip_error_m'), 3)} m (after the transient)",
+            ]
+        lines.append("")
+
+    lines += ["## Exclusions", ""]
+    excluded = [r for r in rows if not r.get("feasible")]
+    if not excluded:
+        lines += ["None: every candidate is feasible.", ""]
+    else:
+        by_reason: dict[str, list[Mapping[str, Any]]] = {}
+        for r in excluded:
+            by_reason.setdefault(str(r.get("reason", "excluded")), []).append(r)
+        lines += ["| reason | count | candidates (i, j) |", "|---|---:|---|"]
+        for reason, members in sorted(by_reason.items()):
+            where = ", ".join(_index_text(r) if _index_text(r) != "-" else f"#{r['candidate_id']}" for r in members)
+            lines.append(f"| {_cell(reason.replace('_', ' '))} | {len(members)} | {_cell(where)} |")
+        lines.append("")
+
+    if figures:
+        lines += ["## Figures", "",
+                  f"Heat maps: colour = log10 of the value; values of 0 are drawn as {LOG_FLOOR:g} (log10 = "
+                  f"{math.log10(LOG_FLOOR):g}), as in the paper's Fig. 5; excluded candidates red, the optimum "
+                  "outlined in cyan.", ""]
+        for caption, rel in figures.items():
+            lines += [f"![{caption}]({rel})", ""]
+    for note in notes:
+        lines += [note, ""]
+
+    lines += ["## Candidates", "",
+              "| | id | (i, j) | point [m] | outcome | F | F_f | F_delta | F_kappa | kappa max | kappa mean "
+              "| RCM err [m] | tip err [m] |",
+              "|---|---:|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    best_id = optimal["candidate_id"] if optimal else None
+    for r in rows:
+        mark = "**\\***" if r["candidate_id"] == best_id else ""
+        point = ", ".join(f"{float(x):+.4f}" for x in r["point"])
+        outcome = str(r.get("reason", "")).replace("_", " ")
+        if r.get("reason_text"):
+            outcome += f": {r['reason_text']}"
+        lines.append(
+            f"| {mark} | {r['candidate_id']} | {_index_text(r)} | {point} | {_cell(outcome)} | {_num(r.get('F'))} "
+            f"| {_num(r.get('F_f'))} | {_num(r.get('F_delta'))} | {_num(r.get('F_kappa'))} "
+            f"| {_num(r.get('kappa_max'), 3)} | {_num(r.get('kappa_mean'), 3)} "
+            f"| {_num(r.get('max_rcm_error_m'), 3)} | {_num(r.get('max_tip_error_m'), 3)} |"
+        )
+    lines += ["", "\\* the optimum.", ""]
+
+    lines += ["## Settings", ""]
+    lines += _settings_lines(settings) if settings else ["(none recorded)"]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_report(
+    plan: Mapping[str, Any], scene: Scene, out_dir: Path, *, trace: Trace | None = None, resimulate: bool = True,
+    rollout: RolloutFunction | None = None,
+) -> ReportFiles:
+    """Write the plan report into ``out_dir`` (created): heat maps, ``scene_3d.png``, ``report.md``.
+
+    Parameters
+    ----------
+    plan : the plan.json dict (``core.search.plan_to_json`` or the ROS service's JSON).
+    scene : the scene it was made on (clouds, path and settings for the 3-D figure and the trace).
+    out_dir : the directory to write into.
+    trace : the optimum's trace; when None and ``resimulate``, it is re-simulated (:func:`optimal_trace`).
+    resimulate : re-simulate the optimum for the trace when none is given (False: the 3-D figure shows the
+        scene and the incision only).
+    rollout : the engine for the re-simulation (default: fast if it imports, else the reference).
+
+    Returns
+    -------
+    ReportFiles  the paths written.
+    """
+    if "candidates" not in plan or not isinstance(plan["candidates"], list):
+        raise ValueError("plan: expected the plan.json schema with a 'candidates' list")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if trace is None and resimulate and plan.get("optimal"):
+        trace = optimal_trace(scene, plan, rollout=rollout)
+
+    heatmaps: dict[str, HeatmapImage] = {}
+    grid_path: Path | None = None
+    figures: dict[str, str] = {}
+    if plan["candidates"]:
+        grid_path = save_heatmaps(plan, out_dir / "heatmaps.png", scene_name=scene.name)
+        figures["F, F_f, F_delta, F_kappa (Fig. 5a-d)"] = grid_path.name
+        for key in METRICS:
+            heatmaps[key] = save_heatmap(plan, key, out_dir / f"heatmap_{key}.png", scene_name=scene.name)
+            figures[f"{METRICS[key][0]}"] = heatmaps[key].path.name
+        if not candidates_on_grid(plan["candidates"]):
+            figures = {f"{k} (candidates not on a grid: scatter)": v for k, v in figures.items()}
+    scene_path = save_scene_figure(scene, out_dir / "scene_3d.png", plan=plan, trace=trace)
+    figures["scene and tool trace (Fig. 3)"] = scene_path.name
+    notes = []
+    if trace is not None:
+        notes.append(f"The tool trace in `{scene_path.name}` was re-simulated with the core for the optimum: "
+                     f"{len(trace)} joint states, outcome {trace.outcome.replace('_', ' ')}.")
+    report_md = out_dir / "report.md"
+    report_md.write_text(format_markdown(plan, scene_name=scene.name, figures=figures, notes=notes))
+    return ReportFiles(out_dir=out_dir, report_md=report_md, heatmaps=heatmaps, heatmaps_grid=grid_path,
+                       scene_3d=scene_path, trace=trace)
