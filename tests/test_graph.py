@@ -165,6 +165,11 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
     assert [model.names[j] for j in range(1, model.njoints)][-2:] == ["tool_joint_1", "tool_joint_2"]
     assert counts[topics.OPTIMAL_JOINT_STATES] == STEPS // 10
     assert counts[topics.TRACE_MARKERS] == 1 and counts[topics.SCENE_MARKERS] == 1
+    # and the plan's report next to its bag
+    report = Path(response.bag_path + "_report")
+    text = (report / "report.md").read_text()
+    assert f"grid index (i, j) = ({response.optimal_index[0]}, {response.optimal_index[1]})" in text
+    assert (report / "heatmap_F.png").stat().st_size > 0 and (report / "scene_3d.png").stat().st_size > 0
     assert sorted(results) == list(range(60))
     by_id = {s.candidate_id: s for s in response.candidates}
     for candidate_id, msg in results.items():

@@ -9,6 +9,7 @@ planner:
     path_duration_s: 0.0      # t_o, s (built-in scene: 10.0); a PoseArray carries no timing
     tumour_radius: 0.0        # rho, m (0 = the radius that encloses the tumour cloud; paper: 0.01)
     always_record: false      # record every plan, even when the request does not ask
+    write_report: true        # with each recorded plan, write its report (heat maps, 3-D trace) next to the bag
     bag_dir: "plans"          # where plan bags are written (relative to the working directory)
     worker_timeout_s: 3.0     # heartbeat silence after which a worker's jobs go to another worker
     job_timeout_s: 0.0        # re-assign a job out longer than this (0 = never)

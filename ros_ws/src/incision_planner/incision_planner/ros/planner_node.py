@@ -45,7 +45,7 @@ from ..bag.errors import BagError
 from ..core.chain import RobotSpec
 from ..core.metrics import CostWeights
 from ..core.rollout import Outcome, RolloutScene, SimulationSettings
-from ..core.scene import BUILTIN_SCENE_DIR, Candidates, enclosing_sphere, load_scene, settings_to_json
+from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, enclosing_sphere, load_scene, settings_to_json
 from ..core.search import rollout_engine
 from ..core.urdf import chain_urdf
 from . import topics
@@ -66,6 +66,7 @@ class PlannerConfig:
     robot : "" | "kuka_lwr4plus" | "panda".   steps, dt, path_duration_s : simulation overrides.
     tumour_radius : rho in metres (0 = the radius that encloses the tumour cloud).
     always_record : record every plan even when the request does not ask.   bag_dir : where bags go.
+    write_report : next to each recorded plan's bag, write its report (heat maps, 3-D trace, report.md).
     worker_timeout_s : heartbeat silence after which a worker is gone and its jobs re-assigned.
     job_timeout_s : a job out longer than this is re-assigned (0 = never).
     no_worker_timeout_s : fail a plan when no worker has been seen for this long.
@@ -82,6 +83,7 @@ class PlannerConfig:
     path_duration_s: float = 0.0
     tumour_radius: float = 0.0
     always_record: bool = False
+    write_report: bool = True
     bag_dir: str = "plans"
     worker_timeout_s: float = 3.0
     job_timeout_s: float = 0.0
@@ -318,6 +320,8 @@ class PlannerNode(Node):
             return response
 
         plan_id = f"plan_{time.strftime('%Y%m%d_%H%M%S')}_{next(self._plan_counter)}"
+        if notes:
+            self.get_logger().warning(f"plan {plan_id}: {'; '.join(notes)}")
         if arrays.f_delta_enabled:
             centre, radius = enclosing_sphere(arrays.tumour.points)
             radius = self.config.tumour_radius or radius
@@ -364,13 +368,14 @@ class PlannerNode(Node):
         })
         result.header.stamp = self.get_clock().now().to_msg()
         result.header.frame_id = arrays.frame_id
+        optimum = None
         if status == "ok":
             self._fill_result(result, payload, candidates, arrays.frame_id)
             if result.success:
                 geometry = RolloutScene(forbidden=arrays.forbidden.points, tumour_center=centre,
                                         tumour_radius=radius, path_poses=arrays.path.poses, duration=self.duration)
-                self._publish_optimum(geometry, candidates.points[result.optimal_candidate_id], arrays.frame_id,
-                                      plan_id)
+                optimum = self._publish_optimum(geometry, candidates.points[result.optimal_candidate_id],
+                                                arrays.frame_id, plan_id)
         else:
             result.success = False
             result.message = payload
@@ -381,6 +386,8 @@ class PlannerNode(Node):
             result.bag_path = bag_path
             self._result_pub.publish(result)
             self.recorder.stop(plan_id)
+            if self.config.write_report and result.candidates:
+                self._write_report(result, arrays, centre, radius, candidates, optimum, Path(bag_path + "_report"))
         else:
             self._result_pub.publish(result)
         with self._lock:
@@ -391,7 +398,31 @@ class PlannerNode(Node):
             setattr(response, name, getattr(result, name))
         return response
 
-    def _publish_optimum(self, geometry: RolloutScene, point: np.ndarray, frame_id: str, plan_id: str) -> None:
+    def _write_report(self, result: PlanResult, arrays: Any, centre: np.ndarray, radius: float,
+                      candidates: Candidates, optimum: Any, out_dir: Path) -> None:
+        """The plan report next to its bag; a failure is logged and noted, the plan's answer stands."""
+        try:
+            from ..report import write_report
+            from ..report.trace import trace_from_joint_positions
+            from .messages import plan_json_from_scores
+
+            plan_json = plan_json_from_scores(result.candidates, result.optimal_candidate_id if result.success
+                                              else None, json.loads(result.settings_json), result.planning_time_s)
+            scene = Scene(name="plan " + result.plan_id, frame_id=arrays.frame_id, forbidden=arrays.forbidden.points,
+                          tumour_center=centre, tumour_radius=radius, path_poses=arrays.path.poses,
+                          duration=self.duration, candidates=candidates, settings=self.settings,
+                          tumour_cloud=arrays.tumour.points if arrays.tumour is not None else np.zeros((0, 3)))
+            trace = None
+            if optimum is not None and len(optimum.joint_positions):
+                trace = trace_from_joint_positions(self._chain, optimum.point, optimum.times,
+                                                   optimum.joint_positions)
+            files = write_report(plan_json, scene, out_dir, trace=trace, resimulate=False)
+            self.get_logger().info(f"plan {result.plan_id}: report in {files.report_md.parent}")
+        except (OSError, ValueError) as error:
+            self.get_logger().error(f"plan {result.plan_id}: report not written: {error}")
+            result.message = "; ".join(filter(None, [result.message, f"report not written: {error}"]))
+
+    def _publish_optimum(self, geometry: RolloutScene, point: np.ndarray, frame_id: str, plan_id: str) -> Any:
         """The optimum's rollout as a JointState stream (RViz RobotModel / Foxglove URDF replay with
         /robot_description) and its tool trace as markers. Simulated again here (deterministic, one rollout)
         rather than kept from the workers' streams."""
@@ -404,6 +435,7 @@ class PlannerNode(Node):
             self._optimal_joints_pub.publish(msg)
         if len(rollout.joint_positions):
             self._trace_markers_pub.publish(trace_markers(frame_id, self._chain, rollout.joint_positions, point))
+        return rollout
 
     def _fill_result(self, result: PlanResult, scores: PlanScores, candidates: Candidates, frame_id: str) -> None:
         result.candidates = list(scores.candidates)
