@@ -61,11 +61,19 @@ $(WS_SOURCE_LIST): FORCE
 
 $(BUILD_STAMP): $(VENV_STAMP) $(WS_SOURCE_LIST) $(WS_SOURCES) scripts/build_ws.sh scripts/ros_env.sh
 	scripts/build_ws.sh $(COLCON_ARGS)
+	$(WARM_FAST_ENGINE)
 	touch $@
+
+# Compile the fast engine's numba kernels into their caches once, for the installed package (the nodes) and
+# the source tree (pytest imports it), so no node or test pays the ~20 s compile on its first rollout.
+WARM_FAST_ENGINE = $(RUN) python -c 'from incision_planner.core.fast import warm_up; warm_up()' && \
+	$(RUN) python -c 'import sys; sys.path.insert(0, "ros_ws/src/incision_planner"); \
+	    from incision_planner.core.fast import warm_up; warm_up()'
 
 # Forces a colcon build even when nothing changed.
 build: $(VENV_STAMP)
 	scripts/build_ws.sh $(COLCON_ARGS)
+	$(WARM_FAST_ENGINE)
 	touch $(BUILD_STAMP)
 
 lint: $(VENV_STAMP)

@@ -18,12 +18,12 @@ import math
 import numpy as np
 from numba import njit
 
-# Work-array layout of ``eval_step`` (one float64 block per quantity, reused every step).
-# Status codes written by ``rollout`` into ``info[0]`` (mapped to rollout.Outcome by fast.py).
+# Status codes written by ``rollout`` into ``info[I_STATUS]`` (mapped to rollout.Outcome by fast.py).
 ST_FEASIBLE = 0
 ST_PENETRATION = 1
 ST_NONFINITE = 2
 ST_TRACKING = 3
+ST_SINGULAR = 4
 
 # info vector written by ``rollout``
 I_STATUS, I_DONE, I_MAX_RCM, I_MAX_TIP, I_MAX_ORIENT, I_MIN_DIST, I_MIN_LINK, I_BREAK_TIP, I_BREAK_RCM, \
@@ -69,15 +69,19 @@ def sym_eig_warm(K, V, B):
     """
     k = K.shape[0]
     _orthonormalize_columns(V)
-    # B = V^T K V
+    # B = V^T (K V), with T = K V held in B's transpose slots row by row (k <= 8: a local buffer)
+    T = np.empty((8, 8))
+    for r in range(k):
+        for j in range(k):
+            t = 0.0
+            for c in range(k):
+                t += K[r, c] * V[c, j]
+            T[r, j] = t
     for i in range(k):
         for j in range(k):
             s = 0.0
             for r in range(k):
-                t = 0.0
-                for c in range(k):
-                    t += K[r, c] * V[c, j]
-                s += V[r, i] * t
+                s += V[r, i] * T[r, j]
             B[i, j] = s
     for i in range(k):
         for j in range(i + 1, k):
@@ -207,8 +211,7 @@ def kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e):
     --------------------------------------
     o : (nj, 3) joint origins;  z : (nj, 3) joint axes;  Rb : (nj, 3, 3) joint frame orientations.
     pts : (m + 2, 3) [p_w, p_s, p_1, ..., p_m = p_e];  R_e : (3, 3) tip orientation.
-    Returns nothing; ``Rb[n - 1] @ frame_R[0]`` is the wrist orientation (written into ``R_e`` scratch by the
-    caller when needed).
+    The wrist orientation is ``Rb[n - 1] @ frame_R[0]``.
     """
     nj = q.shape[0]
     for j in range(nj):
@@ -297,8 +300,9 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
     * ``Z = (M M^T)^{-1/2} M`` with ``M = Z0 (I - A^+ A)``; ``Z_dot = Omega Z - Z A_dot^T A^{+T}`` where the skew
       ``Omega`` solves ``H Omega + Omega H = X^T - X``, ``H = (M M^T)^{1/2}``, ``X = Z0 A^+ A_dot Z^T``.
 
-    ``W`` is a dict-free workspace tuple (see :func:`make_workspace`); ``out`` (nj,) receives ``qddot``.
-    Returns (rcm error, tip error norm, orientation error norm).
+    ``W`` is the tuple of work arrays of :func:`make_workspace`; ``out`` (nj,) receives ``qddot``; the shaft
+    axis ``x_w`` is left in the last three entries of ``W[33]``.
+    Returns (RCM error, tip error norm, orientation error norm).
     """
     (o, z, Rb, pts, R_e, Je, Jed, A, Ad, G, Ap, P, M, K, Wv, Bk, Zm, Zd, X, Om, Jl, S6, rhs, u, od, w,
      zd, vec, Rt, eq, h1, h2, nu1, tmp) = W
@@ -458,20 +462,30 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
             zap1 += Z0[i, c] * Ap[c, 1]
         for a in range(r):
             X[i, a] = zap0 * t00[a] + zap1 * t00[r + a]
-    # Omega in the eigenbasis: Om' = W^T (X^T - X) W / (s_a + s_b)
+    # Omega in the eigenbasis: Om' = W^T (X^T - X) W / (s_a + s_b), then Om = W Om' W^T
+    for i in range(r):  # Om <- (X^T - X) W
+        for b in range(r):
+            s = 0.0
+            for j in range(r):
+                s += (X[j, i] - X[i, j]) * Wv[j, b]
+            Om[i, b] = s
     for a in range(r):
         for b in range(r):
             s = 0.0
             for i in range(r):
-                for j in range(r):
-                    s += Wv[i, a] * (X[j, i] - X[i, j]) * Wv[j, b]
+                s += Wv[i, a] * Om[i, b]
             Bk[a, b] = s / (sv[a] + sv[b])
+    for a in range(r):  # X[:, :r] <- Om' W^T (X is free now)
+        for j in range(r):
+            s = 0.0
+            for b in range(r):
+                s += Bk[a, b] * Wv[j, b]
+            X[a, j] = s
     for i in range(r):
         for j in range(r):
             s = 0.0
             for a in range(r):
-                for b in range(r):
-                    s += Wv[i, a] * Bk[a, b] * Wv[j, b]
+                s += Wv[i, a] * X[a, j]
             Om[i, j] = s
     # Z_dot = Om Z - Z A_dot^T A^{+T}; (A_dot^T A^{+T})[c, j] = sum_l Ad[l, c] Ap[j, l]
     for i in range(r):
@@ -583,7 +597,7 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
     rcm = math.sqrt(ex * ex + ey * ey + ez * ez)
     tip = math.sqrt(te0 * te0 + te1 * te1 + te2 * te2)
     orient = math.sqrt(eq[0] * eq[0] + eq[1] * eq[1] + eq[2] * eq[2])
-    # shaft axis for the repulsion (Rt was reused): keep x_w in vec[0:3] is not possible (V_e); use tmp
+    # the shaft axis for the repulsion (Rw's scratch was reused for R~)
     tmp[tmp.shape[0] - 3] = x0
     tmp[tmp.shape[0] - 2] = x1
     tmp[tmp.shape[0] - 1] = x2
@@ -854,14 +868,13 @@ def repulse(seg_pts, x_w, z, o, n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start, e
     x_w : (3,) shaft axis.  z, o : (nj, 3) joint axes / origins (for the link Jacobians J_k).
     ref : (m + 1, 2, 3) end points at each link's refresh (NaN = never refreshed).  cnt : (m + 1,) |S_k|.
     buf_p : (m + 1, 3, cap), buf_d : (m + 1, cap) the sets.  fout : (4 + m,) output F_r.
-    info : (4,) out: [min distance, its link, resolved (1/0), refreshes done].
+    info : (5,) out: [min distance, its link, resolved (1/0), link refreshes done, points visited].
 
     Returns
     -------
     0 (ok), 1 (penetrated: min distance <= d_c; fout undefined).
     """
     n_links = seg_pts.shape[0] - 1
-    m = n_links - 1
     reach = d_c + d_0
     radius = reach + 2.0 * margin
     scale0 = k_rep / (d_0 * d_0)
@@ -947,7 +960,6 @@ def repulse(seg_pts, x_w, z, o, n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start, e
     info[2] = 1.0 if best <= radius - margin else 0.0
     info[3] = refreshes
     info[4] = visits
-    _ = m
     if best <= d_c:
         return 1
     return 0
@@ -1008,7 +1020,7 @@ def exact_min_distance(seg_hist, steps, cloud, lo, hi, start, end, left, right, 
 
 
 # ----------------------------------------------------------------------------------------- the rollout
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_bound, rcm_bound,
             jR, jt, jax, jtype, n, frame_R, frame_t, W,
             d_c, d_0, k_rep, cloud, lo, hi, start, end, left, right, margin, buf_p, buf_d,
@@ -1018,7 +1030,8 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     At step ``phi`` (``t = phi dt``): model at (q, qdot) -> record -> errors and summaries -> non-finite /
     tracking exclusion -> repulsion and penetration -> sets -> semi-implicit Euler. ``des`` (N, 24) holds the
     desired state of every step. Results go to ``forces`` (N, 4 + m), ``k_delta``, ``k_kappa`` (N,),
-    ``rec_q`` (records, nj) and ``info`` (see ``I_*``).
+    ``rec_q`` (records, nj) and ``info`` (see ``I_*``). Runs without the GIL (threads may run candidates
+    in parallel; every array argument is the caller's own except the shared read-only ones).
     """
     steps = des.shape[0]
     nj = q0.shape[0]
@@ -1104,6 +1117,10 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
                 forces[phi, i] = fout[i]
         k_delta[phi] = pressure_sum(seg_pts, center, rho)
         k_kappa[phi] = isotropy_warm(W[5], JJ, V6, B6)
+        if not math.isfinite(k_kappa[phi]):  # J_e singular: excluded, as in the reference
+            status = ST_SINGULAR
+            done = phi
+            break
         # semi-implicit Euler: velocity first, then position with the new velocity
         for i in range(nj):
             qd[i] = qd[i] + qdd[i] * dt
@@ -1124,3 +1141,36 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     info[I_FALLBACK] = fallback
     info[I_VISITS] = visits
     return n_rec
+
+
+@njit(cache=True)
+def repulse_sequence(seg_seq, xw_seq, z_seq, o_seq, n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start, end, left,
+                     right, margin, forces, out):
+    """:func:`repulse` over a sequence of tool poses with one cull state (as the rollout uses it).
+
+    seg_seq : (T, m + 2, 3) link end points; xw_seq : (T, 3); z_seq, o_seq : (T, nj, 3).
+    forces : (T, 4 + m) out.  out : (T, 4) out: [min distance, its link, resolved, penetrated].
+    Returns the number of link refreshes.
+    """
+    steps = seg_seq.shape[0]
+    n_links = seg_seq.shape[1] - 1
+    cap = max(1, cloud.shape[0])
+    buf_p = np.zeros((n_links, 3, cap))
+    buf_d = np.zeros((n_links, cap))
+    ref = np.full((n_links, 2, 3), np.nan)
+    cnt = np.zeros(n_links, np.int64)
+    stack = np.empty(256, np.int64)
+    rinfo = np.zeros(5)
+    fout = np.zeros(forces.shape[1])
+    refreshes = 0
+    for s in range(steps):
+        pen = repulse(seg_seq[s], xw_seq[s], z_seq[s], o_seq[s], n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start,
+                      end, left, right, margin, ref, cnt, buf_p, buf_d, stack, fout, rinfo)
+        refreshes += int(rinfo[3])
+        for i in range(forces.shape[1]):
+            forces[s, i] = fout[i] if pen == 0 else np.nan
+        out[s, 0] = rinfo[0]
+        out[s, 1] = rinfo[1]
+        out[s, 2] = rinfo[2]
+        out[s, 3] = pen
+    return refreshes

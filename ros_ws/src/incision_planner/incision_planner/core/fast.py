@@ -1,0 +1,552 @@
+"""Fast rollout engine: the reference rollout (``rollout.simulate_candidate``) compiled, with the same results.
+
+Method
+------
+* **One compiled loop per candidate.** The per-step loop (model, metrics, exclusion rules, integration) runs in
+  one numba function (:func:`.fast_kernels.rollout`) on preallocated arrays, in the reference's order: the
+  model at step ``phi`` is evaluated at the state ``t = phi dt``, the sets are recorded before the
+  semi-implicit Euler update, and the same exclusions stop the run at the same step with the same reason.
+  What runs once per candidate stays in Python and *is* the reference: the reachability bounds, the initial IK
+  (``solve_initial_configuration``) and ``Z0`` (the SVD of ``A`` at ``q0``).
+* **Kinematics from the Pinocchio model.** The serial chain of ``ToolChain.model`` (arm + appended tool joints,
+  all one-dof revolute) is read once into arrays: joint placements, axes and the placements of the frames
+  ``wrist``, ``shaft_end`` and ``tool_link_k_end``. Forward kinematics and the geometric Jacobian columns
+  ``[z_i x (p - o_i); z_i]`` are compiled; this is what ``J_e`` (eq 6), ``A = A_c J_s`` (eq 7) and the link
+  Jacobians ``J_k`` (eq 21) reduce to. It works for the DH KUKA and for URDF robots alike.
+* **Analytic time derivatives.** The reference takes ``A_dot``, ``Z_dot`` and ``J_l_dot`` by central
+  differences (1e-6 rad along ``qdot``), whose own error is ~1e-9 relative; here they are exact:
+  ``zdot_i = w_{i-1} x z_i`` and ``odot_i`` by the usual recursion give the Jacobian rates, and for
+  ``Z = polar(Z0 (I - A^+ A)) = (M M^T)^{-1/2} M``: ``Z_dot = Omega Z - Z A_dot^T A^{+T}`` with the skew
+  ``Omega`` from the Sylvester equation ``H Omega + Omega H = X^T - X`` (``H = (M M^T)^{1/2}``,
+  ``X = Z0 A^+ A_dot Z^T``), solved in the eigenbasis of ``H``. Small symmetric eigenproblems (``M M^T`` for
+  ``Z``, ``J_e J_e^T`` for ``kappa``) use a Jacobi solver warm-started from the previous step's basis.
+* **Exact culling of the forbidden cloud.** A bounding-box hierarchy over the cloud is built once per cloud.
+  Each link keeps the cloud points within ``d_c + d_0 + 2 margin`` of its pose at its last refresh, sorted by
+  that distance; it is refreshed when one of its end points has moved more than ``margin``. A point of a rigid
+  segment moves at most as much as the farther end point, so every point's distance is known to within the
+  displacement, which makes the per-step result (forces, minimum distance, the link that attains it) exactly
+  the brute-force result of ``generalized_repulsive_force``; see :func:`.fast_kernels.repulse`. When the tool
+  never comes within that range at all, the minimum distance is found afterwards by exact nearest queries.
+
+Why the results match: every formula is the reference's (same barrier, same closest-point parameterisation,
+same Shepperd quaternion, same step order); the differences are rounding and the reference's own
+finite-difference error, ~1e-9 relative, which the exponentially stable error dynamics (eqs 9, 16-17) do not
+amplify. ``tests/test_fast_engine.py`` checks it against the reference.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import fast_kernels as fk
+from .admittance import null_space_reference
+from .chain import ChainSpec, ToolChain
+from .metrics import StepSets
+from .rollout import (
+    Outcome,
+    RolloutResult,
+    RolloutScene,
+    SimulationSettings,
+    model_A,
+    reachability_problem,
+    solve_initial_configuration,
+)
+from .trajectory import DesiredTrajectory, NaturalCubicSpline
+
+__all__ = [
+    "DEFAULT_MARGIN",
+    "ChainArrays",
+    "FastCloud",
+    "RolloutStats",
+    "chain_arrays",
+    "desired_table",
+    "fast_rollout",
+    "fast_rollout_batch",
+    "kinematics_arrays",
+    "last_stats",
+    "repulsion_sequence",
+    "step_arrays",
+    "warm_up",
+]
+
+# Cull margin [m]: a link's point set is rebuilt after one of its end points moves this far. On the built-in
+# scene the link end points move ~25 um per step, so 1 mm means a refresh every ~40 steps per link; measured
+# (6 candidates, cloud of 100k points): 0.25 / 0.5 / 1 / 2 / 4 mm -> 9.3 / 9.1 / 8.6 / 8.6 / 10.9 us per step
+# (small margins refresh too often, large ones scan a thicker shell of points every step).
+DEFAULT_MARGIN = 1e-3
+_LEAF_SIZE = 16
+
+_AXIS_TYPES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+
+
+# ------------------------------------------------------------------------------------------- the chain
+@dataclass(frozen=True)
+class ChainArrays:
+    """The serial chain of a :class:`ToolChain` as arrays for the compiled kinematics.
+
+    Attributes
+    ----------
+    n, m : arm and tool joint counts.
+    jR : (n + m, 3, 3), jt : (n + m, 3)  placement of each joint in its parent joint frame.
+    jax : (n + m, 3) unit axis in the joint frame.  jtype : (n + m,) 0/1/2 for x/y/z, 3 for a general axis.
+    frame_R : (m + 2, 3, 3), frame_t : (m + 2, 3)  placements of [wrist, shaft_end, tool_link_1_end, ...,
+        tool_link_m_end] in their parent joint (joint n for the first two, tool joint k for link k's end).
+    """
+
+    n: int
+    m: int
+    jR: np.ndarray
+    jt: np.ndarray
+    jax: np.ndarray
+    jtype: np.ndarray
+    frame_R: np.ndarray
+    frame_t: np.ndarray
+
+
+def chain_arrays(chain: ToolChain) -> ChainArrays:
+    """Read the joints and frames of ``chain.model`` into :class:`ChainArrays` (checks it is serial)."""
+    model = chain.model
+    n, m = chain.n, chain.m
+    nj = n + m
+    if model.njoints != nj + 1 or model.nq != nj:
+        raise ValueError(f"fast engine: expected {nj} one-dof joints, the model has nq = {model.nq}")
+    jR = np.zeros((nj, 3, 3))
+    jt = np.zeros((nj, 3))
+    jax = np.zeros((nj, 3))
+    jtype = np.zeros(nj, dtype=np.int64)
+    for j in range(1, nj + 1):
+        if model.parents[j] != j - 1 or model.joints[j].idx_q != j - 1:
+            raise ValueError("fast engine: the chain must be serial with joints in configuration order")
+        name = model.joints[j].shortname()
+        if name in _AXIS_TYPES:
+            kind = _AXIS_TYPES[name]
+            axis = np.eye(3)[kind]
+        elif name == "JointModelRevoluteUnaligned":
+            kind = 3
+            axis = np.asarray(model.joints[j].extract().axis, dtype=float)
+            axis = axis / np.linalg.norm(axis)
+        else:
+            raise ValueError(f"fast engine: unsupported joint type {name} (only one-dof revolute joints)")
+        placement = model.jointPlacements[j]
+        jR[j - 1] = placement.rotation
+        jt[j - 1] = placement.translation
+        jax[j - 1] = axis
+        jtype[j - 1] = kind
+    names = ["wrist", "shaft_end"] + [f"tool_link_{k + 1}_end" for k in range(m)]
+    parents = [n, n] + [n + k + 1 for k in range(m)]
+    frame_R = np.zeros((m + 2, 3, 3))
+    frame_t = np.zeros((m + 2, 3))
+    for f, (name, parent) in enumerate(zip(names, parents, strict=True)):
+        frame = model.frames[model.getFrameId(name)]
+        if frame.parentJoint != parent:
+            raise ValueError(f"fast engine: frame {name} hangs on joint {frame.parentJoint}, expected {parent}")
+        frame_R[f] = frame.placement.rotation
+        frame_t[f] = frame.placement.translation
+    if not np.allclose(frame_R[1], frame_R[0], atol=1e-12):
+        raise ValueError("fast engine: the shaft end must have the wrist orientation (R_s = R_w)")
+    return ChainArrays(n=n, m=m, jR=jR, jt=jt, jax=jax, jtype=jtype, frame_R=frame_R, frame_t=frame_t)
+
+
+# ------------------------------------------------------------------------------------------- the cloud
+@dataclass(frozen=True, eq=False)
+class FastCloud:
+    """A forbidden cloud laid out for the compiled queries (built once per cloud).
+
+    Attributes
+    ----------
+    points : (M, 3) the cloud in hierarchy order, base frame, metres (C-contiguous).
+    lo, hi : (nodes, 3) node boxes.  start, end, left, right : (nodes,) node ranges / children (-1: leaf).
+    """
+
+    points: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+
+    @staticmethod
+    def build(points: np.ndarray, leaf_size: int = _LEAF_SIZE) -> FastCloud:
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        if pts.shape[0] and not np.isfinite(pts).all():
+            raise ValueError("forbidden cloud: non-finite points")
+        if pts.shape[0] == 0:
+            empty_i = np.zeros(1, dtype=np.int64)
+            return FastCloud(pts, np.zeros((1, 3)), np.zeros((1, 3)), empty_i, empty_i.copy(),
+                             np.full(1, -1, np.int64), np.full(1, -1, np.int64))
+        order, lo, hi, start, end, left, right = fk.build_bvh(pts, leaf_size)
+        return FastCloud(np.ascontiguousarray(pts[order]), lo, hi, start, end, left, right)
+
+    def __len__(self) -> int:
+        return self.points.shape[0]
+
+    @property
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        return self.points, self.lo, self.hi, self.start, self.end, self.left, self.right
+
+
+# ------------------------------------------------------------------------------------ desired trajectory
+def desired_table(trajectory: DesiredTrajectory, dt: float, steps: int) -> np.ndarray:
+    """``trajectory.sample(phi dt)`` for ``phi = 0..steps-1``, vectorised, as rows of 24 numbers.
+
+    Layout: ``p (0:3), v (3:6), a (6:9), R_d row-major (9:18), omega (18:21), omega_dot (21:24)``, base
+    frame. Same formulas as ``DesiredTrajectory.sample`` (minimum-jerk law, natural cubic splines of the
+    positions and of the sign-continuous quaternions, renormalised).
+    """
+    t = np.arange(steps, dtype=np.float64) * dt
+    duration = trajectory.duration
+    tau = np.clip(t / duration, 0.0, 1.0)
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    inside = (t > 0.0) & (t < duration)
+    ds = np.where(inside, (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration, 0.0)
+    dds = np.where(inside, (60 * tau - 180 * tau**2 + 120 * tau**3) / duration**2, 0.0)
+
+    def spline(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        sp = NaturalCubicSpline(values)
+        u = np.clip(s, 0.0, 1.0)
+        h = sp.h
+        i = np.minimum((u / h).astype(np.int64), sp.segments - 1)
+        a = ((i + 1) * h - u)[:, None]
+        b = (u - i * h)[:, None]
+        y0, y1 = sp.values[i], sp.values[i + 1]
+        m0, m1 = sp.second[i], sp.second[i + 1]
+        value = (m0 * a**3 + m1 * b**3) / (6 * h) + (y0 / h - m0 * h / 6) * a + (y1 / h - m1 * h / 6) * b
+        first = (-m0 * a**2 + m1 * b**2) / (2 * h) - (y0 / h - m0 * h / 6) + (y1 / h - m1 * h / 6)
+        second = (m0 * a + m1 * b) / h
+        return value, first, second
+
+    p, dp, ddp = spline(trajectory.poses[:, :3])
+    qs, dqs, ddqs = spline(trajectory.poses[:, 3:])
+    r = np.linalg.norm(qs, axis=1, keepdims=True)
+    nq = qs / r
+    dr = np.sum(nq * dqs, axis=1, keepdims=True)
+    dn = (dqs - nq * dr) / r
+    ddr = np.sum(dn * dqs, axis=1, keepdims=True) + np.sum(nq * ddqs, axis=1, keepdims=True)
+    ddn = (ddqs - 2.0 * dn * dr - nq * ddr) / r
+    dquat = dn * ds[:, None]
+    ddquat = ddn * (ds * ds)[:, None] + dn * dds[:, None]
+    conj = nq * np.array([-1.0, -1.0, -1.0, 1.0])
+
+    def vec_of_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        ax, ay, az, aw = a.T
+        bx, by, bz, bw = b.T
+        return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                         aw * by - ax * bz + ay * bw + az * bx,
+                         aw * bz + ax * by - ay * bx + az * bw], axis=1)
+
+    x, y, z, w = nq.T
+    R = np.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+    ], axis=1)
+    table = np.empty((steps, 24))
+    table[:, 0:3] = p
+    table[:, 3:6] = dp * ds[:, None]
+    table[:, 6:9] = ddp * (ds * ds)[:, None] + dp * dds[:, None]
+    table[:, 9:18] = R
+    table[:, 18:21] = 2.0 * vec_of_product(dquat, conj)
+    table[:, 21:24] = 2.0 * vec_of_product(ddquat, conj)
+    return table
+
+
+# ------------------------------------------------------------------------------------------------ caches
+class _LRU:
+    """A small thread-safe LRU cache (per process: the workers of a plan each build their own)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.items: OrderedDict[object, object] = OrderedDict()
+        self.lock = threading.Lock()
+
+    def get(self, key: object, make: Callable[[], object]) -> object:
+        with self.lock:
+            if key in self.items:
+                self.items.move_to_end(key)
+                return self.items[key]
+        value = make()
+        with self.lock:
+            self.items[key] = value
+            while len(self.items) > self.size:
+                self.items.popitem(last=False)
+        return value
+
+
+_CHAINS = _LRU(16)
+_CLOUDS = _LRU(4)
+_TRAJECTORIES = _LRU(8)
+
+
+def _digest(*arrays: np.ndarray) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    for arr in arrays:
+        a = np.ascontiguousarray(arr, dtype=np.float64)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _chain_for(spec: ChainSpec) -> tuple[ToolChain, ChainArrays]:
+    """The chain of ``spec`` for this thread (a ToolChain owns its Pinocchio Data: one per thread)."""
+
+    def make() -> tuple[ToolChain, ChainArrays]:
+        chain = spec.build()
+        return chain, chain_arrays(chain)
+
+    return _CHAINS.get((spec, threading.get_ident()), make)  # type: ignore[return-value]
+
+
+def _cloud_for(points: np.ndarray) -> FastCloud:
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return _CLOUDS.get(_digest(pts), lambda: FastCloud.build(pts))  # type: ignore[return-value]
+
+
+def _trajectory_for(scene: RolloutScene, dt: float, steps: int) -> tuple[DesiredTrajectory, np.ndarray]:
+    poses = np.asarray(scene.path_poses, dtype=np.float64)
+    key = (_digest(poses), float(scene.duration), float(dt), int(steps))
+
+    def make() -> tuple[DesiredTrajectory, np.ndarray]:
+        trajectory = DesiredTrajectory(poses, scene.duration)
+        return trajectory, desired_table(trajectory, dt, steps)
+
+    return _TRAJECTORIES.get(key, make)  # type: ignore[return-value]
+
+
+# ------------------------------------------------------------------------------------------- the engine
+def _empty_sets() -> StepSets:
+    empty = np.zeros(0)
+    return StepSets(k_c=empty, k_tau=empty, k_a=empty, k_delta=empty, k_kappa=empty)
+
+
+def _excluded(p_c: np.ndarray, outcome: Outcome, text: str, dof: int, started: float) -> RolloutResult:
+    return RolloutResult(
+        point=p_c, outcome=outcome, reason_text=text, steps_done=0, sets=_empty_sets(),
+        max_rcm_error_m=math.nan, max_tip_error_m=math.nan, max_orientation_error_rad=math.nan,
+        min_forbidden_distance_m=math.nan, q0=None, times=np.zeros(0), joint_positions=np.zeros((0, dof)),
+        elapsed_s=time.perf_counter() - started,
+    )
+
+
+@dataclass
+class RolloutStats:
+    """Diagnostics of the last fast rollout in this thread: cull refreshes, point visits, fallback used."""
+
+    refreshes: int = 0
+    visits: int = 0
+    fallback: bool = False
+    kernel_s: float = 0.0
+
+
+_STATS = threading.local()
+
+
+def last_stats() -> RolloutStats:
+    """Diagnostics of the last :func:`fast_rollout` call in this thread."""
+    return getattr(_STATS, "value", RolloutStats())
+
+
+def fast_rollout(
+    scene: RolloutScene, point: np.ndarray, settings: SimulationSettings, *, margin: float = DEFAULT_MARGIN
+) -> RolloutResult:
+    """Drop-in replacement of ``search.reference_rollout`` (a ``search.RolloutFunction``).
+
+    Parameters
+    ----------
+    scene : RolloutScene  the geometry (base frame, metres).
+    point : (3,) candidate incision point.
+    settings : SimulationSettings
+    margin : cull margin [m] (changes the speed only, never the result).
+
+    Returns
+    -------
+    RolloutResult  with the outcome, reason text, per-step sets, summaries and recorded trajectory of
+    ``rollout.simulate_candidate``.
+    """
+    started = time.perf_counter()
+    p_c = np.asarray(point, dtype=float).reshape(3).copy()
+    chain, arrays = _chain_for(settings.chain)
+    steps = int(settings.steps)
+    trajectory, table = _trajectory_for(scene, settings.dt, steps)
+    dof = chain.dof
+
+    unreachable = reachability_problem(chain, p_c, trajectory.poses[0, :3])
+    if unreachable:
+        return _excluded(p_c, Outcome.UNREACHABLE, unreachable, dof, started)
+    q, _, failure = solve_initial_configuration(
+        chain, p_c, trajectory.poses[0], np.asarray(settings.seed_q, dtype=float), settings.ik_tolerance,
+        settings.ik_max_iterations,
+    )
+    if failure:
+        return _excluded(p_c, Outcome.IK_FAILED, failure, dof, started)
+    q0 = q.copy()
+    Z0 = np.ascontiguousarray(null_space_reference(model_A(chain, q, p_c)))
+    cloud = _cloud_for(scene.forbidden)
+
+    n, m = arrays.n, arrays.m
+    gains = settings.gains
+    gains_arr = np.array([gains.a, gains.k1, gains.k2, gains.d1, gains.d2])
+    rep = settings.repulsion
+    forces = np.zeros((steps, 4 + m))
+    k_delta = np.zeros(steps)
+    k_kappa = np.zeros(steps)
+    n_records = (steps - 1) // settings.record_every + 1
+    rec_q = np.zeros((n_records, dof))
+    seg_hist = np.zeros((steps, m + 2, 3))
+    cap = max(1, len(cloud))
+    buf_p = np.zeros((m + 1, 3, cap))
+    buf_d = np.zeros((m + 1, cap))
+    info = np.zeros(fk.INFO_SIZE)
+    transient_steps = math.ceil(settings.transient_s / settings.dt)
+    kernel_started = time.perf_counter()
+    n_rec = fk.rollout(
+        q0, p_c, Z0, gains_arr, table, float(settings.dt), transient_steps, int(settings.record_every),
+        float(settings.tip_error_bound), float(settings.rcm_error_bound),
+        arrays.jR, arrays.jt, arrays.jax, arrays.jtype, n, arrays.frame_R, arrays.frame_t,
+        fk.make_workspace(n, m),
+        float(rep.d_c), float(rep.d_0), float(rep.k_rep), *cloud.arrays, float(margin), buf_p, buf_d,
+        np.asarray(scene.tumour_center, dtype=float).reshape(3), float(scene.tumour_radius),
+        forces, k_delta, k_kappa, rec_q, seg_hist, info,
+    )
+    _STATS.value = RolloutStats(
+        refreshes=int(info[fk.I_REFRESHES]), visits=int(info[fk.I_VISITS]), fallback=bool(info[fk.I_FALLBACK]),
+        kernel_s=time.perf_counter() - kernel_started,
+    )
+    status = int(info[fk.I_STATUS])
+    done = int(info[fk.I_DONE])
+    outcome, text = Outcome.FEASIBLE, ""
+    if status == fk.ST_NONFINITE:
+        outcome, text = Outcome.TRACKING_DIVERGED, f"non-finite state at step {done}"
+    elif status == fk.ST_TRACKING:
+        outcome = Outcome.TRACKING_DIVERGED
+        text = (f"step {done}: tip error {info[fk.I_BREAK_TIP]:.3g} m, RCM error {info[fk.I_BREAK_RCM]:.3g} m "
+                f"exceed the bounds")
+    elif status == fk.ST_SINGULAR:
+        outcome, text = Outcome.TRACKING_DIVERGED, f"step {done}: J_e is singular (kappa = inf)"
+    elif status == fk.ST_PENETRATION:
+        outcome = Outcome.VIOLATES_FORBIDDEN_REGION
+        distance = info[fk.I_BREAK_TIP]
+        text = (
+            f"step {done} (t = {done * settings.dt:.3f} s): link {int(info[fk.I_MIN_LINK])} is "
+            f"{distance * 1e3:.3f} mm from the forbidden region (d_c = {rep.d_c * 1e3:.3f} mm)"
+        )
+    sets = StepSets.from_generalized_forces(forces[:done], k_delta[:done], k_kappa[:done])
+    times = np.array([phi * settings.dt for phi in range(0, steps, settings.record_every)][:n_rec])
+    return RolloutResult(
+        point=p_c, outcome=outcome, reason_text=text, steps_done=done, sets=sets,
+        max_rcm_error_m=float(info[fk.I_MAX_RCM]), max_tip_error_m=float(info[fk.I_MAX_TIP]),
+        max_orientation_error_rad=float(info[fk.I_MAX_ORIENT]),
+        min_forbidden_distance_m=float(info[fk.I_MIN_DIST]), q0=q0, times=times,
+        joint_positions=rec_q[:n_rec].copy(), elapsed_s=time.perf_counter() - started,
+    )
+
+
+def fast_rollout_batch(
+    scene: RolloutScene, points: Sequence[np.ndarray] | np.ndarray, settings: SimulationSettings,
+    *, threads: int = 1, margin: float = DEFAULT_MARGIN,
+) -> list[RolloutResult]:
+    """:func:`fast_rollout` for several candidates, in order, optionally on ``threads`` threads.
+
+    The compiled loop runs without the GIL and the per-thread parts (IK, result assembly) are short, so
+    threads scale like processes without their start-up cost and share the cloud / trajectory caches.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if threads <= 1 or len(pts) <= 1:
+        return [fast_rollout(scene, p, settings, margin=margin) for p in pts]
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        return list(pool.map(lambda p: fast_rollout(scene, p, settings, margin=margin), pts))
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every kernel: a 3-step rollout of the built-in scene's first
+    candidate. Returns the seconds it took (the first call in a fresh environment is the compile time)."""
+    from .scene import builtin_scene  # scene imports rollout: keep this import lazy
+
+    started = time.perf_counter()
+    scene = builtin_scene()
+    settings = replace(scene.settings, steps=3)
+    fast_rollout(scene.rollout_scene(), scene.candidates.points[0], settings)
+    return time.perf_counter() - started
+
+
+# ----------------------------------------------------------------------------------------- test helpers
+def kinematics_arrays(arrays: ChainArrays, q: np.ndarray) -> dict[str, np.ndarray]:
+    """Compiled kinematics at ``q`` (n + m,): ``p_w, p_s, link_ends (m + 1, 3), R_e, J_e (6, n + m), z, o``.
+
+    For tests and diagnostics (one call allocates; the rollout kernel does not).
+    """
+    q = np.asarray(q, dtype=float)
+    nj = arrays.n + arrays.m
+    o = np.zeros((nj, 3))
+    z = np.zeros((nj, 3))
+    Rb = np.zeros((nj, 3, 3))
+    pts = np.zeros((arrays.m + 2, 3))
+    R_e = np.zeros((3, 3))
+    fk.kinematics(q, arrays.jR, arrays.jt, arrays.jax, arrays.jtype, arrays.n, arrays.frame_R, arrays.frame_t,
+                  o, z, Rb, pts, R_e)
+    p_e = pts[-1]
+    J_e = np.zeros((6, nj))
+    J_e[:3] = np.cross(z, p_e - o).T
+    J_e[3:] = z.T
+    R_w = Rb[arrays.n - 1] @ arrays.frame_R[0]
+    return {"p_w": pts[0].copy(), "p_s": pts[1].copy(), "link_ends": pts[1:].copy(), "R_e": R_e, "R_w": R_w,
+            "J_e": J_e, "z": z, "o": o}
+
+
+def step_arrays(
+    arrays: ChainArrays, q: np.ndarray, qdot: np.ndarray, desired_row: np.ndarray, p_c: np.ndarray,
+    Z0: np.ndarray, gains: np.ndarray,
+) -> dict[str, np.ndarray | float]:
+    """One compiled model evaluation (eqs 7-15); returns ``qddot`` and the intermediate matrices (tests)."""
+    W = fk.make_workspace(arrays.n, arrays.m)
+    out = np.zeros(arrays.n + arrays.m)
+    rcm, tip, orient = fk.eval_step(
+        np.asarray(q, float), np.asarray(qdot, float), np.asarray(desired_row, float), np.asarray(p_c, float),
+        np.ascontiguousarray(Z0), np.asarray(gains, float), arrays.jR, arrays.jt, arrays.jax, arrays.jtype,
+        arrays.n, arrays.frame_R, arrays.frame_t, W, out,
+    )
+    return {"qddot": out, "J_e": W[5].copy(), "J_e_dot": W[6].copy(), "A": W[7].copy(), "A_dot": W[8].copy(),
+            "Z": W[16].copy(), "Z_dot": W[17].copy(), "J_l": W[20].copy(), "rcm": rcm, "tip": tip,
+            "orient": orient}
+
+
+def repulsion_sequence(
+    cloud: FastCloud, arrays: ChainArrays, configurations: np.ndarray, p_c: np.ndarray, d_c: float, d_0: float,
+    k_rep: float, margin: float = DEFAULT_MARGIN,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """The culled repulsion of the rollout over a sequence of configurations (T, n + m), one cull state.
+
+    Returns
+    -------
+    forces : (T, 4 + m) ``F_r`` of eq 20 (NaN where penetrated).
+    info : (T, 4) [min distance, its link, resolved (1: the minimum is exact), penetrated (1/0)].
+    refreshes : total link refreshes.
+    """
+    configurations = np.atleast_2d(np.asarray(configurations, dtype=float))
+    T = configurations.shape[0]
+    nj = arrays.n + arrays.m
+    seg = np.zeros((T, arrays.m + 2, 3))
+    xw = np.zeros((T, 3))
+    z = np.zeros((T, nj, 3))
+    o = np.zeros((T, nj, 3))
+    for i, q in enumerate(configurations):
+        k = kinematics_arrays(arrays, q)
+        seg[i, 0] = k["p_w"]
+        seg[i, 1:] = k["link_ends"]
+        xw[i] = k["R_w"][:, 0]
+        z[i] = k["z"]
+        o[i] = k["o"]
+    forces = np.zeros((T, 4 + arrays.m))
+    info = np.zeros((T, 4))
+    refreshes = fk.repulse_sequence(seg, xw, z, o, arrays.n, np.asarray(p_c, float), float(d_c), float(d_0),
+                                    float(k_rep), *cloud.arrays, float(margin), forces, info)
+    return forces, info, int(refreshes)

@@ -1,0 +1,425 @@
+#!/usr/bin/env python3
+"""Benchmark of the fast rollout engine against the reference (``make bench``).
+
+Measures, side by side in one run (medians of ``--repeats`` runs, interleaved so that the load of a shared
+machine hits both engines alike), on one core:
+
+* ``reference_us_per_step`` / ``fast_us_per_step`` / ``speedup``: the same candidates of the built-in scene,
+  full 5000-step rollouts, wall time of the whole rollout (IK included) per step integrated;
+* ``plan_s``: a plan of the 60 candidates. The fast plan is timed; the reference plan (~5 min) is extrapolated
+  from the measured reference cost per step times the steps of the 60-candidate plan (labelled as such);
+  the ROS graph times come from ``incision_planner.ros.bench_graph.plan_wall_time`` when it exists;
+* ``cloud_scaling``: forbidden clouds of 1k, 10k and 100k points made from the built-in liver cloud (random
+  sub-sample, or densified on its own surface: random points in the triangles of each point and two of its
+  nearest neighbours, with 0.1 mm of jitter), so they stay where the tool passes;
+* ``candidate_scaling``: 60, 240 and 960 candidates on finer grids over the same region of eq 28;
+* ``steps_scaling``: 1000, 2500 and 5000 steps;
+* ``peak_rss_mb``: peak resident memory of worker-like subprocesses (resource.getrusage);
+* ``compile_s``: first-call numba compile time (empty cache) and the load time from the cache.
+
+Writes ``<out>/bench.json`` (``--out``, else ``$BENCH_OUT``, else ``out/bench/``) and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+# One core, as the issue's targets are stated: no BLAS threads (set before numpy is imported).
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE_DIR = ROOT / "ros_ws" / "src" / "incision_planner"
+if str(PACKAGE_DIR) not in sys.path:
+    sys.path.insert(0, str(PACKAGE_DIR))
+
+from incision_planner.core import fast  # noqa: E402
+from incision_planner.core.rollout import RolloutScene, SimulationSettings  # noqa: E402
+from incision_planner.core.scene import Candidates, Scene, builtin_scene  # noqa: E402
+from incision_planner.core.search import plan_scene, reference_rollout  # noqa: E402
+
+# Candidates timed side by side with the reference: a feasible one far from the liver (exact-nearest
+# fallback), two with strong repulsion, and two excluded for the forbidden region (stop at ~3000 steps).
+SIDE_BY_SIDE = (0, 17, 23, 40, 41, 29)
+SCALING_CANDIDATES = (0, 5, 11, 17, 23, 29, 34, 40, 46, 52)
+
+
+# --------------------------------------------------------------------------------------------- helpers
+def _median(values: list[float]) -> float:
+    return float(statistics.median(values))
+
+
+def densified_cloud(liver: np.ndarray, size: int, seed: int = 0) -> np.ndarray:
+    """A cloud of ``size`` points on the surface of ``liver`` (N, 3): a random subset when smaller, else the
+    liver points plus random points of the triangles (point, two of its 6 nearest neighbours), 0.1 mm jitter.
+    """
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(seed)
+    if size <= len(liver):
+        return liver[rng.choice(len(liver), size, replace=False)]
+    _, neighbours = cKDTree(liver).query(liver, k=7)
+    extra = size - len(liver)
+    i = rng.integers(0, len(liver), extra)
+    j = neighbours[i, rng.integers(1, 7, extra)]
+    k = neighbours[i, rng.integers(1, 7, extra)]
+    u, v = rng.uniform(0, 1, (2, extra, 1))
+    flip = (u + v) > 1.0
+    u, v = np.where(flip, 1.0 - u, u), np.where(flip, 1.0 - v, v)
+    new = liver[i] + u * (liver[j] - liver[i]) + v * (liver[k] - liver[i]) + rng.normal(0, 1e-4, (extra, 3))
+    return np.vstack([liver, new])
+
+
+def grid_candidates(scene: Scene, factor: int) -> Candidates:
+    """Candidates on a ``factor`` times finer grid over the rectangle of eq 28 (60 * factor^2 points)."""
+    points = scene.candidates.points
+    y = np.linspace(points[:, 1].min(), points[:, 1].max(), 10 * factor)
+    z = np.linspace(points[:, 2].min(), points[:, 2].max(), 6 * factor)
+    yy, zz = np.meshgrid(y, z, indexing="ij")
+    grid = np.stack([np.full(yy.size, points[0, 0]), yy.ravel(), zz.ravel()], axis=1)
+    return Candidates.from_points(grid)
+
+
+def time_rollouts(rollout, geometry: RolloutScene, points: np.ndarray, settings: SimulationSettings
+                  ) -> tuple[float, int]:
+    """Wall time and total steps of one rollout per point."""
+    started = time.perf_counter()
+    steps = 0
+    for point in points:
+        steps += rollout(geometry, point, settings).steps_done
+    return time.perf_counter() - started, steps
+
+
+def _run_python(code: str, env: dict[str, str] | None = None) -> str:
+    full_env = dict(os.environ)
+    full_env["PYTHONPATH"] = os.pathsep.join([str(PACKAGE_DIR), full_env.get("PYTHONPATH", "")])
+    if env:
+        full_env.update(env)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=full_env,
+                          check=True, cwd=ROOT)
+    return done.stdout.strip().splitlines()[-1]
+
+
+# ------------------------------------------------------------------------------------------- sections
+def bench_compile() -> dict[str, float]:
+    """First-call compile time with an empty numba cache, then the load time from that cache."""
+    code = "from incision_planner.core import fast; print(fast.warm_up())"
+    with tempfile.TemporaryDirectory() as cache:
+        cold = float(_run_python(code, {"NUMBA_CACHE_DIR": cache}))
+        cached = float(_run_python(code, {"NUMBA_CACHE_DIR": cache}))
+    return {"first_call_compile_s": cold, "first_call_from_cache_s": cached}
+
+
+def bench_side_by_side(scene: Scene, repeats: int) -> dict[str, Any]:
+    geometry = scene.rollout_scene()
+    points = scene.candidates.points[list(SIDE_BY_SIDE)]
+    ref_runs, fast_runs, ref_steps = [], [], 0
+    for _ in range(repeats):
+        t_ref, ref_steps = time_rollouts(reference_rollout, geometry, points, scene.settings)
+        t_fast, fast_steps = time_rollouts(fast.fast_rollout, geometry, points, scene.settings)
+        assert fast_steps == ref_steps, "the engines disagree on the steps done"
+        ref_runs.append(t_ref / ref_steps * 1e6)
+        fast_runs.append(t_fast / fast_steps * 1e6)
+    return {"candidates": list(SIDE_BY_SIDE), "steps": ref_steps, "reference_us_per_step_runs": ref_runs,
+            "fast_us_per_step_runs": fast_runs, "reference_us_per_step": _median(ref_runs),
+            "fast_us_per_step": _median(fast_runs)}
+
+
+def bench_equivalence(scene: Scene) -> dict[str, float]:
+    """Max relative differences of the F terms between the engines on the side-by-side candidates (one run)."""
+    from incision_planner.core.metrics import cost_terms
+
+    geometry = scene.rollout_scene()
+    worst = {"F": 0.0, "F_f": 0.0, "F_delta": 0.0, "F_kappa": 0.0}
+    same = True
+    for k in SIDE_BY_SIDE:
+        point = scene.candidates.points[k]
+        a = fast.fast_rollout(geometry, point, scene.settings)
+        b = reference_rollout(geometry, point, scene.settings)
+        same &= a.outcome is b.outcome and a.steps_done == b.steps_done
+        if b.feasible:
+            ca, cb = cost_terms(a.sets, scene.weights), cost_terms(b.sets, scene.weights)
+            for key, attr in (("F", "f"), ("F_f", "f_f"), ("F_delta", "f_delta"), ("F_kappa", "f_kappa")):
+                x, y = getattr(ca, attr), getattr(cb, attr)
+                worst[key] = max(worst[key], abs(x - y) / abs(y) if y else abs(x - y))
+    return {"same_outcomes_and_steps": bool(same), **{f"max_rel_diff_{k}": v for k, v in worst.items()}}
+
+
+def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dict[str, Any]:
+    runs_1, runs_2, steps = [], [], 0
+    for _ in range(repeats):
+        plan = plan_scene(scene, rollout=fast.fast_rollout, processes=1)
+        runs_1.append(plan.wall_time_s)
+        steps = sum(c.steps_done for c in plan.candidates)
+    runs_threads: list[float] = []
+    geometry = scene.rollout_scene()
+    for _ in range(repeats):
+        runs_2.append(plan_scene(scene, rollout=fast.fast_rollout, processes=2).wall_time_s)
+        started = time.perf_counter()
+        fast.fast_rollout_batch(geometry, scene.candidates.points, scene.settings, threads=2)
+        runs_threads.append(time.perf_counter() - started)
+    result: dict[str, Any] = {
+        "reference": reference_us_per_step * 1e-6 * steps,
+        "fast": _median(runs_1),
+        "fast_2_processes": _median(runs_2),
+        "fast_batch_2_threads": _median(runs_threads),
+        "ros_1_worker": None,
+        "ros_2_workers": None,
+    }
+    notes = {
+        "plan_s_reference_extrapolated_from": (
+            f"reference_us_per_step (measured on candidates {list(SIDE_BY_SIDE)}, side by side with the fast "
+            f"engine) x {steps} steps integrated by the 60-candidate plan; not a timed reference plan"),
+        "plan_s_fast_runs": runs_1,
+        "plan_s_fast_2_processes_runs": runs_2,
+        "plan_s_fast_batch_2_threads_note": ("fast.fast_rollout_batch(threads=2) over the 60 candidates (the "
+                                             "rollouts of a plan, without plan_scene's scoring)"),
+        "plan_s_fast_batch_2_threads_runs": runs_threads,
+        "plan_steps": steps,
+    }
+    try:
+        spec = importlib.util.find_spec("incision_planner.ros.bench_graph")
+    except ModuleNotFoundError:
+        spec = None
+    plan_wall_time = getattr(importlib.import_module(spec.name), "plan_wall_time", None) if spec else None
+    if plan_wall_time is None:
+        notes["plan_s_ros_note"] = ("incision_planner.ros.bench_graph.plan_wall_time(workers) does not exist "
+                                    "yet: the ROS graph timings are left null")
+    else:
+        result["ros_1_worker"] = float(plan_wall_time(1))
+        result["ros_2_workers"] = float(plan_wall_time(2))
+    return {"plan_s": result, **notes}
+
+
+def bench_clouds(scene: Scene, repeats: int, sizes: tuple[int, ...]) -> list[dict[str, Any]]:
+    points = scene.candidates.points[list(SCALING_CANDIDATES)]
+    rows = []
+    clouds = {size: densified_cloud(scene.forbidden, size) for size in sizes}
+    runs: dict[int, list[float]] = {size: [] for size in sizes}
+    build: dict[int, float] = {}
+    extra: dict[int, dict[str, Any]] = {}
+    for size, cloud in clouds.items():
+        started = time.perf_counter()
+        fast.FastCloud.build(cloud)
+        build[size] = time.perf_counter() - started
+    for _ in range(repeats):
+        for size, cloud in clouds.items():
+            geometry = replace(scene.rollout_scene(), forbidden=cloud)
+            fast.fast_rollout(geometry, points[0], replace(scene.settings, steps=2))  # cloud cache + bvh
+            started = time.perf_counter()
+            steps = visits = refreshes = excluded = 0
+            for point in points:
+                result = fast.fast_rollout(geometry, point, scene.settings)
+                stats = fast.last_stats()
+                steps += result.steps_done
+                visits += stats.visits
+                refreshes += stats.refreshes
+                excluded += not result.feasible
+            runs[size].append((time.perf_counter() - started) / steps * 1e6)
+            extra[size] = {"steps": steps, "points_visited_per_step": visits / steps,
+                           "link_refreshes_per_step": refreshes / steps, "excluded": excluded}
+    for size in sizes:
+        rows.append({"size": size, "us_per_step": _median(runs[size]), "runs": runs[size],
+                     "cloud_build_s": build[size], "candidates": len(points), **extra[size]})
+    return rows
+
+
+def bench_candidates(scene: Scene, repeats: int, factors: tuple[int, ...]) -> list[dict[str, Any]]:
+    rows = []
+    for factor in factors:
+        grid = grid_candidates(scene, factor)
+        variant = scene.with_candidates(grid)
+        runs, walls = [], []
+        for _ in range(repeats):
+            plan = plan_scene(variant, rollout=fast.fast_rollout, processes=1)
+            steps = sum(c.steps_done for c in plan.candidates)
+            runs.append(plan.wall_time_s / steps * 1e6)
+            walls.append(plan.wall_time_s)
+        feasible = sum(c.feasible for c in plan.candidates)
+        rows.append({"size": len(grid), "us_per_step": _median(runs), "plan_s": _median(walls),
+                     "runs": runs, "feasible": feasible})
+    return rows
+
+
+def bench_steps(scene: Scene, repeats: int, step_counts: tuple[int, ...]) -> list[dict[str, Any]]:
+    points = scene.candidates.points[list(SCALING_CANDIDATES)]
+    geometry = scene.rollout_scene()
+    runs: dict[int, list[float]] = {s: [] for s in step_counts}
+    for _ in range(repeats):
+        for count in step_counts:
+            settings = replace(scene.settings, steps=count)
+            fast.fast_rollout(geometry, points[0], settings)  # the desired-trajectory table of this length
+            elapsed, steps = time_rollouts(fast.fast_rollout, geometry, points, settings)
+            runs[count].append(elapsed / steps * 1e6)
+    return [{"size": s, "us_per_step": _median(runs[s]), "runs": runs[s]} for s in step_counts]
+
+
+_RSS_CODE = """
+import resource, sys, numpy as np
+from dataclasses import replace
+from incision_planner.core.scene import builtin_scene
+from incision_planner.core import search, fast
+scene = builtin_scene()
+cloud = np.load(sys.argv[1]) if len(sys.argv) > 1 and sys.argv[1] else scene.forbidden
+geometry = replace(scene.rollout_scene(), forbidden=cloud)
+engine = {engine!r}
+for k in {candidates!r}:
+    point = scene.candidates.points[k]
+    if engine == "none":
+        break
+    if engine == "fast":
+        fast.fast_rollout(geometry, point, scene.settings)
+    else:
+        search.reference_rollout(geometry, point, replace(scene.settings, steps={ref_steps}))
+hwm = [line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM")]
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, float(hwm[0]) / 1024.0 if hwm else -1.0)
+"""
+
+# Linux keeps ru_maxrss across fork/vfork + exec: a process started directly from this (large) process would
+# report at least this process's peak. A small launcher in between makes the measured process's getrusage
+# its own (the launcher's footprint, ~10 MB, is the floor).
+_LAUNCHER = "import subprocess, sys; sys.exit(subprocess.run(sys.argv[1:]).returncode)"
+
+
+def bench_rss(scene: Scene) -> dict[str, Any]:
+    """Peak RSS [MB] of worker-like processes: import, build the chain, run a few rollouts."""
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        big = Path(tmp) / "cloud_100k.npy"
+        np.save(big, densified_cloud(scene.forbidden, 100_000))
+        cases = {
+            "fast_worker_builtin_cloud": ("fast", "", (0, 23, 41)),
+            "fast_worker_100k_cloud": ("fast", str(big), (0, 23, 41)),
+            "reference_worker_builtin_cloud": ("reference", "", (23,)),
+            "reference_worker_100k_cloud": ("reference", str(big), (23,)),
+        }
+        cases["import_only_baseline"] = ("none", "", ())
+        for name, (engine, cloud, candidates) in cases.items():
+            code = _RSS_CODE.format(engine=engine, candidates=candidates, ref_steps=200)
+            full_env = dict(os.environ)
+            full_env["PYTHONPATH"] = os.pathsep.join([str(PACKAGE_DIR), full_env.get("PYTHONPATH", "")])
+            done = subprocess.run([sys.executable, "-c", _LAUNCHER, sys.executable, "-c", code, cloud],
+                                  capture_output=True, text=True, env=full_env, check=True, cwd=ROOT)
+            maxrss, hwm = (float(x) for x in done.stdout.strip().splitlines()[-1].split())
+            out[name] = maxrss
+            out[f"{name}_vmhwm"] = hwm
+    out["note"] = ("resource.getrusage(RUSAGE_SELF).ru_maxrss [MB] (and /proc VmHWM as a check) of a fresh "
+                   "process (started through a small launcher) that imports the package, builds the chain and "
+                   "runs full fast rollouts of candidates 0, 23, 41 (reference: 200 steps of candidate 23); "
+                   "import_only_baseline: the same imports and scene loading, no rollout")
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ main
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=os.environ.get("BENCH_OUT", "out/bench/"), help="output directory")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per measurement (median; >= 3)")
+    parser.add_argument("--quick", action="store_true", help="smoke test: 1 run, small scalings")
+    args = parser.parse_args(argv)
+    repeats = 1 if args.quick else max(3, args.repeats)
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+
+    def log(message: str) -> None:
+        print(f"[{time.perf_counter() - started:7.1f} s] {message}", flush=True)
+
+    scene = builtin_scene()
+    log("compile time (fresh numba cache in a subprocess) ...")
+    compile_s = bench_compile()
+    fast.warm_up()
+    log(f"  {compile_s}")
+    log(f"reference vs fast, candidates {SIDE_BY_SIDE}, {repeats} interleaved runs ...")
+    side = bench_side_by_side(scene, repeats)
+    log(f"  reference {side['reference_us_per_step']:.0f} us/step, fast {side['fast_us_per_step']:.2f} us/step")
+    equivalence = bench_equivalence(scene)
+    log(f"  equivalence {equivalence}")
+    log("plans of the 60 candidates ...")
+    plans = bench_plans(scene, repeats, side["reference_us_per_step"])
+    log(f"  {plans['plan_s']}")
+    log("cloud scaling ...")
+    cloud_sizes = (1_000, 4_005, 10_000, 100_000)
+    clouds = bench_clouds(scene, repeats, cloud_sizes)
+    log("candidate scaling ...")
+    candidates = bench_candidates(scene, repeats, (1, 2) if args.quick else (1, 2, 4))
+    log("steps scaling ...")
+    steps = bench_steps(scene, repeats, (1000, 2500, 5000))
+    log("peak RSS ...")
+    rss = bench_rss(scene)
+
+    fast_us, ref_us = side["fast_us_per_step"], side["reference_us_per_step"]
+    cloud_rows = [r for r in clouds if r["size"] in (1_000, 10_000, 100_000)]
+    report: dict[str, Any] = {
+        "reference_us_per_step": ref_us,
+        "fast_us_per_step": fast_us,
+        "speedup": ref_us / fast_us,
+        **plans,
+        "cloud_scaling": cloud_rows,
+        "cloud_scaling_builtin_4005": [r for r in clouds if r["size"] == 4_005],
+        "cloud_scaling_growth_1k_to_100k": cloud_rows[-1]["us_per_step"] / cloud_rows[0]["us_per_step"],
+        "candidate_scaling": candidates,
+        "steps_scaling": steps,
+        "peak_rss_mb": rss,
+        "compile_s": compile_s,
+        "equivalence": equivalence,
+        "side_by_side": side,
+        "targets": {
+            "speedup_ge_30": ref_us / fast_us >= 30.0,
+            "fast_le_20_us_per_step": fast_us <= 20.0,
+            "cloud_growth_1k_to_100k_le_2": cloud_rows[-1]["us_per_step"] / cloud_rows[0]["us_per_step"] <= 2.0,
+            "f_terms_within_1e-6": max(v for k, v in equivalence.items() if k.startswith("max_rel")) <= 1e-6,
+        },
+        "machine": {"python": platform.python_version(), "platform": platform.platform(),
+                    "cpus": len(os.sched_getaffinity(0)), "repeats": repeats,
+                    "cull_margin_m": fast.DEFAULT_MARGIN},
+        "bench_wall_s": time.perf_counter() - started,
+    }
+    (out_dir / "bench.json").write_text(json.dumps(report, indent=2) + "\n")
+
+    print()
+    print(f"{'measure':<44}{'value':>16}")
+    print("-" * 60)
+    rows = [
+        ("reference us/step (same candidates)", f"{ref_us:.0f}"),
+        ("fast us/step", f"{fast_us:.2f}"),
+        ("speedup", f"{ref_us / fast_us:.0f}x"),
+        ("plan of 60: reference s (extrapolated)", f"{plans['plan_s']['reference']:.0f}"),
+        ("plan of 60: fast s, 1 process", f"{plans['plan_s']['fast']:.2f}"),
+        ("plan of 60: fast s, 2 processes", f"{plans['plan_s']['fast_2_processes']:.2f}"),
+        ("60 rollouts: fast batch s, 2 threads", f"{plans['plan_s']['fast_batch_2_threads']:.2f}"),
+        ("plan of 60: ROS 1 / 2 workers s", f"{plans['plan_s']['ros_1_worker']} / {plans['plan_s']['ros_2_workers']}"),
+        *[(f"cloud {r['size']:>7} pts: us/step", f"{r['us_per_step']:.2f}") for r in clouds],
+        *[(f"candidates {r['size']:>4}: us/step (plan s)", f"{r['us_per_step']:.2f} ({r['plan_s']:.1f})")
+          for r in candidates],
+        *[(f"steps {r['size']:>5}: us/step", f"{r['us_per_step']:.2f}") for r in steps],
+        *[(f"peak RSS {k[:28]} MB", f"{v:.0f}") for k, v in rss.items()
+          if isinstance(v, float) and not k.endswith("_vmhwm")],
+        ("numba compile s (cold / from cache)",
+         f"{compile_s['first_call_compile_s']:.1f} / {compile_s['first_call_from_cache_s']:.1f}"),
+        ("max rel diff F / F_f / F_kappa", f"{equivalence['max_rel_diff_F']:.1e} / "
+         f"{equivalence['max_rel_diff_F_f']:.1e} / {equivalence['max_rel_diff_F_kappa']:.1e}"),
+    ]
+    for name, value in rows:
+        print(f"{name:<44}{value:>16}")
+    print(f"\nwrote {out_dir / 'bench.json'} in {time.perf_counter() - started:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
