@@ -90,7 +90,7 @@ class PlannerConfig:
     no_worker_timeout_s: float = 10.0
     scorer_timeout_s: float = 10.0
     plan_timeout_s: float = 1800.0
-    max_outstanding: int = 2
+    max_outstanding: int = 3
 
     def __post_init__(self) -> None:
         if self.robot not in ("", "kuka_lwr4plus", "panda"):
@@ -212,6 +212,7 @@ class PlannerNode(Node):
             return
         if not self.dispatcher.complete(msg.plan_id, msg.job_id):
             return
+        self._dispatch(time.monotonic())  # the worker has room again: don't leave it idle until the next tick
         plan.last_result_at = time.monotonic()
         done, total = self.dispatcher.progress(msg.plan_id)
         progress = PlanProgress(plan_id=msg.plan_id, done=done, total=total,
@@ -251,9 +252,8 @@ class PlannerNode(Node):
         if not plan.future.done():
             plan.future.set_result(("error", message))
 
-    def _tick(self) -> None:
-        """Hand out jobs, and fail plans that cannot finish (no worker, no scorer, overall timeout)."""
-        now = time.monotonic()
+    def _dispatch(self, now: float) -> None:
+        """Hand pending jobs to workers with room (on every result, at a plan's start, and on the timer)."""
         for job in self.dispatcher.assign(now):
             if job.attempt:
                 self.get_logger().warning(
@@ -262,6 +262,11 @@ class PlannerNode(Node):
                 )
             self._jobs_pub.publish(make_job(job.plan_id, job.job_id, job.worker or "", job.attempt,
                                             job.candidate_id, job.index, job.point))
+
+    def _tick(self) -> None:
+        """Hand out jobs, and fail plans that cannot finish (no worker, no scorer, overall timeout)."""
+        now = time.monotonic()
+        self._dispatch(now)
         with self._lock:
             plans = list(self._plans.values())
         live = self.dispatcher.live_workers(now)
@@ -353,6 +358,7 @@ class PlannerNode(Node):
         self._scene_markers_pub.publish(
             scene_markers(arrays.frame_id, arrays.forbidden.points, centre, radius, arrays.path.poses))
         self.dispatcher.add_plan(plan_id, candidates.points, candidates.indices, started)
+        self._dispatch(time.monotonic())
         self.get_logger().info(
             f"plan {plan_id}: {len(candidates)} candidates, {len(arrays.forbidden)} forbidden points, "
             f"{len(arrays.path)} path poses; workers: {self.dispatcher.live_workers(time.monotonic()) or 'none yet'}"

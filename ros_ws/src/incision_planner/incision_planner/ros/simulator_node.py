@@ -108,6 +108,17 @@ class SimulatorNode(Node):
             return self._scenes[plan_id]
 
     def _work(self) -> None:
+        if self.config.engine == "fast":
+            # Compile (or load from numba's cache) before the first job; heartbeats go on meanwhile and say
+            # busy, so the planner queues jobs here instead of thinking they were lost.
+            self._busy = True
+            try:
+                from ..core.fast import warm_up
+
+                self.get_logger().info(f"fast engine ready in {warm_up():.1f} s")
+            except ImportError as error:
+                self.get_logger().warning(f"fast engine unavailable ({error}): using the reference engine")
+            self._busy = False
         while True:
             job = self._jobs.get()
             if job is None:
