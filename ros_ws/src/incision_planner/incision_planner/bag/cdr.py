@@ -178,6 +178,14 @@ def serialize_exact(msg: Any) -> bytes:
     return _exact(msg, bytes(serialize_message(msg)))
 
 
+def exact_cdr(msg: Any, data: bytes) -> bytes:
+    """``data`` (the CDR of ``msg``, e.g. from a ``raw=True`` subscription) cut to its exact length, padding zeroed.
+
+    For a caller that has deserialized ``data`` already; :func:`trim_cdr` deserializes it itself.
+    """
+    return _exact(msg, bytes(data))
+
+
 def trim_cdr(data: bytes, msg_type: type) -> bytes:
     """Cut a received CDR buffer (e.g. from a ``raw=True`` subscription) to its exact length.
 

@@ -7,7 +7,9 @@ scene its plan used. A failing bag (unwritable directory, full disk) is reported
 
 The recorder is a node of its own with a single-threaded executor on its own thread: a plan's JointState
 stream is tens of thousands of messages, which rclpy's multi-threaded executor dispatches about 8x slower
-(measured here: 1.2k vs 10k messages/s).
+(measured here: 1.2k vs 10k messages/s). The JointState streams are subscribed only while a bag is open (the
+workers keep a transient-local history, so nothing published just before is lost), and every message that
+names its plan (``plan_id``, or a JointState's ``<plan_id>/...`` frame) goes only to that plan's bag.
 """
 
 from __future__ import annotations
@@ -32,11 +34,12 @@ from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from ..bag.cdr import trim_cdr
+from ..bag.cdr import exact_cdr, trim_cdr
 from ..bag.errors import BagError
 from ..bag.writer import BagWriter, message_type_name
 from . import topics
@@ -61,6 +64,8 @@ RECORDED: tuple[tuple[str, type, QoSProfile], ...] = (
     (topics.TRACE_MARKERS, MarkerArray, topics.LATCHED),
     (topics.OPTIMAL_JOINT_STATES, JointState, topics.JOINT_STATES_QOS),
 )
+# High-rate streams: subscribed only while a plan is being recorded.
+_STREAMS = {topics.ROLLOUT_JOINT_STATES, topics.OPTIMAL_JOINT_STATES}
 # State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
 _LATCHED_TOPICS = {name for name, _, qos in RECORDED if qos.durability == topics.LATCHED.durability and qos.depth <= 16}
 
@@ -83,12 +88,11 @@ class PlanRecorder:
         self._last_latched: dict[str, tuple[bytes, int]] = {}
         self._types = {name: msg_type for name, msg_type, _ in RECORDED}
         self._last_write = time.monotonic()
-        for name, msg_type, qos in RECORDED:
-            # A deep reader queue: the recorder must not lose messages while it is behind (latched topics
-            # have writer depth 1, but a burst of markers must still be recorded one by one).
-            deep = QoSProfile(history=qos.history, depth=max(qos.depth, 5000), reliability=qos.reliability,
-                              durability=qos.durability)
-            node.create_subscription(msg_type, name, self._callback(name), deep, raw=True)
+        self._qos = {name: qos for name, _, qos in RECORDED}
+        self._stream_subscriptions: list[Any] = []
+        for name, msg_type, _ in RECORDED:
+            if name not in _STREAMS:
+                self._subscribe(name, msg_type)
         self._executor = SingleThreadedExecutor(context=context)
         self._executor.add_node(node)
         self._thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
@@ -99,6 +103,14 @@ class PlanRecorder:
             self._executor.spin()
         except ExternalShutdownException:
             pass
+
+    def _subscribe(self, name: str, msg_type: type) -> Any:
+        qos = self._qos[name]
+        # A deep reader queue: the recorder must not lose messages while it is behind (latched topics have
+        # writer depth 1, but a burst of markers must still be recorded one by one).
+        deep = QoSProfile(history=qos.history, depth=max(qos.depth, 5000), reliability=qos.reliability,
+                          durability=qos.durability)
+        return self._node.create_subscription(msg_type, name, self._callback(name), deep, raw=True)
 
     def _callback(self, topic: str) -> Callable[[bytes], None]:
         def receive(data: bytes) -> None:
@@ -114,9 +126,14 @@ class PlanRecorder:
             bags = list(self._bags.items())
         if not bags:
             return
-        exact = trim_cdr(bytes(data), self._types[topic])
+        msg = deserialize_message(bytes(data), self._types[topic])
+        exact = exact_cdr(msg, data)
+        owner = getattr(msg, "plan_id", None)
+        if owner is None and topic in _STREAMS:
+            owner = msg.header.frame_id.split("/", 1)[0]
         for plan_id, bag in bags:
-            self._write(plan_id, bag, topic, exact, now)
+            if not owner or owner == plan_id:
+                self._write(plan_id, bag, topic, exact, now)
         if topic != topics.WORKER_STATUS:  # heartbeats never stop: they do not count as plan traffic
             self._last_write = time.monotonic()
 
@@ -145,6 +162,8 @@ class PlanRecorder:
         with self._lock:
             latched = dict(self._last_latched)
             self._bags[plan_id] = bag
+            if not self._stream_subscriptions:
+                self._stream_subscriptions = [self._subscribe(name, t) for name, t, _ in RECORDED if name in _STREAMS]
         for topic, (data, stamp) in sorted(latched.items(), key=lambda item: item[1][1]):
             if topic in (topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.SCENE_CANDIDATES,
                          topics.ROBOT_DESCRIPTION):
@@ -156,8 +175,13 @@ class PlanRecorder:
         deadline = time.monotonic() + max_wait_s
         while time.monotonic() < deadline and time.monotonic() - self._last_write < quiet_s:
             time.sleep(0.05)
+        streams: list[Any] = []
         with self._lock:
             bag = self._bags.pop(plan_id, None)
+            if not self._bags:  # nothing recorded any more: stop receiving the high-rate streams
+                streams, self._stream_subscriptions = self._stream_subscriptions, []
+        for subscription in streams:
+            self._node.destroy_subscription(subscription)
         if bag is None:
             return None
         try:
