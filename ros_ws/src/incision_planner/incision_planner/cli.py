@@ -18,7 +18,7 @@ import numpy as np
 
 from .core.metrics import CostWeights
 from .core.scene import BUILTIN_SCENE_DIR, CandidateGrid, Candidates, Scene, load_scene
-from .core.search import default_processes, plan_scene, plan_to_json
+from .core.search import default_processes, plan_scene, plan_to_json, rollout_engine
 
 
 def _weights(text: list[str], base: CostWeights) -> CostWeights:
@@ -49,6 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scene", type=Path, default=BUILTIN_SCENE_DIR, help="scene directory (scene.json)")
     parser.add_argument("--json", type=Path, help="write the plan as JSON to this file")
     parser.add_argument("--processes", type=int, default=default_processes(), help="worker processes")
+    parser.add_argument("--engine", choices=("fast", "reference"), default="fast",
+                        help="rollout engine: compiled (default) or the equation-by-equation reference")
     parser.add_argument("--steps", type=int, help="override the number of integration steps N")
     parser.add_argument("--dt", type=float, help="override the integration step (s)")
     parser.add_argument("--grid", help="candidate grid X,Y,Z:STEP:I0-I1:J0-J1 (axes y, z); "
@@ -144,9 +146,9 @@ def main(argv: list[str] | None = None) -> int:
 
     print(
         f"planning {scene.name}: {len(scene.candidates)} candidates x {scene.settings.steps} steps "
-        f"on {args.processes} process(es)", file=sys.stderr, flush=True,
+        f"on {args.processes} process(es), {args.engine} engine", file=sys.stderr, flush=True,
     )
-    plan = plan_scene(scene, processes=args.processes, progress=progress)
+    plan = plan_scene(scene, rollout=rollout_engine(args.engine), processes=args.processes, progress=progress)
     plan_json = plan_to_json(plan)
     print(format_table(plan_json))
     print(format_summary(plan_json))
