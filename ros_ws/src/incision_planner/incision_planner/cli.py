@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .core.metrics import CostWeights
+from .core.refine import dense_grid, refine
 from .core.scene import BUILTIN_SCENE_DIR, CandidateGrid, Candidates, Scene, load_scene
 from .core.search import default_processes, plan_scene, plan_to_json, rollout_engine
 
@@ -56,6 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--grid", help="candidate grid X,Y,Z:STEP:I0-I1:J0-J1 (axes y, z); "
                         "write --grid=... when X is negative")
     parser.add_argument("--candidates", type=Path, help="candidate points as an (K, 3) .npy file")
+    parser.add_argument("--dense", type=float, metavar="STEP",
+                        help="replace the grid by the same region sampled every STEP metres (e.g. 0.002)")
+    parser.add_argument("--refine", type=int, default=0, metavar="ROUNDS",
+                        help="after the grid, refine around the best candidates for ROUNDS halvings of the step")
     parser.add_argument("--weight", action="append", default=[], help="override a weight, e.g. w_x=5")
     parser.add_argument("--robot", choices=("kuka_lwr4plus", "panda"), help="override the robot model")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -77,9 +82,17 @@ def scene_from_args(args: argparse.Namespace) -> Scene:
         settings = replace(settings, chain=replace(settings.chain, robot=RobotSpec.panda()))
     scene = replace(scene, settings=settings, weights=_weights(args.weight, scene.weights))
     if args.grid:
-        scene = scene.with_candidates(_grid(args.grid).candidates())
+        grid = _grid(args.grid)
+        scene = scene.with_candidates(grid.candidates(), grid)
     if args.candidates:
         scene = scene.with_candidates(Candidates.from_points(np.load(args.candidates)))
+    if args.dense:
+        if scene.grid is None:
+            raise ValueError("--dense: the candidates are not a grid")
+        grid = dense_grid(scene.grid, args.dense)
+        scene = scene.with_candidates(grid.candidates(), grid)
+    if args.refine and scene.grid is None:
+        raise ValueError("--refine: the candidates are not a grid")
     return scene
 
 
@@ -149,9 +162,19 @@ def main(argv: list[str] | None = None) -> int:
         f"on {args.processes} process(es), {args.engine} engine", file=sys.stderr, flush=True,
     )
     plan = plan_scene(scene, rollout=rollout_engine(args.engine), processes=args.processes, progress=progress)
+    refinement = None
+    if args.refine:
+        plan, refinement = refine(scene, plan, scene.grid, rollout=rollout_engine(args.engine),  # type: ignore[arg-type]
+                                  rounds=args.refine, processes=args.processes)
     plan_json = plan_to_json(plan)
+    if refinement is not None:
+        plan_json["refinement"] = refinement.to_json()
     print(format_table(plan_json))
     print(format_summary(plan_json))
+    if refinement is not None:
+        print(f"refinement: F {refinement.grid_best_f:.6g} on the grid -> {refinement.best_f:.6g} "
+              f"({100 * refinement.improvement:.2f} % lower) with {refinement.rollouts} more rollouts in "
+              f"{refinement.rounds} rounds")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(plan_json, indent=2))

@@ -112,6 +112,7 @@ class Scene:
     weights: CostWeights = field(default_factory=CostWeights)
     tumour_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     kidney_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    grid: CandidateGrid | None = None  # the grid the candidates come from, if they do (for a finer search)
 
     def rollout_scene(self) -> RolloutScene:
         return RolloutScene(
@@ -119,8 +120,8 @@ class Scene:
             path_poses=self.path_poses, duration=self.duration,
         )
 
-    def with_candidates(self, candidates: Candidates) -> Scene:
-        return replace(self, candidates=candidates)
+    def with_candidates(self, candidates: Candidates, grid: CandidateGrid | None = None) -> Scene:
+        return replace(self, candidates=candidates, grid=grid)
 
 
 def _angle(value: float | str) -> float:
@@ -221,10 +222,12 @@ def load_scene(directory: str | Path) -> Scene:
     spec = json.loads(json_path.read_text())
     settings, weights = settings_from_json(spec)
     candidate_spec = spec.get("candidates", {})
+    grid = None
     if "points" in candidate_spec:
         candidates = Candidates.from_points(np.asarray(candidate_spec["points"], dtype=float))
     else:
-        candidates = grid_from_json(candidate_spec.get("grid", {"p_u": CandidateGrid().origin})).candidates()
+        grid = grid_from_json(candidate_spec.get("grid", {"p_u": CandidateGrid().origin}))
+        candidates = grid.candidates()
     tumour = spec.get("tumour", {})
     path = spec["path"]
     poses = np.load(directory / path["poses"]).astype(float)
@@ -237,7 +240,7 @@ def load_scene(directory: str | Path) -> Scene:
         tumour_radius=float(tumour.get("radius", spec.get("params", {}).get("rho", 0.0))),
         path_poses=poses, duration=float(path["duration_s"]), candidates=candidates, settings=settings,
         weights=weights, tumour_cloud=_load_cloud(directory, tumour.get("cloud"), "tumour.cloud"),
-        kidney_cloud=_load_cloud(directory, spec.get("kidney", {}).get("cloud"), "kidney.cloud"),
+        kidney_cloud=_load_cloud(directory, spec.get("kidney", {}).get("cloud"), "kidney.cloud"), grid=grid,
     )
 
 
