@@ -318,6 +318,17 @@ def bench_rss(scene: Scene) -> dict[str, Any]:
             maxrss, hwm = (float(x) for x in done.stdout.strip().splitlines()[-1].split())
             out[name] = maxrss
             out[f"{name}_vmhwm"] = hwm
+    try:
+        from incision_planner.ros.bench_graph import peak_rss_with_cloud
+
+        graph = peak_rss_with_cloud(densified_cloud(scene.forbidden, 1_000_000))
+        out["planner_1M_cloud"] = graph["planner"]
+        out["worker_1M_cloud"] = graph["worker"]
+        out["graph_note"] = ("/proc VmHWM [MB] of the planner and of one fast worker (separate processes of the "
+                             "ROS graph) after planning a scene whose forbidden cloud has 1M points (float32 "
+                             "PointCloud2), 2 candidates x 200 steps")
+    except ImportError as error:  # no ROS environment: the core-only figures above still stand
+        out["graph_note"] = f"ROS graph not measured: {error}"
     out["note"] = ("resource.getrusage(RUSAGE_SELF).ru_maxrss [MB] (and /proc VmHWM as a check) of a fresh "
                    "process (started through a small launcher) that imports the package, builds the chain and "
                    "runs full fast rollouts of candidates 0, 23, 41 (reference: 200 steps of candidate 23); "

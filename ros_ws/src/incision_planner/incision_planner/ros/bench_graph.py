@@ -23,6 +23,7 @@ from ..core.scene import builtin_scene
 from . import topics
 from .conversions import array_to_cloud, array_to_pose_array
 from .graph import LocalGraph
+from .messages import point_msg
 
 
 def plan_times(workers: int, repeats: int = 3, domain: int | None = None) -> dict[str, list[float]]:
@@ -78,3 +79,61 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None) -> dic
 def plan_wall_time(workers: int) -> float:
     """Median planning time (s) of the 60-candidate built-in plan through the graph with ``workers`` workers."""
     return statistics.median(plan_times(workers)["planning_s"])
+
+
+def _vm_hwm_mb(pid: int) -> float:
+    """Peak resident set size (VmHWM) of a live process, MB."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    raise RuntimeError(f"no VmHWM for process {pid}")
+
+
+def peak_rss_with_cloud(cloud: np.ndarray, domain: int | None = None) -> dict[str, float]:
+    """Peak RSS (MB) of the planner and of a worker that plan a scene whose forbidden cloud is ``cloud``
+    (M, 3): published as a float32 PointCloud2, validated, sent to the worker in the plan scene, and planned
+    for two candidates over 200 steps."""
+    domain = domain or (os.getpid() + 53) % 100 + 1
+    env = {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    scene = builtin_scene()
+    logs = Path(tempfile.mkdtemp(prefix="bench_rss_"))
+    graph = LocalGraph(workers=1, log_dir=logs, planner_params=["steps:=200"], simulator_params=["engine:=fast"],
+                       env=env)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = Node("bench_rss_client", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    graph.start()
+    try:
+        keep = []
+        for topic, msg in ((topics.SCENE_FORBIDDEN, array_to_cloud(cloud, scene.frame_id)),
+                           (topics.SCENE_TUMOUR, array_to_cloud(scene.tumour_cloud, scene.frame_id)),
+                           (topics.SCENE_PATH, array_to_pose_array(scene.path_poses, scene.frame_id))):
+            publisher = node.create_publisher(type(msg), topic, topics.LATCHED)
+            publisher.publish(msg)
+            keep.append(publisher)
+        client = node.create_client(PlanIncision, topics.SERVICE)
+        deadline = time.monotonic() + 120
+        while not (client.service_is_ready() and all(p.get_subscription_count() for p in keep)):
+            executor.spin_once(timeout_sec=0.1)
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"graph not ready; logs in {logs}")
+        time.sleep(2.0)  # the 1M-point cloud takes a moment to arrive
+        request = PlanIncision.Request(candidates=[point_msg(p) for p in scene.candidates.points[:2]])
+        future = client.call_async(request)
+        started = time.monotonic()
+        while not future.done():
+            executor.spin_once(timeout_sec=0.1)
+            if time.monotonic() - started > 600:
+                raise TimeoutError(f"no answer in 600 s; logs in {logs}")
+        if not future.result().success:
+            raise RuntimeError(f"plan failed: {future.result().message}")
+        return {"planner": _vm_hwm_mb(graph.process("planner").popen.pid),
+                "worker": _vm_hwm_mb(graph.process("simulator_1").popen.pid)}
+    finally:
+        node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+        graph.stop()
+

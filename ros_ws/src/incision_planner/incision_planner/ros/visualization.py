@@ -31,14 +31,17 @@ def _marker(frame_id: str, ns: str, marker_id: int, kind: int, colour: ColorRGBA
 
 
 def scene_markers(frame_id: str, forbidden: np.ndarray, tumour_center: np.ndarray, tumour_radius: float,
-                  path_poses: np.ndarray, arrows: int = 12) -> MarkerArray:
+                  path_poses: np.ndarray, arrows: int = 12, max_points: int = 20_000) -> MarkerArray:
     """Forbidden points (red), tumour sphere (pink), planned path (magenta line) with tip-axis arrows.
 
     forbidden : (M, 3); tumour_center : (3,); path_poses : (P, 7) x, y, z, qx, qy, qz, qw; base frame.
+    A cloud larger than ``max_points`` is shown every k-th point (a display, not the planning data: a marker of
+    a million points costs seconds and hundreds of MB to build in Python).
     """
     markers = MarkerArray()
     cloud = _marker(frame_id, "scene/forbidden", 0, Marker.POINTS, RED, 0.0015)
-    cloud.points = _points(forbidden)
+    stride = max(1, -(-len(forbidden) // max_points))
+    cloud.points = _points(forbidden[::stride])
     markers.markers.append(cloud)
     if tumour_radius > 0:
         tumour = _marker(frame_id, "scene/tumour", 0, Marker.SPHERE, PINK, 2 * tumour_radius)
