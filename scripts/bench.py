@@ -336,6 +336,18 @@ def bench_rss(scene: Scene) -> dict[str, Any]:
     return out
 
 
+def _graph_targets(plan_s: dict[str, Any], rss: dict[str, Any]) -> dict[str, bool | None]:
+    """The issue's targets on the ROS graph (None where the graph was not measured)."""
+    one, two = plan_s.get("ros_1_worker"), plan_s.get("ros_2_workers")
+    planner = rss.get("planner_1M_cloud")
+    return {
+        "ros_2_workers_le_5_s": None if two is None else two <= 5.0,
+        "ros_2_workers_throughput_ge_1.7x": None if one is None or two is None else one / two >= 1.7,
+        "worker_100k_cloud_le_1_GiB": rss["fast_worker_100k_cloud"] <= 1024.0,
+        "planner_1M_cloud_le_2_GiB": None if planner is None else planner <= 2048.0,
+    }
+
+
 # ------------------------------------------------------------------------------------------------ main
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -395,6 +407,7 @@ def main(argv: list[str] | None = None) -> int:
             "fast_le_20_us_per_step": fast_us <= 20.0,
             "cloud_growth_1k_to_100k_le_2": cloud_rows[-1]["us_per_step"] / cloud_rows[0]["us_per_step"] <= 2.0,
             "f_terms_within_1e-6": max(v for k, v in equivalence.items() if k.startswith("max_rel")) <= 1e-6,
+            **_graph_targets(plans["plan_s"], rss),
         },
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
                     "cpus": len(os.sched_getaffinity(0)), "repeats": repeats,
