@@ -79,3 +79,54 @@ def test_job_timeout_and_plan_bookkeeping() -> None:
     assert d.progress("p") == (0, 0) and not d.is_complete("p")
     with pytest.raises(ValueError, match="max_outstanding"):
         Dispatcher(max_outstanding=0)
+
+
+def test_a_job_that_failed_on_a_worker_goes_to_another_one() -> None:
+    """A worker that answers malformed results at once always has room: without the preference it would get
+    the job again and again."""
+    d = book(1, max_outstanding=1)
+    d.heartbeat("bad", 0.0)
+    d.heartbeat("good", 0.0)
+    (job,) = d.assign(0.0)
+    assert job.worker == "bad"
+    d.reject("p", job.job_id, "bad", "k_c: 3 values for steps_done = 200")
+    d.heartbeat("good", 0.05, idle=False)
+    assert d.assign(0.1)[0].worker == "good"
+    assert d.exhausted("p") == []
+
+
+def test_a_job_waits_for_the_worker_it_has_not_failed_on_and_others_go_meanwhile() -> None:
+    d = book(3, max_outstanding=1)
+    d.heartbeat("a", 0.0)
+    d.heartbeat("b", 0.0)
+    first = {j.job_id: j.worker for j in d.assign(0.0)}
+    assert first == {0: "a", 1: "b"}
+    d.reject("p", 0, "a")  # job 0 failed on a; b is busy with job 1
+    assert [(j.job_id, j.worker) for j in d.assign(0.1)] == [(2, "a")]  # job 0 waits for b, job 2 goes to a
+    d.complete("p", 1)
+    assert [(j.job_id, j.worker) for j in d.assign(0.2)] == [(0, "b")]
+
+
+def test_a_late_malformed_result_of_a_previous_holder_does_not_requeue() -> None:
+    d = book(1, max_outstanding=1)
+    d.heartbeat("a", 0.0)
+    d.heartbeat("b", 0.0)
+    (job,) = d.assign(0.0)
+    first = job.worker
+    d.reject("p", job.job_id, first)
+    (again,) = d.assign(0.1)
+    assert again.worker != first
+    d.reject("p", job.job_id, first)  # a second bad answer of the first holder: the new run goes on
+    assert d.job("p", job.job_id).worker == again.worker and d.job("p", job.job_id).attempt == 1
+
+
+def test_after_max_attempts_a_job_is_given_up() -> None:
+    d = book(2, max_outstanding=2, max_attempts=3)
+    d.heartbeat("a", 0.0)
+    for attempt in range(3):
+        jobs = [j for j in d.assign(0.1 * attempt) if j.job_id == 0]
+        assert len(jobs) == 1 and jobs[0].attempt == attempt
+        d.reject("p", 0, "a", f"rollout failed ({attempt})")
+    assert d.assign(1.0) == []
+    (given_up,) = d.exhausted("p")
+    assert given_up.job_id == 0 and given_up.attempt == 3 and given_up.problem == "rollout failed (2)"

@@ -16,4 +16,6 @@ planner:
     no_worker_timeout_s: 10.0 # fail a plan when no worker has been seen for this long
     scorer_timeout_s: 10.0    # fail a plan when the scorer has not ranked it this long after the last result
     plan_timeout_s: 1800.0    # fail a plan that takes longer than this
+    max_attempts: 5           # runs of one candidate (malformed/failed results, lost workers) before the plan fails
+    max_plans: 8              # plans run at once; more calls wait in line (<= workers' cache_plans, <= 16)
     max_outstanding: 3        # jobs a worker holds at once (its queue hides the round trip between jobs)

@@ -6,3 +6,4 @@ scorer:
     w_a: 0.15
     w_delta: 0.001
     keep_plans: 32
+    orphan_plans: 4     # plans whose results are held while their plan scene has not arrived (0 = none)

@@ -31,23 +31,23 @@ def rescore_bag(path: str | os.PathLike[str], weights: CostWeights | None = None
         If the bag holds no plan scene, or no result for the plan.
     """
     scene = None
-    results: dict[int, Any] = {}
+    results: dict[int, list[Any]] = {}
     for topic, msg, _ in read_messages(path, [topics.PLAN_SCENE, topics.RESULTS]):
         if topic == topics.PLAN_SCENE and scene is None and (plan_id is None or msg.plan_id == plan_id):
             scene = msg
         elif topic == topics.RESULTS and scene is not None and msg.plan_id == scene.plan_id:
-            results.setdefault(msg.candidate_id, msg)  # the first valid result wins, as in the scorer
+            results.setdefault(msg.candidate_id, []).append(msg)
     if scene is None:
         raise ValueError(f"bag {path}: no {topics.PLAN_SCENE} message{f' for plan {plan_id}' if plan_id else ''}")
     steps = json.loads(scene.settings_json)["simulation"]["steps"]
     weights = weights or weights_from_msg(scene.weights, "plan_scene.weights")
     records: list[CandidateRecord] = []
     for candidate_id in sorted(results):
-        msg = results[candidate_id]
         expected = point_array(scene.candidates[candidate_id]) if candidate_id < len(scene.candidates) else None
-        if result_problem(msg, steps, expected):
-            continue
-        records.append(record_from_result_msg(msg, weights))
+        # the first valid result wins, as in the scorer (a malformed one before it was rejected and re-run)
+        valid = [m for m in results[candidate_id] if not result_problem(m, steps, expected)]
+        if valid:
+            records.append(record_from_result_msg(valid[0], weights))
     if not records:
         raise ValueError(f"bag {path}: no usable rollout result for plan {scene.plan_id}")
     best = rank(records)

@@ -6,6 +6,11 @@ worker stopped sending heartbeats, or that has been out longer than ``job_timeou
 with ``attempt + 1`` and is given to another worker when one is live; so does a job held by a worker that
 reports itself idle well after the job was sent (the job never reached it). The first valid result per candidate
 wins; later duplicates (a slow worker finishing a re-assigned job) are ignored.
+
+A job that failed on a worker (malformed result, the worker went silent or lost it) is given to a worker it has
+not failed on when one is live, so one bad worker cannot keep a job to itself; only when every live worker has
+failed it does it go back to one of them. After ``max_attempts`` runs it is not handed out again:
+:meth:`Dispatcher.exhausted` names it, and the planner fails the plan with its last problem.
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ class Job:
     attempt: int = 0
     worker: str | None = None
     assigned_at: float = 0.0
+    failed_on: set[str] = field(default_factory=set)  # workers whose run of this job failed or was lost
+    problem: str = ""  # why the last run failed
 
 
 @dataclass
@@ -47,13 +54,16 @@ class Dispatcher:
     max_outstanding : jobs a worker may hold at once (>= 1; 2 hides the round trip between jobs).
     worker_timeout_s : a worker whose last heartbeat is older than this is considered gone.
     job_timeout_s : a job out longer than this is re-assigned (<= 0 disables).
+    idle_grace_s : a job held by a worker that has reported itself idle for this long never reached it.
+    max_attempts : runs of a job before it is given up (<= 0: never).
     """
 
     def __init__(self, max_outstanding: int = 2, worker_timeout_s: float = 3.0, job_timeout_s: float = 0.0,
-                 idle_grace_s: float = 2.0) -> None:
+                 idle_grace_s: float = 2.0, max_attempts: int = 0) -> None:
         if max_outstanding < 1:
             raise ValueError(f"max_outstanding: must be >= 1, got {max_outstanding}")
         self.max_outstanding = max_outstanding
+        self.max_attempts = max_attempts
         self.worker_timeout_s = worker_timeout_s
         self.job_timeout_s = job_timeout_s
         self.idle_grace_s = idle_grace_s
@@ -125,15 +135,38 @@ class Dispatcher:
                         load[job.worker] += 1
             assigned: list[Job] = []
             for plan in self._plans.values():  # plans in arrival order: first come, first served
+                waiting: list[int] = []  # jobs whose workers of choice are full, in queue order
                 while plan.pending:
-                    worker = min(live, key=lambda w: (load[w], w))
-                    if load[worker] >= self.max_outstanding:
-                        return assigned
+                    room = [w for w in live if load[w] < self.max_outstanding]
+                    if not room:
+                        break
                     job = plan.jobs[plan.pending.popleft()]
+                    if self._given_up(job):
+                        continue
+                    if any(w not in job.failed_on for w in live):
+                        room = [w for w in room if w not in job.failed_on]
+                    if not room:
+                        waiting.append(job.job_id)
+                        continue
+                    worker = min(room, key=lambda w: (load[w], w))
                     job.worker, job.assigned_at = worker, now
                     load[worker] += 1
                     assigned.append(job)
+                plan.pending.extendleft(reversed(waiting))
+                if all(load[w] >= self.max_outstanding for w in live):
+                    break
             return assigned
+
+    def _given_up(self, job: Job) -> bool:
+        return self.max_attempts > 0 and job.attempt >= self.max_attempts
+
+    def exhausted(self, plan_id: str) -> list[Job]:
+        """Jobs of a plan that failed ``max_attempts`` times and will not be run again."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is None:
+                return []
+            return [j for j in plan.jobs.values() if j.job_id not in plan.done and self._given_up(j)]
 
     def _expire(self, now: float) -> None:
         live = set(self._live(now))
@@ -145,21 +178,28 @@ class Dispatcher:
                 idle_since = self._idle_since.get(job.worker)
                 lost = idle_since is not None and now - max(idle_since, job.assigned_at) > self.idle_grace_s
                 if job.worker not in live or timed_out or lost:
-                    job.worker = None
-                    job.attempt += 1
-                    plan.pending.appendleft(job.job_id)
+                    why = ("stopped sending heartbeats" if job.worker not in live else
+                           f"held it longer than job_timeout_s = {self.job_timeout_s:g} s" if timed_out else
+                           "never received it")
+                    self._requeue(plan, job, job.worker, f"worker {job.worker} {why}")
 
-    def reject(self, plan_id: str, job_id: int) -> None:
-        """A malformed result: run the job again (on whichever worker has room)."""
+    @staticmethod
+    def _requeue(plan: _Plan, job: Job, worker: str, problem: str) -> None:
+        job.failed_on.add(worker)
+        job.problem = problem
+        job.worker = None
+        job.attempt += 1
+        plan.pending.appendleft(job.job_id)
+
+    def reject(self, plan_id: str, job_id: int, worker: str | None = None, problem: str = "") -> None:
+        """A malformed (or failed) result from ``worker``: run the job again, on another worker if one is live."""
         with self._lock:
             plan = self._plans.get(plan_id)
             if plan is None or job_id not in plan.jobs or job_id in plan.done:
                 return
             job = plan.jobs[job_id]
-            if job.worker is not None:
-                job.worker = None
-                job.attempt += 1
-                plan.pending.appendleft(job_id)
+            if job.worker is not None and (worker is None or worker == job.worker):
+                self._requeue(plan, job, job.worker, problem or f"malformed result from {job.worker}")
 
     def complete(self, plan_id: str, job_id: int) -> bool:
         """Mark a job done; False if it was already done (a duplicate) or is unknown."""

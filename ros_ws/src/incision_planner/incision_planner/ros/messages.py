@@ -119,6 +119,17 @@ def rollout_result_to_msg(job: RolloutJob, worker: str, result: RolloutResult) -
     return msg
 
 
+def failed_result_msg(job: RolloutJob, worker: str, why: str) -> RolloutResultMsg:
+    """What a worker sends when it could not run a job: not_evaluated, which the planner rejects and re-runs."""
+    msg = RolloutResultMsg(plan_id=job.plan_id, job_id=job.job_id, worker=worker, candidate_id=job.candidate_id)
+    msg.index = list(job.index)
+    msg.point = job.point
+    msg.reason = int(Outcome.NOT_EVALUATED)
+    msg.reason_text = why[:1000]
+    msg.max_rcm_error_m = msg.max_tip_error_m = msg.min_forbidden_distance_m = math.nan
+    return msg
+
+
 def result_problem(msg: RolloutResultMsg, expected_steps: int, expected_point: np.ndarray | None = None) -> str:
     """Why a worker's result cannot be used ("" if it can): a malformed result is rejected and re-run."""
     try:
@@ -238,6 +249,7 @@ def plan_json_from_scores(
 
 
 __all__ = [
+    "failed_result_msg",
     "grid_from_msg",
     "make_job",
     "make_plan_scene",

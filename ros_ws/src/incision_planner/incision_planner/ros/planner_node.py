@@ -16,6 +16,8 @@ import json
 import math
 import threading
 import time
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -73,6 +75,10 @@ class PlannerConfig:
     scorer_timeout_s : fail a plan when the scorer has not ranked it this long after the last result.
     plan_timeout_s : fail a plan that takes longer than this in all.
     max_outstanding : jobs a worker holds at once.
+    max_attempts : runs of one candidate (re-runs after malformed or failed results, lost workers) before the
+        plan fails naming it (0 = never give up).
+    max_plans : plans run at once; further calls wait in line (each with the scene of its call). At most the
+        workers' cache_plans and the plan-scene history (16), so every worker has every running plan's scene.
     """
 
     scene_file: str = ""
@@ -91,6 +97,8 @@ class PlannerConfig:
     scorer_timeout_s: float = 10.0
     plan_timeout_s: float = 1800.0
     max_outstanding: int = 3
+    max_attempts: int = 5
+    max_plans: int = 8
 
     def __post_init__(self) -> None:
         if self.robot not in ("", "kuka_lwr4plus", "panda"):
@@ -103,6 +111,10 @@ class PlannerConfig:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
         if self.max_outstanding < 1:
             raise ValueError(f"max_outstanding: must be >= 1, got {self.max_outstanding}")
+        if self.max_attempts < 0:
+            raise ValueError(f"max_attempts: must be >= 0, got {self.max_attempts}")
+        if not 1 <= self.max_plans <= topics.PLAN_SCENE_QOS.depth:
+            raise ValueError(f"max_plans: must be in [1, {topics.PLAN_SCENE_QOS.depth}], got {self.max_plans}")
 
 
 @dataclass
@@ -130,11 +142,14 @@ class PlannerNode(Node):
         scene = load_scene(self.config.scene_file or BUILTIN_SCENE_DIR)
         self.settings, self.weights, self.default_candidates, self.duration = self._defaults(scene)
         self.dispatcher = Dispatcher(self.config.max_outstanding, self.config.worker_timeout_s,
-                                     self.config.job_timeout_s)
+                                     self.config.job_timeout_s, max_attempts=self.config.max_attempts)
         self._plans: dict[str, _Plan] = {}
         self._lock = threading.Lock()
         self._scene_msgs: dict[str, Any] = {}
         self._plan_counter = itertools.count(1)
+        self._running = 0  # plans holding one of the max_plans slots
+        self._slot_waiters: deque[Future] = deque()  # calls waiting for a slot, first come first served
+        self._report_lock = threading.Lock()
         self._last_worker_seen = -math.inf
 
         inputs = MutuallyExclusiveCallbackGroup()
@@ -207,8 +222,12 @@ class PlannerNode(Node):
             return
         problem = result_problem(msg, plan.steps, job.point)
         if problem:
-            self.get_logger().warning(f"plan {msg.plan_id}: malformed result from {msg.worker} ({problem}): re-run")
-            self.dispatcher.reject(msg.plan_id, msg.job_id)
+            if msg.reason == Outcome.NOT_EVALUATED and msg.reason_text:  # the worker says why it failed
+                problem = f"{problem}: {msg.reason_text}"
+            self.get_logger().warning(f"plan {msg.plan_id}: malformed result from {msg.worker} for candidate "
+                                      f"{msg.candidate_id} ({problem}): re-run")
+            self.dispatcher.reject(msg.plan_id, msg.job_id, msg.worker, f"{msg.worker}: {problem}")
+            self._dispatch(time.monotonic())
             return
         if not self.dispatcher.complete(msg.plan_id, msg.job_id):
             return
@@ -273,7 +292,12 @@ class PlannerNode(Node):
         for plan in plans:
             if plan.future.done():
                 continue
-            if not live and now - max(plan.started, self._last_worker_seen) > self.config.no_worker_timeout_s:
+            exhausted = self.dispatcher.exhausted(plan.plan_id)
+            if exhausted:
+                job = exhausted[0]
+                self._fail(plan, f"candidate {job.candidate_id} {list(job.index)} failed {job.attempt} times "
+                                 f"(max_attempts); last: {job.problem}")
+            elif not live and now - max(plan.started, self._last_worker_seen) > self.config.no_worker_timeout_s:
                 self._fail(plan, f"no simulator worker available for {self.config.no_worker_timeout_s:g} s "
                                  f"(start one with `simulator`)")
             elif now - plan.started > self.config.plan_timeout_s:
@@ -330,10 +354,69 @@ class PlannerNode(Node):
         if arrays.f_delta_enabled:
             centre, radius = enclosing_sphere(arrays.tumour.points)
             radius = self.config.tumour_radius or radius
+            if not (np.all(np.isfinite(centre)) and math.isfinite(radius)):
+                message = (f"tumour: its enclosing sphere is not finite (centre {np.asarray(centre).tolist()}, "
+                           f"radius {radius}): coordinates out of range")
+                response.success, response.message = False, message
+                self.get_logger().error(f"PlanIncision rejected: {message}")
+                return response
         else:
             centre, radius = np.zeros(3), 0.0
+        await self._acquire_slot(plan_id)
+        try:
+            return await self._run_plan(request, response, plan_id, started, arrays, candidates, weights, override,
+                                        notes, centre, radius)
+        except Exception as error:  # a bug must not take the planner down: the caller gets the error
+            self.get_logger().error(f"plan {plan_id}: internal error: {error!r}")
+            await self._in_thread(lambda: self.recorder.stop(plan_id, quiet_s=0.0))  # close its bag, if open
+            response.success, response.plan_id = False, plan_id
+            response.message = f"internal error: {error!r}"
+            return response
+        finally:
+            self.dispatcher.remove_plan(plan_id)
+            with self._lock:
+                self._plans.pop(plan_id, None)
+            self._release_slot()
+
+    async def _acquire_slot(self, plan_id: str) -> None:
+        """Wait for one of the ``max_plans`` slots (FIFO)."""
+        with self._lock:
+            if self._running < self.config.max_plans and not self._slot_waiters:
+                self._running += 1
+                return
+            waiter = Future()
+            self._slot_waiters.append(waiter)
+            queued = len(self._slot_waiters)
+        self.get_logger().info(f"plan {plan_id}: waiting for a slot ({self.config.max_plans} plans running, "
+                               f"{queued} in line)")
+        await waiter  # the plan that finished handed its slot over
+
+    def _release_slot(self) -> None:
+        with self._lock:
+            waiter = self._slot_waiters.popleft() if self._slot_waiters else None
+            if waiter is None:
+                self._running -= 1
+        if waiter is not None:
+            waiter.set_result(True)
+
+    def _in_thread(self, function: Callable[[], Any]) -> Future:
+        """Run blocking work (closing a bag, writing a report) off the executor: a future to await."""
+        future = Future()
+
+        def run() -> None:
+            try:
+                future.set_result(function())
+            except Exception as error:  # delivered to the awaiting plan
+                future.set_exception(error)
+
+        threading.Thread(target=run, name="plan-finish", daemon=True).start()
+        return future
+
+    async def _run_plan(self, request: PlanIncision.Request, response: PlanIncision.Response, plan_id: str,
+                        started: float, arrays: Any, candidates: Candidates, weights: CostWeights, override: bool,
+                        notes: list[str], centre: np.ndarray, radius: float) -> Any:
         plan = _Plan(plan_id=plan_id, frame_id=arrays.frame_id, candidates=candidates, steps=self.settings.steps,
-                     started=started, future=Future(), recording=False, notes=notes,
+                     started=time.monotonic(), future=Future(), recording=False, notes=notes,
                      dropped_points=arrays.forbidden.dropped_nonfinite
                      + (arrays.tumour.dropped_nonfinite if arrays.tumour is not None else 0))
         bag_path = ""
@@ -357,7 +440,7 @@ class PlannerNode(Node):
         self._plan_scene_pub.publish(plan_scene)
         self._scene_markers_pub.publish(
             scene_markers(arrays.frame_id, arrays.forbidden.points, centre, radius, arrays.path.poses))
-        self.dispatcher.add_plan(plan_id, candidates.points, candidates.indices, started)
+        self.dispatcher.add_plan(plan_id, candidates.points, candidates.indices, plan.started)
         self._dispatch(time.monotonic())
         self.get_logger().info(
             f"plan {plan_id}: {len(candidates)} candidates, {len(arrays.forbidden)} forbidden points, "
@@ -391,9 +474,15 @@ class PlannerNode(Node):
         if plan.recording:
             result.bag_path = bag_path
             self._result_pub.publish(result)
-            self.recorder.stop(plan_id)
-            if self.config.write_report and result.candidates:
-                self._write_report(result, arrays, centre, radius, candidates, optimum, Path(bag_path + "_report"))
+
+            def finish() -> None:  # waits for the recorder to catch up: not on an executor thread
+                self.recorder.stop(plan_id)
+                if self.config.write_report and result.candidates:
+                    with self._report_lock:
+                        self._write_report(result, arrays, centre, radius, candidates, optimum,
+                                           Path(bag_path + "_report"))
+
+            await self._in_thread(finish)
         else:
             self._result_pub.publish(result)
         with self._lock:
@@ -473,6 +562,7 @@ class PlannerNode(Node):
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = None
+    executor = None
     try:
         node = PlannerNode()
         executor = MultiThreadedExecutor(num_threads=4)
@@ -481,6 +571,12 @@ def main(args: list[str] | None = None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if executor is not None:
+            # spin() has returned, but callbacks it handed to its thread pool may still run: let them finish
+            # before the node they use is destroyed (rclpy's MultiThreadedExecutor does not wait for them)
+            pool = getattr(executor, "_executor", None)
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
         if node is not None:
             node.recorder.close_all()
             node.destroy_node()

@@ -88,6 +88,7 @@ class PlanRecorder:
         self._last_latched: dict[str, tuple[bytes, int]] = {}
         self._types = {name: msg_type for name, msg_type, _ in RECORDED}
         self._last_write = time.monotonic()
+        self._last_owned: dict[str, float] = {}  # per recorded plan: when a message naming it last arrived
         self._qos = {name: qos for name, _, qos in RECORDED}
         self._stream_subscriptions: list[Any] = []
         for name, msg_type, _ in RECORDED:
@@ -136,6 +137,8 @@ class PlanRecorder:
                 self._write(plan_id, bag, topic, exact, now)
         if topic != topics.WORKER_STATUS:  # heartbeats never stop: they do not count as plan traffic
             self._last_write = time.monotonic()
+            if owner and any(owner == plan_id for plan_id, _ in bags):
+                self._last_owned[owner] = self._last_write
 
     def _write(self, plan_id: str, bag: BagWriter, topic: str, data: bytes, stamp_ns: int) -> None:
         try:
@@ -170,13 +173,16 @@ class PlanRecorder:
                 self._write(plan_id, bag, topic, trim_cdr(data, self._types[topic]), stamp)
 
     def stop(self, plan_id: str, quiet_s: float = 0.5, max_wait_s: float = 10.0) -> Any:
-        """Close the plan's bag once no message has arrived for ``quiet_s`` (the recorder may be behind the
-        graph: the last joint states can still be queued when the plan completes); returns its path."""
+        """Close the plan's bag once no message of this plan has arrived for ``quiet_s`` (the recorder may be
+        behind the graph: the last joint states can still be queued when the plan completes); returns its path.
+        Only the plan's own traffic counts, so other plans running meanwhile do not hold its bag open."""
         deadline = time.monotonic() + max_wait_s
-        while time.monotonic() < deadline and time.monotonic() - self._last_write < quiet_s:
+        while time.monotonic() < deadline and time.monotonic() - self._last_owned.get(
+                plan_id, self._last_write) < quiet_s:
             time.sleep(0.05)
         streams: list[Any] = []
         with self._lock:
+            self._last_owned.pop(plan_id, None)
             bag = self._bags.pop(plan_id, None)
             if not self._bags:  # nothing recorded any more: stop receiving the high-rate streams
                 streams, self._stream_subscriptions = self._stream_subscriptions, []
@@ -201,4 +207,5 @@ class PlanRecorder:
             except BagError:
                 pass
         self._executor.shutdown(timeout_sec=1.0)
+        self._thread.join(timeout=2.0)  # its spin has returned (the context is shut down): nothing uses the node
         self._node.destroy_node()

@@ -3,6 +3,11 @@
 The weights (eqs 22, 23) are ROS parameters with the paper's defaults; changing one re-scores every plan it
 holds from the stored per-step sets, without simulating again. A plan whose request overrode the weights
 keeps its own.
+
+A result may arrive before its plan's scene (DDS matches each pair of endpoints on its own, so a scorer that
+discovered a worker before the planner gets the worker's results first): it is held, a few plans' worth at
+most, until the scene comes. A result is only used if it is well-formed and is for the plan's candidate point,
+the planner's own check, so the ranking never holds a result the planner rejected.
 """
 
 from __future__ import annotations
@@ -24,24 +29,37 @@ from visualization_msgs.msg import Marker, MarkerArray
 from ..core.metrics import CostWeights
 from ..core.search import CandidateRecord, rank
 from . import topics
-from .messages import record_from_result_msg, record_to_score, result_problem, weights_from_msg, weights_to_msg
+from .messages import (
+    point_array,
+    record_from_result_msg,
+    record_to_score,
+    result_problem,
+    weights_from_msg,
+    weights_to_msg,
+)
 from .params import config_with, declare_parameters
+
+_MAX_ORPHANS_PER_PLAN = 1024
 
 
 @dataclass(frozen=True)
 class ScorerConfig:
-    """w_x, w_tau, w_a, w_delta : the cost weights (paper: 10, 2, 0.15, 0.001). keep_plans : plans held."""
+    """w_x, w_tau, w_a, w_delta : the cost weights (paper: 10, 2, 0.15, 0.001). keep_plans : plans held.
+    orphan_plans : plans whose results are held while their plan scene has not arrived."""
 
     w_x: float = 10.0
     w_tau: float = 2.0
     w_a: float = 0.15
     w_delta: float = 0.001
     keep_plans: int = 32
+    orphan_plans: int = 4
 
     def __post_init__(self) -> None:
         self.weights()  # validates
         if self.keep_plans < 1:
             raise ValueError(f"keep_plans: must be >= 1, got {self.keep_plans}")
+        if self.orphan_plans < 0:
+            raise ValueError(f"orphan_plans: must be >= 0, got {self.orphan_plans}")
 
     def weights(self) -> CostWeights:
         return CostWeights(w_x=self.w_x, w_tau=self.w_tau, w_a=self.w_a, w_delta=self.w_delta)
@@ -53,6 +71,7 @@ class _PlanState:
     steps: int
     frame_id: str
     weights: CostWeights | None  # the request's override, or None for the scorer's parameters
+    points: list[np.ndarray] = field(default_factory=list)  # the candidates' points, by candidate id
     results: dict[int, RolloutResult] = field(default_factory=dict)
 
 
@@ -61,6 +80,7 @@ class ScorerNode(Node):
         super().__init__("scorer", **kwargs)
         self.config: ScorerConfig = declare_parameters(self, ScorerConfig)
         self._plans: OrderedDict[str, _PlanState] = OrderedDict()
+        self._orphans: OrderedDict[str, list[RolloutResult]] = OrderedDict()  # results before their plan scene
         self._lock = threading.Lock()
         self._scores = self.create_publisher(PlanScores, topics.SCORES, topics.PLAN_SCENE_QOS)
         self._markers = self.create_publisher(MarkerArray, topics.MARKERS, topics.LATCHED)
@@ -97,19 +117,33 @@ class ScorerNode(Node):
         except (ValueError, KeyError) as error:
             self.get_logger().error(f"plan {msg.plan_id}: unusable plan scene: {error}")
             return
+        points = [point_array(p) for p in msg.candidates]
         with self._lock:
             if msg.plan_id in self._plans:
                 return
-            self._plans[msg.plan_id] = _PlanState(msg.candidate_count, steps, msg.header.frame_id, override)
+            self._plans[msg.plan_id] = _PlanState(msg.candidate_count, steps, msg.header.frame_id, override,
+                                                  points)
             while len(self._plans) > self.config.keep_plans:
                 self._plans.popitem(last=False)
+            early = self._orphans.pop(msg.plan_id, [])
+        for result in early:
+            self._on_result(result)
 
     def _on_result(self, msg: RolloutResult) -> None:
         with self._lock:
             plan = self._plans.get(msg.plan_id)
-            if plan is None or msg.candidate_id in plan.results or msg.candidate_id >= plan.total:
+            if plan is None:
+                held = self._orphans.setdefault(msg.plan_id, [])
+                if len(held) < _MAX_ORPHANS_PER_PLAN:
+                    held.append(msg)
+                self._orphans.move_to_end(msg.plan_id)
+                while len(self._orphans) > self.config.orphan_plans:
+                    self._orphans.popitem(last=False)
                 return
-            problem = result_problem(msg, plan.steps)
+            if msg.candidate_id in plan.results or msg.candidate_id >= plan.total:
+                return
+            expected = plan.points[msg.candidate_id] if msg.candidate_id < len(plan.points) else None
+            problem = result_problem(msg, plan.steps, expected)
             if problem:
                 self.get_logger().warning(f"plan {msg.plan_id}: rejected result of {msg.worker}: {problem}")
                 return

@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from ..core.rollout import RolloutScene, SimulationSettings
 from ..core.search import rollout_engine
 from . import topics
-from .messages import plan_scene_to_core, point_array, rollout_result_to_msg
+from .messages import failed_result_msg, plan_scene_to_core, point_array, rollout_result_to_msg
 from .params import declare_parameters
 
 ENGINES = ("fast", "reference")
@@ -33,13 +33,14 @@ ENGINES = ("fast", "reference")
 @dataclass(frozen=True)
 class SimulatorConfig:
     """engine : "fast" or "reference".  heartbeat_period_s : s.  publish_joint_states : bool.
-    scene_wait_s : how long a job waits for its plan scene to arrive.  cache_plans : scenes kept."""
+    scene_wait_s : how long a job waits for its plan scene to arrive.
+    cache_plans : plan scenes kept, least recently used dropped first (>= the planner's max_plans)."""
 
     engine: str = "fast"
     heartbeat_period_s: float = 0.5
     publish_joint_states: bool = True
     scene_wait_s: float = 10.0
-    cache_plans: int = 8
+    cache_plans: int = 16
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:
@@ -105,6 +106,7 @@ class SimulatorNode(Node):
                 if left <= 0:
                     return None
                 self._scene_ready.wait(left)
+            self._scenes.move_to_end(plan_id)  # least recently used goes first
             return self._scenes[plan_id]
 
     def _work(self) -> None:
@@ -126,14 +128,18 @@ class SimulatorNode(Node):
             self._busy = True
             entry = self._scene_for(job.plan_id)
             if entry is None:
-                self.get_logger().warning(f"plan {job.plan_id}: no plan scene, job {job.job_id} dropped")
+                why = f"no plan scene for plan {job.plan_id} within scene_wait_s = {self.config.scene_wait_s:g} s"
+                self.get_logger().warning(f"plan {job.plan_id}: {why}, job {job.job_id} given back")
+                self._results.publish(failed_result_msg(job, self.worker, why))  # re-run where the scene is
                 self._busy = False
                 continue
             scene, settings, names = entry
             try:
                 result = self._rollout(scene, point_array(job.point), settings)
-            except Exception as error:  # a bug must not kill the worker: report and carry on
+            except Exception as error:  # a bug must not kill the worker: report it (the planner re-runs the
+                # job elsewhere, then gives up after max_attempts) and carry on
                 self.get_logger().error(f"plan {job.plan_id} job {job.job_id}: rollout failed: {error!r}")
+                self._results.publish(failed_result_msg(job, self.worker, f"rollout failed: {error!r}"))
                 self._busy = False
                 continue
             if self.config.publish_joint_states:
