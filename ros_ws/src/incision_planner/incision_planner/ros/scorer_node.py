@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
@@ -73,6 +74,9 @@ class _PlanState:
     weights: CostWeights | None  # the request's override, or None for the scorer's parameters
     points: list[np.ndarray] = field(default_factory=list)  # the candidates' points, by candidate id
     results: dict[int, RolloutResult] = field(default_factory=dict)
+    records: dict[int, CandidateRecord] = field(default_factory=dict)  # scored results, for `scored_with`
+    scored_with: CostWeights | None = None
+    published_at: float = -math.inf
 
 
 class ScorerNode(Node):
@@ -104,7 +108,7 @@ class ScorerNode(Node):
         with self._lock:
             plan_ids = list(self._plans)
         for plan_id in plan_ids:
-            self._publish(plan_id)
+            self._publish(plan_id, force=True)
 
     # ------------------------------------------------------------------ inputs
     def _on_plan_scene(self, msg: PlanScene) -> None:
@@ -157,15 +161,29 @@ class ScorerNode(Node):
             if plan is None:
                 return None
             weights = plan.weights or self.config.weights()
-            records = [record_from_result_msg(plan.results[k], weights) for k in sorted(plan.results)]
+            if plan.scored_with != weights:  # new weights: re-score every result from its stored sets
+                plan.records, plan.scored_with = {}, weights
+            for k, result in plan.results.items():  # each result is scored once per set of weights
+                if k not in plan.records:
+                    plan.records[k] = record_from_result_msg(result, weights)
+            records = [plan.records[k] for k in sorted(plan.records)]
         return records, rank(records), weights
 
-    def _publish(self, plan_id: str) -> None:
+    def _publish(self, plan_id: str, force: bool = False) -> None:
+        """Scores and markers of a plan: always when it completes (or ``force``), else at most every 0.25 s
+        (progress for viewers; building 60 scores and 120 markers per result would cost the workers CPU)."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is None:
+                return
+            now = time.monotonic()
+            if not (force or len(plan.results) == plan.total or now - plan.published_at >= 0.25):
+                return
+            plan.published_at = now
         scored = self.score(plan_id)
         if scored is None:
             return
         records, best, weights = scored
-        plan = self._plans[plan_id]
         msg = PlanScores(plan_id=plan_id, done=len(records), total=plan.total)
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = plan.frame_id
