@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseArray
-from incision_msgs_py.msg import PlanProgress
+from incision_msgs_py.msg import PlanProgress, WorkerStatus
 from incision_msgs_py.srv import PlanIncision
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -48,6 +48,9 @@ class Client:
         self.progress: list[PlanProgress] = []
         self.node.create_subscription(PlanProgress, topics.PROGRESS, self.progress.append, topics.STREAM)
         self.client = self.node.create_client(PlanIncision, topics.SERVICE)
+        self._service_ready = False
+        self.statuses: list[WorkerStatus] = []
+        self.node.create_subscription(WorkerStatus, topics.WORKER_STATUS, self.statuses.append, topics.HEARTBEAT)
 
     def publish(self, topic: str, msg: Any) -> None:
         if topic not in self._publishers:
@@ -73,8 +76,19 @@ class Client:
         return condition()
 
     def wait_for_service(self, timeout_s: float = 60.0) -> None:
+        if self._service_ready:
+            return
         if not self.spin_until(lambda: self.client.service_is_ready(), timeout_s):
             raise TimeoutError(f"{topics.SERVICE} not available after {timeout_s} s")
+        # service_is_ready() means the request topic matched; the reply path may match a moment later, and a
+        # request sent in between can go unanswered (seen here with Fast DDS): give discovery a moment.
+        self.spin_until(lambda: False, 1.0)
+        self._service_ready = True
+
+    def wait_for_workers(self, names: set[str], timeout_s: float = 60.0) -> None:
+        """Until every named worker has sent a heartbeat (they take seconds to import and warm up)."""
+        if not self.spin_until(lambda: names <= {s.worker for s in self.statuses}, timeout_s):
+            raise TimeoutError(f"workers {names - {s.worker for s in self.statuses}} not alive after {timeout_s} s")
 
     def wait_for_planner_scene(self, timeout_s: float = 30.0) -> None:
         """Until every latched scene publisher has matched the planner's subscriptions."""

@@ -74,6 +74,7 @@ def first_answer(first_graph, tmp_path_factory):
     graph, client = first_graph
     published = client.publish_scene(scene_for_test())
     client.wait_for_planner_scene()
+    client.wait_for_workers({"/simulator_1", "/simulator_2"})
     bag_dir = tmp_path_factory.mktemp("bags")
     from incision_msgs_py.srv import PlanIncision
 
@@ -308,6 +309,7 @@ def test_without_workers_a_fresh_planner_errs_then_replay_reproduces_the_answer(
 
         graph.start_worker("simulator_a")
         graph.start_worker("simulator_b")
+        client.wait_for_workers({"/simulator_a", "/simulator_b"})
         again = client.call(PlanIncision.Request(), timeout_s=900)
         assert again.success, again.message
         assert again.optimal_candidate_id == response.optimal_candidate_id
@@ -334,6 +336,7 @@ def test_killing_a_worker_mid_plan_still_yields_every_candidate(first_answer, tm
     try:
         client.publish_scene(scene_for_test())
         client.wait_for_planner_scene()
+        client.wait_for_workers({"/simulator_1", "/simulator_2"})
         future = client.call_async(PlanIncision.Request())
         assert client.spin_until(lambda: any(p.done >= 4 for p in client.progress), 300)
         victim = graph.process("simulator_1")

@@ -58,6 +58,8 @@ def call(node: Node, request: PlanIncision.Request, wait_service_s: float, timeo
     client = node.create_client(PlanIncision, topics.SERVICE)
     if not client.wait_for_service(timeout_sec=wait_service_s):
         raise TimeoutError(f"service {topics.SERVICE} not available after {wait_service_s:g} s (is `planner` running?)")
+    # The request topic matches first; a request sent before the reply path has matched can go unanswered.
+    time.sleep(1.0)
     future = client.call_async(request)
     rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
     if not future.done():

@@ -133,6 +133,8 @@ class _Plan:
     last_result_at: float = 0.0
     dropped_points: int = 0
     settings: dict[str, Any] = field(default_factory=dict)
+    results: dict[int, RolloutResult] = field(default_factory=dict)  # the accepted result of each candidate
+    resent_at: float = 0.0
 
 
 class PlannerNode(Node):
@@ -167,6 +169,9 @@ class PlannerNode(Node):
                                  callback_group=self._graph_group)
         self._plan_scene_pub = self.create_publisher(PlanScene, topics.PLAN_SCENE, topics.PLAN_SCENE_QOS)
         self._jobs_pub = self.create_publisher(RolloutJob, topics.JOBS, topics.STREAM)
+        # Re-sends results the scorer is missing: a worker killed while delivering may have reached the planner
+        # but not the scorer (each reader is served on its own).
+        self._results_pub = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
         self._progress_pub = self.create_publisher(PlanProgress, topics.PROGRESS, topics.STREAM)
         self._result_pub = self.create_publisher(PlanResult, topics.PLAN_RESULT, topics.LATCHED)
         self._scene_markers_pub = self.create_publisher(MarkerArray, topics.SCENE_MARKERS, topics.LATCHED)
@@ -233,6 +238,7 @@ class PlannerNode(Node):
             return
         self._dispatch(time.monotonic())  # the worker has room again: don't leave it idle until the next tick
         plan.last_result_at = time.monotonic()
+        plan.results[msg.candidate_id] = msg
         done, total = self.dispatcher.progress(msg.plan_id)
         progress = PlanProgress(plan_id=msg.plan_id, done=done, total=total,
                                 workers=len(self.dispatcher.live_workers(time.monotonic())),
@@ -302,6 +308,10 @@ class PlannerNode(Node):
                                  f"(start one with `simulator`)")
             elif now - plan.started > self.config.plan_timeout_s:
                 self._fail(plan, f"plan timed out after {self.config.plan_timeout_s:g} s")
+            elif self.dispatcher.is_complete(plan.plan_id) and now - plan.last_result_at > self.RESEND_AFTER_S \
+                    and now - plan.resent_at > self.RESEND_AFTER_S and now - plan.last_result_at <= \
+                    self.config.scorer_timeout_s:
+                self._resend_missing(plan, now)
             elif (self.dispatcher.is_complete(plan.plan_id)
                   and now - plan.last_result_at > self.config.scorer_timeout_s):
                 self._fail(plan, f"the scorer did not rank the plan within {self.config.scorer_timeout_s:g} s "
@@ -377,6 +387,19 @@ class PlannerNode(Node):
             with self._lock:
                 self._plans.pop(plan_id, None)
             self._release_slot()
+
+    RESEND_AFTER_S = 2.0  # every candidate answered this long ago but the scorer's ranking is incomplete
+
+    def _resend_missing(self, plan: _Plan, now: float) -> None:
+        """Publish again the accepted results the scorer's latest ranking does not hold."""
+        scored = {s.candidate_id for s in plan.scores.candidates} if plan.scores is not None else set()
+        missing = sorted(set(plan.results) - scored)
+        plan.resent_at = now
+        if missing:
+            self.get_logger().warning(f"plan {plan.plan_id}: the scorer lacks {len(missing)} result(s) "
+                                      f"{missing[:10]}: re-sending them")
+            for candidate_id in missing:
+                self._results_pub.publish(plan.results[candidate_id])
 
     async def _acquire_slot(self, plan_id: str) -> None:
         """Wait for one of the ``max_plans`` slots (FIFO)."""

@@ -89,6 +89,7 @@ class PlanRecorder:
         self._types = {name: msg_type for name, msg_type, _ in RECORDED}
         self._last_write = time.monotonic()
         self._last_owned: dict[str, float] = {}  # per recorded plan: when a message naming it last arrived
+        self._answered: set[str] = set()  # recorded plans whose PlanResult has been written
         self._qos = {name: qos for name, _, qos in RECORDED}
         self._stream_subscriptions: list[Any] = []
         for name, msg_type, _ in RECORDED:
@@ -139,6 +140,8 @@ class PlanRecorder:
             self._last_write = time.monotonic()
             if owner and any(owner == plan_id for plan_id, _ in bags):
                 self._last_owned[owner] = self._last_write
+                if topic == topics.PLAN_RESULT:
+                    self._answered.add(owner)
 
     def _write(self, plan_id: str, bag: BagWriter, topic: str, data: bytes, stamp_ns: int) -> None:
         try:
@@ -175,14 +178,19 @@ class PlanRecorder:
     def stop(self, plan_id: str, quiet_s: float = 0.5, max_wait_s: float = 10.0) -> Any:
         """Close the plan's bag once no message of this plan has arrived for ``quiet_s`` (the recorder may be
         behind the graph: the last joint states can still be queued when the plan completes); returns its path.
-        Only the plan's own traffic counts, so other plans running meanwhile do not hold its bag open."""
+        Only the plan's own traffic counts, so other plans running meanwhile do not hold its bag open. With
+        ``quiet_s > 0`` it first waits for the plan's own PlanResult (published just before this call), which
+        ends the plan's traffic: a plan whose last other message is older than ``quiet_s`` is not cut short."""
         deadline = time.monotonic() + max_wait_s
+        while quiet_s > 0 and time.monotonic() < deadline and plan_id not in self._answered:
+            time.sleep(0.02)
         while time.monotonic() < deadline and time.monotonic() - self._last_owned.get(
                 plan_id, self._last_write) < quiet_s:
             time.sleep(0.05)
         streams: list[Any] = []
         with self._lock:
             self._last_owned.pop(plan_id, None)
+            self._answered.discard(plan_id)
             bag = self._bags.pop(plan_id, None)
             if not self._bags:  # nothing recorded any more: stop receiving the high-rate streams
                 streams, self._stream_subscriptions = self._stream_subscriptions, []

@@ -46,8 +46,10 @@ STREAM = QoSProfile(
 )
 # Worker outputs keep a history for late-matching readers (the recorder and the planner may match a worker's
 # publishers a moment after its first messages): transient local, so nothing published is lost to them.
+# The history depth also bounds how far a busy reader (the scorer) may fall behind a worker before a result is
+# overwritten unacknowledged: 256 results (~50 MB of 5000-step metric sets) is several seconds of a fast worker.
 RESULTS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=32, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST, depth=256, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 JOINT_STATES_QOS = QoSProfile(
