@@ -175,9 +175,11 @@ class PlanRecorder:
                          topics.ROBOT_DESCRIPTION):
                 self._write(plan_id, bag, topic, trim_cdr(data, self._types[topic]), stamp)
 
-    def stop(self, plan_id: str, quiet_s: float = 0.5, max_wait_s: float = 10.0) -> Any:
+    def stop(self, plan_id: str, quiet_s: float = 0.5, max_wait_s: float = 120.0) -> Any:
         """Close the plan's bag once no message of this plan has arrived for ``quiet_s`` (the recorder may be
         behind the graph: the last joint states can still be queued when the plan completes); returns its path.
+        The wait is bounded (``max_wait_s``) but generous: the recorder writes ~1-3k messages/s, so a 5000-step
+        plan's ~28k JointStates can take tens of seconds to drain, and a bag cut short would lose them.
         Only the plan's own traffic counts, so other plans running meanwhile do not hold its bag open. With
         ``quiet_s > 0`` it first waits for the plan's own PlanResult (published just before this call), which
         ends the plan's traffic: a plan whose last other message is older than ``quiet_s`` is not cut short."""

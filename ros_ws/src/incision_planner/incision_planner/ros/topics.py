@@ -52,8 +52,10 @@ RESULTS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=256, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+# Depth: a 60-candidate plan is ~30k states; the recorder may trail the workers by most of them (it writes about
+# 5k/s), and a state overwritten before it is acknowledged is lost to it.
 JOINT_STATES_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10000, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST, depth=50000, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 HEARTBEAT = QoSProfile(
