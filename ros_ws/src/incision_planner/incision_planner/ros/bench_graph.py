@@ -12,6 +12,7 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -24,6 +25,28 @@ from . import topics
 from .conversions import array_to_cloud, array_to_pose_array
 from .graph import LocalGraph
 from .messages import point_msg
+
+
+def _publish_scene_and_wait(node: Node, executor: SingleThreadedExecutor, forbidden: np.ndarray, dtype: type,
+                            logs: Path) -> Any:
+    """Publish the built-in scene (with ``forbidden`` (M, 3) as its cloud, x/y/z as ``dtype``) latched, and wait
+    until the planner has subscribed and its service is up; returns the PlanIncision client. The publishers
+    live as long as ``node``."""
+    scene = builtin_scene()
+    publishers = []
+    for topic, msg in ((topics.SCENE_FORBIDDEN, array_to_cloud(forbidden, scene.frame_id, dtype=dtype)),
+                       (topics.SCENE_TUMOUR, array_to_cloud(scene.tumour_cloud, scene.frame_id, dtype=dtype)),
+                       (topics.SCENE_PATH, array_to_pose_array(scene.path_poses, scene.frame_id))):
+        publisher = node.create_publisher(type(msg), topic, topics.LATCHED)
+        publisher.publish(msg)
+        publishers.append(publisher)
+    client = node.create_client(PlanIncision, topics.SERVICE)
+    deadline = time.monotonic() + 120
+    while not (client.service_is_ready() and all(p.get_subscription_count() for p in publishers)):
+        executor.spin_once(timeout_sec=0.1)
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"graph not ready; logs in {logs}")
+    return client
 
 
 def plan_times(workers: int, repeats: int = 3, domain: int | None = None) -> dict[str, list[float]]:
@@ -41,19 +64,7 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None) -> dic
     times: dict[str, list[float]] = {"planning_s": [], "call_s": []}
     graph.start()
     try:
-        keep = []
-        for topic, msg in ((topics.SCENE_FORBIDDEN, array_to_cloud(scene.forbidden, scene.frame_id, dtype=np.float64)),
-                           (topics.SCENE_TUMOUR, array_to_cloud(scene.tumour_cloud, scene.frame_id, dtype=np.float64)),
-                           (topics.SCENE_PATH, array_to_pose_array(scene.path_poses, scene.frame_id))):
-            publisher = node.create_publisher(type(msg), topic, topics.LATCHED)
-            publisher.publish(msg)
-            keep.append(publisher)
-        client = node.create_client(PlanIncision, topics.SERVICE)
-        deadline = time.monotonic() + 120
-        while not (client.service_is_ready() and all(p.get_subscription_count() for p in keep)):
-            executor.spin_once(timeout_sec=0.1)
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"graph not ready; logs in {logs}")
+        client = _publish_scene_and_wait(node, executor, scene.forbidden, np.float64, logs)
         time.sleep(1.0)
         for attempt in range(repeats + 1):
             started = time.monotonic()
@@ -106,19 +117,7 @@ def peak_rss_with_cloud(cloud: np.ndarray, domain: int | None = None) -> dict[st
     executor.add_node(node)
     graph.start()
     try:
-        keep = []
-        for topic, msg in ((topics.SCENE_FORBIDDEN, array_to_cloud(cloud, scene.frame_id)),
-                           (topics.SCENE_TUMOUR, array_to_cloud(scene.tumour_cloud, scene.frame_id)),
-                           (topics.SCENE_PATH, array_to_pose_array(scene.path_poses, scene.frame_id))):
-            publisher = node.create_publisher(type(msg), topic, topics.LATCHED)
-            publisher.publish(msg)
-            keep.append(publisher)
-        client = node.create_client(PlanIncision, topics.SERVICE)
-        deadline = time.monotonic() + 120
-        while not (client.service_is_ready() and all(p.get_subscription_count() for p in keep)):
-            executor.spin_once(timeout_sec=0.1)
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"graph not ready; logs in {logs}")
+        client = _publish_scene_and_wait(node, executor, cloud, np.float32, logs)
         time.sleep(2.0)  # the 1M-point cloud takes a moment to arrive
         request = PlanIncision.Request(candidates=[point_msg(p) for p in scene.candidates.points[:2]])
         future = client.call_async(request)
