@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseArray
 from incision_msgs_py.msg import (
     PlanProgress,
@@ -36,7 +35,6 @@ from incision_msgs_py.msg import (
 )
 from incision_msgs_py.srv import PlanIncision
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 from sensor_msgs.msg import JointState, PointCloud2
@@ -56,6 +54,7 @@ from .dispatch import Dispatcher
 from .messages import grid_from_msg, make_job, make_plan_scene, point_msg, result_problem, weights_from_msg
 from .params import declare_parameters
 from .recorder import PlanRecorder
+from .runtime import spin_node
 from .visualization import scene_markers, trace_markers
 
 
@@ -583,28 +582,7 @@ class PlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    executor = None
-    try:
-        node = PlannerNode()
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if executor is not None:
-            # spin() has returned, but callbacks it handed to its thread pool may still run: let them finish
-            # before the node they use is destroyed (rclpy's MultiThreadedExecutor does not wait for them)
-            pool = getattr(executor, "_executor", None)
-            if pool is not None:
-                pool.shutdown(wait=True, cancel_futures=True)
-        if node is not None:
-            node.recorder.close_all()
-            node.destroy_node()
-        rclpy.try_shutdown()
-
+    spin_node(args, PlannerNode, threads=4, before_destroy=lambda node: node.recorder.close_all())
 
 if __name__ == "__main__":
     main()

@@ -12,6 +12,7 @@ the planner's own check, so the ranking never holds a result the planner rejecte
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -19,10 +20,8 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
-import rclpy
 from incision_msgs_py.msg import PlanScene, PlanScores, RolloutResult
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from visualization_msgs.msg import Marker, MarkerArray
@@ -39,6 +38,7 @@ from .messages import (
     weights_to_msg,
 )
 from .params import config_with, declare_parameters
+from .runtime import spin_node
 
 _MAX_ORPHANS_PER_PLAN = 1024
 
@@ -114,8 +114,6 @@ class ScorerNode(Node):
     def _on_plan_scene(self, msg: PlanScene) -> None:
         steps = 0
         try:
-            import json
-
             steps = int(json.loads(msg.settings_json)["simulation"]["steps"])
             override = weights_from_msg(msg.weights) if msg.override_weights else None
         except (ValueError, KeyError) as error:
@@ -235,20 +233,7 @@ def candidate_markers(records: list[CandidateRecord], best: int | None, frame_id
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ScorerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-
+    spin_node(args, ScorerNode)
 
 if __name__ == "__main__":
     main()

@@ -15,9 +15,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
-import rclpy
 from incision_msgs_py.msg import PlanScene, RolloutJob, RolloutResult, WorkerStatus
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -26,6 +24,7 @@ from ..core.search import rollout_engine
 from . import topics
 from .messages import failed_result_msg, plan_scene_to_core, point_array, rollout_result_to_msg
 from .params import declare_parameters
+from .runtime import spin_node
 
 ENGINES = ("fast", "reference")
 
@@ -168,21 +167,7 @@ class SimulatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimulatorNode()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-
+    spin_node(args, SimulatorNode, threads=2, before_destroy=lambda node: node.stop())
 
 if __name__ == "__main__":
     main()
