@@ -615,8 +615,8 @@ def test_incision_msgs_types(tmp_path: Path) -> None:
     result.plan_id = "plan-1"
     result.job_id = 7
     result.index = [2, -1]
-    result.k_c = [0.5, 1.5, 2.5]
-    result.k_kappa = [3.0]
+    result.set_names = ["k_c", "k_kappa"]
+    result.set_values = [0.5, 1.5, 3.0, 3.5]
     score = msgs.CandidateScore(candidate_id=4, feasible=False, reason=msgs.CandidateScore.REASON_IK_FAILED)
     score.reason_text = "no RCM-consistent start"
     scene = msgs.PlanScene(plan_id="p", forbidden=make_cloud(5), path=make_pose_array(2), tumour_radius=0.02)

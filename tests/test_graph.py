@@ -30,6 +30,7 @@ from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, reference_rollout
 from incision_planner.ros import topics
 from incision_planner.ros.graph import LocalGraph, executable
+from incision_planner.ros.messages import sets_of
 
 try:
     from incision_planner.core.fast import fast_rollout
@@ -177,8 +178,7 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
         # The recorded metric sets re-score to the service's answer (eq 22-26), and every rollout's
         # trajectory is there: one JointState every 10th step up to the step where it stopped.
         if msg.reason == Outcome.FEASIBLE:
-            sets = StepSets(k_c=np.asarray(msg.k_c), k_tau=np.asarray(msg.k_tau), k_a=np.asarray(msg.k_a),
-                            k_delta=np.asarray(msg.k_delta), k_kappa=np.asarray(msg.k_kappa))
+            sets = StepSets(**sets_of(msg))
             assert cost_terms(sets, scene.weights).f == by_id[candidate_id].f
             expected = STEPS // 10
         elif msg.reason == Outcome.VIOLATES_FORBIDDEN_REGION:
@@ -207,13 +207,13 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
 
 def _f_by_hand(msg, w) -> float:
     """Eqs 22-26 evaluated in the test from a recorded RolloutResult: (max^2 + mean^2) / w per force set."""
+    sets = dict(zip(msg.set_names, np.asarray(msg.set_values).reshape(len(msg.set_names), -1), strict=True))
     total = 0.0
-    for values, weight in ((msg.k_c, w["w_x"]), (msg.k_tau, w["w_tau"]), (msg.k_a, w["w_a"])):
-        v = np.asarray(values)
-        total += (v.max() ** 2 + v.mean() ** 2) / weight
-    d = np.asarray(msg.k_delta)
+    for values, weight in ((sets["k_c"], w["w_x"]), (sets["k_tau"], w["w_tau"]), (sets["k_a"], w["w_a"])):
+        total += (values.max() ** 2 + values.mean() ** 2) / weight
+    d = sets["k_delta"]
     total += (d.max() / w["w_delta"]) ** 2 + (d.mean() / w["w_delta"]) ** 2
-    k = np.asarray(msg.k_kappa)
+    k = sets["k_kappa"]
     return total + k.max() ** 2 + k.mean() ** 2
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -122,16 +121,16 @@ def test_zero_repulsion_and_pressure_leave_only_isotropy() -> None:
 def test_reweighting_changes_only_the_weighted_terms() -> None:
     sets = hand_sets()
     base = cost_terms(sets, PAPER)
-    heavier_delta = cost_terms(sets, dataclasses.replace(PAPER, w_delta=0.002))
+    heavier_delta = cost_terms(sets, PAPER.replace(w_delta=0.002))
     assert heavier_delta.f_delta == pytest.approx(base.f_delta / 4.0)  # (1/w)^2
     assert (heavier_delta.f_f, heavier_delta.f_kappa) == (base.f_f, base.f_kappa)
 
     # doubling w_x halves only the K_c part: 13/10 -> 13/20
-    heavier_x = cost_terms(sets, dataclasses.replace(PAPER, w_x=20.0))
+    heavier_x = cost_terms(sets, PAPER.replace(w_x=20.0))
     assert heavier_x.f_f == pytest.approx(base.f_f - 13.0 / 20.0)
     assert (heavier_x.f_delta, heavier_x.f_kappa) == (base.f_delta, base.f_kappa)
 
-    heavier_a = cost_terms(sets, dataclasses.replace(PAPER, w_a=0.3, w_tau=4.0))
+    heavier_a = cost_terms(sets, PAPER.replace(w_a=0.3, w_tau=4.0))
     assert heavier_a.f_f == pytest.approx(13.0 / 10.0 + 20.0 / 4.0 + 20.0 / 0.3)
     assert heavier_a.f_kappa == base.f_kappa
 

@@ -15,8 +15,9 @@ import pytest
 from matplotlib import colormaps
 from matplotlib.image import imread
 
+from incision_planner.core.plan import plan_to_json
 from incision_planner.core.scene import Candidates, builtin_scene
-from incision_planner.core.search import plan_scene, plan_to_json, reference_rollout
+from incision_planner.core.search import plan_scene, reference_rollout
 from incision_planner.report import optimal_trace, write_report
 from incision_planner.report import trace as trace_module
 from incision_planner.report.figures import (
@@ -285,14 +286,13 @@ def test_optimal_trace_refuses_what_it_cannot_trace(real_plan) -> None:
         optimal_trace(scene, {**plan, "settings": {**plan["settings"], "scene": "another"}})
 
 
-def test_full_size_plan_renders_fast(tmp_path: Path) -> None:
-    """The 60-candidate plan, without the re-simulation, well under 10 s."""
-    import time
-
+def test_full_size_plan_renders(tmp_path: Path) -> None:
+    """The 60-candidate plan, without the re-simulation: every figure and the table (its speed is measured by
+    `make bench`, not asserted here: a timed assertion fails on a loaded machine)."""
     plan = synthetic_plan()
-    started = time.perf_counter()
-    write_report(plan, replace(builtin_scene(), name="test grid, synthetic"), tmp_path, resimulate=False)
-    assert time.perf_counter() - started < 10.0
+    files = write_report(plan, replace(builtin_scene(), name="test grid, synthetic"), tmp_path, resimulate=False)
+    assert all(path.is_file() and path.stat().st_size > 0 for path in files.paths)
+    assert (tmp_path / "report.md").read_text().count("\n| ") >= len(plan["candidates"])
 
 
 def test_cli_report(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

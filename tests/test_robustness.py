@@ -43,6 +43,7 @@ from incision_planner.core.scene import builtin_scene
 from incision_planner.ros import topics
 from incision_planner.ros.conversions import array_to_cloud, array_to_pose_array
 from incision_planner.ros.graph import LocalGraph
+from incision_planner.ros.messages import set_sets
 
 STEPS = 200
 PLANNER = [f"steps:={STEPS}"]
@@ -510,26 +511,25 @@ class FakeWorker:
         msg.point = job.point
         msg.reason = int(Outcome.FEASIBLE)
         msg.steps_done = STEPS
-        ones = [1.5] * STEPS
-        msg.k_c, msg.k_tau, msg.k_a, msg.k_delta, msg.k_kappa = [0.0] * STEPS, [0.0] * STEPS, [0.0] * STEPS, \
-            [0.0] * STEPS, ones
+        sets = {"k_c": [0.0] * STEPS, "k_tau": [0.0] * STEPS, "k_a": [0.0] * STEPS, "k_delta": [0.0] * STEPS,
+                "k_kappa": [1.5] * STEPS}
         if kind == "short_k_c":
-            msg.k_c = [0.0] * 3
+            sets["k_c"] = [0.0] * 3
         elif kind == "wrong_point":  # well-formed, but for another point: the scorer must not rank it either
             msg.point = Point(x=job.point.x + 0.01, y=job.point.y, z=job.point.z)
         elif kind == "nan_kappa":
-            msg.k_kappa = [math.nan] * STEPS
+            sets["k_kappa"] = [math.nan] * STEPS
         elif kind == "unknown_reason":
             msg.reason = 77
         elif kind == "feasible_too_short":
             msg.steps_done = STEPS // 2
-            msg.k_c = msg.k_tau = msg.k_a = msg.k_delta = [0.0] * (STEPS // 2)
-            msg.k_kappa = [1.5] * (STEPS // 2)
+            sets = {name: values[: STEPS // 2] for name, values in sets.items()}
         elif kind == "failed":  # what a real worker sends when its rollout raised
             msg.reason = int(Outcome.NOT_EVALUATED)
             msg.reason_text = "rollout failed: ValueError('fake')"
             msg.steps_done = 0
-            msg.k_c = msg.k_tau = msg.k_a = msg.k_delta = msg.k_kappa = []
+            sets = {name: [] for name in sets}
+        set_sets(msg, sets)
         self.results.publish(msg)
 
     def close(self) -> None:

@@ -3,3 +3,6 @@ float64 w_x
 float64 w_tau
 float64 w_a
 float64 w_delta
+# Weights by name (the metric table's): they override the fields above, and carry any weight the table adds.
+string[] names
+float64[] values

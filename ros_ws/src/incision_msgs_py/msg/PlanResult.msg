@@ -11,6 +11,8 @@ float64 f
 float64 f_f
 float64 f_delta
 float64 f_kappa
+string[] term_names                    # the optimum's F terms by name (see CandidateScore)
+float64[] term_values
 incision_msgs_py/CandidateScore[] candidates
 uint32 dropped_points
 string bag_path

@@ -11,4 +11,4 @@ uint32 candidate_count                 # how many rollout results complete the p
 geometry_msgs/Point[] candidates       # the candidate incision points, by candidate_id
 bool override_weights                  # score this plan with `weights` instead of the scorer's parameters
 incision_msgs_py/CostWeights weights
-string settings_json                   # every other setting of the rollout (robot, tool, gains, dt, steps, ...)
+incision_msgs_py/SimulationSettings settings   # every other setting of the rollout (robot, tool, gains, dt, steps, ...)

@@ -10,11 +10,11 @@ geometry_msgs/Point point
 uint8 reason                           # a CandidateScore.REASON_* value
 string reason_text
 uint32 steps_done
-float64[] k_c                          # |F_r{1}| per step: repulsive force along the shaft
-float64[] k_tau                        # |F_r{2:4}| per step: repulsive torque about the incision
-float64[] k_a                          # |F_r{5:m+4}| per step: repulsive torque on the tool joints
-float64[] k_delta                      # total pressure distance per step (eq 27)
-float64[] k_kappa                      # isotropy kappa(J_e) per step (eq 24)
+# The per-step sets by name, one per row of the metric table (core/metrics.py; the paper's: k_c |F_r{1}|,
+# k_tau |F_r{2:4}|, k_a |F_r{5:m+4}|, k_delta pressure distance (eq 27), k_kappa isotropy (eq 24)):
+# set_values holds len(set_names) x steps_done values, set after set.
+string[] set_names
+float64[] set_values
 float64 max_rcm_error_m
 float64 max_tip_error_m
 float64 min_forbidden_distance_m

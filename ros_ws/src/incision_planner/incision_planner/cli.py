@@ -16,20 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from .core.metrics import CostWeights
+from .core.metrics import parse_weight_overrides
+from .core.plan import plan_to_json
 from .core.refine import dense_grid, refine
 from .core.scene import BUILTIN_SCENE_DIR, CandidateGrid, Candidates, Scene, load_scene
-from .core.search import default_processes, plan_scene, plan_to_json, rollout_engine
-
-
-def _weights(text: list[str], base: CostWeights) -> CostWeights:
-    values = {}
-    for item in text:
-        key, _, value = item.partition("=")
-        if key not in ("w_x", "w_tau", "w_a", "w_delta") or not value:
-            raise SystemExit(f"--weight: expected w_x|w_tau|w_a|w_delta=VALUE, got {item!r}")
-        values[key] = float(value)
-    return replace(base, **values)
+from .core.search import default_processes, plan_scene, rollout_engine
 
 
 def _grid(text: str) -> CandidateGrid:
@@ -80,7 +71,7 @@ def scene_from_args(args: argparse.Namespace) -> Scene:
         from .core.chain import RobotSpec
 
         settings = replace(settings, chain=replace(settings.chain, robot=RobotSpec.panda()))
-    scene = replace(scene, settings=settings, weights=_weights(args.weight, scene.weights))
+    scene = replace(scene, settings=settings, weights=parse_weight_overrides(args.weight, scene.weights))
     if args.grid:
         grid = _grid(args.grid)
         scene = scene.with_candidates(grid.candidates(), grid)

@@ -2,8 +2,8 @@
 
     rescore BAG [--weight w_x=5 ...] [--json PATH] [--plan-id ID]
 
-The bag's ``RolloutResult`` messages carry every candidate's full-rate per-step sets (K_c, K_tau, K_a,
-K_delta, K_kappa), so eqs 22-26 are evaluated again with the new weights; nothing is simulated.
+The bag's ``RolloutResult`` messages carry every candidate's full-rate per-step sets (one per row of the metric
+table), so eqs 22-26 are evaluated again with the new weights; nothing is simulated.
 """
 
 from __future__ import annotations
@@ -14,10 +14,12 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ..core.metrics import CostWeights
-from ..core.search import CandidateRecord, rank, record_to_json
+from ..core.metrics import CostWeights, parse_weight_overrides
+from ..core.plan import plan_document
+from ..core.scene import settings_to_json
+from ..core.search import CandidateRecord, rank
 from ..ros import topics
-from ..ros.messages import point_array, record_from_result_msg, result_problem, weights_from_msg
+from ..ros.messages import point_array, record_from_result_msg, result_problem, settings_from_msg, weights_from_msg
 from .reader import read_messages
 
 
@@ -39,8 +41,9 @@ def rescore_bag(path: str | os.PathLike[str], weights: CostWeights | None = None
             results.setdefault(msg.candidate_id, []).append(msg)
     if scene is None:
         raise ValueError(f"bag {path}: no {topics.PLAN_SCENE} message{f' for plan {plan_id}' if plan_id else ''}")
-    steps = json.loads(scene.settings_json)["simulation"]["steps"]
-    weights = weights or weights_from_msg(scene.weights, "plan_scene.weights")
+    steps = int(scene.settings.steps)
+    planned_with = weights_from_msg(scene.weights, "plan_scene.weights")
+    weights = weights or planned_with
     records: list[CandidateRecord] = []
     for candidate_id in sorted(results):
         expected = point_array(scene.candidates[candidate_id]) if candidate_id < len(scene.candidates) else None
@@ -51,19 +54,9 @@ def rescore_bag(path: str | os.PathLike[str], weights: CostWeights | None = None
     if not records:
         raise ValueError(f"bag {path}: no usable rollout result for plan {scene.plan_id}")
     best = rank(records)
-    optimal = records[best] if best is not None else None
-    return {
-        "plan_id": scene.plan_id,
-        "optimal": None if optimal is None or optimal.cost is None else {
-            "candidate_id": optimal.candidate_id, "index": list(optimal.index),
-            "point": [float(x) for x in optimal.point], "F": optimal.cost.f, "F_f": optimal.cost.f_f,
-            "F_delta": optimal.cost.f_delta, "F_kappa": optimal.cost.f_kappa,
-        },
-        "candidates": [record_to_json(r) for r in records],
-        "complete": len(records) == scene.candidate_count,
-        "weights": {"w_x": weights.w_x, "w_tau": weights.w_tau, "w_a": weights.w_a, "w_delta": weights.w_delta},
-        "settings": json.loads(scene.settings_json),
-    }
+    settings = settings_from_msg(scene.settings, "plan_scene.settings")
+    return plan_document(records, best, settings_to_json(settings, planned_with), 0.0, plan_id=scene.plan_id,
+                         complete=len(records) == scene.candidate_count, weights=weights.as_dict())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,13 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         base = rescore_bag(args.bag, plan_id=args.plan_id)
-        values = {**base["weights"]}
-        for item in args.weight:
-            key, _, value = item.partition("=")
-            if key not in values or not value:
-                raise ValueError(f"--weight: expected w_x|w_tau|w_a|w_delta=VALUE, got {item!r}")
-            values[key] = float(value)
-        plan = rescore_bag(args.bag, CostWeights(**values), plan_id=args.plan_id)
+        weights = parse_weight_overrides(args.weight, CostWeights(**base["weights"]))
+        plan = rescore_bag(args.bag, weights, plan_id=args.plan_id)
     except (ValueError, OSError) as error:
         print(f"rescore: {error}")
         return 2

@@ -24,7 +24,7 @@ import pinocchio as pin
 from .admittance import AdmittanceGains, AdmittanceModel, constraint_coordinates, null_space_reference, rcm_error
 from .chain import ChainSpec, ToolChain
 from .linalg import quat_to_matrix
-from .metrics import StepSets, isotropy
+from .metrics import StepSets, StepTrace, isotropy
 from .proximity import PreparedCloud, RepulsionParams, ToolLinks, generalized_repulsive_force, pressure_distances
 from .trajectory import DesiredTrajectory
 
@@ -137,11 +137,6 @@ class RolloutResult:
         return self.outcome is Outcome.FEASIBLE
 
 
-def _empty_sets() -> StepSets:
-    empty = np.zeros(0)
-    return StepSets(k_c=empty, k_tau=empty, k_a=empty, k_delta=empty, k_kappa=empty)
-
-
 def solve_initial_configuration(
     chain: ToolChain, p_c: np.ndarray, tip_pose: np.ndarray, seed: np.ndarray, tolerance: float = 1e-10,
     max_iterations: int = 200,
@@ -225,7 +220,7 @@ def simulate_candidate(
 
     def excluded_before_start(outcome: Outcome, text: str) -> RolloutResult:
         return RolloutResult(
-            point=p_c, outcome=outcome, reason_text=text, steps_done=0, sets=_empty_sets(),
+            point=p_c, outcome=outcome, reason_text=text, steps_done=0, sets=StepSets.empty(),
             max_rcm_error_m=math.nan, max_tip_error_m=math.nan, max_orientation_error_rad=math.nan,
             min_forbidden_distance_m=math.nan, q0=None, times=np.zeros(0), joint_positions=np.zeros((0, dof)),
             elapsed_s=time.perf_counter() - started,
@@ -248,6 +243,7 @@ def simulate_candidate(
     forces = np.zeros((steps, 4 + m))
     k_delta = np.zeros(steps)
     k_kappa = np.zeros(steps)
+    link_points = np.zeros((steps, m + 2, 3))
     transient_steps = math.ceil(settings.transient_s / settings.dt)
     max_rcm = max_tip = max_orient = 0.0
     min_dist = math.inf
@@ -289,6 +285,8 @@ def simulate_candidate(
             )
             break
         forces[phi] = repulsion.generalized_force
+        link_points[phi, 0] = state.segments[0, 0]  # the wrist, then each link's end point
+        link_points[phi, 1:] = state.segments[:, 1]
         k_delta[phi] = float(np.sum(pressure_distances(links, scene.tumour_center, scene.tumour_radius)))
         k_kappa[phi] = isotropy(state.J_e)
         if not math.isfinite(k_kappa[phi]):
@@ -301,7 +299,8 @@ def simulate_candidate(
         if progress is not None:
             progress(phi)
 
-    sets = StepSets.from_generalized_forces(forces[:done], k_delta[:done], k_kappa[:done])
+    trace = StepTrace(times=np.arange(done) * settings.dt, link_points=link_points[:done], p_c=p_c)
+    sets = StepSets.of_rollout(forces[:done], k_delta[:done], k_kappa[:done], trace)
     return RolloutResult(
         point=p_c, outcome=outcome, reason_text=text, steps_done=done, sets=sets, max_rcm_error_m=max_rcm,
         max_tip_error_m=max_tip, max_orientation_error_rad=max_orient, min_forbidden_distance_m=min_dist, q0=q0,

@@ -11,12 +11,13 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from .metrics import CostTerms, CostWeights, StepSets, cost_terms
+from .plan import plan_settings
 from .rollout import Outcome, RolloutResult, RolloutScene, SimulationSettings, simulate_candidate
 from .scene import Scene
 
@@ -172,7 +173,7 @@ def plan_scene(
     )
     return PlanResult(
         candidates=records, optimal_id=rank(records), weights=scene.weights,
-        settings=settings_summary(scene), wall_time_s=time.perf_counter() - started,
+        settings=plan_settings(scene), wall_time_s=time.perf_counter() - started,
     )
 
 
@@ -181,77 +182,15 @@ def default_processes() -> int:
     return max(1, len(os.sched_getaffinity(0)))
 
 
-def settings_summary(scene: Scene) -> dict[str, Any]:
-    """A JSON-serialisable description of everything that determined the plan."""
-    s = scene.settings
-    return {
-        "scene": scene.name,
-        "frame_id": scene.frame_id,
-        "robot": asdict(s.chain.robot),
-        "tool": asdict(s.chain.tool),
-        "gains": asdict(s.gains),
-        "repulsion": asdict(s.repulsion),
-        "weights": asdict(scene.weights),
-        "dt": s.dt,
-        "steps": s.steps,
-        "duration_s": scene.duration,
-        "seed_q": list(s.seed_q),
-        "tip_error_bound_m": s.tip_error_bound,
-        "rcm_error_bound_m": s.rcm_error_bound,
-        "transient_s": s.transient_s,
-        "tumour_center": [float(x) for x in scene.tumour_center],
-        "tumour_radius": scene.tumour_radius,
-        "forbidden_points": len(scene.forbidden),
-        "path_poses": len(scene.path_poses),
-        "candidates": len(scene.candidates),
-    }
-
-
-def _number(value: float) -> float | None:
-    """JSON has no NaN/inf: excluded costs are written as null."""
-    return float(value) if math.isfinite(value) else None
-
-
-def record_to_json(record: CandidateRecord) -> dict[str, Any]:
-    cost = record.cost
-    return {
-        "candidate_id": record.candidate_id,
-        "index": list(record.index),
-        "point": [float(x) for x in record.point],
-        "feasible": record.feasible,
-        "reason": record.outcome.label,
-        "reason_text": record.reason_text,
-        "F": _number(cost.f) if cost else None,
-        "F_f": _number(cost.f_f) if cost else None,
-        "F_delta": _number(cost.f_delta) if cost else None,
-        "F_kappa": _number(cost.f_kappa) if cost else None,
-        "kappa_max": _number(cost.kappa_max) if cost else None,
-        "kappa_mean": _number(cost.kappa_mean) if cost else None,
-        "max_rcm_error_m": _number(record.max_rcm_error_m),
-        "max_tip_error_m": _number(record.max_tip_error_m),
-        "min_forbidden_distance_m": _number(record.min_forbidden_distance_m),
-        "steps_done": record.steps_done,
-    }
-
-
-def plan_to_json(plan: PlanResult) -> dict[str, Any]:
-    """The plan as the documented JSON schema: ``{"optimal": ..., "candidates": [...], "settings": ...}``."""
-    optimal = plan.optimal
-    optimal_json = None
-    if optimal is not None and optimal.cost is not None:
-        optimal_json = {
-            "candidate_id": optimal.candidate_id,
-            "index": list(optimal.index),
-            "point": [float(x) for x in optimal.point],
-            "F": optimal.cost.f,
-            "F_f": optimal.cost.f_f,
-            "F_delta": optimal.cost.f_delta,
-            "F_kappa": optimal.cost.f_kappa,
-        }
-    return {
-        "optimal": optimal_json,
-        "candidates": [record_to_json(r) for r in plan.candidates],
-        "excluded": plan.exclusion_counts(),
-        "settings": plan.settings,
-        "wall_time_s": plan.wall_time_s,
-    }
+__all__ = [
+    "CandidateRecord",
+    "PlanResult",
+    "RolloutFunction",
+    "default_processes",
+    "plan_scene",
+    "rank",
+    "record_from_rollout",
+    "reference_rollout",
+    "rescore",
+    "rollout_engine",
+]

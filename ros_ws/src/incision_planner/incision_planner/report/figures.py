@@ -27,6 +27,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
+from ..core.metrics import term_labels
 from ..core.scene import Scene
 from .trace import Trace
 
@@ -63,12 +64,19 @@ MISSING_RGB = (0.82, 0.82, 0.82)  # no candidate at this grid cell, or a feasibl
 OPTIMUM_INSET = 0.08  # the outline runs this far (in cells) inside the optimum's cell, so it stays on it
 OPTIMUM_LINEWIDTH_PT = 3.5
 
-# plan.json key -> (title, mathtext symbol)
+_GREEK = {"alpha", "beta", "gamma", "delta", "epsilon", "kappa", "lambda", "mu", "rho", "sigma", "tau", "phi", "omega"}
+
+
+def _symbol(term: str) -> str:
+    """Mathtext of a term name: ``F_delta`` -> ``F_\\delta``."""
+    base, _, sub = term.partition("_")
+    return f"{base}_{{\\{sub}}}" if sub in _GREEK else (f"{base}_{{{sub}}}" if sub else base)
+
+
+# plan.json key -> (title, mathtext symbol): F and each term of the metric table (Fig. 5a-d for the paper's).
 METRICS: dict[str, tuple[str, str]] = {
     "F": ("cost F (eq 26)", "F"),
-    "F_f": ("repulsion F_f (eq 22)", r"F_f"),
-    "F_delta": ("pressure F_delta (eq 23)", r"F_\delta"),
-    "F_kappa": ("isotropy F_kappa (eq 25)", r"F_\kappa"),
+    **{term: (label, _symbol(term)) for term, label in term_labels().items()},
 }
 
 
@@ -308,10 +316,13 @@ def save_heatmap(plan: Mapping[str, Any], key: str, path: Path, *, scene_name: s
 
 
 def save_heatmaps(plan: Mapping[str, Any], path: Path, *, scene_name: str | None = None) -> Path:
-    """The four heat maps F, F_f, F_delta, F_kappa as one 2x2 figure (Fig. 5a-d), PNG of HEATMAPS_SIZE_PX."""
-    fig, axes = _new_figure(HEATMAPS_SIZE_PX, 2, 2)
+    """The heat maps of F and of each term in one figure of two rows (for the paper's table: F, F_f, F_delta,
+    F_kappa as 2x2, Fig. 5a-d), PNG of HEATMAPS_SIZE_PX."""
+    fig, axes = _new_figure(HEATMAPS_SIZE_PX, 2, math.ceil(len(METRICS) / 2))
     on_grid = True
-    for ax, key in zip(axes.ravel(), METRICS, strict=True):
+    for ax in axes.ravel()[len(METRICS):]:
+        ax.set_axis_off()
+    for ax, key in zip(axes.ravel(), METRICS, strict=False):
         _, on_grid = _draw_metric(fig, ax, plan, key)
     fig.suptitle(f"Evaluation metrics - {_scene_title(plan, scene_name)}", fontsize=12)
     fig.legend(handles=_legend_handles(plan, on_grid), loc="lower center", ncol=3, fontsize=10, frameon=False)

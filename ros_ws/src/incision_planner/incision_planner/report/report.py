@@ -1,6 +1,6 @@
 """The plan report: heat maps, the scene with the tool's trace, and ``report.md`` in one directory.
 
-``write_report(plan, scene, out_dir)`` takes a plan in the plan.json schema (``core.search.plan_to_json``, also
+``write_report(plan, scene, out_dir)`` takes a plan in the plan.json schema (``core.plan.plan_to_json``, also
 what the ROS service returns as JSON), so a plan can be reported long after it was made.
 """
 
@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..core.plan import load_plan, plan_terms
 from ..core.scene import Scene
 from ..core.search import RolloutFunction
 from .figures import (
@@ -95,6 +96,7 @@ def format_markdown(
     figures : {caption: relative path} of the images to link.   notes : extra lines under the figures.
     """
     rows = plan["candidates"]
+    terms = plan_terms(plan)
     settings = plan.get("settings") or {}
     name = scene_name or settings.get("scene") or "scene"
     optimal = plan.get("optimal")
@@ -115,8 +117,8 @@ def format_markdown(
         lines += [
             f"- candidate {optimal['candidate_id']}, grid index (i, j) = {_index_text(optimal)}",
             f"- incision point [{point}] m" + (f" (frame {settings['frame_id']})" if settings.get("frame_id") else ""),
-            f"- F = {_num(optimal.get('F'), 6)} (F_f = {_num(optimal.get('F_f'))}, "
-            f"F_delta = {_num(optimal.get('F_delta'))}, F_kappa = {_num(optimal.get('F_kappa'))})",
+            f"- F = {_num(optimal.get('F'), 6)} ("
+            + ", ".join(f"{term} = {_num(optimal.get(term))}" for term in terms) + ")",
         ]
         if best:
             lines += [
@@ -151,9 +153,9 @@ def format_markdown(
         lines += [note, ""]
 
     lines += ["## Candidates", "",
-              "| | id | (i, j) | point [m] | outcome | F | F_f | F_delta | F_kappa | kappa max | kappa mean "
-              "| RCM err [m] | tip err [m] |",
-              "|---|---:|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "| | id | (i, j) | point [m] | outcome | F | " + "".join(f"{t} | " for t in terms)
+              + "kappa max | kappa mean | RCM err [m] | tip err [m] |",
+              "|---|---:|---|---|---|---:|" + "---:|" * len(terms) + "---:|---:|---:|---:|"]
     best_id = optimal["candidate_id"] if optimal else None
     for r in rows:
         mark = "**\\***" if r["candidate_id"] == best_id else ""
@@ -163,8 +165,8 @@ def format_markdown(
             outcome += f": {r['reason_text']}"
         lines.append(
             f"| {mark} | {r['candidate_id']} | {_index_text(r)} | {point} | {_cell(outcome)} | {_num(r.get('F'))} "
-            f"| {_num(r.get('F_f'))} | {_num(r.get('F_delta'))} | {_num(r.get('F_kappa'))} "
-            f"| {_num(r.get('kappa_max'), 3)} | {_num(r.get('kappa_mean'), 3)} "
+            + "".join(f"| {_num(r.get(t))} " for t in terms)
+            + f"| {_num(r.get('kappa_max'), 3)} | {_num(r.get('kappa_mean'), 3)} "
             f"| {_num(r.get('max_rcm_error_m'), 3)} | {_num(r.get('max_tip_error_m'), 3)} |"
         )
     lines += ["", "\\* the optimum.", ""]
@@ -183,7 +185,7 @@ def write_report(
 
     Parameters
     ----------
-    plan : the plan.json dict (``core.search.plan_to_json`` or the ROS service's JSON).
+    plan : the plan.json dict (``core.plan.plan_to_json`` or the ROS service's JSON).
     scene : the scene it was made on (clouds, path and settings for the 3-D figure and the trace).
     out_dir : the directory to write into.
     trace : the optimum's trace; when None and ``resimulate``, it is re-simulated (:func:`optimal_trace`).
@@ -195,8 +197,7 @@ def write_report(
     -------
     ReportFiles  the paths written.
     """
-    if "candidates" not in plan or not isinstance(plan["candidates"], list):
-        raise ValueError("plan: expected the plan.json schema with a 'candidates' list")
+    plan = load_plan(plan)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if trace is None and resimulate and plan.get("optimal"):
@@ -207,7 +208,7 @@ def write_report(
     figures: dict[str, str] = {}
     if plan["candidates"]:
         grid_path = save_heatmaps(plan, out_dir / "heatmaps.png", scene_name=scene.name)
-        figures["F, F_f, F_delta, F_kappa (Fig. 5a-d)"] = grid_path.name
+        figures[", ".join(METRICS) + " (Fig. 5a-d)"] = grid_path.name
         for key in METRICS:
             heatmaps[key] = save_heatmap(plan, key, out_dir / f"heatmap_{key}.png", scene_name=scene.name)
             figures[f"{METRICS[key][0]}"] = heatmaps[key].path.name

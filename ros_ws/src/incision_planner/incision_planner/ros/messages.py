@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import math
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 from geometry_msgs.msg import Point
@@ -17,11 +17,13 @@ from incision_msgs_py.msg import (
 )
 from incision_msgs_py.msg import CostWeights as CostWeightsMsg
 from incision_msgs_py.msg import RolloutResult as RolloutResultMsg
+from incision_msgs_py.msg import SimulationSettings as SimulationSettingsMsg
 
-from ..core.metrics import CostWeights, StepSets
+from ..core.metrics import CostTerms, CostWeights, StepSets, metric_table, set_names, term_names
+from ..core.plan import plan_document
 from ..core.rollout import Outcome, RolloutResult, RolloutScene, SimulationSettings
-from ..core.scene import CandidateGrid, settings_from_json, settings_to_json
-from ..core.search import CandidateRecord, record_from_rollout, record_to_json
+from ..core.scene import CandidateGrid
+from ..core.search import CandidateRecord, record_from_rollout
 from .conversions import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array
 
 
@@ -33,15 +35,72 @@ def point_array(msg: Point) -> np.ndarray:
     return np.array([msg.x, msg.y, msg.z], dtype=float)
 
 
+_LEGACY_WEIGHTS = ("w_x", "w_tau", "w_a", "w_delta")  # CostWeights.msg's fixed fields: the paper's weights
+
+
 def weights_to_msg(weights: CostWeights) -> CostWeightsMsg:
-    return CostWeightsMsg(w_x=weights.w_x, w_tau=weights.w_tau, w_a=weights.w_a, w_delta=weights.w_delta)
+    """Every weight by name, and the paper's four in their fixed fields too."""
+    msg = CostWeightsMsg(names=list(weights), values=[float(v) for v in weights.values()])
+    for name in _LEGACY_WEIGHTS:
+        setattr(msg, name, weights[name])
+    return msg
 
 
 def weights_from_msg(msg: CostWeightsMsg, field: str = "weights") -> CostWeights:
-    """CostWeights from a message; a ValueError names the field (e.g. ``weights.w_x``) and the reason."""
+    """CostWeights from a message; a ValueError names the field (e.g. ``weights.w_x``) and the reason.
+
+    With ``names`` empty the paper's fixed fields give the weights (any other weight keeps its default); with
+    ``names`` given, the named values do, and every weight not named keeps its default.
+    """
     try:
-        return CostWeights(w_x=msg.w_x, w_tau=msg.w_tau, w_a=msg.w_a, w_delta=msg.w_delta)
+        if not len(msg.names):
+            return CostWeights(**{name: getattr(msg, name) for name in _LEGACY_WEIGHTS})
+        if len(msg.names) != len(msg.values):
+            raise ValueError(f"{len(msg.names)} names for {len(msg.values)} values")
+        return CostWeights(**dict(zip(msg.names, msg.values, strict=True)))
     except ValueError as error:
+        raise ValueError(f"{field}: {error}") from error
+
+
+# ------------------------------------------------------------------------------------------- settings
+_ValueT = TypeVar("_ValueT")
+
+
+def _to_msg(value: Any, msg: Any) -> Any:
+    """Fill ``msg`` from the dataclass ``value`` field by field (the message mirrors the dataclass)."""
+    for field in dataclasses.fields(value):
+        item = getattr(value, field.name)
+        if dataclasses.is_dataclass(item):
+            _to_msg(item, getattr(msg, field.name))
+        else:
+            setattr(msg, field.name, list(item) if isinstance(item, tuple) else item)
+    return msg
+
+
+def _from_msg(cls: type[_ValueT], msg: Any) -> _ValueT:
+    """The dataclass ``cls`` from its mirror message (sequences become tuples, as the dataclasses hold them)."""
+    values: dict[str, Any] = {}
+    for field in dataclasses.fields(cls):  # type: ignore[arg-type]
+        item = getattr(msg, field.name)
+        default = getattr(cls(), field.name)
+        if dataclasses.is_dataclass(default):
+            values[field.name] = _from_msg(type(default), item)
+        elif isinstance(default, tuple):
+            values[field.name] = tuple(item.tolist() if hasattr(item, "tolist") else item)
+        else:
+            values[field.name] = type(default)(item)
+    return cls(**values)
+
+
+def settings_to_msg(settings: SimulationSettings) -> SimulationSettingsMsg:
+    return _to_msg(settings, SimulationSettingsMsg())
+
+
+def settings_from_msg(msg: SimulationSettingsMsg, field: str = "settings") -> SimulationSettings:
+    """The settings of a plan scene; a ValueError names the field."""
+    try:
+        return _from_msg(SimulationSettings, msg)
+    except (TypeError, ValueError) as error:
         raise ValueError(f"{field}: {error}") from error
 
 
@@ -76,7 +135,7 @@ def make_plan_scene(
     msg.candidate_count = int(candidate_count)
     msg.override_weights = bool(override_weights)
     msg.weights = weights_to_msg(weights)
-    msg.settings_json = json.dumps(settings_to_json(settings, weights))
+    msg.settings = settings_to_msg(settings)
     return msg
 
 
@@ -84,7 +143,7 @@ def plan_scene_to_core(msg: PlanScene) -> tuple[RolloutScene, SimulationSettings
     """The rollout geometry and settings a worker needs from a PlanScene."""
     forbidden = cloud_to_array(msg.forbidden, "plan_scene.forbidden").points
     path = pose_array_to_array(msg.path, "plan_scene.path").poses
-    settings, _ = settings_from_json(json.loads(msg.settings_json))
+    settings = settings_from_msg(msg.settings, "plan_scene.settings")
     scene = RolloutScene(
         forbidden=forbidden, tumour_center=point_array(msg.tumour_center), tumour_radius=msg.tumour_radius,
         path_poses=path, duration=msg.path_duration_s,
@@ -107,11 +166,7 @@ def rollout_result_to_msg(job: RolloutJob, worker: str, result: RolloutResult) -
     msg.reason = int(result.outcome)
     msg.reason_text = result.reason_text
     msg.steps_done = int(result.steps_done)
-    msg.k_c = result.sets.k_c.tolist()
-    msg.k_tau = result.sets.k_tau.tolist()
-    msg.k_a = result.sets.k_a.tolist()
-    msg.k_delta = result.sets.k_delta.tolist()
-    msg.k_kappa = result.sets.k_kappa.tolist()
+    set_sets(msg, dict(result.sets.items()))
     msg.max_rcm_error_m = result.max_rcm_error_m
     msg.max_tip_error_m = result.max_tip_error_m
     msg.min_forbidden_distance_m = result.min_forbidden_distance_m
@@ -130,6 +185,23 @@ def failed_result_msg(job: RolloutJob, worker: str, why: str) -> RolloutResultMs
     return msg
 
 
+def set_sets(msg: RolloutResultMsg, sets: Mapping[str, Sequence[float] | np.ndarray]) -> None:
+    """Put per-step sets into a result: names in order, values set after set (each of steps_done values)."""
+    msg.set_names = list(sets)
+    msg.set_values = np.concatenate([np.asarray(v, dtype=float) for v in sets.values()]).tolist() if sets else []
+
+
+def sets_of(msg: RolloutResultMsg) -> dict[str, np.ndarray]:
+    """The per-step sets of a result by name; a ValueError when the values do not split into them."""
+    values = np.asarray(msg.set_values, dtype=float)
+    names = list(msg.set_names)
+    if len(set(names)) != len(names):
+        raise ValueError(f"set_names: repeated names {names}")
+    if len(values) != len(names) * msg.steps_done:
+        raise ValueError(f"set_values: {len(values)} values for {len(names)} sets x steps_done = {msg.steps_done}")
+    return dict(zip(names, values.reshape(len(names), msg.steps_done), strict=True))
+
+
 def result_problem(msg: RolloutResultMsg, expected_steps: int, expected_point: np.ndarray | None = None) -> str:
     """Why a worker's result cannot be used ("" if it can): a malformed result is rejected and re-run."""
     try:
@@ -138,18 +210,21 @@ def result_problem(msg: RolloutResultMsg, expected_steps: int, expected_point: n
         return f"reason: unknown value {msg.reason}"
     if outcome is Outcome.NOT_EVALUATED:
         return "reason: a worker cannot report not_evaluated"
-    arrays = {name: np.asarray(getattr(msg, name), dtype=float) for name in ("k_c", "k_tau", "k_a", "k_delta",
-                                                                                "k_kappa")}
+    if sorted(msg.set_names) != sorted(set_names()):
+        return f"set_names: {list(msg.set_names)}, expected the metric table's {list(set_names())}"
+    try:
+        arrays = sets_of(msg)
+    except ValueError as error:
+        return str(error)
     for name, values in arrays.items():
-        if len(values) != msg.steps_done:
-            return f"{name}: {len(values)} values for steps_done = {msg.steps_done}"
         if not np.all(np.isfinite(values)) or np.any(values < 0):
             return f"{name}: non-finite or negative values"
     if outcome is Outcome.FEASIBLE:
         if msg.steps_done != expected_steps:
             return f"steps_done: {msg.steps_done} for a feasible rollout of {expected_steps} steps"
-        if np.any(arrays["k_kappa"] < 1.0):
-            return "k_kappa: isotropy values below 1"
+        for metric in metric_table():
+            if np.any(arrays[metric.set_name] < metric.minimum):
+                return f"{metric.set_name}: values below {metric.minimum:g} ({metric.label})"
     elif msg.steps_done > expected_steps:
         return f"steps_done: {msg.steps_done} > {expected_steps}"
     if expected_point is not None and not np.allclose(point_array(msg.point), expected_point, rtol=0, atol=1e-12):
@@ -159,11 +234,7 @@ def result_problem(msg: RolloutResultMsg, expected_steps: int, expected_point: n
 
 def record_from_result_msg(msg: RolloutResultMsg, weights: CostWeights) -> CandidateRecord:
     """Score a (validated) worker result into a core CandidateRecord."""
-    sets = StepSets(
-        k_c=np.asarray(msg.k_c, dtype=float), k_tau=np.asarray(msg.k_tau, dtype=float),
-        k_a=np.asarray(msg.k_a, dtype=float), k_delta=np.asarray(msg.k_delta, dtype=float),
-        k_kappa=np.asarray(msg.k_kappa, dtype=float),
-    )
+    sets = StepSets(**sets_of(msg))
     rollout = RolloutResult(
         point=point_array(msg.point), outcome=Outcome(msg.reason), reason_text=msg.reason_text,
         steps_done=msg.steps_done, sets=sets, max_rcm_error_m=msg.max_rcm_error_m,
@@ -174,78 +245,51 @@ def record_from_result_msg(msg: RolloutResultMsg, weights: CostWeights) -> Candi
     return record_from_rollout(msg.candidate_id, msg.index, rollout, weights)
 
 
-def not_evaluated_record(candidate_id: int, index: Sequence[int], point: np.ndarray, why: str) -> CandidateRecord:
-    empty = np.zeros(0)
-    return CandidateRecord(
-        candidate_id=candidate_id, index=(int(index[0]), int(index[1])), point=np.asarray(point, dtype=float),
-        outcome=Outcome.NOT_EVALUATED, reason_text=why, cost=None,
-        sets=StepSets(k_c=empty, k_tau=empty, k_a=empty, k_delta=empty, k_kappa=empty),
-        max_rcm_error_m=math.nan, max_tip_error_m=math.nan, min_forbidden_distance_m=math.nan, steps_done=0,
-        elapsed_s=0.0,
-    )
-
-
 def record_to_score(record: CandidateRecord) -> CandidateScore:
+    """A scored candidate as a message: the paper's terms in their fields, every term by name."""
     cost = record.cost
     nan = math.nan
+    terms = cost.terms if cost else {}
     score = CandidateScore(
         candidate_id=record.candidate_id, feasible=record.feasible, reason=int(record.outcome),
         reason_text=record.reason_text or record.outcome.label,
-        f=cost.f if cost else nan, f_f=cost.f_f if cost else nan, f_delta=cost.f_delta if cost else nan,
-        f_kappa=cost.f_kappa if cost else nan, kappa_max=cost.kappa_max if cost else nan,
+        f=cost.f if cost else nan, f_f=terms.get("F_f", nan), f_delta=terms.get("F_delta", nan),
+        f_kappa=terms.get("F_kappa", nan), kappa_max=cost.kappa_max if cost else nan,
         kappa_mean=cost.kappa_mean if cost else nan, max_rcm_error_m=record.max_rcm_error_m,
-        max_tip_error_m=record.max_tip_error_m,
+        max_tip_error_m=record.max_tip_error_m, min_forbidden_distance_m=record.min_forbidden_distance_m,
+        steps_done=int(record.steps_done),
     )
+    score.term_names = list(term_names())
+    score.term_values = [float(terms.get(t, nan)) for t in term_names()]
     score.index = [int(record.index[0]), int(record.index[1])]
     score.point = point_msg(record.point)
     return score
 
 
-def _number(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None
-
-
-def score_to_json(score: CandidateScore) -> dict[str, Any]:
-    """A CandidateScore in the plan.json schema (the same keys as :func:`core.search.record_to_json`)."""
+def score_to_record(score: CandidateScore) -> CandidateRecord:
+    """A CandidateScore back as a core record (without its per-step sets), e.g. to write plan.json."""
     outcome = Outcome(score.reason)
-    row = {
-        "candidate_id": int(score.candidate_id),
-        "index": [int(score.index[0]), int(score.index[1])],
-        "point": [score.point.x, score.point.y, score.point.z],
-        "feasible": bool(score.feasible),
-        "reason": outcome.label,
-        "reason_text": "" if score.reason_text == outcome.label else score.reason_text,
-        "F": _number(score.f),
-        "F_f": _number(score.f_f),
-        "F_delta": _number(score.f_delta),
-        "F_kappa": _number(score.f_kappa),
-        "kappa_max": _number(score.kappa_max),
-        "kappa_mean": _number(score.kappa_mean),
-        "max_rcm_error_m": _number(score.max_rcm_error_m),
-        "max_tip_error_m": _number(score.max_tip_error_m),
-    }
-    return row
+    cost = None
+    if score.feasible:
+        cost = CostTerms(f=score.f, terms=dict(zip(score.term_names, score.term_values, strict=True)),
+                         kappa_max=score.kappa_max, kappa_mean=score.kappa_mean)
+    return CandidateRecord(
+        candidate_id=int(score.candidate_id), index=(int(score.index[0]), int(score.index[1])),
+        point=point_array(score.point), outcome=outcome,
+        reason_text="" if score.reason_text == outcome.label else score.reason_text, cost=cost,
+        sets=StepSets.empty(), max_rcm_error_m=score.max_rcm_error_m, max_tip_error_m=score.max_tip_error_m,
+        min_forbidden_distance_m=score.min_forbidden_distance_m, steps_done=int(score.steps_done), elapsed_s=0.0,
+    )
 
 
 def plan_json_from_scores(
     scores: Sequence[CandidateScore], optimal_id: int | None, settings: dict[str, Any], wall_time_s: float,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """plan.json (same schema as the offline plan) from the service's CandidateScore list."""
-    rows = [score_to_json(s) for s in scores]
-    optimal = None
-    if optimal_id is not None and 0 <= optimal_id < len(rows) and rows[optimal_id]["feasible"]:
-        best = rows[optimal_id]
-        optimal = {k: best[k] for k in ("candidate_id", "index", "point", "F", "F_f", "F_delta", "F_kappa")}
-    excluded: dict[str, int] = {}
-    for row in rows:
-        if not row["feasible"]:
-            excluded[row["reason"]] = excluded.get(row["reason"], 0) + 1
-    plan = {"optimal": optimal, "candidates": rows, "excluded": excluded, "settings": settings,
-            "wall_time_s": wall_time_s}
-    if extra:
-        plan.update(extra)
-    return plan
+    """plan.json (:func:`core.plan.plan_document`) from the service's CandidateScore list."""
+    records = [score_to_record(s) for s in scores]
+    position = next((k for k, r in enumerate(records) if r.candidate_id == optimal_id), None)
+    return plan_document(records, position, settings, wall_time_s, **(extra or {}))
 
 
 __all__ = [
@@ -253,17 +297,19 @@ __all__ = [
     "grid_from_msg",
     "make_job",
     "make_plan_scene",
-    "not_evaluated_record",
     "plan_json_from_scores",
     "plan_scene_to_core",
     "point_array",
     "point_msg",
     "record_from_result_msg",
-    "record_to_json",
     "record_to_score",
     "result_problem",
     "rollout_result_to_msg",
-    "score_to_json",
+    "score_to_record",
+    "set_sets",
+    "sets_of",
+    "settings_from_msg",
+    "settings_to_msg",
     "weights_from_msg",
     "weights_to_msg",
 ]

@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from ..cli import _grid, format_summary, format_table
-from ..core.metrics import CostWeights
+from ..core.metrics import CostWeights, parse_weight_overrides
 from . import topics
 from .messages import plan_json_from_scores, weights_to_msg
 
@@ -37,9 +37,8 @@ def build_request(args: argparse.Namespace) -> PlanIncision.Request:
         request.grid.i_min, request.grid.i_max = grid.i_range
         request.grid.j_min, request.grid.j_max = grid.j_range
     if args.weight:
-        values = dict(item.split("=", 1) for item in args.weight)
         request.override_weights = True
-        request.weights = weights_to_msg(CostWeights(**{k: float(v) for k, v in values.items()}))
+        request.weights = weights_to_msg(parse_weight_overrides(args.weight, CostWeights()))
     return request
 
 

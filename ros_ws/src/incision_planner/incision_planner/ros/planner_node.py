@@ -510,8 +510,8 @@ class PlannerNode(Node):
         with self._lock:
             self._plans.pop(plan_id, None)
         for name in ("success", "message", "plan_id", "optimal", "optimal_index", "optimal_candidate_id", "f",
-                     "f_f", "f_delta", "f_kappa", "candidates", "dropped_points", "bag_path", "planning_time_s",
-                     "settings_json"):
+                     "f_f", "f_delta", "f_kappa", "term_names", "term_values", "candidates", "dropped_points",
+                     "bag_path", "planning_time_s", "settings_json"):
             setattr(response, name, getattr(result, name))
         return response
 
@@ -574,6 +574,7 @@ class PlannerNode(Node):
         result.optimal_index = list(score.index)
         result.optimal_candidate_id = best
         result.f, result.f_f, result.f_delta, result.f_kappa = score.f, score.f_f, score.f_delta, score.f_kappa
+        result.term_names, result.term_values = list(score.term_names), list(score.term_values)
         self.get_logger().info(
             f"plan {result.plan_id}: optimal candidate {best} {[int(v) for v in score.index]} at "
             f"[{score.point.x:.4f}, {score.point.y:.4f}, {score.point.z:.4f}] F = {score.f:.6g} "

@@ -1,7 +1,8 @@
 """Scorer: aggregates the workers' metric sets into F per candidate, ranks, publishes scores and markers.
 
-The weights (eqs 22, 23) are ROS parameters with the paper's defaults; changing one re-scores every plan it
-holds from the stored per-step sets, without simulating again. A plan whose request overrode the weights
+The weights (eqs 22, 23; one per weighted row of the metric table, ``core/metrics.py``) are ROS parameters with
+the paper's defaults; changing one re-scores every plan it holds from the stored per-step sets, without
+simulating again. A plan whose request overrode the weights
 keeps its own.
 
 A result may arrive before its plan's scene (DDS matches each pair of endpoints on its own, so a scorer that
@@ -12,7 +13,6 @@ the planner's own check, so the ranking never holds a result the planner rejecte
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..core.metrics import CostWeights
+from ..core.metrics import CostWeights, weight_defaults
 from ..core.search import CandidateRecord, rank
 from . import topics
 from .messages import (
@@ -45,25 +45,26 @@ _MAX_ORPHANS_PER_PLAN = 1024
 
 @dataclass(frozen=True)
 class ScorerConfig:
-    """w_x, w_tau, w_a, w_delta : the cost weights (paper: 10, 2, 0.15, 0.001). keep_plans : plans held.
-    orphan_plans : plans whose results are held while their plan scene has not arrived."""
+    """keep_plans : plans held.  orphan_plans : plans whose results are held while their plan scene has not
+    arrived. The weights are parameters too, one per weight of the metric table (see :func:`declare_weights`)."""
 
-    w_x: float = 10.0
-    w_tau: float = 2.0
-    w_a: float = 0.15
-    w_delta: float = 0.001
     keep_plans: int = 32
     orphan_plans: int = 4
 
     def __post_init__(self) -> None:
-        self.weights()  # validates
         if self.keep_plans < 1:
             raise ValueError(f"keep_plans: must be >= 1, got {self.keep_plans}")
         if self.orphan_plans < 0:
             raise ValueError(f"orphan_plans: must be >= 0, got {self.orphan_plans}")
 
-    def weights(self) -> CostWeights:
-        return CostWeights(w_x=self.w_x, w_tau=self.w_tau, w_a=self.w_a, w_delta=self.w_delta)
+
+def declare_weights(node: Node) -> CostWeights:
+    """One float parameter per weight of the metric table (default: the table's); the weights they give."""
+    values = {name: node.declare_parameter(name, default).value for name, default in weight_defaults().items()}
+    try:
+        return CostWeights(**{name: float(value) for name, value in values.items()})
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{node.get_name()} parameters: {error}") from error
 
 
 @dataclass
@@ -83,6 +84,7 @@ class ScorerNode(Node):
     def __init__(self, **kwargs: object) -> None:
         super().__init__("scorer", **kwargs)
         self.config: ScorerConfig = declare_parameters(self, ScorerConfig)
+        self.weights = declare_weights(self)
         self._plans: OrderedDict[str, _PlanState] = OrderedDict()
         self._orphans: OrderedDict[str, list[RolloutResult]] = OrderedDict()  # results before their plan scene
         self._lock = threading.Lock()
@@ -92,19 +94,28 @@ class ScorerNode(Node):
         self.create_subscription(RolloutResult, topics.RESULTS, self._on_result, topics.RESULTS_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
-        self.get_logger().info(f"scorer ready, weights {self.config.weights()}")
+        self.get_logger().info(f"scorer ready, weights {self.weights}")
 
     # ------------------------------------------------------------------ parameters
+    def _split(self, parameters: list[Parameter]) -> tuple[ScorerConfig, CostWeights]:
+        """The config and weights with these parameter values (validated)."""
+        weights = {p.name: p.value for p in parameters if p.name in self.weights}
+        others = {p.name: p.value for p in parameters if p.name not in self.weights}
+        for name, value in weights.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"parameter {name}: expected a number, got {value!r}")
+        return config_with(self.config, others), self.weights.replace(**{k: float(v) for k, v in weights.items()})
+
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         try:
-            config_with(self.config, {p.name: p.value for p in parameters})
+            self._split(parameters)
         except (TypeError, ValueError) as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters: list[Parameter]) -> None:
-        self.config = config_with(self.config, {p.name: p.value for p in parameters})
-        self.get_logger().info(f"weights now {self.config.weights()}: re-scoring {len(self._plans)} plan(s)")
+        self.config, self.weights = self._split(parameters)
+        self.get_logger().info(f"weights now {self.weights}: re-scoring {len(self._plans)} plan(s)")
         with self._lock:
             plan_ids = list(self._plans)
         for plan_id in plan_ids:
@@ -114,9 +125,9 @@ class ScorerNode(Node):
     def _on_plan_scene(self, msg: PlanScene) -> None:
         steps = 0
         try:
-            steps = int(json.loads(msg.settings_json)["simulation"]["steps"])
+            steps = int(msg.settings.steps)
             override = weights_from_msg(msg.weights) if msg.override_weights else None
-        except (ValueError, KeyError) as error:
+        except ValueError as error:
             self.get_logger().error(f"plan {msg.plan_id}: unusable plan scene: {error}")
             return
         points = [point_array(p) for p in msg.candidates]
@@ -158,7 +169,7 @@ class ScorerNode(Node):
             plan = self._plans.get(plan_id)
             if plan is None:
                 return None
-            weights = plan.weights or self.config.weights()
+            weights = plan.weights or self.weights
             if plan.scored_with != weights:  # new weights: re-score every result from its stored sets
                 plan.records, plan.scored_with = {}, weights
             for k, result in plan.results.items():  # each result is scored once per set of weights

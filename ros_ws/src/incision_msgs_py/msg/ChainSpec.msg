@@ -1,0 +1,3 @@
+# Robot and tool (incision_planner.core.chain.ChainSpec).
+RobotSpec robot
+ToolSpec tool

@@ -1,0 +1,171 @@
+"""THE plan.json writer and reader: one schema for the offline plan, the service's answer and re-scored bags.
+
+A plan document is a JSON object::
+
+    {"optimal": {candidate_id, index, point, F, <each F term>} | null,
+     "candidates": [row, ...],            # one row per candidate, by candidate_id
+     "excluded": {reason: count},
+     "settings": {...},                   # scene.json layout (loads back with scene.settings_from_json) + summary
+     "wall_time_s": float,
+     ...}                                 # optional sections: "refinement", "plan_id", "weights", "complete"
+
+A row: ``candidate_id``, ``index`` [i, j] (or [-1, -1]), ``point`` [x, y, z] base frame m, ``feasible``,
+``reason`` (an Outcome label), ``reason_text``, ``F``, one key per F term of the metric table (``F_f``,
+``F_delta``, ``F_kappa``, ...), ``kappa_max``, ``kappa_mean``, ``max_rcm_error_m``, ``max_tip_error_m``,
+``min_forbidden_distance_m`` (m), ``steps_done``. JSON has no NaN: a value that is not finite is ``null``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .metrics import term_names
+
+if TYPE_CHECKING:
+    from .scene import Scene
+    from .search import CandidateRecord, PlanResult
+
+__all__ = [
+    "load_plan",
+    "optimal_row",
+    "plan_document",
+    "plan_settings",
+    "plan_terms",
+    "plan_to_json",
+    "record_to_json",
+]
+
+
+def _number(value: float | None) -> float | None:
+    """JSON has no NaN/inf: such values (and excluded costs) are written as null."""
+    return float(value) if value is not None and math.isfinite(value) else None
+
+
+def record_to_json(record: CandidateRecord) -> dict[str, Any]:
+    """One candidate as a plan.json row."""
+    cost = record.cost
+    row: dict[str, Any] = {
+        "candidate_id": record.candidate_id,
+        "index": [int(record.index[0]), int(record.index[1])],
+        "point": [float(x) for x in record.point],
+        "feasible": record.feasible,
+        "reason": record.outcome.label,
+        "reason_text": record.reason_text,
+        "F": _number(cost.f) if cost else None,
+    }
+    for term in term_names():
+        row[term] = _number(cost.terms.get(term)) if cost else None
+    row.update({
+        "kappa_max": _number(cost.kappa_max) if cost else None,
+        "kappa_mean": _number(cost.kappa_mean) if cost else None,
+        "max_rcm_error_m": _number(record.max_rcm_error_m),
+        "max_tip_error_m": _number(record.max_tip_error_m),
+        "min_forbidden_distance_m": _number(record.min_forbidden_distance_m),
+        "steps_done": int(record.steps_done),
+    })
+    return row
+
+
+def plan_document(
+    records: Sequence[CandidateRecord], optimal_id: int | None, settings: Mapping[str, Any], wall_time_s: float,
+    **sections: Any,
+) -> dict[str, Any]:
+    """The plan.json document of scored candidates; ``optimal_id`` indexes ``records`` (None: no optimum).
+
+    ``sections`` are added as they are (e.g. ``refinement=...``, ``plan_id=...``).
+    """
+    rows = [record_to_json(r) for r in records]
+    optimal = None
+    if optimal_id is not None and records[optimal_id].cost is not None:
+        best = rows[optimal_id]
+        optimal = {key: best[key] for key in ("candidate_id", "index", "point", "F", *term_names())}
+    excluded: dict[str, int] = {}
+    for record in records:
+        if not record.feasible:
+            excluded[record.outcome.label] = excluded.get(record.outcome.label, 0) + 1
+    return {"optimal": optimal, "candidates": rows, "excluded": excluded, "settings": dict(settings),
+            "wall_time_s": wall_time_s, **sections}
+
+
+def plan_to_json(plan: PlanResult) -> dict[str, Any]:
+    """The offline plan as a plan.json document."""
+    return plan_document(plan.candidates, plan.optimal_id, plan.settings, plan.wall_time_s)
+
+
+def plan_settings(scene: Scene) -> dict[str, Any]:
+    """Everything that determined a plan, JSON-serialisable: the scene.json layout of the settings (so
+    ``scene.settings_from_json`` loads them back) and a summary of the scene the plan saw."""
+    from .scene import settings_to_json  # scene imports search, which imports this module
+
+    s = scene.settings
+    layout = settings_to_json(s, scene.weights)
+    layout["robot"] = {**asdict(s.chain.robot), **layout["robot"]}
+    return {
+        **layout,
+        "scene": scene.name,
+        "frame_id": scene.frame_id,
+        "gains": asdict(s.gains),
+        "repulsion": asdict(s.repulsion),
+        "weights": scene.weights.as_dict(),
+        "dt": s.dt,
+        "steps": s.steps,
+        "duration_s": scene.duration,
+        "seed_q": list(s.seed_q),
+        "tip_error_bound_m": s.tip_error_bound,
+        "rcm_error_bound_m": s.rcm_error_bound,
+        "transient_s": s.transient_s,
+        "tumour_center": [float(x) for x in scene.tumour_center],
+        "tumour_radius": scene.tumour_radius,
+        "forbidden_points": len(scene.forbidden),
+        "path_poses": len(scene.path_poses),
+        "candidates": len(scene.candidates),
+    }
+
+
+def load_plan(source: str | Path | Mapping[str, Any]) -> dict[str, Any]:
+    """A plan document from a plan.json file (or an already parsed one), checked for its required keys.
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the missing or malformed key.
+    """
+    where = "plan"
+    if isinstance(source, Mapping):
+        plan = dict(source)
+    else:
+        where = str(source)
+        try:
+            plan = json.loads(Path(source).read_text())
+        except (OSError, json.JSONDecodeError) as error:
+            raise ValueError(f"{where}: cannot read a plan: {error}") from error
+    if not isinstance(plan, dict) or not isinstance(plan.get("candidates"), list):
+        raise ValueError(f"{where}: 'candidates': a plan needs a list of candidate rows")
+    for position, row in enumerate(plan["candidates"]):
+        for key in ("candidate_id", "index", "point", "feasible", "reason", "F"):
+            if not isinstance(row, dict) or key not in row:
+                raise ValueError(f"{where}: candidates[{position}].{key}: missing")
+    plan.setdefault("optimal", None)
+    return plan
+
+
+def plan_terms(plan: Mapping[str, Any]) -> list[str]:
+    """The F terms a plan's rows carry, in metric-table order (terms of other tables after them)."""
+    keys: dict[str, None] = {}
+    for row in plan.get("candidates", []):
+        keys.update(dict.fromkeys(k for k in row if k.startswith("F_")))
+    known = [t for t in term_names() if t in keys]
+    return known + [k for k in keys if k not in known]
+
+
+def optimal_row(plan: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The optimum's full row (None when the plan has no optimum)."""
+    optimal = plan.get("optimal")
+    if not optimal:
+        return None
+    return next((r for r in plan["candidates"] if r["candidate_id"] == optimal["candidate_id"]), None)
