@@ -21,6 +21,7 @@ from .chain import ChainSpec, RobotSpec, ToolSpec
 from .metrics import CostWeights
 from .proximity import RepulsionParams
 from .rollout import RolloutScene, SimulationSettings
+from .validation import check_candidate_points, check_grid, check_tumour_points
 
 BUILTIN_SCENE_DIR = Path(__file__).resolve().parent / "data" / "nephrectomy"
 
@@ -41,18 +42,7 @@ class CandidateGrid:
     j_range: tuple[int, int] = (1, 6)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.step) and self.step > 0):
-            raise ValueError(f"grid.step: must be positive, got {self.step}")
-        for name in ("i_range", "j_range"):
-            lo, hi = getattr(self, name)
-            if lo > hi:
-                raise ValueError(f"grid.{name}: empty range [{lo}, {hi}]")
-        for name in ("origin", "axis_1", "axis_2"):
-            if not np.all(np.isfinite(getattr(self, name))):
-                raise ValueError(f"grid.{name}: non-finite value")
-        a1, a2 = np.asarray(self.axis_1), np.asarray(self.axis_2)
-        if np.linalg.norm(np.cross(a1, a2)) < 1e-9:
-            raise ValueError("grid.axis_1/axis_2: the axes must be non-zero and not parallel")
+        check_grid(self)
 
     def candidates(self) -> Candidates:
         i = np.arange(self.i_range[0], self.i_range[1] + 1)
@@ -75,12 +65,7 @@ class Candidates:
     indices: np.ndarray
 
     def __post_init__(self) -> None:
-        if self.points.ndim != 2 or self.points.shape[1] != 3 or len(self.points) == 0:
-            raise ValueError(f"candidates: expected shape (K >= 1, 3), got {self.points.shape}")
-        if not np.all(np.isfinite(self.points)):
-            raise ValueError("candidates: non-finite coordinates")
-        if self.indices.shape != (len(self.points), 2):
-            raise ValueError("candidates.indices: expected one [i, j] per point")
+        check_candidate_points(self.points, self.indices)
 
     @staticmethod
     def from_points(points: np.ndarray) -> Candidates:
@@ -214,7 +199,12 @@ def grid_from_json(spec: dict[str, Any]) -> CandidateGrid:
 
 
 def load_scene(directory: str | Path) -> Scene:
-    """Load a scene directory (``scene.json`` + ``.npy`` files). Errors name the file and the field."""
+    """Load a scene directory (``scene.json`` + ``.npy`` files). Errors name the file and the field.
+
+    The tumour sphere is ``tumour.center`` and ``tumour.radius`` (else ``params.rho``); without a centre but with a
+    ``tumour.cloud`` it is the sphere enclosing that cloud (:func:`enclosing_sphere`, its radius unless one is
+    given), as the planner makes it from the tumour topic.
+    """
     directory = Path(directory)
     json_path = directory / "scene.json"
     if not json_path.is_file():
@@ -229,6 +219,12 @@ def load_scene(directory: str | Path) -> Scene:
         grid = grid_from_json(candidate_spec.get("grid", {"p_u": CandidateGrid().origin}))
         candidates = grid.candidates()
     tumour = spec.get("tumour", {})
+    tumour_cloud = _load_cloud(directory, tumour.get("cloud"), "tumour.cloud")
+    centre = np.asarray(tumour.get("center", (0.0, 0.0, 0.0)), dtype=float)
+    radius = float(tumour.get("radius", spec.get("params", {}).get("rho", 0.0)))
+    if "center" not in tumour and len(tumour_cloud):
+        centre, fitted = enclosing_sphere(tumour_cloud)
+        radius = radius or fitted
     path = spec["path"]
     poses = np.load(directory / path["poses"]).astype(float)
     if poses.ndim != 2 or poses.shape[1] != 7:
@@ -236,10 +232,9 @@ def load_scene(directory: str | Path) -> Scene:
     return Scene(
         name=spec.get("name", directory.name), frame_id=spec.get("frame_id", "base_link"),
         forbidden=_load_cloud(directory, spec.get("forbidden", {}).get("cloud"), "forbidden.cloud"),
-        tumour_center=np.asarray(tumour.get("center", (0.0, 0.0, 0.0)), dtype=float),
-        tumour_radius=float(tumour.get("radius", spec.get("params", {}).get("rho", 0.0))),
+        tumour_center=centre, tumour_radius=radius,
         path_poses=poses, duration=float(path["duration_s"]), candidates=candidates, settings=settings,
-        weights=weights, tumour_cloud=_load_cloud(directory, tumour.get("cloud"), "tumour.cloud"),
+        weights=weights, tumour_cloud=tumour_cloud,
         kidney_cloud=_load_cloud(directory, spec.get("kidney", {}).get("cloud"), "kidney.cloud"), grid=grid,
     )
 
@@ -287,10 +282,14 @@ def enclosing_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
     The centre is the least-squares sphere through the points (|p|^2 = 2 c.p + k is linear in c and k; exact
     for a sampled sphere surface such as the built-in scene's tumour), the radius the distance to the farthest
     point, so that every point is enclosed (the paper encloses the tumour in a sphere, section VI).
+
+    Raises
+    ------
+    SceneInputError
+        ``"tumour: need at least 4 points (T, 3) to fit a sphere, got (3, 3)"`` (a ValueError).
     """
     points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3 or len(points) < 4:
-        raise ValueError(f"tumour: need at least 4 points (T, 3) to fit a sphere, got {points.shape}")
+    check_tumour_points(points)
     design = np.hstack([2.0 * points, np.ones((len(points), 1))])
     solution, *_ = np.linalg.lstsq(design, np.einsum("ij,ij->i", points, points), rcond=None)
     centre = solution[:3]
