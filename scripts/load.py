@@ -39,7 +39,7 @@ from rclpy.node import Node
 
 from incision_planner.core.scene import builtin_scene
 from incision_planner.ros import topics
-from incision_planner.ros.conversions import array_to_cloud, array_to_pose_array
+from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 from incision_planner.ros.graph import LocalGraph
 
 

@@ -18,7 +18,7 @@ from builtin_interfaces.msg import Time
 from incision_planner.bag.writer import BagWriter
 from incision_planner.core.scene import builtin_scene
 from incision_planner.ros import topics
-from incision_planner.ros.conversions import array_to_cloud, array_to_pose_array
+from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 
 # A fixed recording time, so the bag is byte-for-byte reproducible.
 START_NS = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z

@@ -19,7 +19,7 @@ from sensor_msgs.msg import PointCloud2
 
 from incision_planner.core.scene import Scene
 from incision_planner.ros import topics
-from incision_planner.ros.conversions import array_to_cloud, array_to_pose_array
+from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 
 _domains = itertools.count()
 

@@ -1,4 +1,4 @@
-"""Tests of the message <-> array conversions and the scene-input validation (ros/conversions.py).
+"""Tests of the message <-> array conversions (ros/convert/) and the scene rules they apply (core/validation.py).
 
 Expected values are built independently of the code under test: cloud bytes are packed by hand with
 ``struct`` or a numpy structured dtype, decoded by a test-side structured-dtype reader, spacing bounds
@@ -22,23 +22,23 @@ from hypothesis.extra import numpy as hnp
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
-from incision_planner.ros.conversions import (
+from incision_planner.core.admittance import AdmittanceGains
+from incision_planner.core.scene import load_scene
+from incision_planner.core.validation import SceneInputError, check_frames, check_path_spacing
+from incision_planner.ros.convert import (
     CloudArray,
     PathArray,
-    SceneInputError,
     array_to_cloud,
     array_to_pose_array,
-    check_frames,
-    check_path_spacing,
     cloud_to_array,
-    describe,
     msgs_to_points,
-    points_to_msgs,
     pose_array_to_array,
     scene_from_msgs,
 )
 
 SCENE = Path("/work/shared/scenes/nephrectomy")
+#: the paper's PD stiffness k1 = 1000, from which the spacing bounds below are derived by hand
+GAINS = AdmittanceGains(k1=1000.0)
 F32, F64, U8, U32 = PointField.FLOAT32, PointField.FLOAT64, PointField.UINT8, PointField.UINT32
 HYP = settings(deadline=None, max_examples=150, suppress_health_check=[HealthCheck.too_slow])
 
@@ -798,15 +798,15 @@ def _line(n, step_m, step_rad=0.0):
 
 def test_spacing_accepts_scene_path():
     poses = np.load(SCENE / "path_poses.npy")
-    check_path_spacing(poses, 10.0, 0.002)
-    check_path_spacing(pose_array_to_array(array_to_pose_array(poses, "base")).poses, 10.0, 0.002)
+    check_path_spacing(poses, 10.0, 0.002, GAINS)
+    check_path_spacing(pose_array_to_array(array_to_pose_array(poses, "base")).poses, 10.0, 0.002, GAINS)
 
 
 def test_spacing_rejects_a_10cm_jump_naming_the_index():
     poses = np.load(SCENE / "path_poses.npy").copy()
     poses[200:, 2] += 0.10
     with pytest.raises(SceneInputError) as err:
-        check_path_spacing(poses, 10.0, 0.002)
+        check_path_spacing(poses, 10.0, 0.002, GAINS)
     assert err.value.field == "path.poses[200]"
     assert "path.poses[199]" in str(err.value) and "too far apart" in str(err.value)
 
@@ -817,30 +817,30 @@ def test_spacing_bound_values():
     # -> gap <= 0.3162 / 67.5 = 4.685 mm  (tighter than the 1 cm resolution bound)
     bound = math.sqrt(1000.0) * 0.01 / (1.875 * 360 / 10.0)
     assert bound == pytest.approx(0.004685, abs=1e-6)
-    check_path_spacing(_line(361, 0.99 * bound), 10.0, 0.002)
+    check_path_spacing(_line(361, 0.99 * bound), 10.0, 0.002, GAINS)
     with pytest.raises(SceneInputError, match=r"path\.poses\[1\]: .*PD law"):
-        check_path_spacing(_line(361, 1.01 * bound), 10.0, 0.002)
+        check_path_spacing(_line(361, 1.01 * bound), 10.0, 0.002, GAINS)
     # slow path: few poses over a long time -> the 1 cm resolution bound decides
-    check_path_spacing(_line(11, 0.0099), 100.0, 0.002)
+    check_path_spacing(_line(11, 0.0099), 100.0, 0.002, GAINS)
     with pytest.raises(SceneInputError, match=r"path\.poses\[1\]: .*resolution"):
-        check_path_spacing(_line(11, 0.0101), 100.0, 0.002)
+        check_path_spacing(_line(11, 0.0101), 100.0, 0.002, GAINS)
     # rotation: 0.2 rad per pose at low rate passes, 0.25 rad fails
-    check_path_spacing(_line(11, 0.0, 0.199), 100.0, 0.002)
+    check_path_spacing(_line(11, 0.0, 0.199), 100.0, 0.002, GAINS)
     with pytest.raises(SceneInputError, match=r"path\.poses\[1\]: .* rad"):
-        check_path_spacing(_line(11, 0.0, 0.25), 100.0, 0.002)
+        check_path_spacing(_line(11, 0.0, 0.25), 100.0, 0.002, GAINS)
 
 
 def test_spacing_rotation_is_sign_agnostic():
     poses = _line(11, 0.001, 0.05)
     poses[5, 3:] *= -1  # same rotation
-    check_path_spacing(poses, 10.0, 0.002)
+    check_path_spacing(poses, 10.0, 0.002, GAINS)
 
 
 def test_spacing_rejects_bad_timing():
     with pytest.raises(SceneInputError, match="duration_s"):
-        check_path_spacing(_line(3, 0.001), 0.0, 0.002)
+        check_path_spacing(_line(3, 0.001), 0.0, 0.002, GAINS)
     with pytest.raises(SceneInputError, match=r"path\.dt"):
-        check_path_spacing(_line(3, 0.001), 10.0, -1.0)
+        check_path_spacing(_line(3, 0.001), 10.0, -1.0, GAINS)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -872,10 +872,10 @@ def test_frames_mismatch_names_both():
 
 def test_points_round_trip_and_validation():
     pts = np.array([[-0.29, -0.0844, 0.76], [1e-9, 2.0, -3.5]])
-    msgs = points_to_msgs(pts)
+    msgs = [Point(x=x, y=y, z=z) for x, y, z in pts.tolist()]
     assert all(isinstance(m, Point) for m in msgs) and (msgs[1].x, msgs[1].z) == (1e-9, -3.5)
     np.testing.assert_array_equal(msgs_to_points(msgs), pts)
-    assert msgs_to_points([]).shape == (0, 3) and points_to_msgs(np.zeros((0, 3))) == []
+    assert msgs_to_points([]).shape == (0, 3)
     with pytest.raises(SceneInputError) as err:
         msgs_to_points([Point(), Point(y=float("nan"))], "candidates")
     assert err.value.field == "candidates[1].y" and "non-finite" in err.value.reason
@@ -886,6 +886,10 @@ def test_points_round_trip_and_validation():
 # --------------------------------------------------------------------------------------------------
 # the whole scene
 # --------------------------------------------------------------------------------------------------
+
+
+#: the planner's defaults: a 10 s path, dt = 2 ms, k1 = 1000 (the scene file's)
+BASE = load_scene(SCENE)
 
 
 def _scene_msgs(frame_t="base"):
@@ -901,31 +905,30 @@ def _scene_msgs(frame_t="base"):
 
 def test_scene_from_msgs_builtin_scene():
     f, t, p = _scene_msgs()
-    scene = scene_from_msgs(f, t, p, duration_s=10.0, dt=0.002, expected_frame="base")
-    assert scene.frame_id == "base" and scene.notes == () and scene.f_delta_enabled
-    assert (len(scene.forbidden), len(scene.tumour), len(scene.path)) == (4005, 400, 361)
-    line = describe(scene)
-    assert "4005 points" in line and "361 poses" in line
+    received = scene_from_msgs(BASE, f, t, p, expected_frame="base")
+    scene = received.scene
+    assert scene.frame_id == "base" and received.notes == () and scene.tumour_radius > 0
+    assert (len(scene.forbidden), len(scene.tumour_cloud), len(scene.path_poses)) == (4005, 400, 361)
 
 
 def test_scene_without_tumour_and_with_empty_forbidden():
     _, _, p = _scene_msgs()
     empty = array_to_cloud(np.zeros((0, 3)), "base")
-    scene = scene_from_msgs(empty, None, p, duration_s=10.0, dt=0.002)
-    assert not scene.f_delta_enabled and scene.tumour is None
-    assert any("F_delta disabled" in n for n in scene.notes)
-    assert any("F_f = 0" in n for n in scene.notes)
+    received = scene_from_msgs(BASE, empty, None, p)
+    assert received.scene.tumour_radius == 0.0 and len(received.scene.tumour_cloud) == 0
+    assert any("F_delta disabled" in n for n in received.notes)
+    assert any("F_f = 0" in n for n in received.notes)
 
 
 def test_scene_notes_dropped_points_and_rejects_frame_mismatch():
     pts = np.load(SCENE / "forbidden_liver_cloud.npy").copy()
     pts[[3, 7], 1] = np.nan
     _, t, p = _scene_msgs()
-    scene = scene_from_msgs(array_to_cloud(pts, "base"), t, p, duration_s=10.0, dt=0.002)
-    assert scene.forbidden.dropped_nonfinite == 2 and any("dropped 2" in n for n in scene.notes)
+    received = scene_from_msgs(BASE, array_to_cloud(pts, "base"), t, p)
+    assert received.dropped_points == 2 and any("dropped 2" in n for n in received.notes)
     f, t, p = _scene_msgs(frame_t="camera")
     with pytest.raises(SceneInputError, match=r"^tumour\.header\.frame_id: 'camera'"):
-        scene_from_msgs(f, t, p, duration_s=10.0, dt=0.002)
+        scene_from_msgs(BASE, f, t, p)
 
 
 # --------------------------------------------------------------------------------------------------

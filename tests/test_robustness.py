@@ -41,7 +41,7 @@ from incision_planner.bag.rescore import rescore_bag
 from incision_planner.core.rollout import Outcome
 from incision_planner.core.scene import builtin_scene
 from incision_planner.ros import topics
-from incision_planner.ros.conversions import array_to_cloud, array_to_pose_array
+from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 from incision_planner.ros.graph import LocalGraph
 
 STEPS = 200

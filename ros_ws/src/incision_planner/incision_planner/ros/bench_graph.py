@@ -22,7 +22,7 @@ from rclpy.node import Node
 
 from ..core.scene import builtin_scene
 from . import topics
-from .conversions import array_to_cloud, array_to_pose_array
+from .convert import array_to_cloud, array_to_pose_array
 from .graph import LocalGraph
 from .messages import point_msg
 

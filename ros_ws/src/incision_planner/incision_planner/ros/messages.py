@@ -1,4 +1,4 @@
-"""Core values <-> the project's messages (incision_msgs_py). Scene messages are in :mod:`.conversions`."""
+"""Core values <-> the project's messages (incision_msgs_py). Scene messages are in :mod:`.convert`."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from ..core.metrics import CostWeights, StepSets
 from ..core.rollout import Outcome, RolloutResult, RolloutScene, SimulationSettings
 from ..core.scene import CandidateGrid, settings_from_json, settings_to_json
 from ..core.search import CandidateRecord, record_from_rollout, record_to_json
-from .conversions import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array
+from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array
 
 
 def point_msg(p: Sequence[float]) -> Point:

@@ -45,11 +45,12 @@ from ..bag.errors import BagError
 from ..core.chain import RobotSpec
 from ..core.metrics import CostWeights
 from ..core.rollout import Outcome, RolloutScene, SimulationSettings
-from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, enclosing_sphere, load_scene, settings_to_json
+from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, load_scene, settings_to_json
 from ..core.search import rollout_engine
 from ..core.urdf import chain_urdf
+from ..core.validation import SceneInputError
 from . import topics
-from .conversions import SceneInputError, msgs_to_points, pose_array_to_array, scene_from_msgs
+from .convert import ReceivedScene, msgs_to_points, scene_from_msgs
 from .dispatch import Dispatcher
 from .messages import grid_from_msg, make_job, make_plan_scene, point_msg, result_problem, weights_from_msg
 from .params import declare_parameters
@@ -316,7 +317,8 @@ class PlannerNode(Node):
                 self._fail(plan, f"the scorer did not rank the plan within {self.config.scorer_timeout_s:g} s "
                                  f"of the last result (is `scorer` running?)")
 
-    def _prepare(self, request: PlanIncision.Request) -> tuple[Any, Candidates, CostWeights, bool, list[str]]:
+    def _prepare(self, request: PlanIncision.Request) -> tuple[ReceivedScene, Candidates, CostWeights, bool,
+                                                                list[str]]:
         """Validate the scene and the request; raises SceneInputError / ValueError naming the field."""
         with self._lock:
             msgs = dict(self._scene_msgs)
@@ -326,31 +328,28 @@ class PlannerNode(Node):
                 f"scene: no message received yet on {', '.join(missing)} (publish them latched: reliable, "
                 f"transient local; {topics.SCENE_TUMOUR} and {topics.SCENE_CANDIDATES} are optional)"
             )
-        arrays = scene_from_msgs(
-            msgs[topics.SCENE_FORBIDDEN], msgs.get(topics.SCENE_TUMOUR), msgs[topics.SCENE_PATH],
-            duration_s=self.duration, dt=self.settings.dt, expected_frame=self.config.frame_id or None,
-            k1=self.settings.gains.k1,
+        base = Scene(name="scene topics", frame_id="", forbidden=np.zeros((0, 3)), tumour_center=np.zeros(3),
+                     tumour_radius=0.0, path_poses=np.zeros((0, 7)), duration=self.duration,
+                     candidates=self.default_candidates, settings=self.settings, weights=self.weights)
+        own_candidates = len(request.candidates) > 0 or request.use_grid  # else the region topic, else the default
+        received = scene_from_msgs(
+            base, msgs[topics.SCENE_FORBIDDEN], msgs.get(topics.SCENE_TUMOUR), msgs[topics.SCENE_PATH],
+            None if own_candidates else msgs.get(topics.SCENE_CANDIDATES),
+            expected_frame=self.config.frame_id or None, tumour_radius=self.config.tumour_radius,
         )
-        notes = list(arrays.notes)
+        candidates = received.scene.candidates
         if len(request.candidates):
             candidates = Candidates.from_points(msgs_to_points(request.candidates, "request.candidates"))
         elif request.use_grid:
             candidates = grid_from_msg(request.grid).candidates()
-        elif topics.SCENE_CANDIDATES in msgs:
-            region = pose_array_to_array(msgs[topics.SCENE_CANDIDATES], "candidates", min_poses=1)
-            if region.frame_id and region.frame_id != arrays.frame_id:
-                raise SceneInputError("candidates.header.frame_id",
-                                      f"{region.frame_id!r} differs from the scene frame {arrays.frame_id!r}")
-            candidates = Candidates.from_points(region.poses[:, :3])
-        else:
-            candidates = self.default_candidates
         weights = weights_from_msg(request.weights, "request.weights") if request.override_weights else self.weights
-        return arrays, candidates, weights, request.override_weights, notes
+        received = replace(received, scene=replace(received.scene, candidates=candidates, weights=weights))
+        return received, candidates, weights, request.override_weights, list(received.notes)
 
     async def _on_plan(self, request: PlanIncision.Request, response: PlanIncision.Response) -> Any:
         started = time.monotonic()
         try:
-            arrays, candidates, weights, override, notes = self._prepare(request)
+            received, candidates, weights, override, notes = self._prepare(request)
         except (SceneInputError, ValueError) as error:
             response.success = False
             response.message = str(error)
@@ -360,20 +359,10 @@ class PlannerNode(Node):
         plan_id = f"plan_{time.strftime('%Y%m%d_%H%M%S')}_{next(self._plan_counter)}"
         if notes:
             self.get_logger().warning(f"plan {plan_id}: {'; '.join(notes)}")
-        if arrays.f_delta_enabled:
-            centre, radius = enclosing_sphere(arrays.tumour.points)
-            radius = self.config.tumour_radius or radius
-            if not (np.all(np.isfinite(centre)) and math.isfinite(radius)):
-                message = (f"tumour: its enclosing sphere is not finite (centre {np.asarray(centre).tolist()}, "
-                           f"radius {radius}): coordinates out of range")
-                response.success, response.message = False, message
-                self.get_logger().error(f"PlanIncision rejected: {message}")
-                return response
-        else:
-            centre, radius = np.zeros(3), 0.0
+        centre, radius = received.scene.tumour_center, received.scene.tumour_radius
         await self._acquire_slot(plan_id)
         try:
-            return await self._run_plan(request, response, plan_id, started, arrays, candidates, weights, override,
+            return await self._run_plan(request, response, plan_id, started, received, candidates, weights, override,
                                         notes, centre, radius)
         except Exception as error:  # a bug must not take the planner down: the caller gets the error
             self.get_logger().error(f"plan {plan_id}: internal error: {error!r}")
@@ -435,12 +424,12 @@ class PlannerNode(Node):
         return future
 
     async def _run_plan(self, request: PlanIncision.Request, response: PlanIncision.Response, plan_id: str,
-                        started: float, arrays: Any, candidates: Candidates, weights: CostWeights, override: bool,
-                        notes: list[str], centre: np.ndarray, radius: float) -> Any:
-        plan = _Plan(plan_id=plan_id, frame_id=arrays.frame_id, candidates=candidates, steps=self.settings.steps,
+                        started: float, received: ReceivedScene, candidates: Candidates, weights: CostWeights,
+                        override: bool, notes: list[str], centre: np.ndarray, radius: float) -> Any:
+        scene = received.scene
+        plan = _Plan(plan_id=plan_id, frame_id=scene.frame_id, candidates=candidates, steps=self.settings.steps,
                      started=time.monotonic(), future=Future(), recording=False, notes=notes,
-                     dropped_points=arrays.forbidden.dropped_nonfinite
-                     + (arrays.tumour.dropped_nonfinite if arrays.tumour is not None else 0))
+                     dropped_points=received.dropped_points)
         bag_path = ""
         if request.record or self.config.always_record:
             path = Path(request.bag_dir or self.config.bag_dir).expanduser() / plan_id
@@ -455,38 +444,38 @@ class PlannerNode(Node):
             self._plans[plan_id] = plan
 
         plan_scene = make_plan_scene(
-            plan_id, arrays.frame_id, arrays.forbidden.points, centre, radius, arrays.path.poses, self.duration,
+            plan_id, scene.frame_id, scene.forbidden, centre, radius, scene.path_poses, self.duration,
             self.settings, weights, override, len(candidates), self.get_clock().now().to_msg(),
         )
         plan_scene.candidates = [point_msg(p) for p in candidates.points]
         self._plan_scene_pub.publish(plan_scene)
         self._scene_markers_pub.publish(
-            scene_markers(arrays.frame_id, arrays.forbidden.points, centre, radius, arrays.path.poses))
+            scene_markers(scene.frame_id, scene.forbidden, centre, radius, scene.path_poses))
         self.dispatcher.add_plan(plan_id, candidates.points, candidates.indices, plan.started)
         self._dispatch(time.monotonic())
         self.get_logger().info(
-            f"plan {plan_id}: {len(candidates)} candidates, {len(arrays.forbidden)} forbidden points, "
-            f"{len(arrays.path)} path poses; workers: {self.dispatcher.live_workers(time.monotonic()) or 'none yet'}"
+            f"plan {plan_id}: {len(candidates)} candidates, {len(scene.forbidden)} forbidden points, "
+            f"{len(scene.path_poses)} path poses; "
+            f"workers: {self.dispatcher.live_workers(time.monotonic()) or 'none yet'}"
         )
         status, payload = await plan.future
         elapsed = time.monotonic() - started
         self.dispatcher.remove_plan(plan_id)
         result = PlanResult(plan_id=plan_id, planning_time_s=elapsed, dropped_points=plan.dropped_points)
         result.settings_json = json.dumps({
-            **settings_to_json(self.settings, weights), "frame_id": arrays.frame_id, "duration_s": self.duration,
+            **settings_to_json(self.settings, weights), "frame_id": scene.frame_id, "duration_s": self.duration,
             "tumour_center": [float(x) for x in centre], "tumour_radius": radius,
-            "forbidden_points": len(arrays.forbidden), "path_poses": len(arrays.path), "candidates": len(candidates),
+            "forbidden_points": len(scene.forbidden), "path_poses": len(scene.path_poses),
+            "candidates": len(candidates),
         })
         result.header.stamp = self.get_clock().now().to_msg()
-        result.header.frame_id = arrays.frame_id
+        result.header.frame_id = scene.frame_id
         optimum = None
         if status == "ok":
-            self._fill_result(result, payload, candidates, arrays.frame_id)
+            self._fill_result(result, payload, candidates, scene.frame_id)
             if result.success:
-                geometry = RolloutScene(forbidden=arrays.forbidden.points, tumour_center=centre,
-                                        tumour_radius=radius, path_poses=arrays.path.poses, duration=self.duration)
-                optimum = self._publish_optimum(geometry, candidates.points[result.optimal_candidate_id],
-                                                arrays.frame_id, plan_id)
+                optimum = self._publish_optimum(scene.rollout_scene(), candidates.points[result.optimal_candidate_id],
+                                                scene.frame_id, plan_id)
         else:
             result.success = False
             result.message = payload
@@ -501,8 +490,7 @@ class PlannerNode(Node):
                 self.recorder.stop(plan_id)
                 if self.config.write_report and result.candidates:
                     with self._report_lock:
-                        self._write_report(result, arrays, centre, radius, candidates, optimum,
-                                           Path(bag_path + "_report"))
+                        self._write_report(result, scene, optimum, Path(bag_path + "_report"))
 
             await self._in_thread(finish)
         else:
@@ -515,8 +503,7 @@ class PlannerNode(Node):
             setattr(response, name, getattr(result, name))
         return response
 
-    def _write_report(self, result: PlanResult, arrays: Any, centre: np.ndarray, radius: float,
-                      candidates: Candidates, optimum: Any, out_dir: Path) -> None:
+    def _write_report(self, result: PlanResult, scene: Scene, optimum: Any, out_dir: Path) -> None:
         """The plan report next to its bag; a failure is logged and noted, the plan's answer stands."""
         try:
             from ..report import write_report
@@ -525,10 +512,7 @@ class PlannerNode(Node):
 
             plan_json = plan_json_from_scores(result.candidates, result.optimal_candidate_id if result.success
                                               else None, json.loads(result.settings_json), result.planning_time_s)
-            scene = Scene(name="plan " + result.plan_id, frame_id=arrays.frame_id, forbidden=arrays.forbidden.points,
-                          tumour_center=centre, tumour_radius=radius, path_poses=arrays.path.poses,
-                          duration=self.duration, candidates=candidates, settings=self.settings,
-                          tumour_cloud=arrays.tumour.points if arrays.tumour is not None else np.zeros((0, 3)))
+            scene = replace(scene, name="plan " + result.plan_id)
             trace = None
             if optimum is not None and len(optimum.joint_positions):
                 trace = trace_from_joint_positions(self._chain, optimum.point, optimum.times,
