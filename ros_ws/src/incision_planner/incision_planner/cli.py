@@ -20,6 +20,7 @@ from .core.metrics import CostWeights
 from .core.refine import dense_grid, refine
 from .core.scene import BUILTIN_SCENE_DIR, CandidateGrid, Candidates, Scene, load_scene
 from .core.search import default_processes, plan_scene, plan_to_json, rollout_engine
+from .core.validation import validate_scene
 
 
 def _weights(text: list[str], base: CostWeights) -> CostWeights:
@@ -147,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         scene = scene_from_args(args)
+        for note in validate_scene(scene):  # the service's rules and texts; a SceneInputError is a ValueError
+            print(f"incision-plan: {note}", file=sys.stderr)
     except (ValueError, FileNotFoundError) as error:
         print(f"incision-plan: {error}", file=sys.stderr)
         return 2
