@@ -202,6 +202,7 @@ class CostWeights(Mapping[str, float]):
     """
 
     __slots__ = ("_values",)
+    _values: dict[str, float]
 
     def __init__(self, **values: float) -> None:
         defaults = weight_defaults()
@@ -282,6 +283,7 @@ class StepSets:
     """
 
     __slots__ = ("_sets",)
+    _sets: dict[str, FloatArray]
 
     def __init__(self, *positional: ArrayLike, **named: ArrayLike) -> None:
         if len(positional) > len(_ENGINE_SETS):

@@ -299,7 +299,7 @@ def simulate_candidate(
         if progress is not None:
             progress(phi)
 
-    trace = StepTrace(times=np.arange(done) * settings.dt, link_points=link_points[:done], p_c=p_c)
+    trace = StepTrace(times=np.arange(done, dtype=np.float64) * settings.dt, link_points=link_points[:done], p_c=p_c)
     sets = StepSets.of_rollout(forces[:done], k_delta[:done], k_kappa[:done], trace)
     return RolloutResult(
         point=p_c, outcome=outcome, reason_text=text, steps_done=done, sets=sets, max_rcm_error_m=max_rcm,
