@@ -15,7 +15,8 @@ from incision_planner.core.admittance import (
     null_space_reference,
     rcm_error,
 )
-from incision_planner.core.chain import RobotSpec, ToolChain, ToolSpec
+from incision_planner.core.chain import ToolChain, ToolSpec
+from incision_planner.core.robots import RobotSpec
 
 H = 1e-6  # central-difference step (rad); truncation error O(H^2), round-off O(eps / H) ~ 1e-10
 

@@ -6,7 +6,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from incision_planner.core.chain import RobotSpec, ToolChain
+from incision_planner.core.chain import ToolChain
+from incision_planner.core.robots import RobotSpec
 from incision_planner.core.urdf import chain_urdf
 
 

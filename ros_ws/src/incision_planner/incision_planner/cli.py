@@ -10,26 +10,25 @@ import argparse
 import json
 import math
 import sys
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .core.metrics import CostWeights
 from .core.refine import dense_grid, refine
-from .core.scene import BUILTIN_SCENE_DIR, CandidateGrid, Candidates, Scene, load_scene
+from .core.robots import ROBOTS
+from .core.scene import BUILTIN_SCENE_DIR, CandidateGrid, Candidates, Scene, apply_overrides, load_scene
 from .core.search import default_processes, plan_scene, plan_to_json, rollout_engine
 
 
-def _weights(text: list[str], base: CostWeights) -> CostWeights:
+def _weights(text: list[str]) -> dict[str, float]:
     values = {}
     for item in text:
         key, _, value = item.partition("=")
         if key not in ("w_x", "w_tau", "w_a", "w_delta") or not value:
             raise SystemExit(f"--weight: expected w_x|w_tau|w_a|w_delta=VALUE, got {item!r}")
         values[key] = float(value)
-    return replace(base, **values)
+    return values
 
 
 def _grid(text: str) -> CandidateGrid:
@@ -62,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--refine", type=int, default=0, metavar="ROUNDS",
                         help="after the grid, refine around the best candidates for ROUNDS halvings of the step")
     parser.add_argument("--weight", action="append", default=[], help="override a weight, e.g. w_x=5")
-    parser.add_argument("--robot", choices=("kuka_lwr4plus", "panda"), help="override the robot model")
+    parser.add_argument("--robot", choices=sorted(ROBOTS), help="override the robot (with its default arm seed)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--report", type=Path, metavar="DIR",
                         help="write a report (heat maps, 3-D tool trace, report.md) into DIR")
@@ -70,17 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def scene_from_args(args: argparse.Namespace) -> Scene:
-    scene = load_scene(args.scene)
-    settings = scene.settings
-    if args.steps is not None:
-        settings = replace(settings, steps=args.steps)
-    if args.dt is not None:
-        settings = replace(settings, dt=args.dt)
-    if args.robot == "panda":
-        from .core.chain import RobotSpec
-
-        settings = replace(settings, chain=replace(settings.chain, robot=RobotSpec.panda()))
-    scene = replace(scene, settings=settings, weights=_weights(args.weight, scene.weights))
+    scene = apply_overrides(load_scene(args.scene), steps=args.steps, dt=args.dt, robot=args.robot,
+                            weights=_weights(args.weight))
     if args.grid:
         grid = _grid(args.grid)
         scene = scene.with_candidates(grid.candidates(), grid)

@@ -19,64 +19,16 @@ Joint vector layout everywhere: ``q = [q_k (n robot joints), q_a (m tool joints)
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from .linalg import skew
-
-# The KUKA LWR4+ published DH parameters (standard convention, T_i = Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i)).
-KUKA_LWR4_DH_D = (0.3105, 0.0, 0.4, 0.0, 0.39, 0.0, 0.078)
-KUKA_LWR4_DH_A = (0.0,) * 7
-KUKA_LWR4_DH_ALPHA = (math.pi / 2, -math.pi / 2, math.pi / 2, -math.pi / 2, math.pi / 2, -math.pi / 2, 0.0)
-KUKA_LWR4_LIMITS_DEG = (170.0, 120.0, 170.0, 120.0, 170.0, 120.0, 170.0)
+from .robots import KUKA_LWR4_LIMITS_DEG, RobotSpec, resolve_urdf
 
 _AXES = {"x": pin.JointModelRX, "y": pin.JointModelRY, "z": pin.JointModelRZ}
-
-
-@dataclass(frozen=True)
-class RobotSpec:
-    """Which manipulator carries the tool.
-
-    Attributes
-    ----------
-    model : str
-        ``"kuka_lwr4plus"`` (built from the DH parameters below) or ``"urdf"``.
-    dh_d, dh_a, dh_alpha : tuple of float, length n
-        Standard DH parameters (only for ``kuka_lwr4plus``), metres / radians.
-    urdf_path : str
-        URDF file (only for ``"urdf"``); ``"panda"`` is a shortcut for example-robot-data's Franka Panda.
-    flange_frame : str
-        URDF frame the tool is mounted on (only for ``"urdf"``).
-    wrist_rpy : tuple of float, length 3
-        Rotation (roll, pitch, yaw, radians) from the flange frame to the wrist frame ``{w}``, whose x axis is the
-        shaft axis. The default Ry(-pi/2) puts ``x_w`` on the flange normal ``z``.
-    """
-
-    model: str = "kuka_lwr4plus"
-    dh_d: tuple[float, ...] = KUKA_LWR4_DH_D
-    dh_a: tuple[float, ...] = KUKA_LWR4_DH_A
-    dh_alpha: tuple[float, ...] = KUKA_LWR4_DH_ALPHA
-    urdf_path: str = ""
-    flange_frame: str = ""
-    wrist_rpy: tuple[float, float, float] = (0.0, -math.pi / 2, 0.0)
-
-    def __post_init__(self) -> None:
-        if self.model not in ("kuka_lwr4plus", "urdf"):
-            raise ValueError(f"robot.model: unknown model {self.model!r} (expected 'kuka_lwr4plus' or 'urdf')")
-        if self.model == "kuka_lwr4plus" and not (len(self.dh_d) == len(self.dh_a) == len(self.dh_alpha) > 0):
-            raise ValueError("robot.dh_*: d, a and alpha must have the same non-zero length")
-        if self.model == "urdf" and not self.urdf_path:
-            raise ValueError("robot.urdf_path: required when robot.model is 'urdf'")
-
-    @staticmethod
-    def panda() -> RobotSpec:
-        """The 7-dof Franka Panda of example-robot-data, tool on the flange ``panda_link8``."""
-        return RobotSpec(model="urdf", urdf_path="panda", flange_frame="panda_link8")
 
 
 @dataclass(frozen=True)
@@ -154,25 +106,6 @@ class ChainState:
         """(m + 1, 2, 3) link segments [start, end]: shaft [p_w, p_s], then [p_{k-1}, p_k]."""
         starts = np.vstack([self.p_w, self.link_ends[:-1]])
         return np.stack([starts, self.link_ends], axis=1)
-
-
-def example_robot_data_dir() -> Path:
-    """The robots/ folder of the example-robot-data wheel (it ships URDFs, no Python module)."""
-    for entry in sys.path:
-        candidate = Path(entry) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
-        if candidate.is_dir():
-            return candidate
-    raise FileNotFoundError("example-robot-data is not installed (no cmeel.prefix/share/example-robot-data)")
-
-
-def resolve_urdf(urdf_path: str) -> Path:
-    """Map the shortcut ``"panda"`` to example-robot-data's Panda URDF; other values are file paths."""
-    if urdf_path == "panda":
-        return example_robot_data_dir() / "panda_description" / "urdf" / "panda.urdf"
-    path = Path(urdf_path)
-    if not path.is_file():
-        raise FileNotFoundError(f"robot.urdf_path: no such file {urdf_path!r}")
-    return path
 
 
 def build_dh_model(d: Sequence[float], a: Sequence[float], alpha: Sequence[float]) -> tuple[pin.Model, pin.SE3]:

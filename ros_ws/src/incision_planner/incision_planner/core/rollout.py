@@ -26,6 +26,7 @@ from .chain import ChainSpec, ToolChain
 from .linalg import quat_to_matrix
 from .metrics import StepSets, isotropy
 from .proximity import PreparedCloud, RepulsionParams, ToolLinks, generalized_repulsive_force, pressure_distances
+from .robots import KUKA_LWR4_SEED_Q
 from .trajectory import DesiredTrajectory
 
 
@@ -68,7 +69,7 @@ class SimulationSettings:
     repulsion: RepulsionParams = field(default_factory=RepulsionParams)
     dt: float = 0.002
     steps: int = 5000
-    seed_q: tuple[float, ...] = (-0.11, -0.61, 0.07, 1.64, 0.49, 1.0, 1.27, -0.08, 1.0)
+    seed_q: tuple[float, ...] = (*KUKA_LWR4_SEED_Q, -0.08, 1.0)  # the default robot's arm seed, then q_a
     ik_tolerance: float = 1e-10
     ik_max_iterations: int = 200
     tip_error_bound: float = 0.005

@@ -1,4 +1,4 @@
-"""The Scene value type, candidate grids (eq 28), and the built-in partial-nephrectomy scene.
+"""The Scene value type, candidate grids (eq 28), the built-in partial-nephrectomy scene, the CLI/planner overrides.
 
 A scene directory holds a ``scene.json`` with every number and the point clouds / path as ``.npy`` files, all
 in the robot base frame, metres (see ``data/nephrectomy/README.md``). The built-in scene is *synthetic*: the
@@ -10,16 +10,18 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .admittance import AdmittanceGains
-from .chain import ChainSpec, RobotSpec, ToolSpec
+from .chain import ChainSpec, ToolSpec
 from .metrics import CostWeights
 from .proximity import RepulsionParams
+from .robots import RobotSpec, robot_entry
 from .rollout import RolloutScene, SimulationSettings
 
 BUILTIN_SCENE_DIR = Path(__file__).resolve().parent / "data" / "nephrectomy"
@@ -148,26 +150,32 @@ def _load_cloud(directory: Path, name: str | None, what: str) -> np.ndarray:
     return cloud.astype(float)
 
 
+def _robot_from_json(spec: dict[str, Any]) -> tuple[RobotSpec, tuple[float, ...] | None]:
+    """scene.json's ``robot``: a registered name (:data:`~.robots.ROBOTS`; a DH robot takes ``dh_standard`` if
+    given) or ``"urdf"`` with ``urdf_path`` and ``flange_frame``. Returns the spec and the registry's arm seed
+    (None for a URDF: the scene's ``seed_q`` or the default's)."""
+    model = spec.get("model", "kuka_lwr4plus")
+    if model == "urdf":
+        robot = RobotSpec(
+            model="urdf", urdf_path=spec["urdf_path"], flange_frame=spec["flange_frame"],
+            wrist_rpy=tuple(spec.get("wrist_rpy", (0.0, -math.pi / 2, 0.0))),
+        )
+        return robot, None
+    entry = robot_entry(model)
+    robot = entry.build()
+    dh = spec.get("dh_standard", {})
+    if dh and robot.model == "kuka_lwr4plus":
+        robot = replace(
+            robot, dh_d=tuple(float(x) for x in dh["d"]), dh_a=tuple(float(x) for x in dh["a"]),
+            dh_alpha=tuple(_angle(x) for x in dh["alpha"]),
+        )
+    return robot, entry.seed_q
+
+
 def settings_from_json(spec: dict[str, Any]) -> tuple[SimulationSettings, CostWeights]:
     """Simulation settings and weights from a scene.json-like dict (missing entries keep the defaults)."""
     params = spec.get("params", {})
-    robot_spec = spec.get("robot", {})
-    model = robot_spec.get("model", "kuka_lwr4plus")
-    if model == "kuka_lwr4plus":
-        dh = robot_spec.get("dh_standard", {})
-        robot = RobotSpec()
-        if dh:
-            robot = RobotSpec(
-                dh_d=tuple(float(x) for x in dh["d"]), dh_a=tuple(float(x) for x in dh["a"]),
-                dh_alpha=tuple(_angle(x) for x in dh["alpha"]),
-            )
-    elif model == "panda":
-        robot = RobotSpec.panda()
-    else:
-        robot = RobotSpec(
-            model="urdf", urdf_path=robot_spec["urdf_path"], flange_frame=robot_spec["flange_frame"],
-            wrist_rpy=tuple(robot_spec.get("wrist_rpy", (0.0, -math.pi / 2, 0.0))),
-        )
+    robot, arm_seed = _robot_from_json(spec.get("robot", {}))
     tool_spec = spec.get("tool", {})
     tool = ToolSpec(
         shaft_length=float(params.get("L", tool_spec.get("shaft_length", 0.25))),
@@ -183,7 +191,9 @@ def settings_from_json(spec: dict[str, Any]) -> tuple[SimulationSettings, CostWe
     simulation = spec.get("simulation", {})
     initial = spec.get("initial_configuration", {})
     defaults = SimulationSettings()
-    seed = tuple(float(x) for x in initial.get("seed_q", defaults.seed_q[: -tool.m]))
+    if arm_seed is None:
+        arm_seed = defaults.seed_q[: -tool.m]
+    seed = tuple(float(x) for x in initial.get("seed_q", arm_seed))
     seed += tuple(float(x) for x in initial.get("seed_qa", defaults.seed_q[-tool.m :]))
     exclusion = spec.get("exclusion_bounds", {})
     settings = SimulationSettings(
@@ -242,6 +252,51 @@ def load_scene(directory: str | Path) -> Scene:
         weights=weights, tumour_cloud=_load_cloud(directory, tumour.get("cloud"), "tumour.cloud"),
         kidney_cloud=_load_cloud(directory, spec.get("kidney", {}).get("cloud"), "kidney.cloud"), grid=grid,
     )
+
+
+def apply_overrides(scene: Scene, *, steps: int | None = None, dt: float | None = None, robot: str | None = None,
+                    duration: float | None = None, weights: Mapping[str, float] | None = None) -> Scene:
+    """``scene`` with the overrides of the CLI's options and the planner's parameters; None keeps the scene's.
+
+    Parameters
+    ----------
+    scene : Scene
+        The loaded scene (its settings and weights are the defaults).
+    steps : int, optional
+        N, the number of integration steps.
+    dt : float, optional
+        The integration step, seconds.
+    robot : str, optional
+        A name of the robot registry (:data:`~.robots.ROBOTS`). Its robot and its arm seed replace the scene's
+        (the scene's seed belongs to the scene's robot); the tool and the tool joints' seed are kept.
+    duration : float, optional
+        t_o, the path's duration, seconds.
+    weights : mapping of str to float, optional
+        Weight name (``w_x``, ``w_tau``, ``w_a``, ``w_delta``) -> value; the weights not named are kept.
+
+    Raises
+    ------
+    ValueError
+        An unknown robot (``robot: unknown robot ...``) or weight name, or a value the settings reject.
+    """
+    settings = scene.settings
+    if steps is not None:
+        settings = replace(settings, steps=steps)
+    if dt is not None:
+        settings = replace(settings, dt=dt)
+    if robot is not None:
+        entry = robot_entry(robot)
+        tool_seed = settings.seed_q[-settings.chain.tool.m :]
+        settings = replace(settings, chain=replace(settings.chain, robot=entry.build()),
+                           seed_q=(*entry.seed_q, *tool_seed))
+    new_weights = scene.weights
+    if weights:
+        unknown = sorted(set(weights) - {f.name for f in fields(CostWeights)})
+        if unknown:
+            raise ValueError(f"weights: unknown weight {', '.join(map(repr, unknown))}")
+        new_weights = replace(scene.weights, **weights)
+    return replace(scene, settings=settings, weights=new_weights,
+                   duration=scene.duration if duration is None else duration)
 
 
 def builtin_scene() -> Scene:

@@ -18,7 +18,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -42,10 +42,18 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from ..bag.errors import BagError
-from ..core.chain import RobotSpec
 from ..core.metrics import CostWeights
+from ..core.robots import robot_entry
 from ..core.rollout import Outcome, RolloutScene, SimulationSettings
-from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, enclosing_sphere, load_scene, settings_to_json
+from ..core.scene import (
+    BUILTIN_SCENE_DIR,
+    Candidates,
+    Scene,
+    apply_overrides,
+    enclosing_sphere,
+    load_scene,
+    settings_to_json,
+)
 from ..core.search import rollout_engine
 from ..core.urdf import chain_urdf
 from . import topics
@@ -64,7 +72,7 @@ class PlannerConfig:
 
     scene_file : scene.json whose settings (robot, tool, gains, dt, steps, seed, weights, grid) are the defaults.
     frame_id : frame every scene topic must be in ("" = any, as long as they agree).
-    robot : "" | "kuka_lwr4plus" | "panda".   steps, dt, path_duration_s : simulation overrides.
+    robot : "" or a name of the robot registry (core.robots).   steps, dt, path_duration_s : simulation overrides.
     tumour_radius : rho in metres (0 = the radius that encloses the tumour cloud).
     always_record : record every plan even when the request does not ask.   bag_dir : where bags go.
     write_report : next to each recorded plan's bag, write its report (heat maps, 3-D trace, report.md).
@@ -100,8 +108,8 @@ class PlannerConfig:
     max_plans: int = 8
 
     def __post_init__(self) -> None:
-        if self.robot not in ("", "kuka_lwr4plus", "panda"):
-            raise ValueError(f"robot: expected '', 'kuka_lwr4plus' or 'panda', got {self.robot!r}")
+        if self.robot:
+            robot_entry(self.robot)  # raises naming the registry's robots
         for name in ("steps", "dt", "path_duration_s", "tumour_radius", "job_timeout_s"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
@@ -189,17 +197,10 @@ class PlannerNode(Node):
         )
 
     def _defaults(self, scene: Any) -> tuple[SimulationSettings, CostWeights, Candidates, float]:
-        settings = scene.settings
-        c = self.config
-        if c.steps:
-            settings = replace(settings, steps=c.steps)
-        if c.dt:
-            settings = replace(settings, dt=c.dt)
-        if c.robot == "panda":
-            settings = replace(settings, chain=replace(settings.chain, robot=RobotSpec.panda()))
-        elif c.robot == "kuka_lwr4plus":
-            settings = replace(settings, chain=replace(settings.chain, robot=RobotSpec()))
-        return settings, scene.weights, scene.candidates, c.path_duration_s or scene.duration
+        c = self.config  # zero / empty: the scene file's value
+        scene = apply_overrides(scene, steps=c.steps or None, dt=c.dt or None, robot=c.robot or None,
+                                duration=c.path_duration_s or None)
+        return scene.settings, scene.weights, scene.candidates, scene.duration
 
     # ------------------------------------------------------------------ inputs
     def _scene_callback(self, topic: str) -> Any:
