@@ -8,7 +8,7 @@ machine hits both engines alike), on one core:
   full 5000-step rollouts, wall time of the whole rollout (IK included) per step integrated;
 * ``plan_s``: a plan of the 60 candidates. The fast plan is timed; the reference plan (~5 min) is extrapolated
   from the measured reference cost per step times the steps of the 60-candidate plan (labelled as such);
-  the ROS graph times come from ``incision_planner.ros.bench_graph.plan_wall_time`` when it exists;
+  the ROS graph times come from ``incision_planner.apps.bench_graph.plan_wall_time`` when it exists;
 * ``cloud_scaling``: forbidden clouds of 1k, 10k and 100k points made from the built-in liver cloud (random
   sub-sample, or densified on its own surface: random points in the triangles of each point and two of its
   nearest neighbours, with 0.1 mm of jitter), so they stay where the tool passes;
@@ -193,12 +193,12 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
         "plan_steps": steps,
     }
     try:
-        spec = importlib.util.find_spec("incision_planner.ros.bench_graph")
+        spec = importlib.util.find_spec("incision_planner.apps.bench_graph")
     except ModuleNotFoundError:
         spec = None
     plan_wall_time = getattr(importlib.import_module(spec.name), "plan_wall_time", None) if spec else None
     if plan_wall_time is None:
-        notes["plan_s_ros_note"] = ("incision_planner.ros.bench_graph.plan_wall_time(workers) does not exist "
+        notes["plan_s_ros_note"] = ("incision_planner.apps.bench_graph.plan_wall_time(workers) does not exist "
                                     "yet: the ROS graph timings are left null")
     else:
         result["ros_1_worker"] = float(plan_wall_time(1))
@@ -319,7 +319,7 @@ def bench_rss(scene: Scene) -> dict[str, Any]:
             out[name] = maxrss
             out[f"{name}_vmhwm"] = hwm
     try:
-        from incision_planner.ros.bench_graph import peak_rss_with_cloud
+        from incision_planner.apps.bench_graph import peak_rss_with_cloud
 
         graph = peak_rss_with_cloud(densified_cloud(scene.forbidden, 1_000_000))
         out["planner_1M_cloud"] = graph["planner"]

@@ -17,8 +17,8 @@ import sys
 import time
 from pathlib import Path
 
+from incision_planner.apps.local_graph import LocalGraph, executable
 from incision_planner.bag.reader import bag_info
-from incision_planner.ros.graph import LocalGraph, executable
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENE_BAG = ROOT / "bags" / "nephrectomy_scene"

@@ -37,10 +37,10 @@ from incision_msgs_py.srv import PlanIncision
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from incision_planner.apps.local_graph import LocalGraph
 from incision_planner.core.scene import builtin_scene
 from incision_planner.ros import topics
 from incision_planner.ros.conversions import array_to_cloud, array_to_pose_array
-from incision_planner.ros.graph import LocalGraph
 
 
 @dataclass

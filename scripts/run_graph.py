@@ -10,7 +10,7 @@ import signal
 import time
 from pathlib import Path
 
-from incision_planner.ros.graph import LocalGraph
+from incision_planner.apps.local_graph import LocalGraph
 
 
 def main() -> int:

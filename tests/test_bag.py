@@ -698,7 +698,7 @@ def test_replay_subprocess(tmp_path: Path, ros_context: tuple[Any, int]) -> None
         PYTHONPATH=os.pathsep.join([str(PKG_SRC), os.environ.get("PYTHONPATH", "")]),
     )
     cmd = [
-        sys.executable, "-m", "incision_planner.bag.replay", str(bag_dir), "--rate", "2",
+        sys.executable, "-m", "incision_planner.ros.replay_node", str(bag_dir), "--rate", "2",
         "--wait-subscribers", "1", "--wait-timeout", "30", "--hold", "30",
     ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -761,8 +761,8 @@ def test_replay_subprocess(tmp_path: Path, ros_context: tuple[Any, int]) -> None
 def test_replay_arguments() -> None:
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-    from incision_planner.bag.replay import parse_args, qos_profile_for
     from incision_planner.bag.writer import TopicRecord
+    from incision_planner.ros.replay_node import parse_args, qos_profile_for
 
     opts = parse_args(["bag", "--rate", "0.5", "--topics", "/a", "/b", "--wait-subscribers", "2", "--loop"])
     assert (opts.rate, opts.topics, opts.wait_subscribers, opts.loop) == (0.5, ("/a", "/b"), 2, True)
@@ -774,3 +774,40 @@ def test_replay_arguments() -> None:
     assert latched.depth == 1
     volatile = qos_profile_for(TopicRecord("/b", "std_msgs/msg/String", (), ""))
     assert volatile.durability == DurabilityPolicy.VOLATILE and volatile.depth == 10
+
+
+def test_replay_timeline_and_qos_need_no_ros(tmp_path: Path) -> None:
+    """bag.replay is ROS-free: playback times are the log-time offsets over the rate; the QoS a replay offers."""
+    from incision_planner.bag.replay import replay_qos, timeline
+    from incision_planner.bag.writer import TopicRecord
+
+    bag_dir = tmp_path / "bag"
+    data = serialize_exact(String(data="x"))
+    with BagWriter(bag_dir) as bag:
+        bag.add_topic("/a", "std_msgs/msg/String")
+        bag.add_topic("/b", "std_msgs/msg/String", latched=True)
+        for topic, log_time_ns in (("/a", T0), ("/b", T0 + 250_000_000), ("/a", T0 + 1_000_000_000)):
+            bag.write(topic, data, log_time_ns)
+    played = list(timeline(bag_dir, rate=2.0))
+    # 0.25 s and 1 s after the first message, at twice the speed
+    assert [(t, topic) for t, topic, _ in played] == [(0.0, "/a"), (0.125, "/b"), (0.5, "/a")]
+    assert all(d == data for _, _, d in played)
+    assert [t for t, _, _ in timeline(bag_dir, ["/a"], rate=0.5)] == [0.0, 2.0]
+
+    def offered(*qos: QosSpec) -> QosSpec:
+        return replay_qos(TopicRecord("/a", "std_msgs/msg/String", qos, ""))
+
+    assert offered() == QosSpec.volatile()
+    assert offered(QosSpec.latched(depth=3)) == QosSpec.latched(depth=3)
+    assert offered(QosSpec(durability="transient_local", depth=0)).depth == 1  # unknown depth of a latched topic
+    assert offered(QosSpec(depth=0)).depth == 10
+    assert offered(QosSpec.latched(), QosSpec.volatile(depth=5)) == QosSpec.volatile()  # durabilities differ
+    assert offered(QosSpec(history="keep_all", depth=0)) == QosSpec(history="keep_all", depth=0)
+
+    # the library imports no ROS node machinery, nor rclpy at all until a message is (de)serialized
+    above = ("incision_planner.ros", "incision_planner.apps", "incision_planner.cli")
+    probe = ("import sys, incision_planner.bag, incision_planner.bag.replay, incision_planner.bag.recover; "
+             f"print(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy' or m.startswith({above!r})))")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PKG_SRC), os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", f"bag/ imports {out.stdout.strip()}"

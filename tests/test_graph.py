@@ -24,12 +24,12 @@ from graph_helpers import Client, graph_env, private_domain
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
+from incision_planner.apps.local_graph import LocalGraph, executable
 from incision_planner.core.metrics import StepSets, cost_terms
 from incision_planner.core.rollout import Outcome
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, reference_rollout
 from incision_planner.ros import topics
-from incision_planner.ros.graph import LocalGraph, executable
 
 try:
     from incision_planner.core.fast import fast_rollout
@@ -218,8 +218,8 @@ def _f_by_hand(msg, w) -> float:
 
 
 def test_offline_rescore_of_the_recorded_plan(first_answer, tmp_path) -> None:
+    from incision_planner.apps.rescore import rescore_bag
     from incision_planner.bag.reader import read_messages
-    from incision_planner.bag.rescore import rescore_bag
 
     response, _ = first_answer
     same = rescore_bag(response.bag_path)

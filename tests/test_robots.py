@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from incision_planner import cli
+from incision_planner.apps import plan as cli
 from incision_planner.core.chain import ToolChain
 from incision_planner.core.robots import (
     KUKA_LWR4_DH_ALPHA,

@@ -37,12 +37,12 @@ from rclpy.node import Node
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import PointCloud2, PointField
 
-from incision_planner.bag.rescore import rescore_bag
+from incision_planner.apps.local_graph import LocalGraph
+from incision_planner.apps.rescore import rescore_bag
 from incision_planner.core.rollout import Outcome
 from incision_planner.core.scene import builtin_scene
 from incision_planner.ros import topics
 from incision_planner.ros.conversions import array_to_cloud, array_to_pose_array
-from incision_planner.ros.graph import LocalGraph
 
 STEPS = 200
 PLANNER = [f"steps:={STEPS}"]

@@ -14,11 +14,12 @@ import os
 from pathlib import Path
 from typing import Any
 
+from ..bag.reader import read_messages
 from ..core.metrics import CostWeights
 from ..core.search import CandidateRecord, rank, record_to_json
 from ..ros import topics
 from ..ros.messages import point_array, record_from_result_msg, result_problem, weights_from_msg
-from .reader import read_messages
+from .plan import format_summary, format_table
 
 
 def rescore_bag(path: str | os.PathLike[str], weights: CostWeights | None = None,
@@ -67,8 +68,6 @@ def rescore_bag(path: str | os.PathLike[str], weights: CostWeights | None = None
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ..cli import format_summary, format_table
-
     parser = argparse.ArgumentParser(prog="rescore", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bag", type=Path)

@@ -21,10 +21,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from ..core.scene import builtin_scene
-from . import topics
-from .conversions import array_to_cloud, array_to_pose_array
-from .graph import LocalGraph
-from .messages import point_msg
+from ..ros import topics
+from ..ros.conversions import array_to_cloud, array_to_pose_array
+from ..ros.messages import point_msg
+from .local_graph import LocalGraph
 
 
 def _publish_scene_and_wait(node: Node, executor: SingleThreadedExecutor, forbidden: np.ndarray, dtype: type,

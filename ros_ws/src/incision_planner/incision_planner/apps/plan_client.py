@@ -19,16 +19,16 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
-from ..cli import _grid, format_summary, format_table
 from ..core.metrics import CostWeights
-from . import topics
-from .messages import plan_json_from_scores, weights_to_msg
+from ..ros import topics
+from ..ros.messages import plan_json_from_scores, weights_to_msg
+from .plan import format_summary, format_table, parse_grid
 
 
 def build_request(args: argparse.Namespace) -> PlanIncision.Request:
     request = PlanIncision.Request(record=args.record, bag_dir=args.bag_dir or "")
     if args.grid:
-        grid = _grid(args.grid)
+        grid = parse_grid(args.grid)
         request.use_grid = True
         request.grid.origin.x, request.grid.origin.y, request.grid.origin.z = grid.origin
         request.grid.axis_1.x, request.grid.axis_1.y, request.grid.axis_1.z = grid.axis_1

@@ -1,0 +1,239 @@
+"""``replay``: a node that replays a rosbag2-layout MCAP bag onto ROS 2 topics.
+
+Usage::
+
+    replay BAG [--rate R] [--topics T [T ...]] [--wait-subscribers N] [--wait-timeout S]
+               [--loop] [--hold S]
+
+Messages are published as the recorded CDR bytes (rclpy's ``Publisher.publish`` accepts ``bytes`` and
+publishes them raw), in log-time order, with their recorded relative timing divided by ``--rate``. Each
+publisher offers the QoS recorded in the bag (latched topics: reliable + transient_local, so late
+subscribers still get the last message). Before the first message the player waits until every replayed
+topic has at least ``--wait-subscribers`` matched subscriptions, or ``--wait-timeout`` seconds have passed
+(then it warns and plays anyway). ``--hold`` keeps the publishers alive after the last message (for
+late subscribers of latched topics). The QoS and the timeline come from :mod:`incision_planner.bag.replay`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+
+from ..bag.errors import BagError
+from ..bag.reader import bag_info, message_class
+from ..bag.replay import replay_qos, timeline
+from ..bag.writer import TopicRecord
+
+__all__ = ["BagReplayer", "ReplayOptions", "main", "parse_args", "qos_profile_for"]
+
+_POLL_S = 0.02
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    """Settings of a replay (see the module docstring)."""
+
+    bag: Path
+    rate: float = 1.0
+    topics: tuple[str, ...] | None = None
+    wait_subscribers: int = 0
+    wait_timeout_s: float = 10.0
+    loop: bool = False
+    hold_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.rate > 0.0:
+            raise ValueError(f"--rate must be > 0, got {self.rate}")
+        if self.wait_subscribers < 0:
+            raise ValueError(f"--wait-subscribers must be >= 0, got {self.wait_subscribers}")
+        if self.wait_timeout_s < 0 or self.hold_s < 0:
+            raise ValueError("--wait-timeout and --hold must be >= 0")
+
+
+def qos_profile_for(topic: TopicRecord) -> QoSProfile:
+    """The rclpy QoS profile to offer when replaying ``topic`` (chosen by :func:`~..bag.replay.replay_qos`)."""
+    spec = replay_qos(topic)
+    reliability = (
+        ReliabilityPolicy.BEST_EFFORT if spec.reliability == "best_effort" else ReliabilityPolicy.RELIABLE
+    )
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if spec.is_latched else DurabilityPolicy.VOLATILE
+    if spec.history == "keep_all":
+        return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=reliability, durability=durability)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=spec.depth, reliability=reliability, durability=durability
+    )
+
+
+class BagReplayer(Node):
+    """A node that publishes a bag's messages with their recorded timing.
+
+    Parameters
+    ----------
+    options : ReplayOptions
+        What to play and how.
+    node_name : str
+        ROS node name.
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be read or contains none of the requested topics.
+    """
+
+    def __init__(self, options: ReplayOptions, node_name: str = "bag_replay", **kwargs: object) -> None:
+        super().__init__(node_name, **kwargs)  # type: ignore[arg-type]
+        self.options = options
+        info = bag_info(options.bag)
+        if not info.complete:
+            raise BagError(f"bag {options.bag} is incomplete; repair it with recover() first")
+        wanted = set(options.topics) if options.topics is not None else None
+        if wanted is not None:
+            missing = sorted(wanted - {t.name for t in info.topics})
+            if missing:
+                self.get_logger().warning(f"topics not in bag {options.bag}: {', '.join(missing)}")
+        self.topics = {
+            t.name: t for t in info.topics if (wanted is None or t.name in wanted) and t.message_count > 0
+        }
+        if not self.topics:
+            raise BagError(f"bag {options.bag} has no messages on the requested topics")
+        self.publishers_by_topic: dict[str, Publisher] = {}
+        for name, topic in self.topics.items():
+            cls = message_class(topic.type_name)
+            self.publishers_by_topic[name] = self.create_publisher(cls, name, qos_profile_for(topic))
+        self.published = 0
+
+    # ------------------------------------------------------------------
+    def _ok(self) -> bool:
+        return self.context.ok()
+
+    def _sleep_until(self, deadline: float) -> bool:
+        """Sleep until ``deadline`` (monotonic); False if ROS shut down meanwhile."""
+        while True:
+            if not self._ok():
+                return False
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return True
+            time.sleep(min(remaining, 0.05))
+
+    def wait_for_subscribers(self) -> bool:
+        """Wait until each topic has ``wait_subscribers`` matched subscriptions; False on timeout."""
+        needed = self.options.wait_subscribers
+        if needed <= 0:
+            return True
+        deadline = time.monotonic() + self.options.wait_timeout_s
+        while self._ok():
+            short = {
+                name: pub.get_subscription_count()
+                for name, pub in self.publishers_by_topic.items()
+                if pub.get_subscription_count() < needed
+            }
+            if not short:
+                return True
+            if time.monotonic() >= deadline:
+                detail = ", ".join(f"{n} ({c}/{needed})" for n, c in sorted(short.items()))
+                self.get_logger().warning(
+                    f"wait for subscribers timed out after {self.options.wait_timeout_s:.1f} s: {detail}; "
+                    "playing anyway"
+                )
+                return False
+            time.sleep(_POLL_S)
+        return False
+
+    def play_once(self) -> int:
+        """Publish every message once; returns how many were published."""
+        count = 0
+        start_wall: float | None = None
+        for offset_s, topic, data in timeline(self.options.bag, list(self.topics), self.options.rate):
+            if start_wall is None:
+                start_wall = time.monotonic()
+            if not self._sleep_until(start_wall + offset_s):
+                break
+            self.publishers_by_topic[topic].publish(data)
+            count += 1
+        self.published += count
+        return count
+
+    def run(self) -> int:
+        """Wait for subscribers, play (repeatedly with ``loop``), hold; returns messages published."""
+        self.wait_for_subscribers()
+        while self._ok():
+            n = self.play_once()
+            self.get_logger().info(f"published {n} messages from {self.options.bag}")
+            if not self.options.loop or n == 0:
+                break
+        if self.options.hold_s > 0:
+            self._sleep_until(time.monotonic() + self.options.hold_s)
+        return self.published
+
+
+def parse_args(argv: Sequence[str]) -> ReplayOptions:
+    """Parse command-line arguments (ROS arguments already removed, program name excluded)."""
+    parser = argparse.ArgumentParser(prog="replay", description="Replay a rosbag2 MCAP bag.")
+    parser.add_argument("bag", type=Path, help="bag directory or .mcap file")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback rate factor (default 1)")
+    parser.add_argument("--topics", nargs="+", default=None, metavar="TOPIC", help="only these topics")
+    parser.add_argument(
+        "--wait-subscribers", type=int, default=0, metavar="N",
+        help="wait until every topic has N matched subscribers before playing (default 0)",
+    )
+    parser.add_argument(
+        "--wait-timeout", type=float, default=10.0, metavar="S",
+        help="give up waiting for subscribers after S seconds and play anyway (default 10)",
+    )
+    parser.add_argument("--loop", action="store_true", help="play repeatedly until interrupted")
+    parser.add_argument(
+        "--hold", type=float, default=0.0, metavar="S",
+        help="keep publishers alive S seconds after the last message (latched topics)",
+    )
+    ns = parser.parse_args(list(argv))
+    try:
+        return ReplayOptions(
+            bag=ns.bag,
+            rate=ns.rate,
+            topics=tuple(ns.topics) if ns.topics else None,
+            wait_subscribers=ns.wait_subscribers,
+            wait_timeout_s=ns.wait_timeout,
+            loop=ns.loop,
+            hold_s=ns.hold,
+        )
+    except ValueError as exc:
+        parser.error(str(exc))
+        raise  # unreachable: parser.error exits
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``args`` is a full argv (program name first), default ``sys.argv``."""
+    argv = list(sys.argv if args is None else args)
+    options = parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node: BagReplayer | None = None
+    status = 0
+    try:
+        node = BagReplayer(options)
+        node.run()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BagError as exc:
+        print(f"replay: {exc}", file=sys.stderr)
+        status = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())
