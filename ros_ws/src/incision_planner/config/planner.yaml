@@ -3,7 +3,7 @@ planner:
   ros__parameters:
     scene_file: ""            # scene.json with robot, tool, gains, dt, steps, seed, weights, grid ("" = built-in)
     frame_id: ""              # frame every scene topic must be in ("" = any, as long as they agree)
-    robot: ""                 # "", "kuka_lwr4plus" or "panda"
+    robot: ""                 # "" or a robot of core/robots.py ROBOTS: "kuka_lwr4plus", "panda"
     steps: 0                  # N integration steps (built-in scene: 5000)
     dt: 0.0                   # integration step, s (built-in scene: 0.002)
     path_duration_s: 0.0      # t_o, s (built-in scene: 10.0); a PoseArray carries no timing
