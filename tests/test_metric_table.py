@@ -109,8 +109,8 @@ def test_a_metric_added_through_the_table_reaches_plan_json_service_and_bag(tmp_
     from incision_msgs_py.msg import GridSpec
     from incision_msgs_py.srv import PlanIncision
 
+    from incision_planner.apps.local_graph import LocalGraph, executable
     from incision_planner.core.scene import builtin_scene
-    from incision_planner.ros.graph import LocalGraph, executable
     from incision_planner.ros.messages import plan_json_from_scores
 
     scene = builtin_scene()

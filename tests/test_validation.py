@@ -21,6 +21,7 @@ from graph_helpers import Client, graph_env, private_domain
 from incision_msgs_py.srv import PlanIncision
 
 from incision_planner import cli
+from incision_planner.apps.local_graph import LocalGraph
 from incision_planner.core.admittance import AdmittanceGains
 from incision_planner.core.rollout import SimulationSettings
 from incision_planner.core.scene import (
@@ -43,7 +44,6 @@ from incision_planner.core.validation import (
 )
 from incision_planner.ros import topics
 from incision_planner.ros.convert import array_to_cloud, array_to_pose_array, pose_array_to_array
-from incision_planner.ros.graph import LocalGraph
 
 SCENE = builtin_scene()
 

@@ -14,13 +14,14 @@ import os
 from pathlib import Path
 from typing import Any
 
+from ..bag.reader import read_messages
 from ..core.metrics import CostWeights, parse_weight_overrides
 from ..core.plan import plan_document
 from ..core.scene import settings_to_json
 from ..core.search import CandidateRecord, rank
 from ..ros import topics
 from ..ros.messages import point_array, record_from_result_msg, result_problem, settings_from_msg, weights_from_msg
-from .reader import read_messages
+from .plan import format_summary, format_table
 
 
 def rescore_bag(path: str | os.PathLike[str], weights: CostWeights | None = None,
@@ -60,8 +61,6 @@ def rescore_bag(path: str | os.PathLike[str], weights: CostWeights | None = None
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ..cli import format_summary, format_table
-
     parser = argparse.ArgumentParser(prog="rescore", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bag", type=Path)
