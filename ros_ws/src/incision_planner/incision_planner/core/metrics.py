@@ -208,7 +208,7 @@ class CostWeights(Mapping[str, float]):
         defaults = weight_defaults()
         for name in values:
             if name not in defaults:
-                raise ValueError(f"CostWeights.{name}: unknown weight (known: {', '.join(defaults)})")
+                raise ValueError(f"weights: unknown weight {name!r} (known: {', '.join(defaults)})")
         merged = {name: _check_weight(name, values.get(name, default)) for name, default in defaults.items()}
         object.__setattr__(self, "_values", merged)
 
