@@ -540,11 +540,11 @@ def recover(
                 written += 1
             # channels that were declared but never got a message are kept too
             for channel in scan.channels.values():
-                schema = scan.schemas.get(channel.schema_id)
-                if channel.topic not in known and schema is not None:
+                declared = scan.schemas.get(channel.schema_id)
+                if channel.topic not in known and declared is not None:
                     writer.add_recorded_topic(
-                        channel.topic, schema.name, schema.encoding,
-                        schema.data.decode("utf-8", errors="replace"), dict(channel.metadata),
+                        channel.topic, declared.name, declared.encoding,
+                        declared.data.decode("utf-8", errors="replace"), dict(channel.metadata),
                     )
                     known.add(channel.topic)
             chunks_ok += scan.chunks_ok

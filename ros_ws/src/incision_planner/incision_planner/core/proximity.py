@@ -390,6 +390,7 @@ def generalized_repulsive_force(
         raise ValueError(f"links must be a ToolLinks, got {type(links).__name__}")
     if not isinstance(params, RepulsionParams):
         raise ValueError(f"params must be a RepulsionParams, got {type(params).__name__}")
+    h: FloatArray | None
     if isinstance(cloud, PreparedCloud):
         pts, h = cloud.points, cloud.homogeneous
     else:
@@ -399,7 +400,7 @@ def generalized_repulsive_force(
     m = links.m
     n_links = m + 1
     n_pts = pts.shape[0]
-    if n_pts == 0:
+    if n_pts == 0 or h is None:
         return RepulsionResult(np.zeros(4 + m), float("inf"), -1, False)
 
     seg = links.segments
@@ -427,7 +428,7 @@ def generalized_repulsive_force(
     t_u *= ab2[:, None]
     dist2 += t_u
     threshold = params.reach**2 + _CULL_SLACK_SQ
-    near = (dist2 <= threshold).any(axis=0)
+    near: NDArray[np.bool_] = np.asarray((dist2 <= threshold).any(axis=0))
     nearest = np.argmin(dist2, axis=1)  # (L,)
     near[nearest] = True
     idx = np.flatnonzero(near)  # (K,), sorted

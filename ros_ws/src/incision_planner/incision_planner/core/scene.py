@@ -198,13 +198,18 @@ def settings_from_json(spec: dict[str, Any]) -> tuple[SimulationSettings, CostWe
 
 def grid_from_json(spec: dict[str, Any]) -> CandidateGrid:
     """A CandidateGrid from scene.json's ``candidates.grid`` (the y/z axes of eq 28 unless given)."""
+    def vector(key: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
+        x, y, z = (float(v) for v in spec.get(key, default))
+        return x, y, z
+
+    def index_range(key: str, default: tuple[int, int]) -> tuple[int, int]:
+        low, high = (int(v) for v in spec.get(key, default))
+        return low, high
+
     return CandidateGrid(
-        origin=tuple(float(x) for x in spec["p_u"]),
-        axis_1=tuple(float(x) for x in spec.get("axis_1", (0.0, 1.0, 0.0))),
-        axis_2=tuple(float(x) for x in spec.get("axis_2", (0.0, 0.0, 1.0))),
-        step=float(spec.get("step", 0.01)),
-        i_range=tuple(int(x) for x in spec.get("y_r", (1, 10))),
-        j_range=tuple(int(x) for x in spec.get("z_r", (1, 6))),
+        origin=vector("p_u", CandidateGrid.origin), axis_1=vector("axis_1", (0.0, 1.0, 0.0)),
+        axis_2=vector("axis_2", (0.0, 0.0, 1.0)), step=float(spec.get("step", 0.01)),
+        i_range=index_range("y_r", (1, 10)), j_range=index_range("z_r", (1, 6)),
     )
 
 
