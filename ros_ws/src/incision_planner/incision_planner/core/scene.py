@@ -21,6 +21,7 @@ from .admittance import AdmittanceGains
 from .chain import ChainSpec, ToolSpec
 from .metrics import CostWeights, weight_names
 from .proximity import RepulsionParams
+from .readers import read_array
 from .robots import RobotSpec, robot_entry
 from .rollout import RolloutScene, SimulationSettings
 from .validation import check_candidate_points, check_grid, check_tumour_points
@@ -129,10 +130,7 @@ def _angle(value: float | str) -> float:
 def _load_cloud(directory: Path, name: str | None, what: str) -> np.ndarray:
     if not name:
         return np.zeros((0, 3))
-    cloud = np.load(directory / name)
-    if cloud.ndim != 2 or cloud.shape[1] != 3:
-        raise ValueError(f"{what}: expected an (M, 3) array in {name}, got {cloud.shape}")
-    return cloud.astype(float)
+    return read_array(directory / name, what, 3)
 
 
 def _robot_from_json(spec: dict[str, Any]) -> tuple[RobotSpec, tuple[float, ...] | None]:
@@ -241,9 +239,7 @@ def load_scene(directory: str | Path) -> Scene:
         centre, fitted = enclosing_sphere(tumour_cloud)
         radius = radius or fitted
     path = spec["path"]
-    poses = np.load(directory / path["poses"]).astype(float)
-    if poses.ndim != 2 or poses.shape[1] != 7:
-        raise ValueError(f"path.poses: expected an (P, 7) array in {path['poses']}, got {poses.shape}")
+    poses = read_array(directory / path["poses"], "path.poses", 7)
     return Scene(
         name=spec.get("name", directory.name), frame_id=spec.get("frame_id", "base_link"),
         forbidden=_load_cloud(directory, spec.get("forbidden", {}).get("cloud"), "forbidden.cloud"),
