@@ -49,9 +49,10 @@ if str(PACKAGE_DIR) not in sys.path:
     sys.path.insert(0, str(PACKAGE_DIR))
 
 from incision_planner.core import fast  # noqa: E402
+from incision_planner.core.engines import reference_rollout  # noqa: E402
 from incision_planner.core.rollout import RolloutScene, SimulationSettings  # noqa: E402
 from incision_planner.core.scene import Candidates, Scene, builtin_scene  # noqa: E402
-from incision_planner.core.search import plan_scene, reference_rollout  # noqa: E402
+from incision_planner.core.search import plan_scene  # noqa: E402
 
 # Candidates timed side by side with the reference: a feasible one far from the liver (exact-nearest
 # fallback), two with strong repulsion, and two excluded for the forbidden region (stop at ~3000 steps).
@@ -273,7 +274,7 @@ _RSS_CODE = """
 import resource, sys, numpy as np
 from dataclasses import replace
 from incision_planner.core.scene import builtin_scene
-from incision_planner.core import search, fast
+from incision_planner.core import engines, fast
 scene = builtin_scene()
 cloud = np.load(sys.argv[1]) if len(sys.argv) > 1 and sys.argv[1] else scene.forbidden
 geometry = replace(scene.rollout_scene(), forbidden=cloud)
@@ -285,7 +286,7 @@ for k in {candidates!r}:
     if engine == "fast":
         fast.fast_rollout(geometry, point, scene.settings)
     else:
-        search.reference_rollout(geometry, point, replace(scene.settings, steps={ref_steps}))
+        engines.reference_rollout(geometry, point, replace(scene.settings, steps={ref_steps}))
 hwm = [line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM")]
 print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, float(hwm[0]) / 1024.0 if hwm else -1.0)
 """

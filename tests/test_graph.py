@@ -25,10 +25,11 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
 from incision_planner.apps.local_graph import LocalGraph, executable
+from incision_planner.core.engines import reference_rollout
 from incision_planner.core.metrics import StepSets, cost_terms
 from incision_planner.core.rollout import Outcome
 from incision_planner.core.scene import builtin_scene
-from incision_planner.core.search import plan_scene, reference_rollout
+from incision_planner.core.search import plan_scene
 from incision_planner.ros import topics
 from incision_planner.ros.messages import sets_of
 

@@ -15,12 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from ..core.engines import ENGINES, rollout_engine
 from ..core.metrics import parse_weight_overrides
 from ..core.plan import plan_to_json
 from ..core.refine import dense_grid, refine
 from ..core.robots import ROBOTS
 from ..core.scene import BUILTIN_SCENE_DIR, CandidateGrid, Candidates, Scene, apply_overrides, load_scene
-from ..core.search import default_processes, plan_scene, rollout_engine
+from ..core.search import default_processes, plan_scene
 from ..core.validation import validate_scene
 
 
@@ -42,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scene", type=Path, default=BUILTIN_SCENE_DIR, help="scene directory (scene.json)")
     parser.add_argument("--json", type=Path, help="write the plan as JSON to this file")
     parser.add_argument("--processes", type=int, default=default_processes(), help="worker processes")
-    parser.add_argument("--engine", choices=("fast", "reference"), default="fast",
+    parser.add_argument("--engine", choices=sorted(ENGINES), default="fast",
                         help="rollout engine: compiled (default) or the equation-by-equation reference")
     parser.add_argument("--steps", type=int, help="override the number of integration steps N")
     parser.add_argument("--dt", type=float, help="override the integration step (s)")

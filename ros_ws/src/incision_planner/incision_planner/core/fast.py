@@ -358,7 +358,7 @@ def last_stats() -> RolloutStats:
 def fast_rollout(
     scene: RolloutScene, point: np.ndarray, settings: SimulationSettings, *, margin: float = DEFAULT_MARGIN
 ) -> RolloutResult:
-    """Drop-in replacement of ``search.reference_rollout`` (a ``search.RolloutFunction``).
+    """Drop-in replacement of ``engines.reference_rollout`` (an ``engines.RolloutFunction``).
 
     Parameters
     ----------

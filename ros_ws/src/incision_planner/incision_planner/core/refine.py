@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from .engines import RolloutFunction, reference_rollout
 from .scene import CandidateGrid, Candidates, Scene
-from .search import PlanResult, RolloutFunction, plan_scene, rank, reference_rollout
+from .search import PlanResult, plan_scene, rank
 
 
 @dataclass(frozen=True)

@@ -16,9 +16,10 @@ from typing import Any
 
 import numpy as np
 
+from .engines import RolloutFunction, reference_rollout
 from .metrics import CostTerms, CostWeights, StepSets, cost_terms
 from .plan import plan_settings
-from .rollout import Outcome, RolloutResult, RolloutScene, SimulationSettings, simulate_candidate
+from .rollout import Outcome, RolloutResult, RolloutScene, SimulationSettings
 from .scene import Scene
 
 
@@ -105,35 +106,6 @@ def rescore(plan: PlanResult, weights: CostWeights) -> PlanResult:
     return replace(plan, candidates=records, optimal_id=rank(records), weights=weights)
 
 
-# A rollout function: (scene geometry, incision point (3,), settings) -> RolloutResult. Lets the fast engine
-# replace the reference one without changing the search.
-RolloutFunction = Callable[[RolloutScene, np.ndarray, SimulationSettings], RolloutResult]
-
-_WORKER_CHAIN: dict[Any, Any] = {}
-
-
-def reference_rollout(scene: RolloutScene, point: np.ndarray, settings: SimulationSettings) -> RolloutResult:
-    """The reference engine, with the chain built once per process and per chain spec."""
-    chain = _WORKER_CHAIN.get(settings.chain)
-    if chain is None:
-        chain = _WORKER_CHAIN[settings.chain] = settings.chain.build()
-    return simulate_candidate(chain, scene, point, settings)
-
-
-def rollout_engine(name: str) -> RolloutFunction:
-    """The rollout function of an engine: "reference" (equation by equation) or "fast" (compiled; the
-    reference is used if the fast engine cannot be imported, e.g. without numba)."""
-    if name == "fast":
-        try:
-            from .fast import fast_rollout
-        except ImportError:
-            return reference_rollout
-        return fast_rollout
-    if name == "reference":
-        return reference_rollout
-    raise ValueError(f"engine: expected 'fast' or 'reference', got {name!r}")
-
-
 def _run_one(args: tuple[RolloutFunction, RolloutScene, np.ndarray, SimulationSettings]) -> RolloutResult:
     rollout, scene, point, settings = args
     return rollout(scene, point, settings)
@@ -185,12 +157,9 @@ def default_processes() -> int:
 __all__ = [
     "CandidateRecord",
     "PlanResult",
-    "RolloutFunction",
     "default_processes",
     "plan_scene",
     "rank",
     "record_from_rollout",
-    "reference_rollout",
     "rescore",
-    "rollout_engine",
 ]

@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..core.engines import RolloutFunction
 from ..core.plan import load_plan, plan_terms
 from ..core.scene import Scene
-from ..core.search import RolloutFunction
 from .figures import (
     LOG_FLOOR,
     METRICS,

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from ..core.chain import ToolChain
+from ..core.engines import RolloutFunction, reference_rollout
 from ..core.scene import Scene
-from ..core.search import RolloutFunction, reference_rollout
 
 __all__ = ["Trace", "default_rollout", "optimal_trace", "trace_from_joint_positions"]
 

@@ -42,11 +42,11 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from ..bag.errors import BagError
+from ..core.engines import rollout_engine
 from ..core.metrics import CostWeights
 from ..core.robots import robot_entry
 from ..core.rollout import Outcome, RolloutScene, SimulationSettings
 from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, apply_overrides, load_scene, settings_to_json
-from ..core.search import rollout_engine
 from ..core.urdf import chain_urdf
 from ..core.validation import SceneInputError
 from . import topics

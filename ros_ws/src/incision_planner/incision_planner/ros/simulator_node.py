@@ -19,14 +19,12 @@ from incision_msgs_py.msg import PlanScene, RolloutJob, RolloutResult, WorkerSta
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from ..core.engines import ENGINES, rollout_engine
 from ..core.rollout import RolloutScene, SimulationSettings
-from ..core.search import rollout_engine
 from . import topics
 from .messages import failed_result_msg, plan_scene_to_core, point_array, rollout_result_to_msg
 from .params import declare_parameters
 from .runtime import spin_node
-
-ENGINES = ("fast", "reference")
 
 
 @dataclass(frozen=True)
@@ -43,7 +41,7 @@ class SimulatorConfig:
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:
-            raise ValueError(f"engine: must be one of {ENGINES}, got {self.engine!r}")
+            raise ValueError(f"engine: must be one of {tuple(ENGINES)}, got {self.engine!r}")
         if self.heartbeat_period_s <= 0:
             raise ValueError(f"heartbeat_period_s: must be positive, got {self.heartbeat_period_s}")
         if self.cache_plans < 1:
