@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from incision_planner.ros.dispatch import Dispatcher
+from incision_planner.planning.dispatch import Dispatcher
 
 
 def book(candidates: int = 5, **kwargs) -> Dispatcher:

@@ -48,9 +48,9 @@ from ..core.rollout import Outcome, RolloutScene, SimulationSettings
 from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, enclosing_sphere, load_scene, settings_to_json
 from ..core.search import rollout_engine
 from ..core.urdf import chain_urdf
+from ..planning.dispatch import Dispatcher
 from . import topics
 from .conversions import SceneInputError, msgs_to_points, pose_array_to_array, scene_from_msgs
-from .dispatch import Dispatcher
 from .messages import grid_from_msg, make_job, make_plan_scene, point_msg, result_problem, weights_from_msg
 from .params import declare_parameters
 from .recorder import PlanRecorder
