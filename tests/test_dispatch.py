@@ -130,3 +130,14 @@ def test_after_max_attempts_a_job_is_given_up() -> None:
     assert d.assign(1.0) == []
     (given_up,) = d.exhausted("p")
     assert given_up.job_id == 0 and given_up.attempt == 3 and given_up.problem == "rollout failed (2)"
+
+
+def test_a_plan_added_first_is_served_before_the_plans_already_queued() -> None:
+    d = book(3, max_outstanding=1)
+    d.add_plan("urgent", np.ones((1, 3)), np.zeros((1, 2), dtype=int), now=0.0, first=True)
+    d.heartbeat("a", 0.0)
+    (job,) = d.assign(0.0)
+    assert (job.plan_id, job.job_id) == ("urgent", 0)
+    assert d.complete("urgent", 0)
+    # then the plans in their order of arrival again
+    assert [(j.plan_id, j.job_id) for j in d.assign(0.1)] == [("p", 0)]

@@ -90,8 +90,13 @@ class Dispatcher:
         return sorted(w for w, seen in self._heartbeats.items() if now - seen <= self.worker_timeout_s)
 
     # ------------------------------------------------------------------ plans
-    def add_plan(self, plan_id: str, points: np.ndarray, indices: np.ndarray, now: float) -> None:
-        """Queue one job per candidate; points (K, 3), indices (K, 2)."""
+    def add_plan(self, plan_id: str, points: np.ndarray, indices: np.ndarray, now: float,
+                 first: bool = False) -> None:
+        """Queue one job per candidate; points (K, 3), indices (K, 2).
+
+        ``first``: its jobs go out before those of the plans already queued (the last job of a plan, such as
+        the optimum's re-run, should not wait behind every job of the plans that came after it).
+        """
         with self._lock:
             if plan_id in self._plans:
                 raise ValueError(f"plan_id: {plan_id!r} already in flight")
@@ -100,6 +105,8 @@ class Dispatcher:
                 for k in range(len(points))
             }
             self._plans[plan_id] = _Plan(jobs=jobs, pending=deque(jobs), created_at=now)
+            if first:  # assign() serves plans in the dict's order
+                self._plans = {plan_id: self._plans.pop(plan_id), **self._plans}
 
     def remove_plan(self, plan_id: str) -> None:
         with self._lock:
