@@ -1,0 +1,554 @@
+"""A plan's life cycle without ROS: its slot, its jobs, the results it accepts, and what became of it.
+
+The planner node feeds a :class:`Session` what it hears (heartbeats, rollout results, the scorer's rankings,
+the optimum's joint states) together with the time, and publishes what the session hands back (jobs, results
+to send again); the session reads no clock and imports no ROS, so every turn of a plan can be tested with
+hand-made clocks (tests/test_session.py). A plan goes through:
+
+1. a slot: at most ``max_plans`` plans run at once, further calls wait first come, first served
+   (:class:`Slots`);
+2. one job per candidate, handed to live workers through the :class:`~.dispatch.Dispatcher`; the first valid
+   result per candidate is accepted, later duplicates are ignored, malformed ones are re-run elsewhere;
+3. the scorer's complete ranking; then, when a candidate is feasible, one more job: the optimum re-run by a
+   worker, which publishes its joint trajectory (the planner never simulates). That job carries the optimal
+   candidate's ``candidate_id``, so the scorer, which keeps the first result per candidate, ignores its
+   result, and ``job_id`` = K (one past the candidates' job ids), so the session tells it apart;
+4. a verdict (:meth:`Session.verdict`, the one failure policy): done, or why not.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Generic, NamedTuple, Protocol, TypeVar
+
+import numpy as np
+
+from ..core.scene import Candidates
+from .dispatch import Dispatcher
+
+
+class RolloutReply(Protocol):
+    """What the session reads of a worker's result (the fields of incision_msgs_py/RolloutResult)."""
+
+    @property
+    def plan_id(self) -> str: ...
+
+    @property
+    def job_id(self) -> int: ...
+
+    @property
+    def candidate_id(self) -> int: ...
+
+    @property
+    def worker(self) -> str: ...
+
+
+ResultT = TypeVar("ResultT", bound=RolloutReply)
+ScoresT = TypeVar("ScoresT")
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """The life-cycle settings (the planner's parameters of the same names; times in s).
+
+    max_plans : plans run at once.   max_outstanding : jobs a worker holds at once.
+    max_attempts : runs of one job before the plan gives it up (0 = never).
+    worker_timeout_s : heartbeat silence after which a worker is gone.   job_timeout_s : 0 = never re-assign.
+    no_worker_timeout_s, scorer_timeout_s, plan_timeout_s : see :meth:`Session.verdict`.
+    """
+
+    max_plans: int
+    max_outstanding: int
+    max_attempts: int
+    worker_timeout_s: float
+    job_timeout_s: float
+    no_worker_timeout_s: float
+    scorer_timeout_s: float
+    plan_timeout_s: float
+
+    def __post_init__(self) -> None:
+        if self.job_timeout_s < 0:
+            raise ValueError(f"job_timeout_s: must be >= 0, got {self.job_timeout_s}")
+        for name in ("worker_timeout_s", "no_worker_timeout_s", "scorer_timeout_s", "plan_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
+        if self.max_outstanding < 1:
+            raise ValueError(f"max_outstanding: must be >= 1, got {self.max_outstanding}")
+        if self.max_attempts < 0:
+            raise ValueError(f"max_attempts: must be >= 0, got {self.max_attempts}")
+        if self.max_plans < 1:
+            raise ValueError(f"max_plans: must be >= 1, got {self.max_plans}")
+
+
+class PlanVerdict(Enum):
+    """What became of a plan (:meth:`Session.verdict`)."""
+
+    RUNNING = "running"  # nothing to do yet
+    DONE = "done"  # ranked, and the optimum's trajectory received (or no candidate is feasible)
+    OPTIMUM_LOST = "optimum_lost"  # ranked, but the optimum's trajectory did not come: the ranking stands
+    FAILED_ATTEMPTS = "failed_attempts"  # a job failed max_attempts times
+    NO_WORKER = "no_worker"  # no simulator worker heard of for no_worker_timeout_s
+    TIMED_OUT = "timed_out"  # the plan took longer than plan_timeout_s
+    SCORER_SILENT = "scorer_silent"  # every candidate answered, no complete ranking within scorer_timeout_s
+    RESEND = "resend"  # every candidate answered a while ago, the ranking is incomplete: send its results again
+
+    @property
+    def final(self) -> bool:
+        """The plan ends with this verdict."""
+        return self not in (PlanVerdict.RUNNING, PlanVerdict.RESEND)
+
+    @property
+    def ranked(self) -> bool:
+        """The plan answers with the scorer's ranking (otherwise with the verdict's reason as its error)."""
+        return self in (PlanVerdict.DONE, PlanVerdict.OPTIMUM_LOST)
+
+
+class Verdict(NamedTuple):
+    """A verdict and its reason: the caller's error for a failure, a note for OPTIMUM_LOST, else ""."""
+
+    kind: PlanVerdict
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Ranking:
+    """What the session needs of a scorer's ranking of one plan.
+
+    complete : every candidate is scored.   scored : the candidate ids it holds.
+    optimal_candidate_id : the optimum's candidate id; -1 when no candidate is feasible.
+    """
+
+    complete: bool
+    scored: frozenset[int]
+    optimal_candidate_id: int
+
+
+@dataclass(frozen=True)
+class JobOrder:
+    """A job to publish, addressed to one worker. point : (3,) base frame, metres.
+
+    optimum : the optimum's re-run: the worker publishes its joint trajectory as the plan's optimum.
+    """
+
+    plan_id: str
+    job_id: int
+    worker: str
+    attempt: int
+    candidate_id: int
+    index: tuple[int, int]
+    point: np.ndarray
+    optimum: bool = False
+
+
+class Intake(Enum):
+    """What the session made of a worker's result."""
+
+    NOT_OURS = "not_ours"  # no such plan here
+    UNKNOWN_JOB = "unknown_job"  # no such job in the plan (or another candidate's)
+    MALFORMED = "malformed"  # rejected: the job runs again, on another worker when one is live
+    DUPLICATE = "duplicate"  # the job was done already (a slow worker finishing a re-assigned job)
+    ACCEPTED = "accepted"  # a candidate's first valid result
+    OPTIMUM = "optimum"  # the optimum's re-run
+
+
+@dataclass(frozen=True)
+class Received:
+    """The intake of one result; ``problem`` for MALFORMED; the plan's (done, total) candidates and its age (s)
+    for ACCEPTED and OPTIMUM."""
+
+    intake: Intake
+    problem: str = ""
+    done: int = 0
+    total: int = 0
+    elapsed_s: float = 0.0
+
+
+class Resend(NamedTuple, Generic[ResultT]):
+    """Accepted results that the scorer's latest ranking lacks (``candidate_ids`` ascending): publish them again."""
+
+    plan_id: str
+    candidate_ids: list[int]
+    results: list[ResultT]
+
+
+class Trajectory(NamedTuple):
+    """The optimum's joint trajectory as its worker published it: times (K,) s; positions (K, n + m) rad."""
+
+    times: np.ndarray
+    positions: np.ndarray
+
+
+def recorded_states(steps: int, record_every: int) -> int:
+    """Joint states a rollout of ``steps`` steps keeps: steps 0, k, 2k, ... below ``steps`` (k = record_every)."""
+    return (steps - 1) // record_every + 1
+
+
+class Slots:
+    """At most ``size`` plans at once; further calls wait in line, first come, first served. Thread-safe."""
+
+    def __init__(self, size: int) -> None:
+        if size < 1:
+            raise ValueError(f"max_plans: must be >= 1, got {size}")
+        self.size = size
+        self._running = 0  # plans holding a slot
+        self._waiting: deque[Callable[[], None]] = deque()
+        self._lock = threading.Lock()
+
+    def acquire(self, on_granted: Callable[[], None]) -> int:
+        """Take a slot. Returns 0 when one was free (``on_granted`` is not called), else the call's place in
+        line (>= 1): ``on_granted`` is called when a finishing plan hands its slot over."""
+        with self._lock:
+            if self._running < self.size and not self._waiting:
+                self._running += 1
+                return 0
+            self._waiting.append(on_granted)
+            return len(self._waiting)
+
+    def release(self) -> None:
+        """A plan is over: its slot goes to the first call in line, or is free again."""
+        with self._lock:
+            waiter = self._waiting.popleft() if self._waiting else None
+            if waiter is None:
+                self._running -= 1
+        if waiter is not None:
+            waiter()
+
+    @property
+    def running(self) -> int:
+        return self._running
+
+    @property
+    def waiting(self) -> int:
+        return len(self._waiting)
+
+
+@dataclass
+class _Optimum(Generic[ResultT]):
+    """The optimum's re-run: its dispatcher entry (a one-job plan of its own, ``key``), its job id in the plan,
+    its result, and its joint states by stamp (ns; duplicates of a re-run overwrite the same steps)."""
+
+    key: str
+    job_id: int
+    candidate_id: int
+    result: ResultT | None = None
+    result_at: float = 0.0
+    states: dict[int, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass
+class _PlanState(Generic[ResultT, ScoresT]):
+    plan_id: str
+    candidates: Candidates
+    steps: int
+    stream_length: int  # joint states of the optimum's (feasible, full-length) rollout
+    started: float
+    on_finish: Callable[[Verdict], None]
+    notes: list[str]
+    last_result_at: float
+    resent_at: float = -math.inf
+    results: dict[int, ResultT] = field(default_factory=dict)  # the accepted result of each candidate
+    scores: ScoresT | None = None  # the latest ranking until the optimum's re-run starts: then the answer's
+    ranking: Ranking | None = None
+    optimum: _Optimum[ResultT] | None = None
+    verdict: Verdict | None = None  # set once, when the plan ends
+
+
+class Session(Generic[ResultT, ScoresT]):
+    """The plans in flight and their workers. Thread-safe: the node's callbacks may call it from any thread.
+
+    Parameters
+    ----------
+    config : the life-cycle settings.
+    check : ``check(result, steps, point)`` -> why a worker's result cannot be used ("" if it can), for a job
+        of ``steps`` steps at ``point`` (3,), base frame; a malformed result is rejected and its job re-run.
+    """
+
+    #: s; every candidate answered this long ago but the ranking is incomplete: re-send (at most this often)
+    RESEND_AFTER_S = 2.0
+    #: s; the optimum's result is in, its joint states are not all: wait this long for them
+    STREAM_WAIT_S = 10.0
+
+    def __init__(self, config: SessionConfig, check: Callable[[ResultT, int, np.ndarray], str]) -> None:
+        self.config = config
+        self.dispatcher = Dispatcher(config.max_outstanding, config.worker_timeout_s, config.job_timeout_s,
+                                     max_attempts=config.max_attempts)
+        self.slots = Slots(config.max_plans)
+        self._check = check
+        self._plans: dict[str, _PlanState[ResultT, ScoresT]] = {}
+        self._lock = threading.Lock()  # the plans' states; taken before the dispatcher's own lock, never after
+        self._last_worker_seen = -math.inf
+
+    # ------------------------------------------------------------------ workers
+    def heartbeat(self, worker: str, now: float, idle: bool) -> None:
+        """A worker is alive; ``idle`` when it has no job running or queued."""
+        self.dispatcher.heartbeat(worker, now, idle=idle)
+        self._last_worker_seen = now
+
+    def live_workers(self, now: float) -> list[str]:
+        return self.dispatcher.live_workers(now)
+
+    # ------------------------------------------------------------------ plans
+    def start(self, plan_id: str, candidates: Candidates, steps: int, record_every: int, now: float,
+              on_finish: Callable[[Verdict], None], notes: tuple[str, ...] = ()) -> None:
+        """A plan of ``steps``-step rollouts at ``candidates`` (base frame), its jobs queued; ``on_finish`` is
+        called once, with its final verdict (from whichever thread makes it final)."""
+        with self._lock:
+            if plan_id in self._plans:
+                raise ValueError(f"plan_id: {plan_id!r} already in flight")
+            self._plans[plan_id] = _PlanState(
+                plan_id=plan_id, candidates=candidates, steps=steps,
+                stream_length=recorded_states(steps, record_every), started=now, on_finish=on_finish,
+                notes=list(notes), last_result_at=now,
+            )
+            self.dispatcher.add_plan(plan_id, candidates.points, candidates.indices, now)
+
+    def remove(self, plan_id: str) -> None:
+        """Forget a plan (its answer is out): later results for it are not ours."""
+        with self._lock:
+            plan = self._plans.pop(plan_id, None)
+            if plan is not None:
+                self._drop_jobs(plan)
+
+    def note(self, plan_id: str, message: str) -> None:
+        """A finding for the plan's answer (e.g. its recording failed)."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is not None:
+                plan.notes.append(message)
+
+    def notes(self, plan_id: str) -> list[str]:
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            return [] if plan is None else list(plan.notes)
+
+    def scores(self, plan_id: str) -> ScoresT | None:
+        """The ranking the plan answers with (the scorer's latest while it is not complete)."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            return None if plan is None else plan.scores
+
+    def trajectory(self, plan_id: str) -> Trajectory | None:
+        """The optimum's joint trajectory, once its result and every joint state are in (else None)."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            optimum = None if plan is None else plan.optimum
+            if plan is None or optimum is None or not self._received(plan):
+                return None
+            stamps = sorted(optimum.states)
+            return Trajectory(times=np.array(stamps, dtype=float) * 1e-9,
+                              positions=np.array([optimum.states[s] for s in stamps], dtype=float))
+
+    # ------------------------------------------------------------------ jobs and results
+    def dispatch(self, now: float) -> list[JobOrder]:
+        """Hand pending jobs to workers with room: the orders to publish."""
+        with self._lock:
+            optimum_of = {p.optimum.key: p for p in self._plans.values() if p.optimum is not None}
+            orders = []
+            for job in self.dispatcher.assign(now):
+                plan = optimum_of.get(job.plan_id)
+                if plan is None or plan.optimum is None:
+                    orders.append(JobOrder(job.plan_id, job.job_id, job.worker or "", job.attempt, job.candidate_id,
+                                           job.index, job.point))
+                else:
+                    orders.append(JobOrder(plan.plan_id, plan.optimum.job_id, job.worker or "", job.attempt,
+                                           plan.optimum.candidate_id, job.index, job.point, optimum=True))
+            return orders
+
+    def on_result(self, result: ResultT, now: float) -> Received:
+        """A worker's result: accepted (the first valid one per job), a duplicate, or malformed (re-run)."""
+        with self._lock:
+            plan = self._plans.get(result.plan_id)
+            if plan is None:
+                return Received(Intake.NOT_OURS)
+            optimum = plan.optimum
+            is_optimum = optimum is not None and result.job_id == optimum.job_id
+            key, job_id = (optimum.key, 0) if optimum is not None and is_optimum else (plan.plan_id, result.job_id)
+            job = self.dispatcher.job(key, job_id)
+            candidate_id = optimum.candidate_id if optimum is not None and is_optimum else None
+            if job is None or result.candidate_id != (job.candidate_id if candidate_id is None else candidate_id):
+                return Received(Intake.UNKNOWN_JOB)
+            problem = self._check(result, plan.steps, job.point)
+            if problem:
+                self.dispatcher.reject(key, job_id, result.worker, f"{result.worker}: {problem}")
+                return Received(Intake.MALFORMED, problem)
+            if not self.dispatcher.complete(key, job_id):
+                return Received(Intake.DUPLICATE)
+            if optimum is not None and is_optimum:
+                optimum.result, optimum.result_at = result, now
+            else:
+                plan.last_result_at = now
+                plan.results[result.candidate_id] = result
+            done, total = self.dispatcher.progress(plan.plan_id)
+            received = Received(Intake.OPTIMUM if is_optimum else Intake.ACCEPTED, "", done, total,
+                                now - plan.started)
+            _, finished = self._settle(plan, now, tick=False)
+        self._announce(finished)
+        return received
+
+    def on_scores(self, plan_id: str, scores: ScoresT, ranking: Ranking, now: float) -> bool:
+        """The scorer's ranking of a plan. True when it completed the plan's candidates and the optimum's job
+        is now queued (dispatch at once)."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is None:
+                return False
+            had_optimum = plan.optimum is not None
+            if not had_optimum and plan.verdict is None:  # the ranking that completes the plan is its answer
+                plan.scores, plan.ranking = scores, ranking
+            _, finished = self._settle(plan, now, tick=False)
+            queued = not had_optimum and plan.optimum is not None
+        self._announce(finished)
+        return queued
+
+    def on_optimum_state(self, plan_id: str, stamp_ns: int, positions: np.ndarray, now: float) -> None:
+        """One joint state (n + m,) rad at ``stamp_ns`` of a plan's optimum, as its worker published it."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is None or plan.optimum is None or plan.verdict is not None:
+                return
+            plan.optimum.states[stamp_ns] = np.asarray(positions, dtype=float)
+            _, finished = self._settle(plan, now, tick=False)
+        self._announce(finished)
+
+    # ------------------------------------------------------------------ the policy
+    def verdict(self, plan_id: str, now: float) -> Verdict:
+        """What became of a plan at ``now`` (s, the clock of every other call): THE failure policy.
+
+        Once ranked (the scorer's complete ranking and every candidate's result), the plan is DONE when no
+        candidate is feasible; else when the optimum's re-run is in, result and joint states. Failing that,
+        in this order: a job failed ``max_attempts`` times (FAILED_ATTEMPTS); no worker alive, and none heard
+        of for ``no_worker_timeout_s`` since the plan started (NO_WORKER); older than ``plan_timeout_s``
+        (TIMED_OUT). Once the optimum's job is out, each of these (and its joint states still missing
+        STREAM_WAIT_S after its result) is OPTIMUM_LOST instead: the ranking stands. Before the ranking, with
+        every candidate answered: the last result older than RESEND_AFTER_S, and no re-send for as long,
+        within ``scorer_timeout_s``: RESEND; beyond ``scorer_timeout_s``: SCORER_SILENT. Else RUNNING.
+        """
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is None:
+                raise KeyError(f"plan {plan_id!r}: not in flight")
+            return plan.verdict if plan.verdict is not None else self._verdict(plan, now)
+
+    def _verdict(self, plan: _PlanState[ResultT, ScoresT], now: float) -> Verdict:
+        c = self.config
+        optimum = plan.optimum
+        if optimum is None and plan.ranking is not None and self._ranked(plan) \
+                and not 0 <= plan.ranking.optimal_candidate_id < len(plan.candidates):
+            return Verdict(PlanVerdict.DONE)  # no candidate is feasible: no optimum to re-run
+        if optimum is not None and self._received(plan):
+            return Verdict(PlanVerdict.DONE)
+        exhausted = self.dispatcher.exhausted(plan.plan_id if optimum is None else optimum.key)
+        silent = now - max(plan.started, self._last_worker_seen) > c.no_worker_timeout_s
+        if exhausted:
+            job = exhausted[0]
+            candidate_id = job.candidate_id if optimum is None else optimum.candidate_id
+            verdict = Verdict(PlanVerdict.FAILED_ATTEMPTS, f"candidate {candidate_id} {list(job.index)} failed "
+                                                           f"{job.attempt} times (max_attempts); last: {job.problem}")
+        elif silent and not self.dispatcher.live_workers(now):
+            verdict = Verdict(PlanVerdict.NO_WORKER, f"no simulator worker available for "
+                                                     f"{c.no_worker_timeout_s:g} s (start one with `simulator`)")
+        elif now - plan.started > c.plan_timeout_s:
+            verdict = Verdict(PlanVerdict.TIMED_OUT, f"plan timed out after {c.plan_timeout_s:g} s")
+        elif optimum is not None:
+            if optimum.result is None or now - optimum.result_at <= self.STREAM_WAIT_S:
+                return Verdict(PlanVerdict.RUNNING)
+            verdict = Verdict(PlanVerdict.OPTIMUM_LOST, f"{len(optimum.states)} of {plan.stream_length} joint "
+                                                        f"states {self.STREAM_WAIT_S:g} s after its result")
+        elif self.dispatcher.is_complete(plan.plan_id):
+            quiet = now - plan.last_result_at
+            if quiet > c.scorer_timeout_s:
+                return Verdict(PlanVerdict.SCORER_SILENT, f"the scorer did not rank the plan within "
+                                                          f"{c.scorer_timeout_s:g} s of the last result (is "
+                                                          f"`scorer` running?)")
+            if quiet > self.RESEND_AFTER_S and now - plan.resent_at > self.RESEND_AFTER_S:
+                return Verdict(PlanVerdict.RESEND)
+            return Verdict(PlanVerdict.RUNNING)
+        else:
+            return Verdict(PlanVerdict.RUNNING)
+        if optimum is not None:
+            return Verdict(PlanVerdict.OPTIMUM_LOST, f"the optimum's trajectory was not received: {verdict.reason}")
+        return verdict
+
+    def tick(self, now: float) -> list[Resend[ResultT]]:
+        """Apply the verdicts at ``now``: end the plans whose verdict is final (each ``on_finish`` is called),
+        and return the results to send again to the scorer."""
+        resends: list[Resend[ResultT]] = []
+        finished = []
+        with self._lock:
+            for plan in list(self._plans.values()):
+                if plan.verdict is not None:
+                    continue
+                verdict, done = self._settle(plan, now, tick=True)
+                if done is not None:
+                    finished.append(done)
+                elif verdict.kind is PlanVerdict.RESEND:
+                    scored = plan.ranking.scored if plan.ranking is not None else frozenset()
+                    missing = sorted(set(plan.results) - scored)
+                    resends.append(Resend(plan.plan_id, missing, [plan.results[k] for k in missing]))
+        for done in finished:
+            self._announce(done)
+        return resends
+
+    # ------------------------------------------------------------------ internals (under self._lock)
+    def _ranked(self, plan: _PlanState[ResultT, ScoresT]) -> bool:
+        return plan.ranking is not None and plan.ranking.complete and self.dispatcher.is_complete(plan.plan_id)
+
+    def _received(self, plan: _PlanState[ResultT, ScoresT]) -> bool:
+        optimum = plan.optimum
+        return optimum is not None and optimum.result is not None and len(optimum.states) >= plan.stream_length
+
+    def _settle(self, plan: _PlanState[ResultT, ScoresT], now: float, tick: bool
+                ) -> tuple[Verdict, tuple[Callable[[Verdict], None], Verdict] | None]:
+        """Queue the optimum's job once the plan is ranked, then judge it: a final verdict ends the plan (on
+        an event only DONE does: failures are judged on the tick); RESEND marks the re-send (tick only)."""
+        if plan.verdict is not None:  # ended already: a plan has one verdict
+            return plan.verdict, None
+        ranking = plan.ranking
+        if plan.optimum is None and ranking is not None and self._ranked(plan) \
+                and 0 <= ranking.optimal_candidate_id < len(plan.candidates):
+            k = ranking.optimal_candidate_id
+            key = f"{plan.plan_id}/optimum"
+            self.dispatcher.add_plan(key, plan.candidates.points[k:k + 1], plan.candidates.indices[k:k + 1], now,
+                                     first=True)
+            plan.optimum = _Optimum(key=key, job_id=len(plan.candidates), candidate_id=k)
+        verdict = self._verdict(plan, now)
+        if verdict.kind.final and (tick or verdict.kind is PlanVerdict.DONE):
+            plan.verdict = verdict
+            self._drop_jobs(plan)
+            return verdict, (plan.on_finish, verdict)
+        if tick and verdict.kind is PlanVerdict.RESEND:
+            plan.resent_at = now
+        return verdict, None
+
+    def _drop_jobs(self, plan: _PlanState[ResultT, ScoresT]) -> None:
+        self.dispatcher.remove_plan(plan.plan_id)
+        if plan.optimum is not None:
+            self.dispatcher.remove_plan(plan.optimum.key)
+
+    @staticmethod
+    def _announce(finished: tuple[Callable[[Verdict], None], Verdict] | None) -> None:
+        if finished is not None:  # outside the lock: the callback may wake the plan's caller
+            on_finish, verdict = finished
+            on_finish(verdict)
+
+
+__all__ = [
+    "Intake",
+    "JobOrder",
+    "PlanVerdict",
+    "Ranking",
+    "Received",
+    "Resend",
+    "RolloutReply",
+    "Session",
+    "SessionConfig",
+    "Slots",
+    "Trajectory",
+    "Verdict",
+    "recorded_states",
+]

@@ -1,0 +1,338 @@
+"""A plan's life cycle without ROS (planning.session): slots, jobs, results, the optimum's re-run, and every
+verdict of the failure policy, on hand-made clocks (times in s)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+
+from incision_planner.core.scene import Candidates
+from incision_planner.planning.session import (
+    Intake,
+    JobOrder,
+    PlanVerdict,
+    Ranking,
+    Session,
+    SessionConfig,
+    Slots,
+    Verdict,
+    recorded_states,
+)
+
+CONFIG = SessionConfig(max_plans=2, max_outstanding=2, max_attempts=3, worker_timeout_s=3.0, job_timeout_s=0.0,
+                       no_worker_timeout_s=10.0, scorer_timeout_s=10.0, plan_timeout_s=100.0)
+STEPS, EVERY = 50, 10  # the optimum's stream: steps 0, 10, 20, 30, 40 -> 5 joint states
+
+
+@dataclass(frozen=True)
+class Result:
+    """A worker's result as the session reads it; ``ok`` False makes it malformed."""
+
+    plan_id: str
+    job_id: int
+    candidate_id: int
+    worker: str
+    ok: bool = True
+
+
+def check(result: Result, steps: int, point: np.ndarray) -> str:
+    assert steps == STEPS and point.shape == (3,)
+    return "" if result.ok else "k_c: 3 values for steps_done = 50"
+
+
+def reply(order: JobOrder, ok: bool = True, worker: str | None = None) -> Result:
+    return Result(order.plan_id, order.job_id, order.candidate_id, worker or order.worker, ok)
+
+
+class Plan:
+    """A session with one plan of ``k`` candidates (points 1 cm apart along x), and what became of it."""
+
+    def __init__(self, k: int = 3, plan_id: str = "p", session: Session | None = None, now: float = 0.0,
+                 **config: float) -> None:
+        self.session: Session[Result, str] = session or Session(replace(CONFIG, **config), check)
+        self.plan_id = plan_id
+        self.candidates = Candidates.from_points(np.array([[0.01 * i, 0.0, 0.0] for i in range(k)]))
+        self.verdicts: list[Verdict] = []
+        self.session.start(plan_id, self.candidates, STEPS, EVERY, now, self.verdicts.append, notes=("a note",))
+
+    def ranking(self, complete: bool = True, optimal: int = 1, scored: range | None = None) -> Ranking:
+        ids = range(len(self.candidates)) if scored is None else scored
+        return Ranking(complete=complete, scored=frozenset(ids), optimal_candidate_id=optimal)
+
+    def run_candidates(self, now: float, worker: str = "w") -> list[JobOrder]:
+        """Every candidate's job handed to ``worker`` and answered at ``now``."""
+        orders: list[JobOrder] = []
+        self.session.heartbeat(worker, now, idle=True)
+        while len(orders) < len(self.candidates):
+            batch = self.session.dispatch(now)
+            assert batch, "jobs left but none handed out"
+            for order in batch:
+                assert self.session.on_result(reply(order), now).intake is Intake.ACCEPTED
+            orders += batch
+        return orders
+
+    def optimum_order(self, now: float) -> JobOrder:
+        (order,) = self.session.dispatch(now)
+        assert order.optimum
+        return order
+
+    def stream(self, now: float, count: int | None = None) -> None:
+        """The optimum's joint states (q = the step's time in each joint), the first ``count`` of them."""
+        for phi in list(range(0, STEPS, EVERY))[:count]:
+            self.session.on_optimum_state(self.plan_id, phi * 10_000_000, np.full(9, phi * 0.01), now)
+
+
+# ---------------------------------------------------------------------------------------------- slots
+def test_slots_are_taken_first_come_first_served() -> None:
+    slots = Slots(2)
+    granted: list[str] = []
+    assert slots.acquire(lambda: granted.append("a")) == 0
+    assert slots.acquire(lambda: granted.append("b")) == 0
+    assert slots.acquire(lambda: granted.append("c")) == 1
+    assert slots.acquire(lambda: granted.append("d")) == 2
+    assert (slots.running, slots.waiting) == (2, 2)
+    slots.release()
+    assert granted == ["c"]  # handed over: still two running
+    slots.release()
+    slots.release()
+    assert granted == ["c", "d"] and (slots.running, slots.waiting) == (1, 0)
+    # one slot is free and nobody waits: granted at once
+    assert slots.acquire(lambda: granted.append("e")) == 0
+    with pytest.raises(ValueError, match="max_plans"):
+        Slots(0)
+
+
+def test_the_config_names_a_bad_setting() -> None:
+    with pytest.raises(ValueError, match="no_worker_timeout_s: must be positive"):
+        replace(CONFIG, no_worker_timeout_s=0.0)
+    with pytest.raises(ValueError, match="job_timeout_s: must be >= 0"):
+        replace(CONFIG, job_timeout_s=-1.0)
+    with pytest.raises(ValueError, match="max_attempts"):
+        replace(CONFIG, max_attempts=-1)
+
+
+def test_recorded_states_are_the_multiples_of_record_every_below_steps() -> None:
+    for steps, every in ((1, 10), (10, 10), (11, 10), (1000, 10), (5000, 10), (7, 3)):
+        assert recorded_states(steps, every) == len(range(0, steps, every))
+
+
+# ---------------------------------------------------------------------------------------------- results
+def test_the_first_valid_result_counts_duplicates_and_strangers_do_not() -> None:
+    plan = Plan(k=2)
+    s = plan.session
+    s.heartbeat("w", 0.0, idle=True)
+    first, second = s.dispatch(0.0)
+    assert (first.job_id, first.candidate_id, first.worker, first.optimum) == (0, 0, "w", False)
+    np.testing.assert_array_equal(first.point, plan.candidates.points[0])
+    got = s.on_result(reply(first), 1.0)
+    assert (got.intake, got.done, got.total, got.elapsed_s) == (Intake.ACCEPTED, 1, 2, 1.0)
+    assert s.on_result(reply(first), 1.1).intake is Intake.DUPLICATE
+    assert s.on_result(replace(reply(second), candidate_id=0), 1.2).intake is Intake.UNKNOWN_JOB
+    assert s.on_result(replace(reply(second), job_id=7), 1.2).intake is Intake.UNKNOWN_JOB
+    assert s.on_result(replace(reply(second), plan_id="other"), 1.2).intake is Intake.NOT_OURS
+    assert s.on_result(reply(second), 1.3).done == 2
+
+
+def test_a_malformed_result_is_rerun_on_another_worker() -> None:
+    plan = Plan(k=1)
+    s = plan.session
+    s.heartbeat("bad", 0.0, idle=True)
+    s.heartbeat("good", 0.0, idle=True)
+    (order,) = s.dispatch(0.0)
+    assert order.worker == "bad"  # equal load: by name
+    got = s.on_result(reply(order, ok=False), 0.1)
+    assert got.intake is Intake.MALFORMED and got.problem.startswith("k_c")
+    (again,) = s.dispatch(0.2)
+    assert (again.job_id, again.worker, again.attempt) == (order.job_id, "good", 1)
+
+
+# ---------------------------------------------------------------------------------------------- verdicts
+def test_running_then_done_once_the_optimum_is_in() -> None:
+    plan = Plan(k=3)
+    s = plan.session
+    assert s.verdict("p", 0.0) == Verdict(PlanVerdict.RUNNING)
+    plan.run_candidates(1.0)
+    assert s.verdict("p", 1.0).kind is PlanVerdict.RUNNING  # every result in, no ranking yet
+    assert s.on_scores("p", "ranking", plan.ranking(optimal=2), 1.5)  # the optimum's job is queued
+    order = plan.optimum_order(1.5)
+    # the optimal candidate's id (the scorer has its result: it ignores this one), a job id of its own
+    assert (order.plan_id, order.candidate_id, order.job_id) == ("p", 2, 3)
+    np.testing.assert_array_equal(order.point, plan.candidates.points[2])
+    plan.stream(1.6, count=4)
+    got = s.on_result(reply(order), 1.7)
+    assert got.intake is Intake.OPTIMUM and (got.done, got.total) == (3, 3)
+    assert plan.verdicts == [] and s.trajectory("p") is None  # one joint state is still on its way
+    plan.stream(1.8)  # the whole stream, the first four again (a re-run's duplicates): five states
+    assert plan.verdicts == [Verdict(PlanVerdict.DONE)]
+    assert s.verdict("p", 99.0) == Verdict(PlanVerdict.DONE)
+    trajectory = s.trajectory("p")
+    assert trajectory is not None
+    np.testing.assert_allclose(trajectory.times, [0.0, 0.1, 0.2, 0.3, 0.4], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(trajectory.positions, np.repeat([[0.0], [0.1], [0.2], [0.3], [0.4]], 9, axis=1))
+    assert s.scores("p") == "ranking" and s.notes("p") == ["a note"]
+    s.on_scores("p", "re-scored", plan.ranking(optimal=0), 2.0)  # later rankings do not change the answer
+    assert s.scores("p") == "ranking"
+    assert s.tick(500.0) == [] and len(plan.verdicts) == 1  # final once: no timeout after the end
+    s.remove("p")
+    assert s.on_result(reply(order), 2.0).intake is Intake.NOT_OURS
+
+
+def test_done_at_once_when_no_candidate_is_feasible() -> None:
+    plan = Plan(k=2)
+    plan.run_candidates(1.0)
+    assert not plan.session.on_scores("p", "none feasible", plan.ranking(optimal=-1), 1.1)
+    assert plan.verdicts == [Verdict(PlanVerdict.DONE)]
+    assert plan.session.dispatch(1.2) == [] and plan.session.trajectory("p") is None
+
+
+def test_the_ranking_waits_for_the_planners_own_results() -> None:
+    """The scorer may rank every candidate before the planner has accepted the last result itself."""
+    plan = Plan(k=2)
+    s = plan.session
+    s.heartbeat("w", 0.0, idle=True)
+    first, second = s.dispatch(0.0)
+    s.on_result(reply(first), 1.0)
+    assert not s.on_scores("p", "complete", plan.ranking(), 1.1)
+    assert s.dispatch(1.1) == []
+    s.on_result(reply(second), 1.2)
+    assert plan.optimum_order(1.2).candidate_id == 1
+
+
+def test_failed_attempts() -> None:
+    plan = Plan(k=2, max_attempts=2)
+    s = plan.session
+    s.heartbeat("w", 0.0, idle=True)
+    for attempt in range(2):
+        bad = next(o for o in s.dispatch(0.1 * attempt) if o.job_id == 1)
+        assert bad.attempt == attempt
+        s.on_result(reply(bad, ok=False), 0.1 * attempt)
+    assert s.tick(0.5) == []
+    assert plan.verdicts == [Verdict(PlanVerdict.FAILED_ATTEMPTS, "candidate 1 [-1, -1] failed 2 times "
+                                     "(max_attempts); last: w: k_c: 3 values for steps_done = 50")]
+    assert s.dispatch(0.6) == []  # its jobs are gone
+
+
+def test_no_worker() -> None:
+    plan = Plan(k=1, now=100.0)
+    s = plan.session
+    s.tick(110.0)
+    assert plan.verdicts == []  # 10 s: not beyond no_worker_timeout_s
+    s.tick(110.5)
+    assert plan.verdicts == [Verdict(PlanVerdict.NO_WORKER, "no simulator worker available for 10 s (start one "
+                                                            "with `simulator`)")]
+
+
+def test_a_worker_heard_of_recently_keeps_the_plan_waiting() -> None:
+    plan = Plan(k=1, now=0.0)
+    s = plan.session
+    s.heartbeat("w", 5.0, idle=False)  # live until 8 s, heard of until 15 s
+    s.tick(14.0)
+    assert plan.verdicts == []
+    s.tick(15.5)
+    assert plan.verdicts[0].kind is PlanVerdict.NO_WORKER
+
+
+def test_timed_out() -> None:
+    plan = Plan(k=1, plan_timeout_s=30.0)
+    s = plan.session
+    for t in range(0, 31, 2):
+        s.heartbeat("w", float(t), idle=False)
+        s.tick(float(t))
+    assert plan.verdicts == []
+    s.heartbeat("w", 31.0, idle=False)
+    s.tick(31.0)
+    assert plan.verdicts == [Verdict(PlanVerdict.TIMED_OUT, "plan timed out after 30 s")]
+
+
+def test_resend_then_scorer_silent() -> None:
+    plan = Plan(k=3)
+    s = plan.session
+    plan.run_candidates(1.0)
+    s.on_scores("p", "partial", plan.ranking(complete=False, scored=range(1)), 1.5)
+    for t in (1.5, 3.0):  # answered 2 s ago or less: the scorer may still be on it
+        s.heartbeat("w", t, idle=True)
+        assert s.verdict("p", t).kind is PlanVerdict.RUNNING and s.tick(t) == []
+    s.heartbeat("w", 3.5, idle=True)
+    assert s.verdict("p", 3.5) == Verdict(PlanVerdict.RESEND)
+    (resend,) = s.tick(3.5)
+    assert resend.plan_id == "p" and resend.candidate_ids == [1, 2]
+    assert [r.candidate_id for r in resend.results] == [1, 2]
+    s.heartbeat("w", 5.0, idle=True)
+    assert s.tick(5.0) == []  # re-sent 1.5 s ago
+    s.heartbeat("w", 6.0, idle=True)
+    assert [r.candidate_ids for r in s.tick(6.0)] == [[1, 2]]
+    for t in (9.0, 11.0):
+        s.heartbeat("w", t, idle=True)
+        s.tick(t)
+    assert plan.verdicts == []  # 10 s after the last result: not beyond scorer_timeout_s
+    s.heartbeat("w", 11.5, idle=True)
+    s.tick(11.5)
+    assert plan.verdicts == [Verdict(PlanVerdict.SCORER_SILENT, "the scorer did not rank the plan within 10 s "
+                                                                "of the last result (is `scorer` running?)")]
+
+
+def test_an_incomplete_optimum_stream_loses_the_trajectory_not_the_ranking() -> None:
+    plan = Plan(k=2)
+    s = plan.session
+    plan.run_candidates(1.0)
+    s.on_scores("p", "ranking", plan.ranking(optimal=0), 1.0)
+    order = plan.optimum_order(1.0)
+    plan.stream(1.0, count=3)
+    s.on_result(reply(order), 2.0)
+    s.heartbeat("w", 12.0, idle=True)
+    s.tick(12.0)
+    assert plan.verdicts == []
+    s.heartbeat("w", 12.5, idle=True)
+    s.tick(12.5)
+    assert plan.verdicts == [Verdict(PlanVerdict.OPTIMUM_LOST, "the optimum's trajectory was not received: 3 of 5 "
+                                                               "joint states 10 s after its result")]
+    assert PlanVerdict.OPTIMUM_LOST.ranked and s.scores("p") == "ranking" and s.trajectory("p") is None
+
+
+@pytest.mark.parametrize("failure", ["attempts", "no_worker", "timeout"])
+def test_the_optimums_failures_lose_the_trajectory_not_the_ranking(failure: str) -> None:
+    plan = Plan(k=2, max_attempts=1, plan_timeout_s=50.0)
+    s = plan.session
+    plan.run_candidates(1.0)
+    s.on_scores("p", "ranking", plan.ranking(optimal=1), 1.0)
+    order = plan.optimum_order(1.0)
+    if failure == "attempts":
+        s.on_result(reply(order, ok=False), 1.5)
+        s.tick(1.5)
+        why = "candidate 1 [-1, -1] failed 1 times (max_attempts); last: w: k_c: 3 values for steps_done = 50"
+    elif failure == "no_worker":
+        s.tick(11.5)
+        why = "no simulator worker available for 10 s (start one with `simulator`)"
+    else:
+        s.heartbeat("w", 50.5, idle=False)
+        s.tick(50.5)
+        why = "plan timed out after 50 s"
+    assert plan.verdicts == [Verdict(PlanVerdict.OPTIMUM_LOST, f"the optimum's trajectory was not received: {why}")]
+
+
+def test_the_optimums_job_goes_before_other_plans_jobs() -> None:
+    first = Plan(k=1, plan_id="first")
+    second = Plan(k=4, plan_id="second", session=first.session)
+    s = first.session
+    s.heartbeat("w", 0.0, idle=True)
+    (order,) = [o for o in s.dispatch(0.0) if o.plan_id == "first"]  # w holds 2: first's job and second's 0
+    s.on_result(reply(order), 0.5)
+    s.on_scores("first", "ranking", first.ranking(optimal=0), 0.5)
+    (optimum,) = s.dispatch(0.5)  # before second's jobs 1-3
+    assert optimum.plan_id == "first" and optimum.optimum
+    assert second.verdicts == []
+
+
+def test_a_note_reaches_the_plan_and_remove_forgets_it() -> None:
+    plan = Plan(k=1)
+    plan.session.note("p", "recording stopped: disk full")
+    plan.session.note("unknown", "nobody hears this")
+    assert plan.session.notes("p") == ["a note", "recording stopped: disk full"]
+    with pytest.raises(ValueError, match="already in flight"):
+        Plan(k=1, session=plan.session)
+    plan.session.remove("p")
+    assert plan.session.notes("p") == [] and plan.session.scores("p") is None
+    with pytest.raises(KeyError):
+        plan.session.verdict("p", 0.0)
