@@ -7,3 +7,6 @@ uint32 attempt                         # 0 for the first try, incremented when r
 uint32 candidate_id
 int32[2] index
 geometry_msgs/Point point              # candidate incision point, base frame
+bool publish_optimum                   # the plan's optimum, run again after the ranking: publish its joint
+                                       # states on optimal_joint_states (frame <plan_id>/optimum) and its
+                                       # trace markers, not on rollout_joint_states

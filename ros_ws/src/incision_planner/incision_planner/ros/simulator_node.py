@@ -2,7 +2,9 @@
 
 Declares its parameters, keeps the plan scenes it has seen, and for each job: runs the rollout (fast engine
 by default), publishes the rollout's joint trajectory as ``sensor_msgs/JointState`` (decimated) and the
-candidate's metric sets as ``RolloutResult``. Heartbeats tell the planner it is alive. The rollouts run on a
+candidate's metric sets as ``RolloutResult``. A job marked ``publish_optimum`` (the plan's optimum, run again
+once the plan is ranked) publishes its trajectory as the plan's optimum instead, with the tool's trace as
+markers: the planner itself never simulates. Heartbeats tell the planner it is alive. The rollouts run on a
 plain thread so that the executor keeps serving heartbeats and subscriptions while a rollout is computed.
 """
 
@@ -15,23 +17,29 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from incision_msgs_py.msg import PlanScene, RolloutJob, RolloutResult, WorkerStatus
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
 
+from ..core.chain import ToolChain
 from ..core.rollout import RolloutScene, SimulationSettings
 from ..core.search import rollout_engine
 from . import topics
 from .messages import failed_result_msg, plan_scene_to_core, point_array, rollout_result_to_msg
 from .params import declare_parameters
 from .runtime import spin_node
+from .visualization import trace_markers
 
 ENGINES = ("fast", "reference")
 
 
 @dataclass(frozen=True)
 class SimulatorConfig:
-    """engine : "fast" or "reference".  heartbeat_period_s : s.  publish_joint_states : bool.
+    """engine : "fast" or "reference".  heartbeat_period_s : s.
+    publish_joint_states : publish each candidate's trajectory (the optimum's is always published).
     scene_wait_s : how long a job waits for its plan scene to arrive.
     cache_plans : plan scenes kept, least recently used dropped first (>= the planner's max_plans)."""
 
@@ -50,19 +58,33 @@ class SimulatorConfig:
             raise ValueError(f"cache_plans: must be >= 1, got {self.cache_plans}")
 
 
+@dataclass(frozen=True)
+class _PlanEntry:
+    """A plan scene as a worker keeps it: the rollout's geometry and settings, the robot + tool built once,
+    and the scene's frame (the trace markers' frame)."""
+
+    scene: RolloutScene
+    settings: SimulationSettings
+    chain: ToolChain
+    frame_id: str
+
+
 class SimulatorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("simulator", **kwargs)
         self.config: SimulatorConfig = declare_parameters(self, SimulatorConfig)
         self.worker = self.get_fully_qualified_name()
         self._rollout = rollout_engine(self.config.engine)
-        self._scenes: OrderedDict[str, tuple[RolloutScene, SimulationSettings, list[str]]] = OrderedDict()
+        self._scenes: OrderedDict[str, _PlanEntry] = OrderedDict()
         self._scene_ready = threading.Condition()
         self._jobs: queue.Queue[RolloutJob | None] = queue.Queue()
         self._busy = False
 
         self._results = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
         self._joints = self.create_publisher(JointState, topics.ROLLOUT_JOINT_STATES, topics.JOINT_STATES_QOS)
+        self._optimal_joints = self.create_publisher(JointState, topics.OPTIMAL_JOINT_STATES,
+                                                     topics.JOINT_STATES_QOS)
+        self._trace_markers = self.create_publisher(MarkerArray, topics.TRACE_MARKERS, topics.LATCHED)
         self._status = self.create_publisher(WorkerStatus, topics.WORKER_STATUS, topics.HEARTBEAT)
         self.create_subscription(PlanScene, topics.PLAN_SCENE, self._on_plan_scene, topics.PLAN_SCENE_QOS)
         self.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
@@ -79,9 +101,9 @@ class SimulatorNode(Node):
         except ValueError as error:
             self.get_logger().error(f"plan {msg.plan_id}: unusable plan scene: {error}")
             return
-        names = settings.chain.build().joint_names
+        entry = _PlanEntry(scene, settings, settings.chain.build(), msg.header.frame_id)
         with self._scene_ready:
-            self._scenes[msg.plan_id] = (scene, settings, names)
+            self._scenes[msg.plan_id] = entry
             while len(self._scenes) > self.config.cache_plans:
                 self._scenes.popitem(last=False)
             self._scene_ready.notify_all()
@@ -97,7 +119,7 @@ class SimulatorNode(Node):
         self._status.publish(status)
 
     # ------------------------------------------------------------------ work
-    def _scene_for(self, plan_id: str) -> tuple[RolloutScene, SimulationSettings, list[str]] | None:
+    def _scene_for(self, plan_id: str) -> _PlanEntry | None:
         deadline = time.monotonic() + self.config.scene_wait_s
         with self._scene_ready:
             while plan_id not in self._scenes:
@@ -132,17 +154,25 @@ class SimulatorNode(Node):
                 self._results.publish(failed_result_msg(job, self.worker, why))  # re-run where the scene is
                 self._busy = False
                 continue
-            scene, settings, names = entry
+            point = point_array(job.point)
             try:
-                result = self._rollout(scene, point_array(job.point), settings)
+                result = self._rollout(entry.scene, point, entry.settings)
             except Exception as error:  # a bug must not kill the worker: report it (the planner re-runs the
                 # job elsewhere, then gives up after max_attempts) and carry on
                 self.get_logger().error(f"plan {job.plan_id} job {job.job_id}: rollout failed: {error!r}")
                 self._results.publish(failed_result_msg(job, self.worker, f"rollout failed: {error!r}"))
                 self._busy = False
                 continue
-            if self.config.publish_joint_states:
-                self._publish_trajectory(job, names, result.times, result.joint_positions)
+            names = entry.chain.joint_names
+            if job.publish_optimum:  # for RViz / Foxglove (with /robot_description) and the plan's report
+                self._publish_trajectory(self._optimal_joints, f"{job.plan_id}/optimum", names, result.times,
+                                         result.joint_positions)
+                if len(result.joint_positions):
+                    self._trace_markers.publish(trace_markers(entry.frame_id, entry.chain, result.joint_positions,
+                                                              point))
+            elif self.config.publish_joint_states:
+                self._publish_trajectory(self._joints, f"{job.plan_id}/candidate_{job.candidate_id}", names,
+                                         result.times, result.joint_positions)
             msg = rollout_result_to_msg(job, self.worker, result)
             msg.header.stamp = self.get_clock().now().to_msg()
             self._results.publish(msg)
@@ -152,15 +182,18 @@ class SimulatorNode(Node):
                 f"{result.outcome.label} in {result.elapsed_s:.2f} s"
             )
 
-    def _publish_trajectory(self, job: RolloutJob, names: list[str], times: Any, joints: Any) -> None:
-        """The rollout's (decimated) joint trajectory; frame_id tells plan and candidate apart."""
-        frame = f"{job.plan_id}/candidate_{job.candidate_id}"
+    @staticmethod
+    def _publish_trajectory(publisher: Publisher, frame: str, names: list[str], times: np.ndarray,
+                            joints: np.ndarray) -> None:
+        """A rollout's (decimated) joint trajectory: times (K,) s from the path's start as the stamps, joints
+        (K, n + m) rad; the frame names the plan and the candidate (``<plan_id>/candidate_<k>``) or the
+        optimum (``<plan_id>/optimum``)."""
         for t, q in zip(times, joints, strict=True):
             msg = JointState(name=names, position=[float(x) for x in q])
             msg.header.frame_id = frame
             msg.header.stamp.sec = int(t)
             msg.header.stamp.nanosec = round((t - int(t)) * 1e9)
-            self._joints.publish(msg)
+            publisher.publish(msg)
 
     def stop(self) -> None:
         self._jobs.put(None)

@@ -1,0 +1,229 @@
+"""What a plan leaves behind, for the planner node: its scene (latched, with markers), its progress, its answer
+(a PlanResult, which the service response copies), its bag and the report next to it.
+
+:class:`PlanOutputs` owns the publishers of these and the recorder; it never blocks an executor thread:
+closing a bag and writing a report run on a thread of their own (:func:`off_executor`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+from incision_msgs_py.msg import PlanProgress, PlanResult, PlanScene, PlanScores
+from rclpy.impl.rcutils_logger import RcutilsLogger
+from rclpy.node import Node
+from rclpy.task import Future
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from ..bag.errors import BagError
+from ..core.chain import ToolChain
+from ..core.rollout import Outcome
+from ..core.scene import Scene, settings_to_json
+from ..core.urdf import chain_urdf
+from ..planning.session import Received, Trajectory
+from . import topics
+from .messages import make_plan_scene, plan_json_from_scores, point_msg
+from .recorder import PlanRecorder
+from .visualization import scene_markers
+
+ResponseT = TypeVar("ResponseT")
+
+
+@dataclass(frozen=True)
+class PlanCall:
+    """One PlanIncision call, validated: what its plan runs on and where it is recorded.
+
+    plan_id : the plan's name.
+    scene : the plan's scene in the base frame ``scene.frame_id``, metres: clouds, path, candidates, the
+        simulation settings and the weights it is scored with.
+    override_weights : the request's weights replace the scorer's.
+    dropped_points : NaN/Inf points dropped from the scene clouds.
+    notes : non-fatal findings for the answer.
+    called_at : ``time.monotonic()`` when the call arrived, s (the answer's planning time counts from it).
+    bag : the plan's bag directory; None when the plan is not recorded.
+    """
+
+    plan_id: str
+    scene: Scene
+    override_weights: bool
+    dropped_points: int
+    notes: tuple[str, ...]
+    called_at: float
+    bag: Path | None
+
+
+class PlanOutputs:
+    """The planner's outputs: plan scenes and their markers, progress, results, the robot description (latched,
+    at once), and each recorded plan's bag and report.
+
+    Parameters
+    ----------
+    node : the planner node (publishers, clock, logger, context).   chain : the robot + tool of every plan.
+    write_report : write a report next to each recorded plan's bag.
+    on_recording_error : ``(plan_id, message)`` when a plan's bag fails (its recording stops, the plan goes on).
+    """
+
+    def __init__(self, node: Node, chain: ToolChain, write_report: bool,
+                 on_recording_error: Callable[[str, str], None]) -> None:
+        self._node, self._chain, self._write_report = node, chain, write_report
+        self._log = node.get_logger()
+        self._plan_scene = node.create_publisher(PlanScene, topics.PLAN_SCENE, topics.PLAN_SCENE_QOS)
+        self._scene_markers = node.create_publisher(MarkerArray, topics.SCENE_MARKERS, topics.LATCHED)
+        self._progress = node.create_publisher(PlanProgress, topics.PROGRESS, topics.STREAM)
+        self._result = node.create_publisher(PlanResult, topics.PLAN_RESULT, topics.LATCHED)
+        self._description = node.create_publisher(String, topics.ROBOT_DESCRIPTION, topics.LATCHED)
+        self._description.publish(String(data=chain_urdf(chain)))
+        self.recorder = PlanRecorder(f"{node.get_name()}_recorder", node.context, on_recording_error)
+        self._report_lock = threading.Lock()
+
+    def start(self, call: PlanCall) -> tuple[str, list[str]]:
+        """Open the plan's bag if it is recorded, then publish its scene and markers. Returns the bag's path
+        ("" when not recorded) and the call's notes, with why the plan is not recorded if its bag failed."""
+        notes, bag_path = list(call.notes), ""
+        if call.bag is not None:
+            try:
+                self.recorder.start(call.plan_id, call.bag)
+                bag_path = str(call.bag)
+            except (BagError, OSError) as error:
+                notes.append(f"not recorded: {error}")
+                self._log.error(f"plan {call.plan_id}: not recorded: {error}")
+        s = call.scene
+        self._plan_scene.publish(plan_scene_msg(call, self._node.get_clock().now().to_msg()))
+        self._scene_markers.publish(scene_markers(s.frame_id, s.forbidden, s.tumour_center, s.tumour_radius,
+                                                  s.path_poses))
+        return bag_path, notes
+
+    def progress(self, plan_id: str, received: Received, workers: int) -> None:
+        msg = PlanProgress(plan_id=plan_id, done=received.done, total=received.total, workers=workers,
+                           elapsed_s=received.elapsed_s)
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        self._progress.publish(msg)
+
+    async def finish(self, call: PlanCall, result: PlanResult, trajectory: Trajectory | None) -> None:
+        """Publish the plan's result; a recorded plan's bag is closed once the recorder has caught up with the
+        plan's traffic, then its report is written (``result.message`` notes a report that failed)."""
+        self._result.publish(result)
+        if not result.bag_path:
+            return
+
+        def close() -> None:  # waits for the recorder to catch up: not on an executor thread
+            self.recorder.stop(call.plan_id)
+            if self._write_report and result.candidates:
+                with self._report_lock:
+                    write_plan_report(result, call, self._chain, trajectory, Path(result.bag_path + "_report"),
+                                      self._log)
+
+        await off_executor(close)
+
+    async def abandon(self, plan_id: str) -> None:
+        """Close the bag of a plan that ended in an internal error, if it has one."""
+        await off_executor(lambda: self.recorder.stop(plan_id, quiet_s=0.0))
+
+
+def plan_scene_msg(call: PlanCall, stamp: Any) -> PlanScene:
+    """The plan's latched scene for the workers and the scorer, with its candidates."""
+    s = call.scene
+    msg = make_plan_scene(call.plan_id, s.frame_id, s.forbidden, s.tumour_center, s.tumour_radius, s.path_poses,
+                          s.duration, s.settings, s.weights, call.override_weights, len(s.candidates), stamp)
+    msg.candidates = [point_msg(p) for p in s.candidates.points]
+    return msg
+
+
+def plan_result(call: PlanCall, scores: PlanScores | None, error: str, notes: Sequence[str], elapsed_s: float,
+                stamp: Any, logger: RcutilsLogger) -> PlanResult:
+    """The plan's answer: from the scorer's complete ranking ``scores``, or (None) failed with ``error``; the
+    ``notes`` join its message."""
+    s = call.scene
+    result = PlanResult(plan_id=call.plan_id, planning_time_s=elapsed_s, dropped_points=call.dropped_points)
+    result.settings_json = json.dumps({
+        **settings_to_json(s.settings, s.weights), "frame_id": s.frame_id, "duration_s": s.duration,
+        "tumour_center": [float(x) for x in s.tumour_center], "tumour_radius": s.tumour_radius,
+        "forbidden_points": len(s.forbidden), "path_poses": len(s.path_poses), "candidates": len(s.candidates),
+    })
+    result.header.stamp = stamp
+    result.header.frame_id = s.frame_id
+    if scores is not None:
+        _fill_result(result, scores, s.frame_id, logger)
+    else:
+        result.success = False
+        result.message = error
+    if notes:
+        result.message = "; ".join([result.message, *notes]) if result.message else "; ".join(notes)
+    return result
+
+
+def _fill_result(result: PlanResult, scores: PlanScores, frame_id: str, logger: RcutilsLogger) -> None:
+    result.candidates = list(scores.candidates)
+    best = scores.optimal_candidate_id
+    if best < 0:
+        result.success = False
+        counts: dict[str, int] = {}
+        for s in scores.candidates:
+            counts[Outcome(s.reason).label] = counts.get(Outcome(s.reason).label, 0) + 1
+        result.message = f"no feasible candidate (excluded: {counts})"
+        result.optimal_candidate_id = 0
+        result.f = result.f_f = result.f_delta = result.f_kappa = math.nan
+        return
+    score = next(s for s in scores.candidates if s.candidate_id == best)
+    result.success = True
+    result.optimal.header.frame_id = frame_id
+    result.optimal.header.stamp = result.header.stamp
+    result.optimal.point = score.point
+    result.optimal_index = list(score.index)
+    result.optimal_candidate_id = best
+    result.f, result.f_f, result.f_delta, result.f_kappa = score.f, score.f_f, score.f_delta, score.f_kappa
+    logger.info(
+        f"plan {result.plan_id}: optimal candidate {best} {[int(v) for v in score.index]} at "
+        f"[{score.point.x:.4f}, {score.point.y:.4f}, {score.point.z:.4f}] F = {score.f:.6g} "
+        f"in {result.planning_time_s:.2f} s"
+    )
+
+
+def copy_result(result: PlanResult, response: ResponseT) -> ResponseT:
+    """The service response from the plan's result: every response field is the result's field of that name
+    (PlanResult has the response's fields and a header)."""
+    for name in response.get_fields_and_field_types():  # type: ignore[attr-defined]
+        setattr(response, name, getattr(result, name))
+    return response
+
+
+def write_plan_report(result: PlanResult, call: PlanCall, chain: ToolChain, trajectory: Trajectory | None,
+                      out_dir: Path, logger: RcutilsLogger) -> None:
+    """The plan report next to its bag, with the tool's trace from the optimum's joint trajectory as its
+    worker published it; a failure is logged and noted in ``result.message``, the plan's answer stands."""
+    try:
+        from ..report import write_report
+        from ..report.trace import trace_from_joint_positions
+
+        plan_json = plan_json_from_scores(result.candidates, result.optimal_candidate_id if result.success
+                                          else None, json.loads(result.settings_json), result.planning_time_s)
+        trace = None
+        if trajectory is not None and len(trajectory.times):
+            trace = trace_from_joint_positions(chain, call.scene.candidates.points[result.optimal_candidate_id],
+                                               trajectory.times, trajectory.positions)
+        files = write_report(plan_json, call.scene, out_dir, trace=trace, resimulate=False)
+        logger.info(f"plan {result.plan_id}: report in {files.report_md.parent}")
+    except (OSError, ValueError) as error:
+        logger.error(f"plan {result.plan_id}: report not written: {error}")
+        result.message = "; ".join(filter(None, [result.message, f"report not written: {error}"]))
+
+
+def off_executor(function: Callable[[], Any]) -> Future:
+    """Run blocking work (closing a bag, writing a report) off the executor: a future to await."""
+    future = Future()
+
+    def run() -> None:
+        try:
+            future.set_result(function())
+        except Exception as error:  # delivered to the awaiting plan
+            future.set_exception(error)
+
+    threading.Thread(target=run, name="plan-finish", daemon=True).start()
+    return future
