@@ -228,7 +228,8 @@ def test_a_worker_heard_of_recently_keeps_the_plan_waiting() -> None:
     plan = Plan(k=1, now=0.0)
     s = plan.session
     s.heartbeat("w", 5.0, idle=False)  # live until 8 s, heard of until 15 s
-    s.tick(14.0)
+    for t in (14.0, 14.5, 15.0):  # ticks less than PAUSE_S apart: the planner itself was running
+        s.tick(t)
     assert plan.verdicts == []
     s.tick(15.5)
     assert plan.verdicts[0].kind is PlanVerdict.NO_WORKER
@@ -336,3 +337,22 @@ def test_a_note_reaches_the_plan_and_remove_forgets_it() -> None:
     assert plan.session.notes("p") == [] and plan.session.scores("p") is None
     with pytest.raises(KeyError):
         plan.session.verdict("p", 0.0)
+
+
+def test_a_pause_of_the_planner_itself_is_not_the_workers_silence() -> None:
+    """Stopped for 20 s, the planner has not read the heartbeats queued meanwhile when its timer ticks again:
+    the workers' silence counts from that tick, so they have no_worker_timeout_s to be heard of again."""
+    plan = Plan(k=1)
+    s = plan.session
+    s.heartbeat("w", 0.0, idle=False)
+    for k in range(11):
+        s.tick(0.1 * k)
+    s.tick(21.0)  # resumed: last heartbeat 21 s ago, none live
+    assert plan.verdicts == []
+    s.heartbeat("w", 21.05, idle=False)  # the queued heartbeats are read
+    for k in range(1, 20):
+        s.tick(21.0 + 0.1 * k)
+    assert plan.verdicts == []
+    for k in range(1, 111):  # then the worker really falls silent: the plan fails as without a pause
+        s.tick(23.0 + 0.1 * k)
+    assert [v.kind for v in plan.verdicts] == [PlanVerdict.NO_WORKER]

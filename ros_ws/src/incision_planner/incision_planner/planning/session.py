@@ -272,6 +272,9 @@ class Session(Generic[ResultT, ScoresT]):
     RESEND_AFTER_S = 2.0
     #: s; the optimum's result is in, its joint states are not all: wait this long for them
     STREAM_WAIT_S = 10.0
+    #: s; ticks further apart than this: the planner itself was not running (stopped, starved), and heartbeats
+    #: that arrived meanwhile are still queued, so the workers' silence is counted from the resuming tick
+    PAUSE_S = 1.0
 
     def __init__(self, config: SessionConfig, check: Callable[[ResultT, int, np.ndarray], str]) -> None:
         self.config = config
@@ -282,6 +285,8 @@ class Session(Generic[ResultT, ScoresT]):
         self._plans: dict[str, _PlanState[ResultT, ScoresT]] = {}
         self._lock = threading.Lock()  # the plans' states; taken before the dispatcher's own lock, never after
         self._last_worker_seen = -math.inf
+        self._last_tick: float | None = None
+        self._resumed_at = -math.inf
 
     # ------------------------------------------------------------------ workers
     def heartbeat(self, worker: str, now: float, idle: bool) -> None:
@@ -422,7 +427,8 @@ class Session(Generic[ResultT, ScoresT]):
         Once ranked (the scorer's complete ranking and every candidate's result), the plan is DONE when no
         candidate is feasible; else when the optimum's re-run is in, result and joint states. Failing that,
         in this order: a job failed ``max_attempts`` times (FAILED_ATTEMPTS); no worker alive, and none heard
-        of for ``no_worker_timeout_s`` since the plan started (NO_WORKER); older than ``plan_timeout_s``
+        of for ``no_worker_timeout_s`` since the plan started, or the planner resumed from a pause (longer than
+        PAUSE_S between ticks) (NO_WORKER); older than ``plan_timeout_s``
         (TIMED_OUT). Once the optimum's job is out, each of these (and its joint states still missing
         STREAM_WAIT_S after its result) is OPTIMUM_LOST instead: the ranking stands. Before the ranking, with
         every candidate answered: the last result older than RESEND_AFTER_S, and no re-send for as long,
@@ -443,7 +449,7 @@ class Session(Generic[ResultT, ScoresT]):
         if optimum is not None and self._received(plan):
             return Verdict(PlanVerdict.DONE)
         exhausted = self.dispatcher.exhausted(plan.plan_id if optimum is None else optimum.key)
-        silent = now - max(plan.started, self._last_worker_seen) > c.no_worker_timeout_s
+        silent = now - max(plan.started, self._last_worker_seen, self._resumed_at) > c.no_worker_timeout_s
         if exhausted:
             job = exhausted[0]
             candidate_id = job.candidate_id if optimum is None else optimum.candidate_id
@@ -480,6 +486,9 @@ class Session(Generic[ResultT, ScoresT]):
         resends: list[Resend[ResultT]] = []
         finished = []
         with self._lock:
+            if self._last_tick is not None and now - self._last_tick > self.PAUSE_S:
+                self._resumed_at = now
+            self._last_tick = now
             for plan in list(self._plans.values()):
                 if plan.verdict is not None:
                     continue
