@@ -370,12 +370,11 @@ class Session(Generic[ResultT, ScoresT]):
             plan = self._plans.get(result.plan_id)
             if plan is None:
                 return Received(Intake.NOT_OURS)
-            optimum = plan.optimum
-            is_optimum = optimum is not None and result.job_id == optimum.job_id
-            key, job_id = (optimum.key, 0) if optimum is not None and is_optimum else (plan.plan_id, result.job_id)
+            optimum = plan.optimum if plan.optimum is not None and result.job_id == plan.optimum.job_id else None
+            # the optimum's job is the only job of its own dispatcher entry
+            key, job_id = (plan.plan_id, result.job_id) if optimum is None else (optimum.key, 0)
             job = self.dispatcher.job(key, job_id)
-            candidate_id = optimum.candidate_id if optimum is not None and is_optimum else None
-            if job is None or result.candidate_id != (job.candidate_id if candidate_id is None else candidate_id):
+            if job is None or result.candidate_id != (job.candidate_id if optimum is None else optimum.candidate_id):
                 return Received(Intake.UNKNOWN_JOB)
             problem = self._check(result, plan.steps, job.point)
             if problem:
@@ -383,13 +382,13 @@ class Session(Generic[ResultT, ScoresT]):
                 return Received(Intake.MALFORMED, problem)
             if not self.dispatcher.complete(key, job_id):
                 return Received(Intake.DUPLICATE)
-            if optimum is not None and is_optimum:
-                optimum.result, optimum.result_at = result, now
-            else:
+            if optimum is None:
                 plan.last_result_at = now
                 plan.results[result.candidate_id] = result
+            else:
+                optimum.result, optimum.result_at = result, now
             done, total = self.dispatcher.progress(plan.plan_id)
-            received = Received(Intake.OPTIMUM if is_optimum else Intake.ACCEPTED, "", done, total,
+            received = Received(Intake.ACCEPTED if optimum is None else Intake.OPTIMUM, "", done, total,
                                 now - plan.started)
             _, finished = self._settle(plan, now, tick=False)
         self._announce(finished)
@@ -427,12 +426,12 @@ class Session(Generic[ResultT, ScoresT]):
         Once ranked (the scorer's complete ranking and every candidate's result), the plan is DONE when no
         candidate is feasible; else when the optimum's re-run is in, result and joint states. Failing that,
         in this order: a job failed ``max_attempts`` times (FAILED_ATTEMPTS); no worker alive, and none heard
-        of for ``no_worker_timeout_s`` since the plan started, or the planner resumed from a pause (longer than
-        PAUSE_S between ticks) (NO_WORKER); older than ``plan_timeout_s``
-        (TIMED_OUT). Once the optimum's job is out, each of these (and its joint states still missing
-        STREAM_WAIT_S after its result) is OPTIMUM_LOST instead: the ranking stands. Before the ranking, with
-        every candidate answered: the last result older than RESEND_AFTER_S, and no re-send for as long,
-        within ``scorer_timeout_s``: RESEND; beyond ``scorer_timeout_s``: SCORER_SILENT. Else RUNNING.
+        of for ``no_worker_timeout_s`` since the plan started or the planner resumed from a pause (ticks more
+        than PAUSE_S apart) (NO_WORKER); older than ``plan_timeout_s`` (TIMED_OUT). Once the optimum's job is
+        out, each of these (and its joint states still missing STREAM_WAIT_S after its result) is OPTIMUM_LOST
+        instead: the ranking stands. Before the ranking, with every candidate answered: the last result older
+        than RESEND_AFTER_S, and no re-send for as long, within ``scorer_timeout_s``: RESEND; beyond
+        ``scorer_timeout_s``: SCORER_SILENT. Else RUNNING.
         """
         with self._lock:
             plan = self._plans.get(plan_id)
