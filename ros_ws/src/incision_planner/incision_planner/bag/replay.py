@@ -35,10 +35,8 @@ def timeline(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
 
     Parameters
     ----------
-    path : str or Path
-        Bag directory or .mcap file.
-    topics : iterable of str, optional
-        Only these topics.
+    path, topics
+        The bag and the topics to play, as for :func:`~.reader.read_bag`.
     rate : float
         Playback rate factor (> 0).
 
