@@ -58,7 +58,9 @@ def record_to_json(record: CandidateRecord) -> dict[str, Any]:
         "reason_text": record.reason_text,
         "F": _number(cost.f) if cost else None,
     }
-    for term in term_names():
+    # The table's terms, then any the record carries beyond them (scored where the table had more rows).
+    terms = term_names() + tuple(t for t in (cost.terms if cost else {}) if t not in term_names())
+    for term in terms:
         row[term] = _number(cost.terms.get(term)) if cost else None
     row.update({
         "kappa_max": _number(cost.kappa_max) if cost else None,
@@ -83,7 +85,8 @@ def plan_document(
     optimal = None
     if optimal_id is not None and records[optimal_id].cost is not None:
         best = rows[optimal_id]
-        optimal = {key: best[key] for key in ("candidate_id", "index", "point", "F", *term_names())}
+        optimal = {key: value for key, value in best.items()
+                   if key in ("candidate_id", "index", "point", "F") or key.startswith("F_")}
     excluded: dict[str, int] = {}
     for record in records:
         if not record.feasible:
