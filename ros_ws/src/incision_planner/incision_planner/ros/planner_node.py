@@ -22,13 +22,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseArray
 from incision_msgs_py.msg import PlanResult, PlanScores, RolloutJob, RolloutResult, WorkerStatus
 from incision_msgs_py.srv import PlanIncision
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.task import Future
-from sensor_msgs.msg import JointState, PointCloud2
+from sensor_msgs.msg import JointState
 
 from ..core.metrics import CostWeights
 from ..core.robots import robot_entry
@@ -125,9 +124,8 @@ class PlannerNode(Node):
         self._plan_counter = itertools.count(1)
 
         inputs, graph = MutuallyExclusiveCallbackGroup(), ReentrantCallbackGroup()
-        for topic, msg_type in ((topics.SCENE_FORBIDDEN, PointCloud2), (topics.SCENE_TUMOUR, PointCloud2),
-                                (topics.SCENE_PATH, PoseArray), (topics.SCENE_CANDIDATES, PoseArray)):
-            self.create_subscription(msg_type, topic, self._scene_callback(topic), topics.LATCHED,
+        for topic in topics.SCENE_INPUTS:
+            self.create_subscription(topic.type, topic.name, self._scene_callback(topic.name), topic.qos,
                                      callback_group=inputs)
         for msg_type, topic, callback, qos in (
             (WorkerStatus, topics.WORKER_STATUS, self._on_worker_status, topics.HEARTBEAT),

@@ -20,54 +20,24 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from geometry_msgs.msg import PoseArray
-from incision_msgs_py.msg import (
-    PlanProgress,
-    PlanResult,
-    PlanScene,
-    PlanScores,
-    RolloutJob,
-    RolloutResult,
-    WorkerStatus,
-)
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState, PointCloud2
-from std_msgs.msg import String
-from visualization_msgs.msg import MarkerArray
 
 from ..bag.cdr import exact_cdr, trim_cdr
 from ..bag.errors import BagError
 from ..bag.writer import BagWriter, message_type_name
 from . import topics
 
-# (topic, type, qos): everything a plan's bag holds.
-RECORDED: tuple[tuple[str, type, QoSProfile], ...] = (
-    (topics.SCENE_FORBIDDEN, PointCloud2, topics.LATCHED),
-    (topics.SCENE_TUMOUR, PointCloud2, topics.LATCHED),
-    (topics.SCENE_PATH, PoseArray, topics.LATCHED),
-    (topics.SCENE_CANDIDATES, PoseArray, topics.LATCHED),
-    (topics.PLAN_SCENE, PlanScene, topics.PLAN_SCENE_QOS),
-    (topics.JOBS, RolloutJob, topics.STREAM),
-    (topics.RESULTS, RolloutResult, topics.RESULTS_QOS),
-    (topics.ROLLOUT_JOINT_STATES, JointState, topics.JOINT_STATES_QOS),
-    (topics.WORKER_STATUS, WorkerStatus, topics.HEARTBEAT),
-    (topics.SCORES, PlanScores, topics.PLAN_SCENE_QOS),
-    (topics.MARKERS, MarkerArray, topics.LATCHED),
-    (topics.PROGRESS, PlanProgress, topics.STREAM),
-    (topics.PLAN_RESULT, PlanResult, topics.LATCHED),
-    (topics.ROBOT_DESCRIPTION, String, topics.LATCHED),
-    (topics.SCENE_MARKERS, MarkerArray, topics.LATCHED),
-    (topics.TRACE_MARKERS, MarkerArray, topics.LATCHED),
-    (topics.OPTIMAL_JOINT_STATES, JointState, topics.JOINT_STATES_QOS),
-)
+# Everything a plan's bag holds: the topic table.
+RECORDED = topics.TOPICS
 # High-rate streams: subscribed only while a plan is being recorded.
-_STREAMS = {topics.ROLLOUT_JOINT_STATES, topics.OPTIMAL_JOINT_STATES}
+_STREAMS = {t.name for t in RECORDED if t.stream}
 # State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
-_LATCHED_TOPICS = {name for name, _, qos in RECORDED if qos.durability == topics.LATCHED.durability and qos.depth <= 16}
+_LATCHED_TOPICS = {t.name for t in RECORDED if t.qos.durability == topics.LATCHED.durability and t.qos.depth <= 16}
+_SCENE_AND_ROBOT = {t.name for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIPTION}  # a bag starts with them
 
 
 class PlanRecorder:
@@ -86,15 +56,15 @@ class PlanRecorder:
         self._lock = threading.Lock()
         self._bags: dict[str, BagWriter] = {}
         self._last_latched: dict[str, tuple[bytes, int]] = {}
-        self._types = {name: msg_type for name, msg_type, _ in RECORDED}
+        self._types = {t.name: t.type for t in RECORDED}
         self._last_write = time.monotonic()
         self._last_owned: dict[str, float] = {}  # per recorded plan: when a message naming it last arrived
         self._answered: set[str] = set()  # recorded plans whose PlanResult has been written
-        self._qos = {name: qos for name, _, qos in RECORDED}
+        self._qos = {t.name: t.qos for t in RECORDED}
         self._stream_subscriptions: list[Any] = []
-        for name, msg_type, _ in RECORDED:
-            if name not in _STREAMS:
-                self._subscribe(name, msg_type)
+        for topic in RECORDED:
+            if not topic.stream:
+                self._subscribe(topic.name, topic.type)
         self._executor = SingleThreadedExecutor(context=context)
         self._executor.add_node(node)
         self._thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
@@ -159,8 +129,8 @@ class PlanRecorder:
         """Open the plan's bag and write the scene it uses. Raises BagError if the bag cannot be created."""
         bag = BagWriter(path)
         try:
-            for name, msg_type, _ in RECORDED:
-                bag.add_topic(name, message_type_name(msg_type), latched=name in _LATCHED_TOPICS)
+            for topic in RECORDED:
+                bag.add_topic(topic.name, message_type_name(topic.type), latched=topic.name in _LATCHED_TOPICS)
             bag.set_custom_data("plan_id", plan_id)
         except BagError:
             bag.close()
@@ -169,10 +139,9 @@ class PlanRecorder:
             latched = dict(self._last_latched)
             self._bags[plan_id] = bag
             if not self._stream_subscriptions:
-                self._stream_subscriptions = [self._subscribe(name, t) for name, t, _ in RECORDED if name in _STREAMS]
+                self._stream_subscriptions = [self._subscribe(t.name, t.type) for t in RECORDED if t.stream]
         for topic, (data, stamp) in sorted(latched.items(), key=lambda item: item[1][1]):
-            if topic in (topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.SCENE_CANDIDATES,
-                         topics.ROBOT_DESCRIPTION):
+            if topic in _SCENE_AND_ROBOT:
                 self._write(plan_id, bag, topic, trim_cdr(data, self._types[topic]), stamp)
 
     def stop(self, plan_id: str, quiet_s: float = 0.5, max_wait_s: float = 120.0) -> Any:

@@ -1,8 +1,25 @@
-"""Topic and service names and their QoS: one place, so every node, the recorder and the replay agree."""
+"""The topic table: every topic's name, type and QoS in one place, read by the planner (its scene inputs), the
+recorder (what a plan's bag holds) and the nodes, so they all agree. A new topic is one row of :data:`TOPICS`.
+"""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+from geometry_msgs.msg import PoseArray
+from incision_msgs_py.msg import (
+    PlanProgress,
+    PlanResult,
+    PlanScene,
+    PlanScores,
+    RolloutJob,
+    RolloutResult,
+    WorkerStatus,
+)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState, PointCloud2
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
 
 # Scene inputs, published by the planning station (latched).
 SCENE_FORBIDDEN = "/scene/forbidden"  # sensor_msgs/PointCloud2
@@ -27,7 +44,6 @@ OPTIMAL_JOINT_STATES = "/incision_planner/optimal_joint_states"  # sensor_msgs/J
 
 SERVICE = "/incision_planner/plan_incision"  # incision_msgs_py/srv/PlanIncision
 
-SCENE_TOPICS = (SCENE_FORBIDDEN, SCENE_TUMOUR, SCENE_PATH, SCENE_CANDIDATES)
 
 # Latched: a late subscriber still gets the last message(s) (transient local + reliable).
 LATCHED = QoSProfile(
@@ -62,3 +78,41 @@ HEARTBEAT = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+
+class Topic(NamedTuple):
+    """One row of the topic table.
+
+    name : the topic.  type : its message class.  qos : the profile its publishers offer.
+    scene_input : a scene topic the planning station publishes and the planner reads.
+    stream : a high-rate stream (the recorder subscribes to it only while a plan is being recorded).
+    """
+
+    name: str
+    type: type
+    qos: QoSProfile
+    scene_input: bool = False
+    stream: bool = False
+
+
+# Every topic of the graph, in the order a plan's bag lists them.
+TOPICS: tuple[Topic, ...] = (
+    Topic(SCENE_FORBIDDEN, PointCloud2, LATCHED, scene_input=True),
+    Topic(SCENE_TUMOUR, PointCloud2, LATCHED, scene_input=True),
+    Topic(SCENE_PATH, PoseArray, LATCHED, scene_input=True),
+    Topic(SCENE_CANDIDATES, PoseArray, LATCHED, scene_input=True),
+    Topic(PLAN_SCENE, PlanScene, PLAN_SCENE_QOS),
+    Topic(JOBS, RolloutJob, STREAM),
+    Topic(RESULTS, RolloutResult, RESULTS_QOS),
+    Topic(ROLLOUT_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True),
+    Topic(WORKER_STATUS, WorkerStatus, HEARTBEAT),
+    Topic(SCORES, PlanScores, PLAN_SCENE_QOS),
+    Topic(MARKERS, MarkerArray, LATCHED),
+    Topic(PROGRESS, PlanProgress, STREAM),
+    Topic(PLAN_RESULT, PlanResult, LATCHED),
+    Topic(ROBOT_DESCRIPTION, String, LATCHED),
+    Topic(SCENE_MARKERS, MarkerArray, LATCHED),
+    Topic(TRACE_MARKERS, MarkerArray, LATCHED),
+    Topic(OPTIMAL_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True),
+)
+SCENE_INPUTS: tuple[Topic, ...] = tuple(t for t in TOPICS if t.scene_input)
