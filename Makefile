@@ -37,7 +37,7 @@ help:
 	@echo "make demo    set up if needed, then run the demo (output in DEMO_OUT=$(DEMO_OUT))"
 	@echo "make test    set up if needed, then ruff check and the pytest suite (PYTEST_ARGS=...)"
 	@echo "make setup   .venv (Python 3.11, pinned ROS 2 Jazzy wheels) + colcon build of ros_ws/"
-	@echo "make lint    ruff check ."
+	@echo "make lint    ruff check . and mypy (core/, planning/, bag/)"
 	@echo "make bench   scripts/bench.py, output in BENCH_OUT=$(BENCH_OUT)"
 	@echo "make plan    offline plan of the built-in scene (no ROS graph; PLAN_ARGS=...)"
 	@echo "make graph   run planner + 2 simulators + scorer in the foreground (Ctrl-C stops)"
@@ -76,8 +76,10 @@ build: $(VENV_STAMP)
 	$(WARM_FAST_ENGINE)
 	touch $(BUILD_STAMP)
 
+# mypy runs outside the ROS environment's PYTHONPATH, so it checks the sources (pyproject.toml: [tool.mypy]).
 lint: $(VENV_STAMP)
 	$(RUN) ruff check .
+	env -u PYTHONPATH .venv/bin/mypy
 
 test: setup lint
 	$(RUN) pytest tests $(PYTEST_ARGS)
