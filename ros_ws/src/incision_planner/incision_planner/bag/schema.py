@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -162,45 +163,37 @@ def _read(path: Path) -> str:
         raise TypeNotFoundError(f"cannot read message definition {path}: {exc}") from None
 
 
-def _msg_full_text(root: str) -> str:
-    seen: set[str] = set()
+def _full_text(root: str, suffix: str, kind: str, missing: str, dependencies: Callable[[str, str], list[str]],
+               *, with_root_header: bool) -> str:
+    """The schema text of ``root`` and, depth first, every dependency not yet written, each introduced by the
+    separator and ``{kind}: pkg/Type`` (rosbag2's layout); ``missing`` names what a failed lookup lacked."""
+    seen: set[str] = {root} if with_root_header else set()
 
     def append(type_name: str, depth: int) -> str:
         if depth > 50:
             raise TypeNotFoundError(f"dependency recursion too deep resolving {root}")
-        path = find_interface_file(type_name, ".msg")
+        path = find_interface_file(type_name, suffix)
         if path is None:
-            raise _not_found(type_name, ".msg definition")
+            raise _not_found(type_name, missing)
         text = _read(path)
         result = text
-        for dep in _msg_dependencies(text, _split(type_name)[0]):
+        for dep in dependencies(text, type_name):
             if dep not in seen:
                 seen.add(dep)
-                result += "\n" + _SEPARATOR + f"MSG: {dep}\n" + append(dep, depth + 1)
+                result += "\n" + _SEPARATOR + f"{kind}: {dep}\n" + append(dep, depth + 1)
         return result
 
-    return append(root, 0)
+    return (_SEPARATOR + f"{kind}: {root}\n" if with_root_header else "") + append(root, 0)
+
+
+def _msg_full_text(root: str) -> str:
+    return _full_text(root, ".msg", "MSG", ".msg definition",
+                      lambda text, name: _msg_dependencies(text, _split(name)[0]), with_root_header=False)
 
 
 def _idl_full_text(root: str) -> str:
-    seen: set[str] = set()
-
-    def append(type_name: str, depth: int) -> str:
-        if depth > 50:
-            raise TypeNotFoundError(f"dependency recursion too deep resolving {root}")
-        path = find_interface_file(type_name, ".idl")
-        if path is None:
-            raise _not_found(type_name, ".msg or .idl definition")
-        text = _read(path)
-        result = text
-        for dep in sorted(set(_IDL_INCLUDE.findall(text))):
-            if dep not in seen:
-                seen.add(dep)
-                result += "\n" + _SEPARATOR + f"IDL: {dep}\n" + append(dep, depth + 1)
-        return result
-
-    seen.add(root)
-    return _SEPARATOR + f"IDL: {root}\n" + append(root, 0)
+    return _full_text(root, ".idl", "IDL", ".msg or .idl definition",
+                      lambda text, _: sorted(set(_IDL_INCLUDE.findall(text))), with_root_header=True)
 
 
 @lru_cache(maxsize=256)

@@ -159,10 +159,16 @@ def make_job(plan_id: str, job_id: int, worker: str, attempt: int, candidate_id:
     return job
 
 
-def rollout_result_to_msg(job: RolloutJob, worker: str, result: RolloutResult) -> RolloutResultMsg:
+def _result_for(job: RolloutJob, worker: str) -> RolloutResultMsg:
+    """A result addressed like its job (plan, job, candidate, index, point), from ``worker``."""
     msg = RolloutResultMsg(plan_id=job.plan_id, job_id=job.job_id, worker=worker, candidate_id=job.candidate_id)
     msg.index = list(job.index)
     msg.point = job.point
+    return msg
+
+
+def rollout_result_to_msg(job: RolloutJob, worker: str, result: RolloutResult) -> RolloutResultMsg:
+    msg = _result_for(job, worker)
     msg.reason = int(result.outcome)
     msg.reason_text = result.reason_text
     msg.steps_done = int(result.steps_done)
@@ -176,9 +182,7 @@ def rollout_result_to_msg(job: RolloutJob, worker: str, result: RolloutResult) -
 
 def failed_result_msg(job: RolloutJob, worker: str, why: str) -> RolloutResultMsg:
     """What a worker sends when it could not run a job: not_evaluated, which the planner rejects and re-runs."""
-    msg = RolloutResultMsg(plan_id=job.plan_id, job_id=job.job_id, worker=worker, candidate_id=job.candidate_id)
-    msg.index = list(job.index)
-    msg.point = job.point
+    msg = _result_for(job, worker)
     msg.reason = int(Outcome.NOT_EVALUATED)
     msg.reason_text = why[:1000]
     msg.max_rcm_error_m = msg.max_tip_error_m = msg.min_forbidden_distance_m = math.nan

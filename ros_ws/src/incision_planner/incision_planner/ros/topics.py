@@ -45,40 +45,27 @@ OPTIMAL_JOINT_STATES = "/incision_planner/optimal_joint_states"  # sensor_msgs/J
 SERVICE = "/incision_planner/plan_incision"  # incision_msgs_py/srv/PlanIncision
 
 
-# Latched: a late subscriber still gets the last message(s) (transient local + reliable).
-LATCHED = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+def _reliable(depth: int, latched: bool) -> QoSProfile:
+    """Reliable, keep-last ``depth``; transient local (a late subscriber still gets the kept messages) or volatile."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+# Latched: a late subscriber still gets the last message.
+LATCHED = _reliable(1, latched=True)
 # Plan scenes: keep a few, so a worker that joins during concurrent plans gets each of them.
-PLAN_SCENE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=16, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+PLAN_SCENE_QOS = _reliable(16, latched=True)
 # Work items and results: reliable, deep enough for a dense grid's burst of jobs.
-STREAM = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10000, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
+STREAM = _reliable(10000, latched=False)
 # Worker outputs keep a history for late-matching readers (the recorder and the planner may match a worker's
 # publishers a moment after its first messages): transient local, so nothing published is lost to them.
 # The history depth also bounds how far a busy reader (the scorer) may fall behind a worker before a result is
 # overwritten unacknowledged: 256 results (~50 MB of 5000-step metric sets) is several seconds of a fast worker.
-RESULTS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=256, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+RESULTS_QOS = _reliable(256, latched=True)
 # Depth: a 60-candidate plan is ~30k states; the recorder may trail the workers by most of them (it writes about
 # 5k/s), and a state overwritten before it is acknowledged is lost to it.
-JOINT_STATES_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=50000, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-HEARTBEAT = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-
+JOINT_STATES_QOS = _reliable(50000, latched=True)
+HEARTBEAT = _reliable(10, latched=False)
 
 class Topic(NamedTuple):
     """One row of the topic table.
