@@ -50,7 +50,7 @@ if str(PACKAGE_DIR) not in sys.path:
 
 from incision_planner.core import fast  # noqa: E402
 from incision_planner.core.engines import reference_rollout  # noqa: E402
-from incision_planner.core.rollout import RolloutScene, SimulationSettings  # noqa: E402
+from incision_planner.core.rollout import SimulationSettings  # noqa: E402
 from incision_planner.core.scene import Candidates, Scene, builtin_scene  # noqa: E402
 from incision_planner.core.search import plan_scene  # noqa: E402
 
@@ -96,7 +96,7 @@ def grid_candidates(scene: Scene, factor: int) -> Candidates:
     return Candidates.from_points(grid)
 
 
-def time_rollouts(rollout, geometry: RolloutScene, points: np.ndarray, settings: SimulationSettings
+def time_rollouts(rollout, geometry: Scene, points: np.ndarray, settings: SimulationSettings
                   ) -> tuple[float, int]:
     """Wall time and total steps of one rollout per point."""
     started = time.perf_counter()
@@ -127,7 +127,7 @@ def bench_compile() -> dict[str, float]:
 
 
 def bench_side_by_side(scene: Scene, repeats: int) -> dict[str, Any]:
-    geometry = scene.rollout_scene()
+    geometry = scene
     points = scene.candidates.points[list(SIDE_BY_SIDE)]
     ref_runs, fast_runs, ref_steps = [], [], 0
     for _ in range(repeats):
@@ -145,7 +145,7 @@ def bench_equivalence(scene: Scene) -> dict[str, float]:
     """Max relative differences of the F terms between the engines on the side-by-side candidates (one run)."""
     from incision_planner.core.metrics import cost_terms
 
-    geometry = scene.rollout_scene()
+    geometry = scene
     worst = {"F": 0.0, "F_f": 0.0, "F_delta": 0.0, "F_kappa": 0.0}
     same = True
     for k in SIDE_BY_SIDE:
@@ -168,7 +168,7 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
         runs_1.append(plan.wall_time_s)
         steps = sum(c.steps_done for c in plan.candidates)
     runs_threads: list[float] = []
-    geometry = scene.rollout_scene()
+    geometry = scene
     for _ in range(repeats):
         runs_2.append(plan_scene(scene, rollout=fast.fast_rollout, processes=2).wall_time_s)
         started = time.perf_counter()
@@ -220,7 +220,7 @@ def bench_clouds(scene: Scene, repeats: int, sizes: tuple[int, ...]) -> list[dic
         build[size] = time.perf_counter() - started
     for _ in range(repeats):
         for size, cloud in clouds.items():
-            geometry = replace(scene.rollout_scene(), forbidden=cloud)
+            geometry = replace(scene, forbidden=cloud)
             fast.fast_rollout(geometry, points[0], replace(scene.settings, steps=2))  # cloud cache + bvh
             started = time.perf_counter()
             steps = visits = refreshes = excluded = 0
@@ -259,7 +259,7 @@ def bench_candidates(scene: Scene, repeats: int, factors: tuple[int, ...]) -> li
 
 def bench_steps(scene: Scene, repeats: int, step_counts: tuple[int, ...]) -> list[dict[str, Any]]:
     points = scene.candidates.points[list(SCALING_CANDIDATES)]
-    geometry = scene.rollout_scene()
+    geometry = scene
     runs: dict[int, list[float]] = {s: [] for s in step_counts}
     for _ in range(repeats):
         for count in step_counts:
@@ -277,7 +277,7 @@ from incision_planner.core.scene import builtin_scene
 from incision_planner.core import engines, fast
 scene = builtin_scene()
 cloud = np.load(sys.argv[1]) if len(sys.argv) > 1 and sys.argv[1] else scene.forbidden
-geometry = replace(scene.rollout_scene(), forbidden=cloud)
+geometry = replace(scene, forbidden=cloud)
 engine = {engine!r}
 for k in {candidates!r}:
     point = scene.candidates.points[k]

@@ -28,11 +28,10 @@ from incision_planner.core.proximity import (
 from incision_planner.core.rollout import (
     Outcome,
     RolloutResult,
-    RolloutScene,
     model_A,
     simulate_candidate,
 )
-from incision_planner.core.scene import builtin_scene
+from incision_planner.core.scene import Scene, builtin_scene
 from incision_planner.core.trajectory import DesiredTrajectory
 
 F_RTOL = 1e-6  # the issue's equivalence bound on F, F_f, F_delta, F_kappa
@@ -172,7 +171,7 @@ def assert_equivalent(fast_result: RolloutResult, ref: RolloutResult, weights) -
 def builtin_full_runs(scene, kuka):
     """Full 5000-step reference runs of three candidates: the corner (feasible, never within the cull range:
     the exact-nearest fallback), a feasible one with strong repulsion, and one that violates the region."""
-    geometry = scene.rollout_scene()
+    geometry = scene
     ids = (0, 23, 41)
     return {k: simulate_candidate(kuka, geometry, scene.candidates.points[k], scene.settings) for k in ids}
 
@@ -180,7 +179,7 @@ def builtin_full_runs(scene, kuka):
 @pytest.mark.parametrize("candidate", [0, 23, 41])
 def test_builtin_scene_full_runs_match_reference(scene, builtin_full_runs, candidate) -> None:
     ref = builtin_full_runs[candidate]
-    result = fast.fast_rollout(scene.rollout_scene(), scene.candidates.points[candidate], scene.settings)
+    result = fast.fast_rollout(scene, scene.candidates.points[candidate], scene.settings)
     assert_equivalent(result, ref, scene.weights)
     expected = {0: Outcome.FEASIBLE, 23: Outcome.FEASIBLE, 41: Outcome.VIOLATES_FORBIDDEN_REGION}[candidate]
     assert ref.outcome is expected  # the cases are what they are meant to cover
@@ -191,7 +190,7 @@ def test_builtin_scene_full_runs_match_reference(scene, builtin_full_runs, candi
 def test_builtin_scene_all_candidates_short_runs(scene, kuka) -> None:
     """All 60 candidates, first 100 steps: initial IK, transient, kappa and sets identical to the reference."""
     settings = replace(scene.settings, steps=100, record_every=7)
-    geometry = scene.rollout_scene()
+    geometry = scene
     for point in scene.candidates.points:
         ref = simulate_candidate(kuka, geometry, point, settings)
         assert_equivalent(fast.fast_rollout(geometry, point, settings), ref, scene.weights)
@@ -199,7 +198,7 @@ def test_builtin_scene_all_candidates_short_runs(scene, kuka) -> None:
 
 def test_threaded_batch_equals_one_by_one(scene) -> None:
     settings = replace(scene.settings, steps=60)
-    geometry = scene.rollout_scene()
+    geometry = scene
     points = scene.candidates.points[::7]
     threaded = fast.fast_rollout_batch(geometry, points, settings, threads=2)
     for point, result in zip(points, threaded, strict=True):
@@ -210,7 +209,7 @@ def test_threaded_batch_equals_one_by_one(scene) -> None:
 
 
 def test_exclusions_before_the_start_and_tracking_divergence(scene, kuka) -> None:
-    geometry = scene.rollout_scene()
+    geometry = scene
     far = np.array([2.0, 2.0, 2.0])
     cases = [
         (far, scene.settings, Outcome.UNREACHABLE),
@@ -225,7 +224,7 @@ def test_exclusions_before_the_start_and_tracking_divergence(scene, kuka) -> Non
         assert_equivalent(fast.fast_rollout(geometry, point, settings), ref, scene.weights)
 
 
-def _random_scene(seed: int, scene, kuka, *, min_gap: float) -> tuple[RolloutScene, object, np.ndarray]:
+def _random_scene(seed: int, scene, kuka, *, min_gap: float) -> tuple[Scene, object, np.ndarray]:
     """A scene with a random forbidden cloud placed around the links' path of a random candidate.
 
     The path is run 5 times faster than in the built-in scene (2 s) so that the tool sweeps a good part of it
@@ -236,7 +235,7 @@ def _random_scene(seed: int, scene, kuka, *, min_gap: float) -> tuple[RolloutSce
     """
     rng = np.random.default_rng(seed)
     settings = replace(scene.settings, steps=350, record_every=1)
-    geometry = replace(scene.rollout_scene(), forbidden=np.zeros((0, 3)), duration=2.0)
+    geometry = replace(scene, forbidden=np.zeros((0, 3)), duration=2.0)
     grid = scene.candidates.points
     lo, hi = grid.min(axis=0), grid.max(axis=0)
     anchor = rng.uniform(lo, hi)

@@ -11,11 +11,10 @@ from incision_planner.core.admittance import rcm_error
 from incision_planner.core.chain import ToolChain
 from incision_planner.core.rollout import (
     Outcome,
-    RolloutScene,
     simulate_candidate,
     solve_initial_configuration,
 )
-from incision_planner.core.scene import CandidateGrid, builtin_scene
+from incision_planner.core.scene import CandidateGrid, Scene, builtin_scene
 from incision_planner.core.trajectory import DesiredTrajectory
 
 
@@ -33,7 +32,7 @@ def chain(scene) -> ToolChain:
 def corner_rollout(scene, chain):
     """The full 5000-step rollout of the paper's optimal corner (y_r, z_r) = (1, 1), trajectory kept every step."""
     settings = replace(scene.settings, record_every=1)
-    return simulate_candidate(chain, scene.rollout_scene(), scene.candidates.points[0], settings)
+    return simulate_candidate(chain, scene, scene.candidates.points[0], settings)
 
 
 def test_paper_grid_has_the_60_points_of_eq_28(scene) -> None:
@@ -98,7 +97,7 @@ def test_penetration_is_excluded_with_its_reason(scene, chain) -> None:
     q, _, _ = solve_initial_configuration(chain, p_c, scene.path_poses[0], np.array(scene.settings.seed_q))
     state = chain.kinematics(q)
     on_shaft = state.p_w + 0.5 * (state.p_s - state.p_w)
-    geometry = RolloutScene(forbidden=on_shaft[None, :], tumour_center=scene.tumour_center, tumour_radius=0.01,
+    geometry = Scene(forbidden=on_shaft[None, :], tumour_center=scene.tumour_center, tumour_radius=0.01,
                             path_poses=scene.path_poses, duration=scene.duration)
     result = simulate_candidate(chain, geometry, p_c, replace(scene.settings, steps=10))
     assert result.outcome is Outcome.VIOLATES_FORBIDDEN_REGION
@@ -106,7 +105,7 @@ def test_penetration_is_excluded_with_its_reason(scene, chain) -> None:
 
 
 def test_unreachable_and_ik_failures_are_reported(scene, chain) -> None:
-    geometry = scene.rollout_scene()
+    geometry = scene
     far = simulate_candidate(chain, geometry, np.array([3.0, 0.0, 0.5]), replace(scene.settings, steps=5))
     assert far.outcome is Outcome.UNREACHABLE and "reach" in far.reason_text
     # A seed that points the arm away and an iteration budget of 1 cannot converge.
@@ -117,6 +116,6 @@ def test_unreachable_and_ik_failures_are_reported(scene, chain) -> None:
 
 def test_divergent_tracking_is_excluded(scene, chain) -> None:
     """A tip-error bound far below what the discretisation achieves trips the divergence check."""
-    result = simulate_candidate(chain, scene.rollout_scene(), scene.candidates.points[0],
+    result = simulate_candidate(chain, scene, scene.candidates.points[0],
                                 replace(scene.settings, steps=300, tip_error_bound=1e-12))
     assert result.outcome is Outcome.TRACKING_DIVERGED and "tip error" in result.reason_text

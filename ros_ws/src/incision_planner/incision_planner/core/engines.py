@@ -12,17 +12,18 @@ from typing import Any
 
 import numpy as np
 
-from .rollout import RolloutResult, RolloutScene, SimulationSettings, simulate_candidate
+from .rollout import RolloutResult, SimulationSettings, simulate_candidate
+from .scene import Scene
 
 __all__ = ["ENGINES", "RolloutFunction", "reference_rollout", "rollout_engine"]
 
-# (scene geometry, incision point (3,), settings) -> RolloutResult.
-RolloutFunction = Callable[[RolloutScene, np.ndarray, SimulationSettings], RolloutResult]
+# (scene, incision point (3,), settings) -> RolloutResult.
+RolloutFunction = Callable[[Scene, np.ndarray, SimulationSettings], RolloutResult]
 
 _CHAINS: dict[Any, Any] = {}
 
 
-def reference_rollout(scene: RolloutScene, point: np.ndarray, settings: SimulationSettings) -> RolloutResult:
+def reference_rollout(scene: Scene, point: np.ndarray, settings: SimulationSettings) -> RolloutResult:
     """The reference engine, with the chain built once per process and per chain spec."""
     chain = _CHAINS.get(settings.chain)
     if chain is None:

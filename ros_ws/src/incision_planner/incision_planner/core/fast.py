@@ -54,12 +54,12 @@ from .metrics import StepSets
 from .rollout import (
     Outcome,
     RolloutResult,
-    RolloutScene,
     SimulationSettings,
     model_A,
     reachability_problem,
     solve_initial_configuration,
 )
+from .scene import Scene
 from .trajectory import DesiredTrajectory, NaturalCubicSpline
 
 __all__ = [
@@ -311,7 +311,7 @@ def _cloud_for(points: np.ndarray) -> FastCloud:
     return _CLOUDS.get(_digest(pts), lambda: FastCloud.build(pts))  # type: ignore[return-value]
 
 
-def _trajectory_for(scene: RolloutScene, dt: float, steps: int) -> tuple[DesiredTrajectory, np.ndarray]:
+def _trajectory_for(scene: Scene, dt: float, steps: int) -> tuple[DesiredTrajectory, np.ndarray]:
     poses = np.asarray(scene.path_poses, dtype=np.float64)
     key = (_digest(poses), float(scene.duration), float(dt), int(steps))
 
@@ -356,13 +356,13 @@ def last_stats() -> RolloutStats:
 
 
 def fast_rollout(
-    scene: RolloutScene, point: np.ndarray, settings: SimulationSettings, *, margin: float = DEFAULT_MARGIN
+    scene: Scene, point: np.ndarray, settings: SimulationSettings, *, margin: float = DEFAULT_MARGIN
 ) -> RolloutResult:
     """Drop-in replacement of ``engines.reference_rollout`` (an ``engines.RolloutFunction``).
 
     Parameters
     ----------
-    scene : RolloutScene  the geometry (base frame, metres).
+    scene : Scene  the geometry (base frame, metres).
     point : (3,) candidate incision point.
     settings : SimulationSettings
     margin : cull margin [m] (changes the speed only, never the result).
@@ -451,7 +451,7 @@ def fast_rollout(
 
 
 def fast_rollout_batch(
-    scene: RolloutScene, points: Sequence[np.ndarray] | np.ndarray, settings: SimulationSettings,
+    scene: Scene, points: Sequence[np.ndarray] | np.ndarray, settings: SimulationSettings,
     *, threads: int = 1, margin: float = DEFAULT_MARGIN,
 ) -> list[RolloutResult]:
     """:func:`fast_rollout` for several candidates, in order, optionally on ``threads`` threads.
@@ -474,7 +474,7 @@ def warm_up() -> float:
     started = time.perf_counter()
     scene = builtin_scene()
     settings = replace(scene.settings, steps=3)
-    fast_rollout(scene.rollout_scene(), scene.candidates.points[0], settings)
+    fast_rollout(scene, scene.candidates.points[0], settings)
     return time.perf_counter() - started
 
 

@@ -17,6 +17,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -28,6 +29,9 @@ from .metrics import StepSets, StepTrace, isotropy
 from .proximity import PreparedCloud, RepulsionParams, ToolLinks, generalized_repulsive_force, pressure_distances
 from .robots import KUKA_LWR4_SEED_Q
 from .trajectory import DesiredTrajectory
+
+if TYPE_CHECKING:
+    from .scene import Scene  # scene imports this module
 
 
 class Outcome(enum.IntEnum):
@@ -88,22 +92,6 @@ class SimulationSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"simulation.{name}: must be positive, got {value}")
-
-
-@dataclass(frozen=True)
-class RolloutScene:
-    """The geometry a rollout sees; base frame, metres.
-
-    forbidden : (M, 3) forbidden-region points (M may be 0).
-    tumour_center : (3,)   tumour_radius : float, rho (<= 0 disables the pressure distance).
-    path_poses : (P, 7) tip poses x, y, z, qx, qy, qz, qw.   duration : float, t_o in seconds.
-    """
-
-    forbidden: np.ndarray
-    tumour_center: np.ndarray
-    tumour_radius: float
-    path_poses: np.ndarray
-    duration: float
 
 
 @dataclass
@@ -209,7 +197,7 @@ def reachability_problem(chain: ToolChain, p_c: np.ndarray, first_tip: np.ndarra
 
 
 def simulate_candidate(
-    chain: ToolChain, scene: RolloutScene, p_c: np.ndarray, settings: SimulationSettings,
+    chain: ToolChain, scene: Scene, p_c: np.ndarray, settings: SimulationSettings,
     trajectory: DesiredTrajectory | None = None, progress: Callable[[int], None] | None = None,
 ) -> RolloutResult:
     """Run the reference rollout for incision ``p_c`` (3,) and return its outcome and per-step sets."""

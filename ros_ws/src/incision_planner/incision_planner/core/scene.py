@@ -23,7 +23,7 @@ from .metrics import CostWeights, weight_names
 from .proximity import RepulsionParams
 from .readers import read_array
 from .robots import RobotSpec, robot_entry
-from .rollout import RolloutScene, SimulationSettings
+from .rollout import SimulationSettings
 from .validation import check_candidate_points, check_grid, check_tumour_points
 
 BUILTIN_SCENE_DIR = Path(__file__).resolve().parent / "data" / "nephrectomy"
@@ -79,34 +79,30 @@ class Candidates:
         return len(self.points)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Scene:
-    """Everything a plan needs. Arrays in the base frame ``frame_id``, metres.
+    """Everything a plan needs, and all that a rollout sees: THE scene type of the offline plan, the service
+    (built from the scene topics) and the workers (built from the plan scene). Arrays in the base frame
+    ``frame_id``, metres.
 
     forbidden : (M, 3).  tumour_center : (3,).  tumour_radius : rho (<= 0 disables F_delta).
     path_poses : (P, 7) tip poses x, y, z, qx, qy, qz, qw.  duration : t_o, seconds.
     tumour_cloud, kidney_cloud : (T, 3) for display only (may be empty).
     """
 
-    name: str
-    frame_id: str
     forbidden: np.ndarray
     tumour_center: np.ndarray
     tumour_radius: float
     path_poses: np.ndarray
     duration: float
+    name: str = "scene"
+    frame_id: str = "base_link"
     candidates: Candidates = field(default_factory=lambda: CandidateGrid().candidates())
     settings: SimulationSettings = field(default_factory=SimulationSettings)
     weights: CostWeights = field(default_factory=CostWeights)
     tumour_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     kidney_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     grid: CandidateGrid | None = None  # the grid the candidates come from, if they do (for a finer search)
-
-    def rollout_scene(self) -> RolloutScene:
-        return RolloutScene(
-            forbidden=self.forbidden, tumour_center=self.tumour_center, tumour_radius=self.tumour_radius,
-            path_poses=self.path_poses, duration=self.duration,
-        )
 
     def with_candidates(self, candidates: Candidates, grid: CandidateGrid | None = None) -> Scene:
         return replace(self, candidates=candidates, grid=grid)

@@ -19,7 +19,7 @@ import numpy as np
 from .engines import RolloutFunction, reference_rollout
 from .metrics import CostTerms, CostWeights, StepSets, cost_terms
 from .plan import plan_settings
-from .rollout import Outcome, RolloutResult, RolloutScene, SimulationSettings
+from .rollout import Outcome, RolloutResult, SimulationSettings
 from .scene import Scene
 
 
@@ -106,7 +106,7 @@ def rescore(plan: PlanResult, weights: CostWeights) -> PlanResult:
     return replace(plan, candidates=records, optimal_id=rank(records), weights=weights)
 
 
-def _run_one(args: tuple[RolloutFunction, RolloutScene, np.ndarray, SimulationSettings]) -> RolloutResult:
+def _run_one(args: tuple[RolloutFunction, Scene, np.ndarray, SimulationSettings]) -> RolloutResult:
     rollout, scene, point, settings = args
     return rollout(scene, point, settings)
 
@@ -125,9 +125,8 @@ def plan_scene(
     progress : called as ``progress(done, total, elapsed_s)`` after each candidate.
     """
     started = time.perf_counter()
-    geometry = scene.rollout_scene()
     total = len(scene.candidates)
-    jobs = [(rollout, geometry, scene.candidates.points[k], scene.settings) for k in range(total)]
+    jobs = [(rollout, scene, scene.candidates.points[k], scene.settings) for k in range(total)]
     results: list[RolloutResult] = []
     if processes <= 1:
         for job in jobs:

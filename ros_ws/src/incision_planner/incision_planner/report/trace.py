@@ -114,7 +114,7 @@ def optimal_trace(
         raise ValueError(f"samples: must be >= 1, got {samples}")
     settings = replace(settings, record_every=max(1, math.ceil(settings.steps / samples)))
     point = np.asarray(optimal["point"], dtype=float).reshape(3)
-    result = (rollout or default_rollout())(scene.rollout_scene(), point, settings)
+    result = (rollout or default_rollout())(scene, point, settings)
     return trace_from_joint_positions(
         settings.chain.build(), point, result.times, result.joint_positions,
         candidate_id=int(optimal["candidate_id"]), index=tuple(int(v) for v in optimal["index"]),

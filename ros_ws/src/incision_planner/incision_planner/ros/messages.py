@@ -21,8 +21,8 @@ from incision_msgs_py.msg import SimulationSettings as SimulationSettingsMsg
 
 from ..core.metrics import CostTerms, CostWeights, StepSets, metric_table, set_names, term_names
 from ..core.plan import plan_document
-from ..core.rollout import Outcome, RolloutResult, RolloutScene, SimulationSettings
-from ..core.scene import CandidateGrid
+from ..core.rollout import Outcome, RolloutResult, SimulationSettings
+from ..core.scene import CandidateGrid, Candidates, Scene
 from ..core.search import CandidateRecord, record_from_rollout
 from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array
 
@@ -139,15 +139,19 @@ def make_plan_scene(
     return msg
 
 
-def plan_scene_to_core(msg: PlanScene) -> tuple[RolloutScene, SimulationSettings]:
-    """The rollout geometry and settings a worker needs from a PlanScene."""
+def plan_scene_to_core(msg: PlanScene) -> tuple[Scene, SimulationSettings]:
+    """The plan's scene (with its settings, and its candidates when the message lists them) from a PlanScene,
+    and the settings alone, as a worker uses them."""
     forbidden = cloud_to_array(msg.forbidden, "plan_scene.forbidden").points
     path = pose_array_to_array(msg.path, "plan_scene.path").poses
     settings = settings_from_msg(msg.settings, "plan_scene.settings")
-    scene = RolloutScene(
-        forbidden=forbidden, tumour_center=point_array(msg.tumour_center), tumour_radius=msg.tumour_radius,
-        path_poses=path, duration=msg.path_duration_s,
+    scene = Scene(
+        name=msg.plan_id, frame_id=msg.header.frame_id, forbidden=forbidden,
+        tumour_center=point_array(msg.tumour_center), tumour_radius=msg.tumour_radius, path_poses=path,
+        duration=msg.path_duration_s, settings=settings,
     )
+    if len(msg.candidates):
+        scene = scene.with_candidates(Candidates.from_points([point_array(p) for p in msg.candidates]))
     return scene, settings
 
 

@@ -26,7 +26,8 @@ from visualization_msgs.msg import MarkerArray
 
 from ..core.chain import ToolChain
 from ..core.engines import ENGINES, rollout_engine
-from ..core.rollout import RolloutScene, SimulationSettings
+from ..core.rollout import SimulationSettings
+from ..core.scene import Scene
 from . import topics
 from .messages import failed_result_msg, plan_scene_to_core, point_array, rollout_result_to_msg
 from .params import declare_parameters
@@ -61,7 +62,7 @@ class _PlanEntry:
     """A plan scene as a worker keeps it: the rollout's geometry and settings, the robot + tool built once,
     and the scene's frame (the trace markers' frame)."""
 
-    scene: RolloutScene
+    scene: Scene
     settings: SimulationSettings
     chain: ToolChain
     frame_id: str
