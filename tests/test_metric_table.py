@@ -91,8 +91,9 @@ def test_settings_message_mirrors_the_settings_value() -> None:
 
 
 def test_a_metric_added_through_the_table_reaches_plan_json_service_and_bag(tmp_path: Path) -> None:
-    """The toy metric as a plugin module (the table's extension point), nothing else changed: the offline CLI,
-    a real graph (planner, worker, scorer over DDS) with a recorded plan, and the bag's offline re-score."""
+    """The toy metric as a plugin module (the table's extension point), nothing else changed: the offline CLI
+    (reference engine), a real graph (planner, a fast-engine worker, scorer over DDS) with a recorded plan, and
+    the bag's offline re-score."""
     env = plugin_env(tmp_path)
     out = tmp_path / "offline.json"
     cli = subprocess.run(
@@ -118,7 +119,7 @@ def test_a_metric_added_through_the_table_reaches_plan_json_service_and_bag(tmp_
     domain = private_domain()
     graph_environment = {**graph_env(domain), "PYTHONPATH": env["PYTHONPATH"], metrics.PLUGINS_ENV: "toy_metric"}
     graph = LocalGraph(workers=1, log_dir=tmp_path / "logs", planner_params=[f"steps:={STEPS}", f"dt:={DT}"],
-                       simulator_params=["engine:=reference"], env=graph_environment)
+                       simulator_params=["engine:=fast"], env=graph_environment)
     graph.start()
     client = Client(domain)
     try:

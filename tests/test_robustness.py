@@ -460,7 +460,8 @@ def test_an_unwritable_bag_directory_is_reported_and_the_plan_still_answers(bad:
 # ---------------------------------------------------------------------------------------------- worker faults
 # kind of malformed result -> what the planner's log says about it
 # short_k_c: a 3-value k_c beside four full sets of STEPS values does not split into 5 sets of steps_done.
-MALFORMED = {"short_k_c": f"set_values: {3 + 4 * STEPS} values for 5 sets x steps_done = {STEPS}", "wrong_point": "point: does not match",
+MALFORMED = {"short_k_c": f"set_values: {3 + 4 * STEPS} values for 5 sets x steps_done = {STEPS}",
+             "wrong_point": "point: does not match",
              "nan_kappa": "k_kappa: non-finite", "unknown_reason": "reason: unknown value 77",
              "feasible_too_short": f"steps_done: {STEPS // 2} for a feasible rollout",
              "failed": "rollout failed: ValueError('fake')"}

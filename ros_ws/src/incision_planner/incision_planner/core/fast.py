@@ -50,7 +50,7 @@ import numpy as np
 from . import fast_kernels as fk
 from .admittance import null_space_reference
 from .chain import ChainSpec, ToolChain
-from .metrics import StepSets
+from .metrics import StepSets, StepTrace
 from .rollout import (
     Outcome,
     RolloutResult,
@@ -323,14 +323,9 @@ def _trajectory_for(scene: Scene, dt: float, steps: int) -> tuple[DesiredTraject
 
 
 # ------------------------------------------------------------------------------------------- the engine
-def _empty_sets() -> StepSets:
-    empty = np.zeros(0)
-    return StepSets(k_c=empty, k_tau=empty, k_a=empty, k_delta=empty, k_kappa=empty)
-
-
 def _excluded(p_c: np.ndarray, outcome: Outcome, text: str, dof: int, started: float) -> RolloutResult:
     return RolloutResult(
-        point=p_c, outcome=outcome, reason_text=text, steps_done=0, sets=_empty_sets(),
+        point=p_c, outcome=outcome, reason_text=text, steps_done=0, sets=StepSets.empty(),
         max_rcm_error_m=math.nan, max_tip_error_m=math.nan, max_orientation_error_rad=math.nan,
         min_forbidden_distance_m=math.nan, q0=None, times=np.zeros(0), joint_positions=np.zeros((0, dof)),
         elapsed_s=time.perf_counter() - started,
@@ -408,7 +403,7 @@ def fast_rollout(
     info = np.zeros(fk.INFO_SIZE)
     transient_steps = math.ceil(settings.transient_s / settings.dt)
     kernel_started = time.perf_counter()
-    n_rec = fk.rollout(
+    n_rec = fk.rollout(  # type: ignore[call-arg]  # numba's Dispatcher types __call__ without arguments
         q0, p_c, Z0, gains_arr, table, float(settings.dt), transient_steps, int(settings.record_every),
         float(settings.tip_error_bound), float(settings.rcm_error_bound),
         arrays.jR, arrays.jt, arrays.jax, arrays.jtype, n, arrays.frame_R, arrays.frame_t,
@@ -439,7 +434,8 @@ def fast_rollout(
             f"step {done} (t = {done * settings.dt:.3f} s): link {int(info[fk.I_MIN_LINK])} is "
             f"{distance * 1e3:.3f} mm from the forbidden region (d_c = {rep.d_c * 1e3:.3f} mm)"
         )
-    sets = StepSets.from_generalized_forces(forces[:done], k_delta[:done], k_kappa[:done])
+    trace = StepTrace(times=np.arange(done, dtype=np.float64) * settings.dt, link_points=seg_hist[:done], p_c=p_c)
+    sets = StepSets.of_rollout(forces[:done], k_delta[:done], k_kappa[:done], trace)
     times = np.array([phi * settings.dt for phi in range(0, steps, settings.record_every)][:n_rec])
     return RolloutResult(
         point=p_c, outcome=outcome, reason_text=text, steps_done=done, sets=sets,
@@ -547,6 +543,7 @@ def repulsion_sequence(
         o[i] = k["o"]
     forces = np.zeros((T, 4 + arrays.m))
     info = np.zeros((T, 4))
-    refreshes = fk.repulse_sequence(seg, xw, z, o, arrays.n, np.asarray(p_c, float), float(d_c), float(d_0),
+    refreshes = fk.repulse_sequence(seg,  # type: ignore[call-arg]  # numba's Dispatcher, as above
+                                    xw, z, o, arrays.n, np.asarray(p_c, float), float(d_c), float(d_0),
                                     float(k_rep), *cloud.arrays, float(margin), forces, info)
     return forces, info, int(refreshes)

@@ -74,8 +74,8 @@ def sym_eig_warm(K, V, B):
     for r in range(k):
         for j in range(k):
             t = 0.0
-            for c in range(k):
-                t += K[r, c] * V[c, j]
+            for col in range(k):
+                t += K[r, col] * V[col, j]
             T[r, j] = t
     for i in range(k):
         for j in range(k):
@@ -230,8 +230,8 @@ def kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e):
             for a in range(3):
                 for b in range(3):
                     s = 0.0
-                    for c in range(3):
-                        s += Rb[j - 1, a, c] * jR[j, c, b]
+                    for inner in range(3):
+                        s += Rb[j - 1, a, inner] * jR[j, inner, b]
                     Rb[j, a, b] = s
         # axis in the base frame (unchanged by the joint's own rotation)
         for a in range(3):
