@@ -212,18 +212,7 @@ def desired_table(trajectory: DesiredTrajectory, dt: float, steps: int) -> np.nd
     dds = np.where(inside, (60 * tau - 180 * tau**2 + 120 * tau**3) / duration**2, 0.0)
 
     def spline(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        sp = NaturalCubicSpline(values)
-        u = np.clip(s, 0.0, 1.0)
-        h = sp.h
-        i = np.minimum((u / h).astype(np.int64), sp.segments - 1)
-        a = ((i + 1) * h - u)[:, None]
-        b = (u - i * h)[:, None]
-        y0, y1 = sp.values[i], sp.values[i + 1]
-        m0, m1 = sp.second[i], sp.second[i + 1]
-        value = (m0 * a**3 + m1 * b**3) / (6 * h) + (y0 / h - m0 * h / 6) * a + (y1 / h - m1 * h / 6) * b
-        first = (-m0 * a**2 + m1 * b**2) / (2 * h) - (y0 / h - m0 * h / 6) + (y1 / h - m1 * h / 6)
-        second = (m0 * a + m1 * b) / h
-        return value, first, second
+        return NaturalCubicSpline(values).evaluate_many(s)
 
     p, dp, ddp = spline(trajectory.poses[:, :3])
     qs, dqs, ddqs = spline(trajectory.poses[:, 3:])

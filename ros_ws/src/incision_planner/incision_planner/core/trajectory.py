@@ -64,11 +64,16 @@ class NaturalCubicSpline:
 
     def evaluate(self, u: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Value and first two derivatives w.r.t. ``u`` at ``u`` (clamped to [0, 1]); each of shape (D,)."""
-        u = min(max(float(u), 0.0), 1.0)
-        i = min(int(u / self.h), self.segments - 1)
+        value, first, second = self.evaluate_many(np.array([float(u)]))
+        return value[0], first[0], second[0]
+
+    def evaluate_many(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`evaluate` at every ``u`` of shape (K,) (clamped to [0, 1]); each result of shape (K, D)."""
+        u = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
         h = self.h
-        a = (i + 1) * h - u  # distance to the right knot
-        b = u - i * h  # distance to the left knot
+        i = np.minimum((u / h).astype(np.int64), self.segments - 1)
+        a = ((i + 1) * h - u)[:, None]  # distance to the right knot
+        b = (u - i * h)[:, None]  # distance to the left knot
         y0, y1 = self.values[i], self.values[i + 1]
         m0, m1 = self.second[i], self.second[i + 1]
         value = (m0 * a**3 + m1 * b**3) / (6 * h) + (y0 / h - m0 * h / 6) * a + (y1 / h - m1 * h / 6) * b
