@@ -745,7 +745,9 @@ def test_pose_array_round_trip(n, seed, frame):
     out = pose_array_to_array(msg)
     assert out.frame_id == frame and out.normalized == 0
     np.testing.assert_array_equal(out.positions, poses[:, :3])
-    np.testing.assert_allclose(out.quaternions, q, rtol=0, atol=3e-16)  # normalised: <= 1-2 ulp
+    # normalised: the norm of 4 squares has a relative rounding error <= 3u (u = eps/2: 4 products and sums
+    # halved by the sqrt, plus the sqrt's own), the division adds u: |q_i| <= 1 is off by at most 4u = 2 eps.
+    np.testing.assert_allclose(out.quaternions, q, rtol=0, atol=2 * np.finfo(np.float64).eps)
 
 
 @pytest.mark.parametrize(
