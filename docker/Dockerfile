@@ -23,7 +23,7 @@ COPY requirements/requirements.txt requirements/constraints.txt requirements/
 COPY scripts/setup_venv.sh scripts/fix_wheel_cmake_paths.py scripts/
 RUN make venv
 
-# Everything else (docker/Dockerfile.dockerignore keeps .venv, build outputs and out/ of the host away).
+# Everything else (the root .dockerignore keeps .venv, build outputs and out/ of the host away).
 COPY . .
 RUN make setup
 

@@ -2,9 +2,10 @@
 
 * the pip image runs the Makefile's entry points (`make venv` / `make setup`, `make demo`) from the Makefile's
   set-up inputs, on the Python version the Makefile asks for;
-* the ROS image pip-installs every non-ROS runtime requirement at the version pinned in
-  requirements/requirements.txt (nothing else, nothing different), builds the workspace's packages with colcon
-  and launches a launch file that exists and is installed;
+* the ROS image installs what `rosdep install` resolves package.xml to (tests/rosdep_keys.py): apt packages,
+  and the pip keys only in a --system-site-packages venv at the versions pinned in requirements/ (nothing else,
+  nothing different, never a numpy over the system one), builds the workspace's packages with colcon and
+  launches a launch file that exists and is installed;
 * both keep DDS discovery on localhost.
 """
 
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import pytest
+from rosdep_keys import DISTRIBUTIONS, resolve_ubuntu
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCKER = ROOT / "docker"
@@ -26,10 +28,11 @@ ROS_IMAGE = DOCKER / "Dockerfile.ros"
 REQUIREMENTS = ROOT / "requirements" / "requirements.txt"
 CONSTRAINTS = ROOT / "requirements" / "constraints.txt"
 
-# Requirements the ROS image takes from the ROS distribution (apt) instead of PyPI, and the apt package.
+# Build tools the ROS image takes from the ROS distribution (apt) instead of PyPI, and the apt package.
 FROM_APT = {"catkin-pkg": "python3-catkin-pkg", "colcon-common-extensions": "python3-colcon-common-extensions"}
 # Test and lint tools: the ROS image is a runtime image, the suite runs in the pip image.
-DEV_ONLY = {"pytest", "hypothesis", "ruff", "mypy", "types-pyyaml"}  # lint and test tools
+DEV_ONLY = {"pytest", "hypothesis", "ruff", "mypy", "types-pyyaml", "rosbags"}  # lint and test tools
+VENV = "/opt/incision/venv"
 # package.xml dependencies that ros:jazzy-ros-base ships (REP 2001 ros_core / ros_base).
 IN_ROS_BASE = {"rclpy", "builtin_interfaces", "rosidl_default_runtime", "ament_cmake", "python3-pytest"}
 
@@ -257,7 +260,9 @@ def test_pip_image_installs_from_the_same_requirement_files(pip_image: list[Inst
 
 
 def dockerignore(dockerfile: Path) -> list[str]:
-    path = dockerfile.with_name(dockerfile.name + ".dockerignore")
+    """The root .dockerignore (both builders read it; a <Dockerfile>.dockerignore would take precedence)."""
+    assert not dockerfile.with_name(dockerfile.name + ".dockerignore").exists(), "one .dockerignore, at the root"
+    path = ROOT / ".dockerignore"
     assert path.is_file(), f"{path.name} missing"
     return [line.strip() for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
 
@@ -277,7 +282,8 @@ def is_ignored(relative: str, patterns: list[str]) -> bool:
 
 # ---- the ROS image ----
 
-def test_ros_image_pins_every_non_ros_requirement_at_its_version(ros_image: list[Instruction]) -> None:
+def test_ros_image_provides_every_runtime_requirement_as_rosdep_does(ros_image: list[Instruction]) -> None:
+    """Each runtime requirement comes from its rosdep key's resolution: an apt package, or pip at its pin."""
     requirements = parse_pins(REQUIREMENTS)
     constraints = parse_pins(CONSTRAINTS)
     needed = {
@@ -285,45 +291,77 @@ def test_ros_image_pins_every_non_ros_requirement_at_its_version(ros_image: list
         if not name.startswith("ros-jazzy-") and name not in FROM_APT and name not in DEV_ONLY
     }
     assert {"pin", "example-robot-data", "python-fcl", "numpy", "mcap", "matplotlib"} <= set(needed)
-    installs = pip_installs(ros_image)
-    assert installs, "Dockerfile.ros installs nothing with pip"
+    unmapped = sorted(set(needed) - set(DISTRIBUTIONS))
+    assert not unmapped, f"requirements without a rosdep key in tests/rosdep_keys.py DISTRIBUTIONS: {unmapped}"
+    apt = apt_packages(ros_image)
     pinned: dict[str, str] = {}
-    for install in installs:
-        assert not install.unpinned, f"unpinned pip requirement(s) {install.unpinned}"
-        assert "--break-system-packages" in install.options  # Ubuntu 24.04's Python is externally managed
-        assert not install.requirement_files, "the cp311 requirements file does not apply to the ROS image"
-        for constraint in install.constraints:
-            assert Path(constraint).name == CONSTRAINTS.name
+    for install in pip_installs(ros_image):
         pinned.update(install.pins)
-    missing = sorted(set(needed) - set(pinned))
-    extra = sorted(set(pinned) - set(needed))
-    different = {n: (pinned[n], needed[n]) for n in set(pinned) & set(needed) if pinned[n] != needed[n]}
-    assert not missing, f"Dockerfile.ros does not install {missing} (pinned in requirements.txt)"
-    assert not extra, f"Dockerfile.ros installs {extra}, which requirements.txt does not pin"
-    assert not different, f"versions differ (Dockerfile.ros, requirements.txt): {different}"
+    for name, version in needed.items():
+        installer, package = resolve_ubuntu(DISTRIBUTIONS[name])
+        if installer == "apt":
+            assert package in apt, f"{name}: rosdep installs apt {package}, the image does not"
+            assert name not in pinned, f"{name} is pip-installed over apt's {package}"
+        else:
+            assert pinned.get(normalise(package)) == version, f"{name}: expected pip {package}=={version}"
+    # Whatever else pip installs (the pip keys' own requirements) is at the constraints file's version.
     for name, version in pinned.items():
         assert constraints.get(name) == version, f"{name}=={version} disagrees with constraints.txt"
-    # The constraints file it names is the one it copies in.
     copies = [shlex.split(args) for args in only(ros_image, "COPY")]
     assert any("requirements/constraints.txt" in c[:-1] for c in copies)
-    # The requirements it takes from the distribution instead are installed from apt.
-    apt = apt_packages(ros_image)
     for name in FROM_APT:
         if name in requirements:
             assert FROM_APT[name] in apt, f"{name}: expected apt package {FROM_APT[name]}"
-    assert "python3-pip" in apt
     assert not any(n.startswith("ros-jazzy-") for n in pinned), "no PyPI ROS wheels in the apt-based image"
 
 
+def test_ros_image_never_pip_installs_over_the_system_numpy(ros_image: list[Instruction]) -> None:
+    """pip runs only in a --system-site-packages venv, with --no-deps and exact pins, then `pip check`."""
+    env = env_of(ros_image)
+    assert env.get("VIRTUAL_ENV") == VENV and env.get("PATH", "").startswith(f"{VENV}/bin:")
+    runs = [tokens for run in only(ros_image, "RUN") for tokens in shell_commands(run)]
+    venvs = [t for t in runs if t[:3] == ["python3", "-m", "venv"]]
+    assert venvs and all("--system-site-packages" in t for t in venvs), "the venv must see the apt packages"
+    installs = pip_installs(ros_image)
+    assert installs, "Dockerfile.ros installs nothing with pip"
+    for install in installs:
+        assert "numpy" not in install.pins and "numpy" not in install.unpinned, "numpy is pip-installed"
+        assert not install.unpinned, f"unpinned pip requirement(s) {install.unpinned}"
+        assert not install.requirement_files, "the cp311 requirements file does not apply to the ROS image"
+        # --no-deps: the resolver never pulls a second numpy (or packaging, ...) in over the system ones.
+        assert "--no-deps" in install.options
+        for forbidden in ("--break-system-packages", "--ignore-installed", "--user", "--target", "--prefix"):
+            assert forbidden not in install.options, f"pip {forbidden} writes over the system site"
+    pip_runs = [t for t in runs if "pip" in t and "install" in t]
+    venv_python = {f"{VENV}/bin/python", "$VIRTUAL_ENV/bin/python"}
+    assert pip_runs and all(t[0] in venv_python for t in pip_runs), f"pip outside the venv: {pip_runs}"
+    assert any(t[0] in venv_python and t[-2:] == ["pip", "check"] for t in runs), "no pip check after the installs"
+    # Installed with apt: every ROS package's numpy (ros-jazzy-pinocchio's bindings are built against it).
+    assert {"python3-numpy", "ros-jazzy-pinocchio", "python3-venv"} <= apt_packages(ros_image)
+
+
+def test_parsers_see_a_pip_install_over_the_system_numpy(tmp_path: Path) -> None:
+    """The check above on a Dockerfile that does what issue 13 found (numpy 2 over Ubuntu's) fails."""
+    bad = tmp_path / "Dockerfile"
+    bad.write_text("FROM x\nRUN python3 -m pip install --break-system-packages --ignore-installed numpy==2.4.6\n")
+    (install,) = pip_installs(parse_dockerfile(bad))
+    assert install.pins == {"numpy": "2.4.6"} and "--ignore-installed" in install.options
+    with pytest.raises(AssertionError):
+        test_ros_image_never_pip_installs_over_the_system_numpy(parse_dockerfile(bad))
+
+
 def test_ros_image_has_the_packages_dependencies(ros_image: list[Instruction]) -> None:
+    """Every package.xml key, resolved as rosdep does on Ubuntu, is installed (apt or the venv's pip)."""
     apt = apt_packages(ros_image)
+    pinned = {name for install in pip_installs(ros_image) for name in install.pins}
     for name, directory in workspace_packages().items():
         xml = (directory / "package.xml").read_text()
         for dependency in re.findall(r"<(?:\w+_)?depend>\s*([^<\s]+)\s*</", xml):
             if dependency in workspace_packages() or dependency in IN_ROS_BASE:
                 continue
-            apt_name = dependency if dependency.startswith("python3-") else "ros-jazzy-" + dependency.replace("_", "-")
-            assert apt_name in apt, f"{name} depends on {dependency}: {apt_name} not installed"
+            installer, package = resolve_ubuntu(dependency)
+            installed = package in apt if installer == "apt" else normalise(package) in pinned
+            assert installed, f"{name} depends on {dependency}: {installer} {package} not installed"
 
 
 def test_ros_image_builds_the_workspace_with_colcon(ros_image: list[Instruction]) -> None:
@@ -336,7 +374,8 @@ def test_ros_image_builds_the_workspace_with_colcon(ros_image: list[Instruction]
     for run in only(ros_image, "RUN"):
         commands = shell_commands(run)
         for k, tokens in enumerate(commands):
-            if tokens[:2] == ["colcon", "build"]:
+            # `python3 -m colcon`: the venv's python, so the executables' #! line is the venv's.
+            if tokens[:4] == ["python3", "-m", "colcon", "build"]:
                 # The distribution's environment is sourced in the same shell, before the build.
                 assert any(t[:2] == ["source", "/opt/ros/jazzy/setup.bash"] for t in commands[:k])
                 builds.append(tokens)

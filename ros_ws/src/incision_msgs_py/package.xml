@@ -4,7 +4,7 @@
   <name>incision_msgs_py</name>
   <version>0.1.0</version>
   <description>Messages and services of the incision planner: plan scene, rollout jobs and results, candidate scores, and the PlanIncision service.</description>
-  <maintainer email="incision-planner@example.com">incision planner maintainers</maintainer>
+  <maintainer email="maintainers@incision-planner.org">incision planner maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <buildtool_depend>ament_cmake</buildtool_depend>

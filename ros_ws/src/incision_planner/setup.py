@@ -26,7 +26,7 @@ setup(
     extras_require={"test": ["pytest", "hypothesis"]},
     zip_safe=False,
     maintainer="incision planner maintainers",
-    maintainer_email="incision-planner@example.com",
+    maintainer_email="maintainers@incision-planner.org",
     description="Preoperative incision planning service (RCM-constrained robot + articulated tool).",
     license="Apache-2.0",
     entry_points={
