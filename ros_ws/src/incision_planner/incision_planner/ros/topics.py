@@ -16,6 +16,7 @@ from incision_msgs_py.msg import (
     RolloutResult,
     WorkerStatus,
 )
+from incision_msgs_py.srv import PlanIncision
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
@@ -67,12 +68,23 @@ RESULTS_QOS = _reliable(256, latched=True)
 JOINT_STATES_QOS = _reliable(50000, latched=True)
 HEARTBEAT = _reliable(10, latched=False)
 
+# The roles of the graph's processes: who publishes and who subscribes each row (the SROS2 permissions of
+# ros/security.py are generated from these columns). The recorder is no column: it subscribes to every row.
+PLANNER = "planner"
+SIMULATOR = "simulator"
+SCORER = "scorer"
+CLIENT = "client"  # the planning station: publishes the scene, calls the service
+VIEWER = "viewer"  # RViz / Foxglove: reads what the graph shows
+ROLES = (PLANNER, SIMULATOR, SCORER, CLIENT, VIEWER)
+
+
 class Topic(NamedTuple):
     """One row of the topic table.
 
     name : the topic.  type : its message class.  qos : the profile its publishers offer.
     scene_input : a scene topic the planning station publishes and the planner reads.
     stream : a high-rate stream (the recorder subscribes to it only while a plan is being recorded).
+    publishers, subscribers : the roles (:data:`ROLES`) whose nodes publish / subscribe to it.
     """
 
     name: str
@@ -80,26 +92,45 @@ class Topic(NamedTuple):
     qos: QoSProfile
     scene_input: bool = False
     stream: bool = False
+    publishers: tuple[str, ...] = ()
+    subscribers: tuple[str, ...] = ()
+
+
+class Service(NamedTuple):
+    """One service of the graph: name, type, the roles that serve it and those that call it."""
+
+    name: str
+    type: type
+    servers: tuple[str, ...]
+    clients: tuple[str, ...]
 
 
 # Every topic of the graph, in the order a plan's bag lists them.
 TOPICS: tuple[Topic, ...] = (
-    Topic(SCENE_FORBIDDEN, PointCloud2, LATCHED, scene_input=True),
-    Topic(SCENE_TUMOUR, PointCloud2, LATCHED, scene_input=True),
-    Topic(SCENE_PATH, PoseArray, LATCHED, scene_input=True),
-    Topic(SCENE_CANDIDATES, PoseArray, LATCHED, scene_input=True),
-    Topic(PLAN_SCENE, PlanScene, PLAN_SCENE_QOS),
-    Topic(JOBS, RolloutJob, STREAM),
-    Topic(RESULTS, RolloutResult, RESULTS_QOS),
-    Topic(ROLLOUT_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True),
-    Topic(WORKER_STATUS, WorkerStatus, HEARTBEAT),
-    Topic(SCORES, PlanScores, PLAN_SCENE_QOS),
-    Topic(MARKERS, MarkerArray, LATCHED),
-    Topic(PROGRESS, PlanProgress, STREAM),
-    Topic(PLAN_RESULT, PlanResult, LATCHED),
-    Topic(ROBOT_DESCRIPTION, String, LATCHED),
-    Topic(SCENE_MARKERS, MarkerArray, LATCHED),
-    Topic(TRACE_MARKERS, MarkerArray, LATCHED),
-    Topic(OPTIMAL_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True),
+    Topic(SCENE_FORBIDDEN, PointCloud2, LATCHED, scene_input=True, publishers=(CLIENT,), subscribers=(PLANNER,)),
+    Topic(SCENE_TUMOUR, PointCloud2, LATCHED, scene_input=True, publishers=(CLIENT,), subscribers=(PLANNER,)),
+    Topic(SCENE_PATH, PoseArray, LATCHED, scene_input=True, publishers=(CLIENT,), subscribers=(PLANNER,)),
+    Topic(SCENE_CANDIDATES, PoseArray, LATCHED, scene_input=True, publishers=(CLIENT,), subscribers=(PLANNER,)),
+    Topic(PLAN_SCENE, PlanScene, PLAN_SCENE_QOS, publishers=(PLANNER,), subscribers=(SIMULATOR, SCORER)),
+    Topic(JOBS, RolloutJob, STREAM, publishers=(PLANNER,), subscribers=(SIMULATOR,)),
+    # The planner re-sends results the scorer is missing.
+    Topic(RESULTS, RolloutResult, RESULTS_QOS, publishers=(SIMULATOR, PLANNER), subscribers=(PLANNER, SCORER)),
+    Topic(ROLLOUT_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True, publishers=(SIMULATOR,),
+          subscribers=(VIEWER,)),
+    Topic(WORKER_STATUS, WorkerStatus, HEARTBEAT, publishers=(SIMULATOR,), subscribers=(PLANNER,)),
+    Topic(SCORES, PlanScores, PLAN_SCENE_QOS, publishers=(SCORER,), subscribers=(PLANNER, VIEWER)),
+    Topic(MARKERS, MarkerArray, LATCHED, publishers=(SCORER,), subscribers=(VIEWER,)),
+    Topic(PROGRESS, PlanProgress, STREAM, publishers=(PLANNER,), subscribers=(VIEWER,)),
+    Topic(PLAN_RESULT, PlanResult, LATCHED, publishers=(PLANNER,), subscribers=(VIEWER,)),
+    Topic(ROBOT_DESCRIPTION, String, LATCHED, publishers=(PLANNER,), subscribers=(VIEWER,)),
+    Topic(SCENE_MARKERS, MarkerArray, LATCHED, publishers=(PLANNER,), subscribers=(VIEWER,)),
+    Topic(TRACE_MARKERS, MarkerArray, LATCHED, publishers=(SIMULATOR,), subscribers=(VIEWER,)),
+    Topic(OPTIMAL_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True, publishers=(SIMULATOR,),
+          subscribers=(PLANNER, VIEWER)),
 )
 SCENE_INPUTS: tuple[Topic, ...] = tuple(t for t in TOPICS if t.scene_input)
+
+# Every service of the graph.
+SERVICES: tuple[Service, ...] = (
+    Service(SERVICE, PlanIncision, servers=(PLANNER,), clients=(CLIENT,)),
+)

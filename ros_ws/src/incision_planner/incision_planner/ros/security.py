@@ -1,0 +1,145 @@
+"""SROS2 (DDS-Security) access control of the graph, generated from the topic table.
+
+Each process of the graph runs in an enclave (its identity: key, certificate, permissions). The permissions of
+an enclave allow exactly the topics and services its roles use, as the ``publishers`` / ``subscribers``
+columns of :data:`topics.TOPICS` and the rows of :data:`topics.SERVICES` say; the recorder (inside the
+planner process, or ``ros2 bag record`` in its own enclave) subscribes to every row. Beside them each node may
+use what every rclpy node creates (``/rosout``, ``/parameter_events``, ``/clock``, its parameter and
+type-description services). Everything else is denied.
+
+The output is an SROS2 policy file (``policy.xsd`` 0.2.0), which ``ros2 security create_permission`` turns
+into the signed DDS permissions of each enclave (scripts/sros2_keystore.sh does it for all of them)::
+
+    python -m incision_planner.ros.security --workers 2 --output policy.xml [--list-enclaves]
+"""
+
+from __future__ import annotations
+
+import argparse
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable
+from pathlib import Path
+from typing import NamedTuple
+
+from . import topics
+
+ROOT_ENCLAVE = "/incision_planner"
+RECORDER = "recorder"  # a role beside topics.ROLES: subscribes to every row of the topic table
+
+# What every rclpy node uses (the sros2 templates' common/node/*.xml), relative names expanded per node.
+NODE_PUBLISHES = ("/rosout", "/parameter_events")
+NODE_SUBSCRIBES = ("/parameter_events", "/clock")
+NODE_SERVICES = ("~/describe_parameters", "~/get_parameter_types", "~/get_parameters", "~/list_parameters",
+                 "~/set_parameters", "~/set_parameters_atomically", "~/get_type_description")
+
+
+class NodeRoles(NamedTuple):
+    """A node of an enclave's process and the roles whose topics and services it uses."""
+
+    name: str
+    roles: tuple[str, ...]
+
+
+class Enclave(NamedTuple):
+    """One process identity (DDS participant): its enclave path and its nodes."""
+
+    path: str
+    nodes: tuple[NodeRoles, ...]
+
+
+def enclave_path(name: str) -> str:
+    """The enclave path of a process kind (``planner``, ``simulator``, ...), as the launch file passes it."""
+    return f"{ROOT_ENCLAVE}/{name}"
+
+
+def enclaves(workers: int) -> tuple[Enclave, ...]:
+    """The graph's enclaves for ``workers`` simulator processes (node names ``simulator_1`` ...).
+
+    The planner's recorder is a node in the planner's process, so it shares the planner's enclave.
+    """
+    if workers < 1:
+        raise ValueError(f"workers: need at least 1 simulator, got {workers}")
+    def single(kind: str, role: str, *names: str) -> Enclave:
+        return Enclave(enclave_path(kind), tuple(NodeRoles(name, (role,)) for name in names))
+
+    return (
+        Enclave(enclave_path("planner"), (NodeRoles("planner", (topics.PLANNER,)),
+                                          NodeRoles("planner_recorder", (RECORDER,)))),
+        single("simulator", topics.SIMULATOR, *(f"simulator_{k + 1}" for k in range(workers))),
+        single("scorer", topics.SCORER, "scorer"),
+        single("recorder", RECORDER, "rosbag2_recorder"),
+        single("client", topics.CLIENT, "plan_client", "bag_replay"),
+        single("viewer", topics.VIEWER, "rviz", "foxglove_bridge"),
+    )
+
+
+class Access(NamedTuple):
+    """Names a set of roles may use: topics published / subscribed, services served / called."""
+
+    publish: tuple[str, ...]
+    subscribe: tuple[str, ...]
+    reply: tuple[str, ...]
+    request: tuple[str, ...]
+
+
+def access(roles: Iterable[str]) -> Access:
+    """The graph's topics and services that ``roles`` use, in table order."""
+    roles = set(roles)
+    unknown = roles - set(topics.ROLES) - {RECORDER}
+    if unknown:
+        raise ValueError(f"roles: unknown {sorted(unknown)} (known: {', '.join((*topics.ROLES, RECORDER))})")
+    return Access(
+        publish=tuple(t.name for t in topics.TOPICS if roles & set(t.publishers)),
+        subscribe=tuple(t.name for t in topics.TOPICS if RECORDER in roles or roles & set(t.subscribers)),
+        reply=tuple(s.name for s in topics.SERVICES if roles & set(s.servers)),
+        request=tuple(s.name for s in topics.SERVICES if roles & set(s.clients)),
+    )
+
+
+def _names(parent: ET.Element, tag: str, item: str, names: Iterable[str], **permissions: str) -> None:
+    names = list(names)
+    if names:
+        group = ET.SubElement(parent, tag, {k: "ALLOW" for k in permissions})
+        for name in names:
+            ET.SubElement(group, item).text = name
+
+
+def policy(workers: int) -> ET.ElementTree:
+    """The SROS2 policy document of the whole graph (one profile per node)."""
+    root = ET.Element("policy", version="0.2.0")
+    enclaves_element = ET.SubElement(root, "enclaves")
+    for enclave in enclaves(workers):
+        profiles = ET.SubElement(ET.SubElement(enclaves_element, "enclave", path=enclave.path), "profiles")
+        for node in enclave.nodes:
+            granted = access(node.roles)
+            profile = ET.SubElement(profiles, "profile", ns="/", node=node.name)
+            _names(profile, "topics", "topic", NODE_PUBLISHES, publish="ALLOW")
+            _names(profile, "topics", "topic", NODE_SUBSCRIBES, subscribe="ALLOW")
+            _names(profile, "services", "service", NODE_SERVICES, reply="ALLOW", request="ALLOW")
+            _names(profile, "topics", "topic", granted.publish, publish="ALLOW")
+            _names(profile, "topics", "topic", granted.subscribe, subscribe="ALLOW")
+            _names(profile, "services", "service", granted.reply, reply="ALLOW")
+            _names(profile, "services", "service", granted.request, request="ALLOW")
+    tree = ET.ElementTree(root)
+    ET.indent(tree)
+    return tree
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--workers", type=int, default=2, help="simulator processes (as the launch file's workers)")
+    parser.add_argument("--output", type=Path, required=True, help="policy file to write")
+    parser.add_argument("--list-enclaves", action="store_true", help="print the enclave paths, one per line")
+    args = parser.parse_args(argv)
+    try:
+        tree = policy(args.workers)
+    except ValueError as error:
+        parser.error(str(error))
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    tree.write(args.output, encoding="UTF-8", xml_declaration=True)
+    if args.list_enclaves:
+        print("\n".join(e.path for e in enclaves(args.workers)))
+
+
+if __name__ == "__main__":
+    main()
