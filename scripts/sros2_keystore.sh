@@ -5,7 +5,8 @@
 # the PyPI wheels have no ros2 CLI and no DDS-Security plugins). README "Security".
 #   usage: scripts/sros2_keystore.sh [KEYSTORE] [WORKERS]     (default out/sros2/keystore, 2 workers)
 # Then: ros2 launch incision_planner planner.launch.py secure:=true keystore:=KEYSTORE workers:=WORKERS
-# Keep KEYSTORE/private off shared disks: it holds the CA's private key (move it away once enclaves exist).
+# sros2 writes ROS_DOMAIN_ID (default 0) into the governance and the permissions: create the keystore with the
+# domain the graph runs on. Keep KEYSTORE/private off shared disks: it holds the CA's private key.
 set -euo pipefail
 keystore="${1:-out/sros2/keystore}"
 workers="${2:-2}"
@@ -21,4 +22,5 @@ for enclave in "${enclaves[@]}"; do
     # Replaces the enclave's allow-all default permissions with the policy's, signed by the keystore's CA.
     ros2 security create_permission "$keystore" "$enclave" "$policy"
 done
-echo "sros2_keystore: $keystore: ${#enclaves[@]} enclaves (${enclaves[*]}), policy $policy"
+echo "sros2_keystore: $keystore: ${#enclaves[@]} enclaves (${enclaves[*]}) for ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0}," \
+     "policy $policy"
