@@ -145,6 +145,20 @@ def test_table_roles_are_what_the_nodes_create(role: str) -> None:
     assert subscribed == {t.name for t in topics.TOPICS if role in t.subscribers}
 
 
+def test_every_topic_and_service_the_code_creates_is_in_the_tables() -> None:
+    """A name used by create_publisher/subscription/service/client anywhere in the package must be a row, or the
+    enforced graph would deny it (a new topic outside TOPICS, a new service outside SERVICES)."""
+    used: dict[str, str] = {}
+    for path in sorted((PACKAGE / "incision_planner").rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        for method in ("create_publisher", "create_subscription", "create_service", "create_client"):
+            for call in calls(tree, method):
+                used |= dict.fromkeys(topic_constants(call), str(path.relative_to(PACKAGE)))
+    outside = {name: where for name, where in used.items() if name not in TABLE_TOPICS | TABLE_SERVICES}
+    assert not outside, f"not in topics.TOPICS / topics.SERVICES (so not in the SROS2 policy): {outside}"
+    assert topics.SERVICE in used and topics.JOBS in used
+
+
 def test_every_row_has_a_publisher_and_a_reader() -> None:
     for row in topics.TOPICS:
         assert row.publishers and set(row.publishers) <= set(topics.ROLES), row.name
