@@ -63,20 +63,26 @@ def test_policy_lists_exactly_the_topic_table(policy: ET.ElementTree) -> None:
     assert services_allowed - set(security.NODE_SERVICES) == TABLE_SERVICES
 
 
+# The design: which roles each node of each enclave plays (the recorders read every row besides).
+NODE_ROLES = {
+    ("planner", "planner"): {topics.PLANNER}, ("planner", "planner_recorder"): set(),
+    ("simulator", "simulator_1"): {topics.SIMULATOR}, ("simulator", "simulator_2"): {topics.SIMULATOR},
+    ("simulator", "simulator_3"): {topics.SIMULATOR}, ("scorer", "scorer"): {topics.SCORER},
+    ("recorder", "rosbag2_recorder"): set(), ("client", "plan_client"): {topics.CLIENT},
+    ("client", "bag_replay"): {topics.CLIENT}, ("viewer", "rviz"): {topics.VIEWER},
+    ("viewer", "foxglove_bridge"): {topics.VIEWER},
+}
+RECORDERS = {"planner_recorder", "rosbag2_recorder"}
+
+
 def test_each_node_gets_its_roles_and_nothing_else(policy: ET.ElementTree) -> None:
     by_node = profiles(policy)
-    paths = {path for path, _ in by_node}
-    assert paths == {security.enclave_path(k) for k in ("planner", "simulator", "scorer", "recorder", "client",
-                                                         "viewer")}
-    assert {node for path, node in by_node if path.endswith("/simulator")} == {"simulator_1", "simulator_2",
-                                                                               "simulator_3"}
-    for (path, node), granted in by_node.items():
-        roles = {topics.PLANNER} if node == "planner" else set()
-        roles |= {r for r in topics.ROLES if path.endswith("/" + r) and node != "planner_recorder"}
-        records = node in ("planner_recorder", "rosbag2_recorder")
+    assert set(by_node) == {(security.enclave_path(kind), node) for kind, node in NODE_ROLES}
+    for (kind, node), roles in NODE_ROLES.items():
+        granted = by_node[security.enclave_path(kind), node]
         for row in topics.TOPICS:
             assert (row.name in granted["publish"]) == bool(roles & set(row.publishers)), (node, row.name)
-            assert (row.name in granted["subscribe"]) == (records or bool(roles & set(row.subscribers))), \
+            assert (row.name in granted["subscribe"]) == (node in RECORDERS or bool(roles & set(row.subscribers))), \
                 (node, row.name)
         for service in topics.SERVICES:
             assert (service.name in granted["reply"]) == bool(roles & set(service.servers)), (node, service.name)

@@ -84,24 +84,24 @@ class Access(NamedTuple):
 
 def access(roles: Iterable[str]) -> Access:
     """The graph's topics and services that ``roles`` use, in table order."""
-    roles = set(roles)
-    unknown = roles - set(topics.ROLES) - {RECORDER}
+    wanted = set(roles)
+    unknown = wanted - set(topics.ROLES) - {RECORDER}
     if unknown:
         raise ValueError(f"roles: unknown {sorted(unknown)} (known: {', '.join((*topics.ROLES, RECORDER))})")
     return Access(
-        publish=tuple(t.name for t in topics.TOPICS if roles & set(t.publishers)),
-        subscribe=tuple(t.name for t in topics.TOPICS if RECORDER in roles or roles & set(t.subscribers)),
-        reply=tuple(s.name for s in topics.SERVICES if roles & set(s.servers)),
-        request=tuple(s.name for s in topics.SERVICES if roles & set(s.clients)),
+        publish=tuple(t.name for t in topics.TOPICS if wanted & set(t.publishers)),
+        subscribe=tuple(t.name for t in topics.TOPICS if RECORDER in wanted or wanted & set(t.subscribers)),
+        reply=tuple(s.name for s in topics.SERVICES if wanted & set(s.servers)),
+        request=tuple(s.name for s in topics.SERVICES if wanted & set(s.clients)),
     )
 
 
-def _names(parent: ET.Element, tag: str, item: str, names: Iterable[str], **permissions: str) -> None:
-    names = list(names)
+def _allow(profile: ET.Element, kind: str, names: tuple[str, ...], *permissions: str) -> None:
+    """A ``<topics|services publish|subscribe|reply|request="ALLOW">`` group of ``names`` (none if empty)."""
     if names:
-        group = ET.SubElement(parent, tag, {k: "ALLOW" for k in permissions})
+        group = ET.SubElement(profile, kind, dict.fromkeys(permissions, "ALLOW"))
         for name in names:
-            ET.SubElement(group, item).text = name
+            ET.SubElement(group, kind[:-1]).text = name
 
 
 def policy(workers: int) -> ET.ElementTree:
@@ -113,13 +113,13 @@ def policy(workers: int) -> ET.ElementTree:
         for node in enclave.nodes:
             granted = access(node.roles)
             profile = ET.SubElement(profiles, "profile", ns="/", node=node.name)
-            _names(profile, "topics", "topic", NODE_PUBLISHES, publish="ALLOW")
-            _names(profile, "topics", "topic", NODE_SUBSCRIBES, subscribe="ALLOW")
-            _names(profile, "services", "service", NODE_SERVICES, reply="ALLOW", request="ALLOW")
-            _names(profile, "topics", "topic", granted.publish, publish="ALLOW")
-            _names(profile, "topics", "topic", granted.subscribe, subscribe="ALLOW")
-            _names(profile, "services", "service", granted.reply, reply="ALLOW")
-            _names(profile, "services", "service", granted.request, request="ALLOW")
+            _allow(profile, "topics", NODE_PUBLISHES, "publish")
+            _allow(profile, "topics", NODE_SUBSCRIBES, "subscribe")
+            _allow(profile, "services", NODE_SERVICES, "reply", "request")
+            _allow(profile, "topics", granted.publish, "publish")
+            _allow(profile, "topics", granted.subscribe, "subscribe")
+            _allow(profile, "services", granted.reply, "reply")
+            _allow(profile, "services", granted.request, "request")
     tree = ET.ElementTree(root)
     ET.indent(tree)
     return tree
