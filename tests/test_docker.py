@@ -312,6 +312,7 @@ def test_ros_image_provides_every_runtime_requirement_as_rosdep_does(ros_image: 
     for name in FROM_APT:
         if name in requirements:
             assert FROM_APT[name] in apt, f"{name}: expected apt package {FROM_APT[name]}"
+    assert "python3-pip" in apt
     assert not any(n.startswith("ros-jazzy-") for n in pinned), "no PyPI ROS wheels in the apt-based image"
 
 
@@ -328,6 +329,8 @@ def test_ros_image_never_pip_installs_over_the_system_numpy(ros_image: list[Inst
         assert "numpy" not in install.pins and "numpy" not in install.unpinned, "numpy is pip-installed"
         assert not install.unpinned, f"unpinned pip requirement(s) {install.unpinned}"
         assert not install.requirement_files, "the cp311 requirements file does not apply to the ROS image"
+        for constraint in install.constraints:
+            assert Path(constraint).name == CONSTRAINTS.name
         # --no-deps: the resolver never pulls a second numpy (or packaging, ...) in over the system ones.
         assert "--no-deps" in install.options
         for forbidden in ("--break-system-packages", "--ignore-installed", "--user", "--target", "--prefix"):
