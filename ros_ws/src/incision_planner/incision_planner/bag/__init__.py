@@ -9,15 +9,17 @@ from their modules; this package namespace re-exports the ROS-free API only. Not
 
 from __future__ import annotations
 
-from .errors import BagError, CdrError, TypeNotFoundError
+from .errors import BagError, BagLimitError, CdrError, TypeNotFoundError
 from .qos import QosSpec
 from .reader import BagInfo, BagMessage, RecoveryReport, bag_info, read_bag, recover
 from .schema import MessageSchema, message_schema
-from .writer import BagWriter, TopicRecord
+from .writer import BagLimits, BagWriter, TopicRecord
 
 __all__ = [
     "BagError",
     "BagInfo",
+    "BagLimitError",
+    "BagLimits",
     "BagMessage",
     "BagWriter",
     "CdrError",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["BagError", "CdrError", "TypeNotFoundError"]
+__all__ = ["BagError", "BagLimitError", "CdrError", "TypeNotFoundError"]
 
 
 class BagError(Exception):
@@ -10,6 +10,11 @@ class BagError(Exception):
 
     The message always names the path involved and the reason, so a caller can report it and carry on.
     """
+
+
+class BagLimitError(BagError):
+    """A bag reached one of its disk bounds (size, free space): nothing more is written, but unlike other write
+    errors the bag stays complete, and :meth:`~.writer.BagWriter.close` finishes it as usual."""
 
 
 class TypeNotFoundError(BagError, LookupError):

@@ -29,11 +29,12 @@ from typing import Any
 import mcap
 from mcap.writer import CompressionType, Writer
 
-from .errors import BagError
+from .errors import BagError, BagLimitError
 from .qos import QosSpec, dump_qos_profiles, parse_qos_profiles, qos_profile_dicts, yaml_dump
 from .schema import message_schema, normalize_type_name
 
-__all__ = ["ROS_DISTRO", "BagWriter", "TopicRecord", "bag_file_name", "message_type_name"]
+__all__ = ["ROS_DISTRO", "UNBOUNDED", "BagLimits", "BagWriter", "TopicRecord", "bag_file_name", "free_bytes",
+           "message_type_name"]
 
 ROS_DISTRO = "jazzy"
 METADATA_VERSION = 9
@@ -53,6 +54,47 @@ def message_type_name(msg_or_class: Any) -> str:
     if len(module) < 2 or module[1] not in {"msg", "srv", "action"}:
         raise TypeError(f"{cls!r} is not a generated ROS 2 interface class")
     return f"{module[0]}/{module[1]}/{cls.__name__}"
+
+
+@dataclass(frozen=True)
+class BagLimits:
+    """Disk bounds of one bag, in bytes (0 = unbounded).
+
+    max_bytes : the bag's storage file may not grow beyond this. Counted before each message as the bytes
+        already in the file plus the open chunk's uncompressed bytes (compression only shrinks a chunk), so
+        the file stays below it but for the summary written at close (indexes and statistics, a few kB).
+    min_free_bytes : the free space the bag's file system must keep: checked when the bag is created and each
+        time a chunk reaches the disk.
+    """
+
+    max_bytes: int = 0
+    min_free_bytes: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("max_bytes", "min_free_bytes"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
+
+    def check_free(self, path: Path) -> None:
+        """Raise :class:`BagLimitError` when the file system of ``path`` (or of its nearest existing parent)
+        has less than ``min_free_bytes`` free."""
+        if self.min_free_bytes and (free := free_bytes(path)) < self.min_free_bytes:
+            raise BagLimitError(f"bag {path}: {free} bytes free on its file system, below the floor of "
+                                f"{self.min_free_bytes} bytes (min_free_bytes)")
+
+
+#: No disk bounds (the default of a writer).
+UNBOUNDED = BagLimits()
+
+
+def free_bytes(path: Path) -> int:
+    """Bytes an unprivileged process may still write on the file system holding ``path`` (or, when ``path``
+    does not exist yet, its nearest existing parent)."""
+    existing = Path(path).absolute()
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    stats = os.statvfs(existing)
+    return stats.f_bavail * stats.f_frsize
 
 
 @dataclass(frozen=True)
@@ -178,11 +220,16 @@ class BagWriter:
         chunk, bounding what a crash can lose; None disables time-based flushing.
     flush_latched : bool
         Complete the chunk right after every message on a latched topic (scene data is never lost).
+    limits : BagLimits
+        Disk bounds: a write that would pass them raises :class:`BagLimitError` and writes nothing (the bag
+        stays complete and closable).
 
     Raises
     ------
     BagError
         If the directory exists and is not empty, or cannot be created or written.
+    BagLimitError
+        If the file system already has less free space than ``limits.min_free_bytes`` (nothing is created).
 
     Examples
     --------
@@ -198,6 +245,7 @@ class BagWriter:
         chunk_size: int = 1024 * 1024,
         flush_interval_s: float | None = 1.0,
         flush_latched: bool = True,
+        limits: BagLimits = UNBOUNDED,
     ) -> None:
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}")
@@ -217,7 +265,12 @@ class BagWriter:
         self._closed = False
         self._failed: BagError | None = None
         self._custom_data: dict[str, str] = {}
+        self._limits = limits
+        self._written = 0  # bytes in the storage file when last looked
+        self._pending = 0  # uncompressed bytes in the open chunk since then
+        self._full: BagLimitError | None = None  # the free-space floor was reached
 
+        limits.check_free(self.path)
         self._prepare_directory()
         self._sink = _open_sink(self.file_path)
         try:
@@ -451,6 +504,7 @@ class BagWriter:
             if channel is None:
                 raise ValueError(f"bag {self.path}: unknown topic {topic!r}; call add_topic() first")
             seq = channel.sequence if sequence is None else sequence
+            self._check_limits(len(cdr_bytes))
             try:
                 self._mcap.add_message(
                     channel_id=channel.channel_id,
@@ -462,6 +516,7 @@ class BagWriter:
             except BagError as exc:
                 raise self._guard(exc) from None
             channel.sequence = seq + 1
+            self._note_size(len(cdr_bytes))
             stats = self._stats
             stats.count += 1
             stats.per_topic[topic] = stats.per_topic.get(topic, 0) + 1
@@ -507,6 +562,31 @@ class BagWriter:
         except BagError as exc:
             raise self._guard(exc) from None
         self._last_flush = time.monotonic()
+        self._note_size(0)
+
+    # ------------------------------------------------------------------ disk bounds
+    def _check_limits(self, size: int) -> None:
+        """Refuse a message of ``size`` bytes that could take the file past ``limits.max_bytes``, or any message
+        once the file system fell below ``limits.min_free_bytes``."""
+        if self._full is not None:
+            raise self._full
+        limit = self._limits.max_bytes
+        if limit and self._written + self._pending + size > limit:
+            raise BagLimitError(f"bag {self.path}: reached its size limit of {limit} bytes (max_bag_bytes); "
+                                f"{self._stats.count} messages recorded")
+
+    def _note_size(self, size: int) -> None:
+        """After a write of ``size`` bytes: when a chunk reached the disk, look at the file system's free space
+        (below the floor, the next write is refused)."""
+        position = self._sink.tell()
+        if position == self._written:
+            self._pending += size
+            return
+        self._written, self._pending = position, 0
+        try:
+            self._limits.check_free(self.path)
+        except BagLimitError as exc:
+            self._full = exc
 
     # ------------------------------------------------------------------ metadata
     def _bag_info(self) -> dict[str, Any]:

@@ -47,6 +47,11 @@ class CandidateGrid:
     def __post_init__(self) -> None:
         check_grid(self)
 
+    @property
+    def count(self) -> int:
+        """How many candidates :meth:`candidates` makes: exact (Python integers), nothing allocated."""
+        return (int(self.i_range[1]) - int(self.i_range[0]) + 1) * (int(self.j_range[1]) - int(self.j_range[0]) + 1)
+
     def candidates(self) -> Candidates:
         i = np.arange(self.i_range[0], self.i_range[1] + 1)
         j = np.arange(self.j_range[0], self.j_range[1] + 1)

@@ -434,13 +434,15 @@ def check_candidate_points(points: NDArray[np.float64], indices: NDArray[np.int6
 
 
 def check_grid(grid: CandidateGrid) -> None:
-    """A candidate grid (eq 28) spans a plane: positive step, non-empty index ranges, finite non-parallel axes.
+    """A candidate grid (eq 28) spans a plane: positive step, non-empty index ranges, finite non-parallel axes,
+    finite points.
 
     Raises
     ------
     SceneInputError
         ``"grid.step: must be positive, got 0.0"``, ``"grid.i_range: empty range [3, 1]"``,
-        ``"grid.origin: non-finite value"``, ``"grid.axis_1/axis_2: the axes must be non-zero and not parallel"``.
+        ``"grid.origin: non-finite value"``, ``"grid.axis_1/axis_2: the axes must be non-zero and not parallel"``,
+        ``"grid: its points overflow: ..."`` (finite settings whose points are not, e.g. an axis of 1e308).
     """
     if not (math.isfinite(grid.step) and grid.step > 0):
         raise SceneInputError("grid.step", f"must be positive, got {grid.step}")
@@ -451,9 +453,18 @@ def check_grid(grid: CandidateGrid) -> None:
     for name in ("origin", "axis_1", "axis_2"):
         if not np.all(np.isfinite(getattr(grid, name))):
             raise SceneInputError(f"grid.{name}", "non-finite value")
-    a1, a2 = np.asarray(grid.axis_1), np.asarray(grid.axis_2)
-    if np.linalg.norm(np.cross(a1, a2)) < 1e-9:
+    a1, a2 = np.asarray(grid.axis_1, dtype=float), np.asarray(grid.axis_2, dtype=float)
+    # |p(i, j)| <= |origin| + step |i| |axis_1| + step |j| |axis_2| per coordinate: a finite bound means every
+    # point (and every partial sum of its computation) is finite
+    i_max, j_max = (float(max(abs(lo), abs(hi))) for lo, hi in (grid.i_range, grid.j_range))
+    with np.errstate(over="ignore", invalid="ignore"):  # huge finite axes: inf is the answer, not a warning
+        normal = np.linalg.norm(np.cross(a1, a2))
+        bound = np.abs(grid.origin) + grid.step * i_max * np.abs(a1) + grid.step * j_max * np.abs(a2)
+    if normal < 1e-9:
         raise SceneInputError("grid.axis_1/axis_2", "the axes must be non-zero and not parallel")
+    if not np.all(np.isfinite(bound)):
+        raise SceneInputError("grid", "its points overflow: origin + step * (i * axis_1 + j * axis_2) exceeds "
+                                      "the float range for the index ranges given")
 
 
 # --------------------------------------------------------------------------------------------------

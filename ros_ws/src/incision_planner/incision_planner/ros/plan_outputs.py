@@ -23,6 +23,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from ..bag.errors import BagError
+from ..bag.writer import UNBOUNDED, BagLimits
 from ..core.chain import ToolChain
 from ..core.plan import plan_settings
 from ..core.rollout import Outcome
@@ -69,10 +70,11 @@ class PlanOutputs:
     node : the planner node (publishers, clock, logger, context).   chain : the robot + tool of every plan.
     write_report : write a report next to each recorded plan's bag.
     on_recording_error : ``(plan_id, message)`` when a plan's bag fails (its recording stops, the plan goes on).
+    bag_limits : every bag's disk bounds.
     """
 
     def __init__(self, node: Node, chain: ToolChain, write_report: bool,
-                 on_recording_error: Callable[[str, str], None]) -> None:
+                 on_recording_error: Callable[[str, str], None], bag_limits: BagLimits = UNBOUNDED) -> None:
         self._node, self._chain, self._write_report = node, chain, write_report
         self._log = node.get_logger()
         self._plan_scene = node.create_publisher(PlanScene, topics.PLAN_SCENE, topics.PLAN_SCENE_QOS)
@@ -81,7 +83,7 @@ class PlanOutputs:
         self._result = node.create_publisher(PlanResult, topics.PLAN_RESULT, topics.LATCHED)
         self._description = node.create_publisher(String, topics.ROBOT_DESCRIPTION, topics.LATCHED)
         self._description.publish(String(data=chain_urdf(chain)))
-        self.recorder = PlanRecorder(f"{node.get_name()}_recorder", node.context, on_recording_error)
+        self.recorder = PlanRecorder(f"{node.get_name()}_recorder", node.context, on_recording_error, bag_limits)
         self._report_lock = threading.Lock()
 
     def start(self, call: PlanCall) -> tuple[str, list[str]]:

@@ -18,7 +18,6 @@ import itertools
 import threading
 import time
 from dataclasses import dataclass, fields, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,14 +25,18 @@ from incision_msgs_py.msg import PlanResult, PlanScores, RolloutJob, RolloutResu
 from incision_msgs_py.srv import PlanIncision
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_services_default
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
+from ..bag.writer import BagLimits
 from ..core.metrics import CostWeights
 from ..core.robots import robot_entry
 from ..core.rollout import Outcome, SimulationSettings
 from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, apply_overrides, load_scene
 from ..core.validation import SceneInputError
+from ..planning.bounds import RequestBounds, check_count, check_sizes
+from ..planning.recording import resolve_bag_dir
 from ..planning.session import Intake, PlanVerdict, Ranking, Session, SessionConfig, Verdict
 from . import topics
 from .convert import ReceivedScene, msgs_to_points, scene_from_msgs
@@ -51,7 +54,11 @@ class PlannerConfig:
     frame_id : frame every scene topic must be in ("" = any, as long as they agree).
     robot : "" or a name of the robot registry (core/robots.py).   steps, dt, path_duration_s : simulation overrides.
     tumour_radius : rho in metres (0 = the radius that encloses the tumour cloud).
-    always_record : record every plan even when the request does not ask.   bag_dir : where bags go.
+    always_record : record every plan even when the request does not ask.
+    bag_dir : the recording root: every bag goes inside it (a request's ``bag_dir`` names a directory in it,
+        see :func:`..planning.recording.resolve_bag_dir`).   allow_client_bag_dirs : whether a request may.
+    max_bag_bytes, min_free_bytes : a bag's size limit and the free space its file system keeps (0 = none);
+        recording stops when one is reached, and the answer says so.
     write_report : next to each recorded plan's bag, write its report (heat maps, 3-D trace, report.md).
     worker_timeout_s : heartbeat silence after which a worker is gone and its jobs re-assigned.
     job_timeout_s : a job out longer than this is re-assigned (0 = never).
@@ -63,6 +70,10 @@ class PlannerConfig:
         plan fails naming it (0 = never give up).
     max_plans : plans run at once; further calls wait in line (each with the scene of its call). At most the
         workers' cache_plans and the plan-scene history (16), so every worker has every running plan's scene.
+    max_candidates, max_path_poses, max_cloud_points : the request bounds
+        (:class:`..planning.bounds.RequestBounds`).
+    call_queue_depth : calls the service's DDS reader holds before the planner takes them (a burst beyond
+        it would be dropped unanswered; rclpy's default is 10).
     """
 
     scene_file: str = ""
@@ -75,6 +86,9 @@ class PlannerConfig:
     always_record: bool = False
     write_report: bool = True
     bag_dir: str = "plans"
+    allow_client_bag_dirs: bool = True
+    max_bag_bytes: int = 1 << 30
+    min_free_bytes: int = 1 << 30
     worker_timeout_s: float = 3.0
     job_timeout_s: float = 0.0
     no_worker_timeout_s: float = 10.0
@@ -83,6 +97,10 @@ class PlannerConfig:
     max_outstanding: int = 3
     max_attempts: int = 5
     max_plans: int = 8
+    max_candidates: int = RequestBounds.max_candidates
+    max_path_poses: int = RequestBounds.max_path_poses
+    max_cloud_points: int = RequestBounds.max_cloud_points
+    call_queue_depth: int = 1000
 
     def __post_init__(self) -> None:
         if self.robot:
@@ -92,11 +110,22 @@ class PlannerConfig:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if not 1 <= self.max_plans <= topics.PLAN_SCENE_QOS.depth:
             raise ValueError(f"max_plans: must be in [1, {topics.PLAN_SCENE_QOS.depth}], got {self.max_plans}")
+        if self.call_queue_depth < 1:
+            raise ValueError(f"call_queue_depth: must be >= 1, got {self.call_queue_depth}")
         self.session()  # validates the life-cycle settings
+        self.bounds()
+        self.bag_limits()
 
     def session(self) -> SessionConfig:
         """The plan life cycle's settings: the parameters of the same names."""
         return SessionConfig(**{f.name: getattr(self, f.name) for f in fields(SessionConfig)})
+
+    def bounds(self) -> RequestBounds:
+        """The request bounds: the parameters of the same names."""
+        return RequestBounds(**{f.name: getattr(self, f.name) for f in fields(RequestBounds)})
+
+    def bag_limits(self) -> BagLimits:
+        return BagLimits(max_bytes=self.max_bag_bytes, min_free_bytes=self.min_free_bytes)
 
 
 def result_check(msg: RolloutResult, steps: int, point: np.ndarray) -> str:
@@ -139,9 +168,15 @@ class PlannerNode(Node):
         # but not the scorer (each reader is served on its own).
         self._results_pub = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
         self._chain = self.settings.chain.build()
-        self.outputs = PlanOutputs(self, self._chain, self.config.write_report, self._on_recording_error)
+        self.outputs = PlanOutputs(self, self._chain, self.config.write_report, self._on_recording_error,
+                                   self.config.bag_limits())
         self.create_timer(0.1, self._tick, callback_group=MutuallyExclusiveCallbackGroup())
-        self.create_service(PlanIncision, topics.SERVICE, self._on_plan, callback_group=ReentrantCallbackGroup())
+        # A deep request queue: a burst of calls waits in line instead of overwriting calls not yet taken.
+        calls = QoSProfile(history=qos_profile_services_default.history, depth=self.config.call_queue_depth,
+                           reliability=qos_profile_services_default.reliability,
+                           durability=qos_profile_services_default.durability)
+        self.create_service(PlanIncision, topics.SERVICE, self._on_plan, qos_profile=calls,
+                            callback_group=ReentrantCallbackGroup())
         self.get_logger().info(
             f"planner ready: {len(self.default_candidates)} default candidates, {self.settings.steps} steps of "
             f"{self.settings.dt} s, robot {self.settings.chain.robot.model}; service {topics.SERVICE}"
@@ -232,10 +267,16 @@ class PlannerNode(Node):
                 f"scene: no message received yet on {', '.join(missing)} (publish them latched: reliable, "
                 f"transient local; {topics.SCENE_TUMOUR} and {topics.SCENE_CANDIDATES} are optional)"
             )
+        own_candidates = len(request.candidates) > 0 or request.use_grid  # else the region topic, else the default
+        bounds = self.config.bounds()
+        region = msgs.get(topics.SCENE_CANDIDATES)
+        check_sizes(bounds, clouds={t: m.width * m.height for t, m in msgs.items() if hasattr(m, "width")},
+                    paths={topics.SCENE_PATH: len(msgs[topics.SCENE_PATH].poses)},
+                    candidates={"request.candidates": len(request.candidates),
+                                topics.SCENE_CANDIDATES: 0 if own_candidates or region is None else len(region.poses)})
         base = Scene(name="scene topics", frame_id="", forbidden=np.zeros((0, 3)), tumour_center=np.zeros(3),
                      tumour_radius=0.0, path_poses=np.zeros((0, 7)), duration=self.duration,
                      candidates=self.default_candidates, settings=self.settings, weights=self.weights)
-        own_candidates = len(request.candidates) > 0 or request.use_grid  # else the region topic, else the default
         received = scene_from_msgs(
             base, msgs[topics.SCENE_FORBIDDEN], msgs.get(topics.SCENE_TUMOUR), msgs[topics.SCENE_PATH],
             None if own_candidates else msgs.get(topics.SCENE_CANDIDATES),
@@ -245,7 +286,10 @@ class PlannerNode(Node):
         if len(request.candidates):
             candidates = Candidates.from_points(msgs_to_points(request.candidates, "request.candidates"))
         elif request.use_grid:
-            candidates = grid_from_msg(request.grid).candidates()
+            grid = grid_from_msg(request.grid)
+            # counted before any point is made: an int32-range grid would allocate 32 GiB
+            check_count("request.grid", grid.count, "candidates", bounds.max_candidates, "max_candidates")
+            candidates = grid.candidates()
         weights = weights_from_msg(request.weights, "request.weights") if request.override_weights else self.weights
         received = replace(received, scene=replace(received.scene, candidates=candidates, weights=weights))
         return received, candidates, weights, request.override_weights, list(received.notes)
@@ -254,10 +298,12 @@ class PlannerNode(Node):
         called_at = time.monotonic()
         try:
             received, _, _, override, notes = self._prepare(request)
-        except (SceneInputError, ValueError) as error:
+            bag_dir = resolve_bag_dir(self.config.bag_dir, request.bag_dir, self.config.allow_client_bag_dirs)
+        except Exception as error:  # a check that fails in any way refuses the call, never kills the planner
             response.success = False
-            response.message = str(error)
-            self.get_logger().error(f"PlanIncision rejected: {error}")
+            response.message = str(error) if isinstance(error, (SceneInputError, ValueError)) else (
+                f"request not checked: internal error {error!r}")
+            self.get_logger().error(f"PlanIncision rejected: {response.message}")
             return response
 
         plan_id = f"plan_{time.strftime('%Y%m%d_%H%M%S')}_{next(self._plan_counter)}"
@@ -266,8 +312,7 @@ class PlannerNode(Node):
         call = PlanCall(
             plan_id=plan_id, override_weights=override, notes=tuple(notes), called_at=called_at,
             scene=replace(received.scene, name=f"plan {plan_id}"), dropped_points=received.dropped_points,
-            bag=Path(request.bag_dir or self.config.bag_dir).expanduser() / plan_id
-            if request.record or self.config.always_record else None,
+            bag=bag_dir / plan_id if request.record or self.config.always_record else None,
         )
         await self._acquire_slot(plan_id)
         try:

@@ -28,7 +28,7 @@ from rclpy.serialization import deserialize_message
 
 from ..bag.cdr import exact_cdr, trim_cdr
 from ..bag.errors import BagError
-from ..bag.writer import BagWriter, message_type_name
+from ..bag.writer import UNBOUNDED, BagLimits, BagWriter, message_type_name
 from . import topics
 
 # Everything a plan's bag holds: the topic table.
@@ -47,12 +47,15 @@ class PlanRecorder:
     ----------
     name : node name.  context : the rclpy context (the planner's).
     on_error : called with a message when a bag fails (the recording of that plan stops, nothing else).
+    limits : every bag's disk bounds (reaching one stops that plan's recording; its bag is closed complete).
     """
 
-    def __init__(self, name: str, context: Context | None, on_error: Callable[[str, str], None]) -> None:
+    def __init__(self, name: str, context: Context | None, on_error: Callable[[str, str], None],
+                 limits: BagLimits = UNBOUNDED) -> None:
         node = Node(name, context=context)
         self._node = node
         self._on_error = on_error
+        self._limits = limits
         self._lock = threading.Lock()
         self._bags: dict[str, BagWriter] = {}
         self._last_latched: dict[str, tuple[bytes, int]] = {}
@@ -127,7 +130,7 @@ class PlanRecorder:
 
     def start(self, plan_id: str, path: Path) -> None:
         """Open the plan's bag and write the scene it uses. Raises BagError if the bag cannot be created."""
-        bag = BagWriter(path)
+        bag = BagWriter(path, limits=self._limits)
         try:
             for topic in RECORDED:
                 bag.add_topic(topic.name, message_type_name(topic.type), latched=topic.name in _LATCHED_TOPICS)

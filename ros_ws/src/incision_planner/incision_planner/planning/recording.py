@@ -1,0 +1,74 @@
+"""Where a plan may be recorded: the one policy for a request's ``bag_dir``.
+
+The planner writes bags only inside its recording root (the ``bag_dir`` parameter, set by whoever runs the
+planner). A request's ``bag_dir`` may name a directory inside that root, relative to it; it is refused, before
+anything is created, when it is absolute, starts with ``~``, has a ``..`` component, or leads out of the root
+through a symlink; the ``allow_client_bag_dirs`` parameter turns client-chosen directories off entirely.
+The disk bounds of a bag (its size, the root's free space) are the bag writer's
+(:class:`~incision_planner.bag.writer.BagLimits`).
+
+A symlink created inside the root after the check (between the call and the bag's ``mkdir``) is not seen: the
+root must not be writable by the planner's clients, which is the point of confining them to it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path, PurePosixPath
+
+from .bounds import RequestError
+
+__all__ = ["FIELD", "BagDirError", "resolve_bag_dir"]
+
+#: The request field this policy concerns, as every refusal names it.
+FIELD = "request.bag_dir"
+
+
+class BagDirError(RequestError):
+    """A request's ``bag_dir`` the policy refuses; ``str()`` starts with ``"request.bag_dir: "``."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(FIELD, reason)
+
+
+def resolve_bag_dir(root: str | Path, requested: str, allow_client_dirs: bool) -> Path:
+    """The directory a plan's bag goes into: the recording root, or the request's directory inside it.
+
+    Parameters
+    ----------
+    root : the recording root (the planner's ``bag_dir`` parameter; relative to the working directory, ``~``
+        expanded: it is the operator's choice, not the client's).
+    requested : the request's ``bag_dir``; ``""`` means the root itself.
+    allow_client_dirs : whether a request may name a directory at all.
+
+    Returns
+    -------
+    Path
+        Absolute, symlinks resolved, inside ``root`` (which need not exist yet). Nothing is created.
+
+    Raises
+    ------
+    BagDirError
+        Naming ``request.bag_dir`` and the reason: client directories are off, the name is absolute, starts
+        with ``~``, has a ``..`` component or a NUL character, or leaves the root through a symlink.
+    """
+    base = Path(root).expanduser().resolve()
+    if not requested:
+        return base
+    if not allow_client_dirs:
+        raise BagDirError(f"{requested!r} refused: client-chosen directories are off (allow_client_bag_dirs: "
+                          f"false); leave it empty to record into the planner's recording root")
+    if "\0" in requested:
+        raise BagDirError("contains a NUL character")
+    name = PurePosixPath(requested)
+    if name.is_absolute():
+        raise BagDirError(f"{requested!r} refused: absolute paths are not allowed; name a directory relative "
+                          f"to the recording root")
+    if requested.startswith("~"):
+        raise BagDirError(f"{requested!r} refused: '~' is not expanded; name a directory relative to the "
+                          f"recording root")
+    if ".." in name.parts:
+        raise BagDirError(f"{requested!r} refused: '..' components are not allowed")
+    target = (base / name).resolve()  # follows every symlink that exists along the way
+    if not target.is_relative_to(base):
+        raise BagDirError(f"{requested!r} refused: leads out of the recording root through a symlink")
+    return target
