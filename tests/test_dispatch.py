@@ -141,3 +141,25 @@ def test_a_plan_added_first_is_served_before_the_plans_already_queued() -> None:
     assert d.complete("urgent", 0)
     # then the plans in their order of arrival again
     assert [(j.plan_id, j.job_id) for j in d.assign(0.1)] == [("p", 0)]
+
+
+def test_defect4_plans_share_the_workers_round_robin() -> None:
+    """Issue 13 defect 4 (fair sharing): a small plan that arrives behind a large one is not held up behind all
+    of its jobs. One worker holding one job at a time: the plans alternate, job after job."""
+    d = book(100, max_outstanding=1)
+    d.add_plan("small", np.ones((2, 3)), np.zeros((2, 2), dtype=int), now=0.0)
+    d.heartbeat("a", 0.0)
+    served = []
+    for k in range(6):
+        (job,) = d.assign(0.1 * k)
+        served.append((job.plan_id, job.job_id))
+        assert d.complete(job.plan_id, job.job_id)
+    assert served == [("p", 0), ("small", 0), ("p", 1), ("small", 1), ("p", 2), ("p", 3)]
+
+
+def test_one_assignment_round_shares_the_room_between_plans() -> None:
+    d = book(10, max_outstanding=2)
+    d.add_plan("q", np.ones((10, 3)), np.zeros((10, 2), dtype=int), now=0.0)
+    d.heartbeat("a", 0.0)
+    d.heartbeat("b", 0.0)
+    assert sorted((j.plan_id, j.job_id) for j in d.assign(0.0)) == [("p", 0), ("p", 1), ("q", 0), ("q", 1)]

@@ -1,5 +1,9 @@
 """Which worker runs which candidate: the planner's job book (no ROS in here, so it is unit-testable).
 
+Plans share the workers round robin: each job handed out sends its plan to the back of the line, so a call
+of four candidates is not held up behind every job of a 10 000-candidate plan that came first (a plan added
+with ``first`` goes to the front).
+
 Pull-style load balancing: each live worker holds at most ``max_outstanding`` jobs; when one finishes, the
 next pending job goes to whichever worker has room, so a slow worker never holds up the plan. A job whose
 worker stopped sending heartbeats, or that has been out longer than ``job_timeout_s``, goes back to the queue
@@ -105,7 +109,7 @@ class Dispatcher:
                 for k in range(len(points))
             }
             self._plans[plan_id] = _Plan(jobs=jobs, pending=deque(jobs), created_at=now)
-            if first:  # assign() serves plans in the dict's order
+            if first:  # assign() serves plans in the dict's order (and moves each served plan to its end)
                 self._plans = {plan_id: self._plans.pop(plan_id), **self._plans}
 
     def remove_plan(self, plan_id: str) -> None:
@@ -141,28 +145,40 @@ class Dispatcher:
                     if job.worker in load and job.job_id not in plan.done:
                         load[job.worker] += 1
             assigned: list[Job] = []
-            for plan in self._plans.values():  # plans in arrival order: first come, first served
-                waiting: list[int] = []  # jobs whose workers of choice are full, in queue order
-                while plan.pending:
-                    room = [w for w in live if load[w] < self.max_outstanding]
-                    if not room:
-                        break
-                    job = plan.jobs[plan.pending.popleft()]
-                    if self._given_up(job):
-                        continue
-                    if any(w not in job.failed_on for w in live):
-                        room = [w for w in room if w not in job.failed_on]
-                    if not room:
-                        waiting.append(job.job_id)
-                        continue
-                    worker = min(room, key=lambda w: (load[w], w))
-                    job.worker, job.assigned_at = worker, now
-                    load[worker] += 1
-                    assigned.append(job)
-                plan.pending.extendleft(reversed(waiting))
-                if all(load[w] >= self.max_outstanding for w in live):
+            blocked: set[str] = set()  # plans with no job a worker with room may take now
+            while any(load[w] < self.max_outstanding for w in live):
+                plan_id = next((p for p, plan in self._plans.items() if plan.pending and p not in blocked), None)
+                if plan_id is None:
                     break
+                job = self._take(self._plans[plan_id], live, load)
+                if job is None:
+                    blocked.add(plan_id)
+                    continue
+                job.assigned_at = now
+                assigned.append(job)
+                self._plans[plan_id] = self._plans.pop(plan_id)  # served: to the back of the line
             return assigned
+
+    def _take(self, plan: _Plan, live: list[str], load: dict[str, int]) -> Job | None:
+        """The plan's next pending job, given to the least loaded worker with room it has not failed on (if
+        any live worker has not); jobs that must wait for such a worker keep their place in the queue."""
+        waiting: list[int] = []
+        taken: Job | None = None
+        while plan.pending and taken is None:
+            job = plan.jobs[plan.pending.popleft()]
+            if self._given_up(job):
+                continue
+            room = [w for w in live if load[w] < self.max_outstanding]
+            if any(w not in job.failed_on for w in live):
+                room = [w for w in room if w not in job.failed_on]
+            if not room:
+                waiting.append(job.job_id)
+                continue
+            job.worker = min(room, key=lambda w: (load[w], w))
+            load[job.worker] += 1
+            taken = job
+        plan.pending.extendleft(reversed(waiting))
+        return taken
 
     def _given_up(self, job: Job) -> bool:
         return self.max_attempts > 0 and job.attempt >= self.max_attempts
