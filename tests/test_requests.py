@@ -4,6 +4,7 @@ tested without ROS in tests/test_request_bounds.py."""
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -109,16 +110,19 @@ def test_defect7_overflowing_grid_names_request_grid(planner: RequestsGraph) -> 
 
 
 def test_defect3_burst_of_30_calls_all_answered(planner: RequestsGraph) -> None:
-    """30 calls fired at once from one client: only 12 were answered (the service queue kept rclpy's depth 10,
-    so the burst overwrote calls not yet taken). Every call must wait in line and get its answer."""
+    """30 calls fired at once from one client: only 12 were answered (the service's request queue kept rclpy's
+    depth 10, so the burst overwrote calls the planner had not taken yet; their callers waited forever). Every
+    call must be taken and answered. The calls are ones the planner refuses at once (a NaN candidate), so the
+    burst meets the queue, not the workers' pace (calls waiting for a plan slot are tests/test_graph.py's)."""
     planner.client.wait_for_service()
-    futures = [planner.client.client.call_async(request(ONE)) for _ in range(30)]
-    planner.client.spin_until(lambda: all(f.done() for f in futures), 600)
+    futures = [planner.client.client.call_async(request((), extra=[(math.nan, 0.0, 0.0)])) for _ in range(30)]
+    planner.client.spin_until(lambda: all(f.done() for f in futures), 60)
     planner.graph.check_alive()
     answered = [f.result() for f in futures if f.done()]
     assert len(answered) == 30
-    assert all(r.success for r in answered), {r.message for r in answered}
-    assert len({r.plan_id for r in answered}) == 30
+    assert all(not r.success and r.message.startswith("request.candidates") for r in answered), \
+        {r.message for r in answered}
+    planner.assert_serves()
 
 
 # ---------------------------------------------------------------------------------------------- issue 14

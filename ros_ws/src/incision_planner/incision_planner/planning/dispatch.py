@@ -150,12 +150,12 @@ class Dispatcher:
                 plan_id = next((p for p, plan in self._plans.items() if plan.pending and p not in blocked), None)
                 if plan_id is None:
                     break
-                job = self._take(self._plans[plan_id], live, load)
-                if job is None:
+                taken = self._take(self._plans[plan_id], live, load)
+                if taken is None:
                     blocked.add(plan_id)
                     continue
-                job.assigned_at = now
-                assigned.append(job)
+                taken.assigned_at = now
+                assigned.append(taken)
                 self._plans[plan_id] = self._plans.pop(plan_id)  # served: to the back of the line
             return assigned
 
