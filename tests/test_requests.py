@@ -1,5 +1,6 @@
 """What a call may ask of a running planner (issue 14: bag_dir confinement, request bounds; issue 13: defects 2,
-3, 4, 7): one short graph (1 worker, 200 steps) that must survive every refused call. The policies themselves are
+3, 4, 7): one short graph (1 worker, 200 steps) that must survive every refused call (each call checks that its
+processes are alive; the first and the last refusal tests then plan an ordinary call). The policies themselves are
 tested without ROS in tests/test_request_bounds.py."""
 
 from __future__ import annotations
@@ -98,7 +99,6 @@ def test_defect4_million_candidate_grid_refused(planner: RequestsGraph) -> None:
     response = planner.call(grid_request(i_min=1, i_max=1000, j_min=1, j_max=1000), timeout_s=60)
     assert not response.success
     assert response.message == "request.grid: 1000000 candidates, more than max_candidates = 10000"
-    planner.assert_serves()
 
 
 def test_defect7_overflowing_grid_names_request_grid(planner: RequestsGraph) -> None:
@@ -106,7 +106,6 @@ def test_defect7_overflowing_grid_names_request_grid(planner: RequestsGraph) -> 
     response = planner.call(grid_request(axis_1y=1e308, step=1.0), timeout_s=60)
     assert not response.success
     assert response.message.startswith("request.grid: its points overflow"), response.message
-    planner.assert_serves()
 
 
 def test_defect3_burst_of_30_calls_all_answered(planner: RequestsGraph) -> None:
@@ -122,7 +121,6 @@ def test_defect3_burst_of_30_calls_all_answered(planner: RequestsGraph) -> None:
     assert len(answered) == 30
     assert all(not r.success and r.message.startswith("request.candidates") for r in answered), \
         {r.message for r in answered}
-    planner.assert_serves()
 
 
 # ---------------------------------------------------------------------------------------------- issue 14

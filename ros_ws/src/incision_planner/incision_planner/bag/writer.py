@@ -39,6 +39,8 @@ __all__ = ["ROS_DISTRO", "UNBOUNDED", "BagLimits", "BagWriter", "TopicRecord", "
 ROS_DISTRO = "jazzy"
 METADATA_VERSION = 9
 _LIBRARY = f"incision_planner.bag; mcap-python {mcap.__version__}"
+#: MCAP bytes a message adds besides its data: the message record's header (31) and its chunk index entry (16).
+_MESSAGE_OVERHEAD = 47
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
@@ -61,8 +63,8 @@ class BagLimits:
     """Disk bounds of one bag, in bytes (0 = unbounded).
 
     max_bytes : the bag's storage file may not grow beyond this. Counted before each message as the bytes
-        already in the file plus the open chunk's uncompressed bytes (compression only shrinks a chunk), so
-        the file stays below it but for the summary written at close (indexes and statistics, a few kB).
+        already in the file plus the open chunk's uncompressed records, so the file stays below it but for the
+        chunk headers and the summary written at close (indexes and statistics, a few kB).
     min_free_bytes : the free space the bag's file system must keep: checked when the bag is created and each
         time a chunk reaches the disk.
     """
@@ -504,7 +506,7 @@ class BagWriter:
             if channel is None:
                 raise ValueError(f"bag {self.path}: unknown topic {topic!r}; call add_topic() first")
             seq = channel.sequence if sequence is None else sequence
-            self._check_limits(len(cdr_bytes))
+            self._check_limits(len(cdr_bytes) + _MESSAGE_OVERHEAD)
             try:
                 self._mcap.add_message(
                     channel_id=channel.channel_id,
@@ -516,7 +518,7 @@ class BagWriter:
             except BagError as exc:
                 raise self._guard(exc) from None
             channel.sequence = seq + 1
-            self._note_size(len(cdr_bytes))
+            self._note_size(len(cdr_bytes) + _MESSAGE_OVERHEAD)
             stats = self._stats
             stats.count += 1
             stats.per_topic[topic] = stats.per_topic.get(topic, 0) + 1
