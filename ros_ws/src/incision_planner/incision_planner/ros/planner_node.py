@@ -27,7 +27,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_services_default
 from rclpy.task import Future
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, PointCloud2
 
 from ..bag.writer import BagLimits
 from ..core.metrics import CostWeights
@@ -269,11 +269,11 @@ class PlannerNode(Node):
             )
         own_candidates = len(request.candidates) > 0 or request.use_grid  # else the region topic, else the default
         bounds = self.config.bounds()
-        region = msgs.get(topics.SCENE_CANDIDATES)
-        check_sizes(bounds, clouds={t: m.width * m.height for t, m in msgs.items() if hasattr(m, "width")},
-                    paths={topics.SCENE_PATH: len(msgs[topics.SCENE_PATH].poses)},
-                    candidates={"request.candidates": len(request.candidates),
-                                topics.SCENE_CANDIDATES: 0 if own_candidates or region is None else len(region.poses)})
+        candidate_counts = {"request.candidates": len(request.candidates)}
+        if not own_candidates and topics.SCENE_CANDIDATES in msgs:
+            candidate_counts[topics.SCENE_CANDIDATES] = len(msgs[topics.SCENE_CANDIDATES].poses)
+        check_sizes(bounds, clouds={t: m.width * m.height for t, m in msgs.items() if isinstance(m, PointCloud2)},
+                    paths={topics.SCENE_PATH: len(msgs[topics.SCENE_PATH].poses)}, candidates=candidate_counts)
         base = Scene(name="scene topics", frame_id="", forbidden=np.zeros((0, 3)), tumour_center=np.zeros(3),
                      tumour_radius=0.0, path_poses=np.zeros((0, 7)), duration=self.duration,
                      candidates=self.default_candidates, settings=self.settings, weights=self.weights)
