@@ -32,7 +32,7 @@ from incision_planner.core.scene import BUILTIN_SCENE_DIR, apply_overrides, buil
 TOY = "panda_hand"
 # The Panda's "ready" pose (radians): any seed unlike the KUKA's shows where a plan's seed comes from.
 TOY_SEED = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4)
-UNKNOWN = "robot: unknown robot 'x' (known: kuka_lwr4plus, panda)"
+UNKNOWN = "robot: unknown robot 'x' (known: kuka_lwr4plus, panda, ur5, xarm7)"
 
 
 def toy_spec() -> RobotSpec:
@@ -65,7 +65,7 @@ def without_arm_seed() -> dict:
 
 # ---------------------------------------------------------------------------------------------- the registry
 def test_the_registry_holds_the_kuka_and_the_panda() -> None:
-    assert sorted(ROBOTS) == ["kuka_lwr4plus", "panda"]
+    assert sorted(ROBOTS) == ["kuka_lwr4plus", "panda", "ur5", "xarm7"]
     kuka = robot_spec("kuka_lwr4plus")
     assert kuka.model == "kuka_lwr4plus"
     # the published DH table of the LWR4+ (metres, radians)
@@ -111,7 +111,7 @@ def test_the_planner_validates_its_robot_parameter_against_the_registry(toy: Rob
     assert PlannerConfig(robot="").robot == ""
     with pytest.raises(ValueError) as error:
         PlannerConfig(robot="x")
-    assert str(error.value) == "robot: unknown robot 'x' (known: kuka_lwr4plus, panda, panda_hand)"
+    assert str(error.value) == "robot: unknown robot 'x' (known: kuka_lwr4plus, panda, panda_hand, ur5, xarm7)"
 
 
 # ---------------------------------------------------------------------------------------------- a toy robot

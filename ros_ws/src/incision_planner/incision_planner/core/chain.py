@@ -26,7 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from .linalg import skew
-from .robots import KUKA_LWR4_LIMITS_DEG, RobotSpec, resolve_urdf
+from .robots import KUKA_LWR4_LIMITS_DEG, KUKA_LWR4_VELOCITY_LIMITS_DEG_S, RobotSpec, resolve_urdf
 
 _AXES = {"x": pin.JointModelRX, "y": pin.JointModelRY, "z": pin.JointModelRZ}
 
@@ -112,6 +112,8 @@ def build_dh_model(d: Sequence[float], a: Sequence[float], alpha: Sequence[float
     """Pinocchio model of a serial revolute arm from standard DH parameters.
 
     Joint i rotates about the z axis of DH frame {i-1}; the model's joint i frame is DH frame {i-1} rotated by q_i.
+    A 7-joint arm is the KUKA LWR4+ and gets its datasheet's position and velocity limits; any other has
+    +-180 degrees and no velocity limit (infinite).
 
     Returns
     -------
@@ -122,11 +124,12 @@ def build_dh_model(d: Sequence[float], a: Sequence[float], alpha: Sequence[float
     parent = 0
     placement = pin.SE3.Identity()
     limits = KUKA_LWR4_LIMITS_DEG if len(d) == 7 else (180.0,) * len(d)
+    speeds = KUKA_LWR4_VELOCITY_LIMITS_DEG_S if len(d) == 7 else (math.inf,) * len(d)
     for i in range(len(d)):
         lim = math.radians(limits[i])
         parent = model.addJoint(
             parent, pin.JointModelRZ(), placement, f"joint_{i + 1}",
-            np.full(1, 200.0), np.full(1, 2.0), np.full(1, -lim), np.full(1, lim),
+            np.full(1, 200.0), np.full(1, math.radians(speeds[i])), np.full(1, -lim), np.full(1, lim),
         )
         model.addJointFrame(parent)
         # The fixed part of T_i: Tz(d_i) Tx(a_i) Rx(alpha_i), after the joint's rotation Rz(q_i).
@@ -147,6 +150,16 @@ def _load_urdf_arm(spec: RobotSpec) -> tuple[pin.Model, int, pin.SE3]:
     model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
     frame = model.frames[model.getFrameId(spec.flange_frame)]
     return model, frame.parentJoint, frame.placement
+
+
+def _place_base(model: pin.Model, base: pin.SE3) -> None:
+    """Put the arm's root at ``base`` (scene frame): every joint and frame attached to the universe moves."""
+    for j in range(1, model.njoints):
+        if model.parents[j] == 0:
+            model.jointPlacements[j] = base * model.jointPlacements[j]
+    for frame in model.frames:
+        if frame.parentJoint == 0 and frame.name != "universe":
+            frame.placement = base * frame.placement
 
 
 class ToolChain:
@@ -175,8 +188,12 @@ class ToolChain:
         if self.n < 3:
             raise ValueError(f"robot: need n >= 3 joints for an RCM with a free space, got {self.n}")
         self.arm_joint_names = [arm.names[j] for j in range(1, arm.njoints)]
+        self.base_placement = pin.SE3(pin.rpy.rpyToMatrix(np.array(self.robot_spec.base_rpy, dtype=float)),
+                                      np.array(self.robot_spec.base_xyz, dtype=float))
+        _place_base(arm, self.base_placement)
 
-        wrist = flange * pin.SE3(pin.rpy.rpyToMatrix(np.array(self.robot_spec.wrist_rpy)), np.zeros(3))
+        wrist = flange * pin.SE3(pin.rpy.rpyToMatrix(np.array(self.robot_spec.wrist_rpy)),
+                                 np.array(self.robot_spec.mount_xyz, dtype=float))
         shaft_end = wrist * pin.SE3(np.eye(3), np.array([self.tool_spec.shaft_length, 0.0, 0.0]))
 
         # Whole-chain model: the arm with frames {w}, {s} and the tool joints appended after the flange.
@@ -218,6 +235,11 @@ class ToolChain:
     @property
     def upper_limits(self) -> np.ndarray:
         return np.asarray(self.model.upperPositionLimit, dtype=float)
+
+    @property
+    def arm_velocity_limits(self) -> np.ndarray:
+        """(n,) the arm joints' velocity limits, rad/s (the URDF's ``velocity``; the KUKA's datasheet)."""
+        return np.asarray(self.model.velocityLimit, dtype=float)[: self.n].copy()
 
     def kinematics(self, q: np.ndarray) -> ChainState:
         """All chain quantities at ``q`` (shape (n + m,), radians)."""
