@@ -8,6 +8,10 @@ uint8 REASON_IK_FAILED = 2                   # no RCM-consistent initial configu
 uint8 REASON_TRACKING_DIVERGED = 3           # tip or RCM error exceeded its bound during the rollout
 uint8 REASON_UNREACHABLE = 4                 # the candidate is outside the robot's reach
 uint8 REASON_NOT_EVALUATED = 5               # no worker returned a result for it
+uint8 REASON_JOINT_LIMIT = 6                 # an arm joint left its position limits
+uint8 REASON_JOINT_VELOCITY_LIMIT = 7        # an arm joint moved faster than its velocity limit
+uint8 REASON_ARM_BODY_COLLISION = 8          # an arm link (not the tool) entered the patient's body mesh
+uint8 REASON_SELF_COLLISION = 9              # two non-adjacent arm links touched
 
 uint32 candidate_id                  # position in the plan's candidate list
 int32[2] index                       # grid index [y_r, z_r]; [-1, -1] when the candidate is not from a grid
@@ -29,3 +33,5 @@ uint32 steps_done                    # steps integrated before the run ended
 # paper's three); NaN when excluded. A metric added to the table appears here with no interface change.
 string[] term_names
 float64[] term_values
+float64 joint_limit_margin_rad       # least distance of an arm joint to its position limit over the run, rad
+float64 joint_velocity_margin_rad_s  # least (velocity limit - |joint velocity|) of the arm joints, rad/s

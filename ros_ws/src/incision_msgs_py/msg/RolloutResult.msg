@@ -19,3 +19,5 @@ float64 max_rcm_error_m
 float64 max_tip_error_m
 float64 min_forbidden_distance_m
 float64 elapsed_s
+float64 joint_limit_margin_rad         # least distance of an arm joint to its position limit, rad (< 0: beyond)
+float64 joint_velocity_margin_rad_s    # least (velocity limit - |joint velocity|) of the arm joints, rad/s

@@ -12,3 +12,6 @@ float64 tip_error_bound                # m
 float64 rcm_error_bound                # m
 float64 transient_s                    # s
 uint32 record_every                    # keep every k-th joint state of the trajectory
+bool check_joint_limits                # exclude a candidate whose arm leaves its joint position limits
+bool check_velocity_limits             # ... its joint velocity limits
+bool self_collision                    # ... whose non-adjacent arm links touch

@@ -12,7 +12,8 @@ A plan document is a JSON object::
 A row: ``candidate_id``, ``index`` [i, j] (or [-1, -1]), ``point`` [x, y, z] base frame m, ``feasible``,
 ``reason`` (an Outcome label), ``reason_text``, ``F``, one key per F term of the metric table (``F_f``,
 ``F_delta``, ``F_kappa``, ...), ``kappa_max``, ``kappa_mean``, ``max_rcm_error_m``, ``max_tip_error_m``,
-``min_forbidden_distance_m`` (m), ``steps_done``. JSON has no NaN: a value that is not finite is ``null``.
+``min_forbidden_distance_m`` (m), ``steps_done``, ``joint_limit_margin_rad``, ``joint_velocity_margin_rad_s``
+(the arm's margins to its joint limits). JSON has no NaN: a value that is not finite is ``null``.
 """
 
 from __future__ import annotations
@@ -69,6 +70,8 @@ def record_to_json(record: CandidateRecord) -> dict[str, Any]:
         "max_tip_error_m": _number(record.max_tip_error_m),
         "min_forbidden_distance_m": _number(record.min_forbidden_distance_m),
         "steps_done": int(record.steps_done),
+        "joint_limit_margin_rad": _number(record.joint_limit_margin_rad),
+        "joint_velocity_margin_rad_s": _number(record.joint_velocity_margin_rad_s),
     })
     return row
 

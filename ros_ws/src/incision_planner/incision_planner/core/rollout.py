@@ -43,6 +43,11 @@ class Outcome(enum.IntEnum):
     TRACKING_DIVERGED = 3
     UNREACHABLE = 4
     NOT_EVALUATED = 5
+    # The checks of the arm itself, on the recorded trajectory after the rollout (core/limits.py, collision.py).
+    JOINT_LIMIT = 6
+    JOINT_VELOCITY_LIMIT = 7
+    ARM_BODY_COLLISION = 8
+    SELF_COLLISION = 9
 
     @property
     def label(self) -> str:
@@ -65,7 +70,11 @@ class SimulationSettings:
     rcm_error_bound : float  m; likewise for the RCM error.
     transient_s : float  s; the reported max tip error is taken after it (5 time constants of eq 16-17's
         slowest pole: 1/22.35 s for d2 = 44.7, k2 = 500, rounded up).
-    record_every : int  keep every k-th joint state of the trajectory (for publishing/recording).
+    record_every : int  keep every k-th joint state of the trajectory (for publishing/recording); the arm's
+        checks below run at this rate.
+    check_joint_limits : bool  exclude a candidate whose arm leaves its joint position limits (JOINT_LIMIT).
+    check_velocity_limits : bool  likewise for the joint velocity limits (JOINT_VELOCITY_LIMIT).
+    self_collision : bool  exclude a candidate whose non-adjacent arm links touch (SELF_COLLISION).
     """
 
     chain: ChainSpec = field(default_factory=ChainSpec)
@@ -80,6 +89,9 @@ class SimulationSettings:
     rcm_error_bound: float = 0.001
     transient_s: float = 0.25
     record_every: int = 10
+    check_joint_limits: bool = True
+    check_velocity_limits: bool = True
+    self_collision: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and self.dt > 0):
@@ -105,6 +117,9 @@ class RolloutResult:
     q0 : (n + m,) initial configuration (None when the IK failed).
     times : (K,) s and joint_positions : (K, n + m) the trajectory, every ``record_every``-th step.
     elapsed_s : wall time of the rollout.
+    joint_limit_margin_rad : least distance of an arm joint to its position limit over the trajectory, rad
+        (negative: beyond it; NaN: no trajectory).
+    joint_velocity_margin_rad_s : least ``v_max - |qdot|`` of the arm joints over the trajectory, rad/s.
     """
 
     point: np.ndarray
@@ -120,6 +135,8 @@ class RolloutResult:
     times: np.ndarray
     joint_positions: np.ndarray
     elapsed_s: float = 0.0
+    joint_limit_margin_rad: float = math.nan
+    joint_velocity_margin_rad_s: float = math.nan
 
     @property
     def feasible(self) -> bool:

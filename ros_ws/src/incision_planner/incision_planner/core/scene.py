@@ -24,7 +24,7 @@ from .proximity import RepulsionParams
 from .readers import read_array
 from .robots import RobotSpec, robot_entry
 from .rollout import SimulationSettings
-from .validation import check_candidate_points, check_grid, check_tumour_points
+from .validation import SceneInputError, check_body_mesh, check_candidate_points, check_grid, check_tumour_points
 
 BUILTIN_SCENE_DIR = Path(__file__).resolve().parent / "data" / "nephrectomy"
 
@@ -88,6 +88,8 @@ class Scene:
     forbidden : (M, 3).  tumour_center : (3,).  tumour_radius : rho (<= 0 disables F_delta).
     path_poses : (P, 7) tip poses x, y, z, qx, qy, qz, qw.  duration : t_o, seconds.
     tumour_cloud, kidney_cloud : (T, 3) for display only (may be empty).
+    body_vertices : (V, 3) and body_faces : (F, 3) vertex indices: the patient's body (skin / abdominal wall)
+        as a triangle mesh, which no arm link may enter (V = 0: no body; scene.json's ``body_mesh``).
     """
 
     forbidden: np.ndarray
@@ -103,6 +105,8 @@ class Scene:
     tumour_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     kidney_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     grid: CandidateGrid | None = None  # the grid the candidates come from, if they do (for a finer search)
+    body_vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    body_faces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
 
     def with_candidates(self, candidates: Candidates, grid: CandidateGrid | None = None) -> Scene:
         return replace(self, candidates=candidates, grid=grid)
@@ -129,19 +133,44 @@ def _load_cloud(directory: Path, name: str | None, what: str) -> np.ndarray:
     return read_array(directory / name, what, 3)
 
 
+def load_body_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """scene.json's ``body_mesh``: a triangle mesh file trimesh reads (STL, OBJ, PLY, ...), base frame, metres.
+
+    Returns vertices (V, 3) and faces (F, 3). Raises a SceneInputError naming ``body_mesh`` when the file is
+    missing, unreadable, not a triangle mesh, or fails :func:`~.validation.check_body_mesh`.
+    """
+    import trimesh  # only scenes with a body read meshes
+
+    if not path.is_file():
+        raise SceneInputError("body_mesh", f"no such file {str(path)!r}")
+    try:
+        mesh = trimesh.load(str(path), force="mesh")
+    except Exception as error:  # trimesh raises many kinds for a bad file
+        raise SceneInputError("body_mesh", f"{path}: cannot read a mesh ({error})") from error
+    vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=float)
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
+    if not len(faces):
+        raise SceneInputError("body_mesh", f"{path}: no triangles")
+    check_body_mesh(vertices, faces)
+    return vertices, faces
+
+
 def _robot_from_json(spec: dict[str, Any]) -> tuple[RobotSpec, tuple[float, ...] | None]:
     """scene.json's ``robot``: a registered name (:data:`~.robots.ROBOTS`; a DH robot takes ``dh_standard`` if
     given) or ``"urdf"`` with ``urdf_path`` and ``flange_frame``. Returns the spec and the registry's arm seed
     (None for a URDF: the scene's ``seed_q`` or the default's)."""
     model = spec.get("model", "kuka_lwr4plus")
+    # The base pose and the tool mounting apply to any robot (registered or not); missing keys keep identity.
+    placement = {key: tuple(float(v) for v in spec[key]) for key in ("base_xyz", "base_rpy", "mount_xyz")
+                 if key in spec}
     if model == "urdf":
         robot = RobotSpec(
             model="urdf", urdf_path=spec["urdf_path"], flange_frame=spec["flange_frame"],
-            wrist_rpy=tuple(spec.get("wrist_rpy", (0.0, -math.pi / 2, 0.0))),
+            wrist_rpy=tuple(spec.get("wrist_rpy", (0.0, -math.pi / 2, 0.0))), **placement,  # type: ignore[arg-type]
         )
         return robot, None
     entry = robot_entry(model)
-    robot = entry.build()
+    robot = replace(entry.build(), **placement)
     dh = spec.get("dh_standard", {})
     if dh and robot.model == "kuka_lwr4plus":
         robot = replace(
@@ -175,6 +204,7 @@ def settings_from_json(spec: dict[str, Any]) -> tuple[SimulationSettings, CostWe
     seed = tuple(float(x) for x in initial.get("seed_q", arm_seed))
     seed += tuple(float(x) for x in initial.get("seed_qa", defaults.seed_q[-tool.m :]))
     exclusion = spec.get("exclusion_bounds", {})
+    checks = spec.get("arm_checks", {})
     settings = SimulationSettings(
         chain=ChainSpec(robot=robot, tool=tool), gains=gains, repulsion=repulsion,
         dt=float(simulation.get("dt", defaults.dt)), steps=int(simulation.get("steps", defaults.steps)),
@@ -185,6 +215,9 @@ def settings_from_json(spec: dict[str, Any]) -> tuple[SimulationSettings, CostWe
         transient_s=float(simulation.get("transient_s", defaults.transient_s)),
         ik_tolerance=float(initial.get("ik_tolerance", defaults.ik_tolerance)),
         ik_max_iterations=int(initial.get("ik_max_iterations", defaults.ik_max_iterations)),
+        check_joint_limits=bool(checks.get("joint_limits", defaults.check_joint_limits)),
+        check_velocity_limits=bool(checks.get("velocity_limits", defaults.check_velocity_limits)),
+        self_collision=bool(checks.get("self_collision", defaults.self_collision)),
     )
     weights = CostWeights(**{k: float(params[k]) for k in weight_names() if k in params})
     return settings, weights
@@ -236,6 +269,8 @@ def load_scene(directory: str | Path) -> Scene:
         radius = radius or fitted
     path = spec["path"]
     poses = read_array(directory / path["poses"], "path.poses", 7)
+    body = load_body_mesh(directory / spec["body_mesh"]) if spec.get("body_mesh") else None
+    body_arrays = {} if body is None else {"body_vertices": body[0], "body_faces": body[1]}
     return Scene(
         name=spec.get("name", directory.name), frame_id=spec.get("frame_id", "base_link"),
         forbidden=_load_cloud(directory, spec.get("forbidden", {}).get("cloud"), "forbidden.cloud"),
@@ -243,6 +278,7 @@ def load_scene(directory: str | Path) -> Scene:
         path_poses=poses, duration=float(path["duration_s"]), candidates=candidates, settings=settings,
         weights=weights, tumour_cloud=tumour_cloud,
         kidney_cloud=_load_cloud(directory, spec.get("kidney", {}).get("cloud"), "kidney.cloud"), grid=grid,
+        **body_arrays,
     )
 
 
@@ -303,6 +339,7 @@ def settings_to_json(settings: SimulationSettings, weights: CostWeights) -> dict
     else:
         robot_json = {"model": "urdf", "urdf_path": robot.urdf_path, "flange_frame": robot.flange_frame,
                       "wrist_rpy": list(robot.wrist_rpy)}
+    robot_json.update(base_xyz=list(robot.base_xyz), base_rpy=list(robot.base_rpy), mount_xyz=list(robot.mount_xyz))
     m = tool.m
     return {
         "robot": robot_json,
@@ -315,6 +352,9 @@ def settings_to_json(settings: SimulationSettings, weights: CostWeights) -> dict
         },
         "simulation": {"dt": settings.dt, "steps": settings.steps, "record_every": settings.record_every,
                        "transient_s": settings.transient_s},
+        "arm_checks": {"joint_limits": settings.check_joint_limits,
+                       "velocity_limits": settings.check_velocity_limits,
+                       "self_collision": settings.self_collision},
         "initial_configuration": {"seed_q": list(settings.seed_q[:-m]), "seed_qa": list(settings.seed_q[-m:]),
                                   "ik_tolerance": settings.ik_tolerance,
                                   "ik_max_iterations": settings.ik_max_iterations},

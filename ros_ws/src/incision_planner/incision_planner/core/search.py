@@ -31,6 +31,7 @@ class CandidateRecord:
     point : (3,) base frame, metres.  outcome / reason_text : feasibility and why.
     cost : CostTerms, or None when excluded.  sets : the rollout's per-step sets (for re-scoring).
     max_rcm_error_m, max_tip_error_m, min_forbidden_distance_m, steps_done, elapsed_s : rollout summaries.
+    joint_limit_margin_rad, joint_velocity_margin_rad_s : the arm's margins to its joint limits (rad, rad/s).
     """
 
     candidate_id: int
@@ -45,6 +46,8 @@ class CandidateRecord:
     min_forbidden_distance_m: float
     steps_done: int
     elapsed_s: float
+    joint_limit_margin_rad: float = math.nan
+    joint_velocity_margin_rad_s: float = math.nan
 
     @property
     def feasible(self) -> bool:
@@ -83,7 +86,8 @@ def record_from_rollout(
         outcome=result.outcome, reason_text=result.reason_text, cost=cost, sets=result.sets,
         max_rcm_error_m=result.max_rcm_error_m, max_tip_error_m=result.max_tip_error_m,
         min_forbidden_distance_m=result.min_forbidden_distance_m, steps_done=result.steps_done,
-        elapsed_s=result.elapsed_s,
+        elapsed_s=result.elapsed_s, joint_limit_margin_rad=result.joint_limit_margin_rad,
+        joint_velocity_margin_rad_s=result.joint_velocity_margin_rad_s,
     )
 
 

@@ -36,6 +36,7 @@ __all__ = [
     "MIN_TUMOUR_POINTS",
     "POSE_COMPONENTS",
     "SceneInputError",
+    "check_body_mesh",
     "check_candidate_points",
     "check_finite",
     "check_frames",
@@ -501,12 +502,39 @@ def check_tumour(centre: ArrayLike, radius: float) -> None:
 # --------------------------------------------------------------------------------------------------
 
 
+# Largest extent (m) a body mesh in the robot base frame can plausibly have: a mesh in millimetres is 1000x.
+MAX_BODY_EXTENT_M = 5.0
+
+
+def check_body_mesh(vertices: ArrayLike, faces: ArrayLike, field: str = "body_mesh") -> None:
+    """A triangle mesh of the patient's body: vertices (V, 3) finite, base frame, metres; faces (F, 3) indices.
+
+    An empty mesh (V = 0 and F = 0) is no body. Raises :class:`SceneInputError` naming ``field``: a shape that
+    is not (N, 3), a non-finite vertex, a face index outside the vertices, vertices without faces, or an extent
+    beyond :data:`MAX_BODY_EXTENT_M` (a mesh in millimetres: convert it to metres).
+    """
+    v = check_points(vertices, f"{field}.vertices")
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or (len(f) and not np.issubdtype(f.dtype, np.integer)):
+        raise SceneInputError(f"{field}.faces", f"shape {f.shape} of {f.dtype}, expected (F, 3) integers")
+    if len(v) and not len(f):
+        raise SceneInputError(f"{field}.faces", f"{len(v)} vertices but no triangles")
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise SceneInputError(f"{field}.faces", f"vertex index {int(f.max())} outside the {len(v)} vertices")
+    if len(v):
+        extent = float(np.max(v.max(axis=0) - v.min(axis=0)))
+        if extent > MAX_BODY_EXTENT_M:
+            raise SceneInputError(field, f"{extent:.4g} m across (max {MAX_BODY_EXTENT_M} m): in millimetres? "
+                                         "the body mesh must be in metres, robot base frame")
+
+
 def validate_scene(scene: Scene) -> list[str]:
     """Check a scene before it is planned (the offline plan and the service run this same function).
 
     Checks, in this order: the forbidden cloud and the tumour cloud (finite (N, 3) arrays), the path (at least two
     finite poses with non-zero quaternions, spaced for the controller: :func:`check_path_spacing` with the
-    scene's ``settings.dt`` and ``settings.gains``), the tumour sphere (finite). The candidates and their grid are
+    scene's ``settings.dt`` and ``settings.gains``), the tumour sphere (finite), the body mesh
+    (:func:`check_body_mesh`). The candidates and their grid are
     checked when they are built (:func:`check_candidate_points`, :func:`check_grid`).
 
     Parameters
@@ -530,4 +558,5 @@ def validate_scene(scene: Scene) -> list[str]:
     check_points(scene.tumour_cloud, "tumour")
     check_path_spacing(scene.path_poses, scene.duration, scene.settings.dt, scene.settings.gains)
     check_tumour(scene.tumour_center, scene.tumour_radius)
+    check_body_mesh(scene.body_vertices, scene.body_faces)
     return notes

@@ -181,6 +181,8 @@ def rollout_result_to_msg(job: RolloutJob, worker: str, result: RolloutResult) -
     msg.max_tip_error_m = result.max_tip_error_m
     msg.min_forbidden_distance_m = result.min_forbidden_distance_m
     msg.elapsed_s = result.elapsed_s
+    msg.joint_limit_margin_rad = result.joint_limit_margin_rad
+    msg.joint_velocity_margin_rad_s = result.joint_velocity_margin_rad_s
     return msg
 
 
@@ -190,6 +192,7 @@ def failed_result_msg(job: RolloutJob, worker: str, why: str) -> RolloutResultMs
     msg.reason = int(Outcome.NOT_EVALUATED)
     msg.reason_text = why[:1000]
     msg.max_rcm_error_m = msg.max_tip_error_m = msg.min_forbidden_distance_m = math.nan
+    msg.joint_limit_margin_rad = msg.joint_velocity_margin_rad_s = math.nan
     return msg
 
 
@@ -249,6 +252,7 @@ def record_from_result_msg(msg: RolloutResultMsg, weights: CostWeights) -> Candi
         max_tip_error_m=msg.max_tip_error_m, max_orientation_error_rad=math.nan,
         min_forbidden_distance_m=msg.min_forbidden_distance_m, q0=None, times=np.zeros(0),
         joint_positions=np.zeros((0, 0)), elapsed_s=msg.elapsed_s,
+        joint_limit_margin_rad=msg.joint_limit_margin_rad, joint_velocity_margin_rad_s=msg.joint_velocity_margin_rad_s,
     )
     return record_from_rollout(msg.candidate_id, msg.index, rollout, weights)
 
@@ -265,7 +269,8 @@ def record_to_score(record: CandidateRecord) -> CandidateScore:
         f_kappa=terms.get("F_kappa", nan), kappa_max=cost.kappa_max if cost else nan,
         kappa_mean=cost.kappa_mean if cost else nan, max_rcm_error_m=record.max_rcm_error_m,
         max_tip_error_m=record.max_tip_error_m, min_forbidden_distance_m=record.min_forbidden_distance_m,
-        steps_done=int(record.steps_done),
+        steps_done=int(record.steps_done), joint_limit_margin_rad=record.joint_limit_margin_rad,
+        joint_velocity_margin_rad_s=record.joint_velocity_margin_rad_s,
     )
     score.term_names = list(term_names())
     score.term_values = [float(terms.get(t, nan)) for t in term_names()]
@@ -287,6 +292,8 @@ def score_to_record(score: CandidateScore) -> CandidateRecord:
         reason_text="" if score.reason_text == outcome.label else score.reason_text, cost=cost,
         sets=StepSets.empty(), max_rcm_error_m=score.max_rcm_error_m, max_tip_error_m=score.max_tip_error_m,
         min_forbidden_distance_m=score.min_forbidden_distance_m, steps_done=int(score.steps_done), elapsed_s=0.0,
+        joint_limit_margin_rad=score.joint_limit_margin_rad,
+        joint_velocity_margin_rad_s=score.joint_velocity_margin_rad_s,
     )
 
 
