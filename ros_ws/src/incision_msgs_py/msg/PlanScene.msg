@@ -12,3 +12,5 @@ geometry_msgs/Point[] candidates       # the candidate incision points, by candi
 bool override_weights                  # score this plan with `weights` instead of the scorer's parameters
 incision_msgs_py/CostWeights weights
 incision_msgs_py/SimulationSettings settings   # every other setting of the rollout (robot, tool, gains, dt, steps, ...)
+float64[] body_vertices                # the patient's body mesh (no arm link may enter it): V x 3 vertices, m
+uint32[] body_faces                    # and F x 3 vertex indices; both empty: no body

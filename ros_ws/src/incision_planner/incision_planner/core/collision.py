@@ -97,7 +97,9 @@ def _mesh_geometry(path: Path, scale: np.ndarray) -> fcl.BVHModel:
     import trimesh  # the meshes are only read when a body mesh or self-collision asks for them
 
     mesh = trimesh.load(str(path), force="mesh")
-    return bvh_model(np.asarray(mesh.vertices, dtype=float) * scale, np.asarray(mesh.faces, dtype=np.int64))
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ValueError(f"robot.urdf_path: collision mesh {path} is not a triangle mesh")
+    return bvh_model(np.asarray(mesh.vertices, dtype=np.float64) * scale, np.asarray(mesh.faces, dtype=np.int64))
 
 
 def _geometry(element: ET.Element, urdf: Path) -> fcl.CollisionGeometry | None:
@@ -138,9 +140,9 @@ def _urdf_shapes(chain: ToolChain, robot: RobotSpec) -> list[ArmShape]:
     beyond: set[str] = set()
     stack = list(children.get(flange_link, []))
     while stack:
-        link = stack.pop()
-        beyond.add(link)
-        stack.extend(children.get(link, []))
+        below = stack.pop()
+        beyond.add(below)
+        stack.extend(children.get(below, []))
     placed: list[tuple[int, np.ndarray, str, fcl.CollisionGeometry]] = []
     for link in root.iter("link"):
         name = link.get("name", "")

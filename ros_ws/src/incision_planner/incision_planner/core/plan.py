@@ -128,6 +128,7 @@ def plan_settings(scene: Scene) -> dict[str, Any]:
         "tumour_center": [float(x) for x in scene.tumour_center],
         "tumour_radius": scene.tumour_radius,
         "forbidden_points": len(scene.forbidden),
+        "body_triangles": len(scene.body_faces),
         "path_poses": len(scene.path_poses),
         "candidates": len(scene.candidates),
     }

@@ -161,12 +161,12 @@ def _robot_from_json(spec: dict[str, Any]) -> tuple[RobotSpec, tuple[float, ...]
     (None for a URDF: the scene's ``seed_q`` or the default's)."""
     model = spec.get("model", "kuka_lwr4plus")
     # The base pose and the tool mounting apply to any robot (registered or not); missing keys keep identity.
-    placement = {key: tuple(float(v) for v in spec[key]) for key in ("base_xyz", "base_rpy", "mount_xyz")
-                 if key in spec}
+    placement: dict[str, Any] = {key: tuple(float(v) for v in spec[key])
+                                 for key in ("base_xyz", "base_rpy", "mount_xyz") if key in spec}
     if model == "urdf":
         robot = RobotSpec(
             model="urdf", urdf_path=spec["urdf_path"], flange_frame=spec["flange_frame"],
-            wrist_rpy=tuple(spec.get("wrist_rpy", (0.0, -math.pi / 2, 0.0))), **placement,  # type: ignore[arg-type]
+            wrist_rpy=tuple(spec.get("wrist_rpy", (0.0, -math.pi / 2, 0.0))), **placement,
         )
         return robot, None
     entry = robot_entry(model)

@@ -24,6 +24,7 @@ from ..core.plan import plan_document
 from ..core.rollout import Outcome, RolloutResult, SimulationSettings
 from ..core.scene import CandidateGrid, Candidates, Scene
 from ..core.search import CandidateRecord, record_from_rollout
+from ..core.validation import check_body_mesh
 from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array
 
 
@@ -145,10 +146,16 @@ def plan_scene_to_core(msg: PlanScene) -> tuple[Scene, SimulationSettings]:
     forbidden = cloud_to_array(msg.forbidden, "plan_scene.forbidden").points
     path = pose_array_to_array(msg.path, "plan_scene.path").poses
     settings = settings_from_msg(msg.settings, "plan_scene.settings")
+    vertices, faces = np.asarray(msg.body_vertices, dtype=float), np.asarray(msg.body_faces, dtype=np.int64)
+    if len(vertices) % 3 or len(faces) % 3:
+        raise ValueError(f"plan_scene.body_mesh: {len(vertices)} vertex and {len(faces)} face values, "
+                         "expected multiples of 3")
+    check_body_mesh(vertices.reshape(-1, 3), faces.reshape(-1, 3), "plan_scene.body_mesh")
     scene = Scene(
         name=msg.plan_id, frame_id=msg.header.frame_id, forbidden=forbidden,
         tumour_center=point_array(msg.tumour_center), tumour_radius=msg.tumour_radius, path_poses=path,
-        duration=msg.path_duration_s, settings=settings,
+        duration=msg.path_duration_s, settings=settings, body_vertices=vertices.reshape(-1, 3),
+        body_faces=faces.reshape(-1, 3),
     )
     if len(msg.candidates):
         scene = scene.with_candidates(Candidates.from_points([point_array(p) for p in msg.candidates]))

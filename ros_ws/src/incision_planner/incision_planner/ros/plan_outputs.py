@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
 from incision_msgs_py.msg import PlanProgress, PlanResult, PlanScene, PlanScores
 from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
@@ -134,6 +135,8 @@ def plan_scene_msg(call: PlanCall, stamp: Any) -> PlanScene:
     msg = make_plan_scene(call.plan_id, s.frame_id, s.forbidden, s.tumour_center, s.tumour_radius, s.path_poses,
                           s.duration, s.settings, s.weights, call.override_weights, len(s.candidates), stamp)
     msg.candidates = [point_msg(p) for p in s.candidates.points]
+    msg.body_vertices = np.asarray(s.body_vertices, dtype=float).ravel().tolist()
+    msg.body_faces = np.asarray(s.body_faces, dtype=np.int64).ravel().tolist()
     return msg
 
 

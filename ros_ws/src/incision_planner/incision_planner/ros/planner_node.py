@@ -118,6 +118,7 @@ class PlannerNode(Node):
         self.config: PlannerConfig = declare_parameters(self, PlannerConfig)
         scene = load_scene(self.config.scene_file or BUILTIN_SCENE_DIR)
         self.settings, self.weights, self.default_candidates, self.duration = self._defaults(scene)
+        self.body_mesh = (scene.body_vertices, scene.body_faces)  # the scene file's body: the arm stays out
         self.session: Session[RolloutResult, PlanScores] = Session(self.config.session(), result_check)
         self._lock = threading.Lock()
         self._scene_msgs: dict[str, Any] = {}
@@ -234,7 +235,8 @@ class PlannerNode(Node):
             )
         base = Scene(name="scene topics", frame_id="", forbidden=np.zeros((0, 3)), tumour_center=np.zeros(3),
                      tumour_radius=0.0, path_poses=np.zeros((0, 7)), duration=self.duration,
-                     candidates=self.default_candidates, settings=self.settings, weights=self.weights)
+                     candidates=self.default_candidates, settings=self.settings, weights=self.weights,
+                     body_vertices=self.body_mesh[0], body_faces=self.body_mesh[1])
         own_candidates = len(request.candidates) > 0 or request.use_grid  # else the region topic, else the default
         received = scene_from_msgs(
             base, msgs[topics.SCENE_FORBIDDEN], msgs.get(topics.SCENE_TUMOUR), msgs[topics.SCENE_PATH],
