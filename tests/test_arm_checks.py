@@ -30,7 +30,15 @@ from incision_planner.core.robots import (
     resolve_urdf,
 )
 from incision_planner.core.rollout import Outcome
-from incision_planner.core.scene import BUILTIN_SCENE_DIR, Scene, apply_overrides, builtin_scene, load_scene
+from incision_planner.core.scene import (
+    BUILTIN_SCENE_DIR,
+    Candidates,
+    Scene,
+    apply_overrides,
+    builtin_scene,
+    load_scene,
+)
+from incision_planner.core.search import plan_scene
 from incision_planner.core.validation import SceneInputError, check_body_mesh
 
 STEPS = 200  # a short rollout (0.4 s of the path) keeps these tests fast; the checks run on its 20 samples
@@ -224,6 +232,13 @@ def test_an_example_robot_data_arm_plans_the_built_in_scene(short_scene, robot) 
     assert result.outcome is Outcome.FEASIBLE, result.reason_text
     assert result.max_rcm_error_m <= 1e-5
     assert result.joint_limit_margin_rad > 0.0 and result.joint_velocity_margin_rad_s > 0.0
+    # a plan of every 6th candidate (100 steps): an optimum, and every feasible candidate holds the RCM
+    few = apply_overrides(scene, steps=100).with_candidates(Candidates.from_points(scene.candidates.points[::6]))
+    plan = plan_scene(few, rollout=reference_rollout)
+    assert plan.optimal is not None
+    for record in plan.candidates:
+        if record.feasible:
+            assert record.max_rcm_error_m <= 1e-5
 
 
 def test_the_base_pose_moves_the_whole_chain() -> None:

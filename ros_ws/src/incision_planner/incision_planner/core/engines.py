@@ -22,7 +22,7 @@ from .limits import limit_report
 from .rollout import Outcome, RolloutResult, SimulationSettings, simulate_candidate
 from .scene import Scene
 
-__all__ = ["ENGINES", "RolloutFunction", "check_arm", "reference_rollout", "rollout_engine"]
+__all__ = ["ENGINES", "RolloutFunction", "check_arm", "fast_checked_rollout", "reference_rollout", "rollout_engine"]
 
 # (scene, incision point (3,), settings) -> RolloutResult.
 RolloutFunction = Callable[[Scene, np.ndarray, SimulationSettings], RolloutResult]
@@ -89,20 +89,20 @@ def reference_rollout(scene: Scene, point: np.ndarray, settings: SimulationSetti
     return check_arm(scene, settings, simulate_candidate(_chain(settings.chain), scene, point, settings))
 
 
-def _checked(rollout: RolloutFunction) -> RolloutFunction:
-    def checked(scene: Scene, point: np.ndarray, settings: SimulationSettings) -> RolloutResult:
-        return check_arm(scene, settings, rollout(scene, point, settings))
+def fast_checked_rollout(scene: Scene, point: np.ndarray, settings: SimulationSettings) -> RolloutResult:
+    """The compiled engine followed by :func:`check_arm` (module level, so worker processes can unpickle it)."""
+    from .fast import fast_rollout
 
-    return checked
+    return check_arm(scene, settings, fast_rollout(scene, point, settings))
 
 
 def _fast() -> RolloutFunction:
     """The compiled engine (with :func:`check_arm`); the reference when it cannot be imported (without numba)."""
     try:
-        from .fast import fast_rollout
+        from . import fast  # noqa: F401  (numba is there)
     except ImportError:
         return reference_rollout
-    return _checked(fast_rollout)
+    return fast_checked_rollout
 
 
 # name -> a function returning the engine (lazy: the fast engine imports numba).
