@@ -80,10 +80,13 @@ def test_the_kuka_has_its_datasheet_limits() -> None:
     assert KUKA_LWR4_VELOCITY_LIMITS_DEG_S == (110.0, 110.0, 128.0, 128.0, 204.0, 184.0, 184.0)
 
 
-def test_the_built_in_candidate_keeps_inside_the_kuka_limits(kuka_result) -> None:
+def test_the_built_in_candidate_keeps_inside_the_kuka_limits(short_scene, kuka_result) -> None:
     assert kuka_result.outcome is Outcome.FEASIBLE
     assert 0.0 < kuka_result.joint_limit_margin_rad < math.radians(170.0)
     assert 0.0 < kuka_result.joint_velocity_margin_rad_s <= math.radians(204.0)
+    # nor do its links meet (the optional self-collision check)
+    checked = check_arm(short_scene, replace(short_scene.settings, self_collision=True), kuka_result)
+    assert checked.outcome is Outcome.FEASIBLE
 
 
 def _on_urdf(short_scene: Scene, urdf: str) -> Scene:

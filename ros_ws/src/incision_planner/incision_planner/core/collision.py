@@ -14,6 +14,7 @@ or body mesh, and only their transforms change from one sample to the next.
 from __future__ import annotations
 
 import hashlib
+import math
 import threading
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -38,6 +39,8 @@ class ArmShape:
     joint : Pinocchio joint id (0 = the fixed base).  placement : (4, 4) the shape in that joint's frame.
     name : the URDF link (or ``"link_<i>"`` for a DH capsule).  rank : position of its joint among the joints
     that carry shapes (shapes of consecutive ranks are adjacent links, never tested against each other).
+    geometry : the fcl geometry.  radius : m, a sphere about the placement's origin that holds the shape (a cheap
+    cull before fcl is asked).
     """
 
     joint: int
@@ -45,6 +48,7 @@ class ArmShape:
     name: str
     rank: int
     geometry: fcl.CollisionGeometry
+    radius: float
 
 
 def _segment_capsule(start: np.ndarray, end: np.ndarray, radius: float) -> tuple[np.ndarray, fcl.Capsule]:
@@ -74,7 +78,8 @@ def _dh_shapes(chain: ToolChain) -> list[ArmShape]:
         if float(np.linalg.norm(end)) < 1e-9:
             continue
         placement, capsule = _segment_capsule(np.zeros(3), end, DH_LINK_RADIUS_M)
-        shapes.append(ArmShape(joint, placement, f"link_{joint}", len(shapes), capsule))
+        radius = DH_LINK_RADIUS_M + float(np.linalg.norm(end)) / 2
+        shapes.append(ArmShape(joint, placement, f"link_{joint}", len(shapes), capsule, radius))
     return shapes
 
 
@@ -93,27 +98,32 @@ def _resolve_mesh(filename: str, urdf: Path) -> Path:
     return urdf.parent / filename
 
 
-def _mesh_geometry(path: Path, scale: np.ndarray) -> fcl.BVHModel:
+def _mesh_geometry(path: Path, scale: np.ndarray) -> tuple[fcl.BVHModel, float]:
     import trimesh  # the meshes are only read when a body mesh or self-collision asks for them
 
     mesh = trimesh.load(str(path), force="mesh")
     if not isinstance(mesh, trimesh.Trimesh):
         raise ValueError(f"robot.urdf_path: collision mesh {path} is not a triangle mesh")
-    return bvh_model(np.asarray(mesh.vertices, dtype=np.float64) * scale, np.asarray(mesh.faces, dtype=np.int64))
+    vertices = np.asarray(mesh.vertices, dtype=np.float64) * scale
+    return bvh_model(vertices, np.asarray(mesh.faces, dtype=np.int64)), float(np.linalg.norm(vertices, axis=1).max())
 
 
-def _geometry(element: ET.Element, urdf: Path) -> fcl.CollisionGeometry | None:
-    """The fcl geometry of a URDF ``<geometry>`` element (None for a kind fcl has no equivalent for)."""
+def _geometry(element: ET.Element, urdf: Path) -> tuple[fcl.CollisionGeometry, float] | None:
+    """The fcl geometry of a URDF ``<geometry>`` element and its bounding radius about its origin, m (None for a
+    kind fcl has no equivalent for). URDF boxes, cylinders and spheres are centred on their origin, as fcl's."""
     for kind in element:
         if kind.tag == "mesh":
             scale = np.array([float(s) for s in kind.get("scale", "1 1 1").split()])
             return _mesh_geometry(_resolve_mesh(kind.get("filename", ""), urdf), scale)
         if kind.tag == "box":
-            return fcl.Box(*(float(s) for s in kind.get("size", "0 0 0").split()))
+            size = [float(s) for s in kind.get("size", "0 0 0").split()]
+            return fcl.Box(*size), float(np.linalg.norm(size)) / 2
         if kind.tag == "cylinder":
-            return fcl.Cylinder(float(kind.get("radius", 0)), float(kind.get("length", 0)))
+            radius, length = float(kind.get("radius", 0)), float(kind.get("length", 0))
+            return fcl.Cylinder(radius, length), math.hypot(radius, length / 2)
         if kind.tag == "sphere":
-            return fcl.Sphere(float(kind.get("radius", 0)))
+            radius = float(kind.get("radius", 0))
+            return fcl.Sphere(radius), radius
     return None
 
 
@@ -143,7 +153,7 @@ def _urdf_shapes(chain: ToolChain, robot: RobotSpec) -> list[ArmShape]:
         below = stack.pop()
         beyond.add(below)
         stack.extend(children.get(below, []))
-    placed: list[tuple[int, np.ndarray, str, fcl.CollisionGeometry]] = []
+    placed: list[tuple[int, np.ndarray, str, tuple[fcl.CollisionGeometry, float]]] = []
     for link in root.iter("link"):
         name = link.get("name", "")
         if name in beyond or not model.existFrame(name):
@@ -156,7 +166,7 @@ def _urdf_shapes(chain: ToolChain, robot: RobotSpec) -> list[ArmShape]:
                 placement = frame.placement.homogeneous @ _origin(collision.find("origin"))
                 placed.append((frame.parentJoint, placement, name, geometry))
     ranks = {joint: k for k, joint in enumerate(sorted({p[0] for p in placed}))}
-    return [ArmShape(joint, placement, name, ranks[joint], geometry) for joint, placement, name, geometry in placed]
+    return [ArmShape(joint, placement, name, ranks[joint], *geometry) for joint, placement, name, geometry in placed]
 
 
 def bvh_model(vertices: np.ndarray, faces: np.ndarray) -> fcl.BVHModel:
@@ -166,6 +176,15 @@ def bvh_model(vertices: np.ndarray, faces: np.ndarray) -> fcl.BVHModel:
     model.addSubModel(np.asarray(vertices, dtype=float), np.asarray(faces, dtype=np.int64))
     model.endModel()
     return model
+
+
+@dataclass(frozen=True)
+class Body:
+    """The patient's body mesh as an fcl object, with its axis-aligned bounding box (lower, upper (3,), m)."""
+
+    object: fcl.CollisionObject
+    lower: np.ndarray
+    upper: np.ndarray
 
 
 class ArmCollision:
@@ -182,29 +201,52 @@ class ArmCollision:
         self.shapes = _dh_shapes(chain) if robot.model == "kuka_lwr4plus" else _urdf_shapes(chain, robot)
         self.objects = [fcl.CollisionObject(shape.geometry, fcl.Transform()) for shape in self.shapes]
         self._data = chain.model.createData()
+        self._radii = np.array([shape.radius for shape in self.shapes])
+        self.centres = np.zeros((len(self.shapes), 3))  # each shape's origin at the current pose, base frame
+        self._rotations = np.zeros((len(self.shapes), 3, 3))
+        self._placed = np.zeros(len(self.shapes), dtype=bool)
         # Self-collision pairs: shapes whose joints are not the same or consecutive links of the chain.
         self.pairs = [(a, b) for a in range(len(self.shapes)) for b in range(a + 1, len(self.shapes))
                       if abs(self.shapes[a].rank - self.shapes[b].rank) >= 2]
 
     def pose(self, q: np.ndarray) -> None:
-        """Move every shape to configuration ``q`` (n + m,), radians (base frame)."""
+        """Move every shape to configuration ``q`` (n + m,), radians (base frame).
+
+        Only the shapes' origins are computed here; an fcl object gets its transform when a test needs it.
+        """
         model, data = self.chain.model, self._data
         pin.forwardKinematics(model, data, np.asarray(q, dtype=float))
-        for shape, obj in zip(self.shapes, self.objects, strict=True):
-            world = (data.oMi[shape.joint].homogeneous if shape.joint else np.eye(4)) @ shape.placement
-            obj.setTransform(fcl.Transform(world[:3, :3], world[:3, 3]))
+        for k, shape in enumerate(self.shapes):
+            joint = data.oMi[shape.joint]
+            self._rotations[k] = joint.rotation @ shape.placement[:3, :3]
+            self.centres[k] = joint.rotation @ shape.placement[:3, 3] + joint.translation
+        self._placed[:] = False
 
-    def hits_body(self, body: fcl.CollisionObject) -> str:
-        """The name of the first shape (at the current pose) in contact with ``body``, or ""."""
-        for shape, obj in zip(self.shapes, self.objects, strict=True):
-            if fcl.collide(obj, body, fcl.CollisionRequest(), fcl.CollisionResult()):
-                return shape.name
+    def _object(self, k: int) -> fcl.CollisionObject:
+        """Shape ``k``'s fcl object at the current pose."""
+        if not self._placed[k]:
+            self.objects[k].setTransform(fcl.Transform(self._rotations[k], self.centres[k]))
+            self._placed[k] = True
+        return self.objects[k]
+
+    def hits_body(self, body: Body) -> str:
+        """The name of the first shape (at the current pose) in contact with ``body``, or "".
+
+        fcl is only asked about the shapes whose bounding sphere reaches the body's bounding box.
+        """
+        gap = np.linalg.norm(np.maximum(np.maximum(body.lower - self.centres, self.centres - body.upper), 0.0),
+                             axis=1)
+        for k in np.flatnonzero(gap <= self._radii):
+            if fcl.collide(self._object(int(k)), body.object, fcl.CollisionRequest(), fcl.CollisionResult()):
+                return self.shapes[k].name
         return ""
 
     def self_contact(self) -> tuple[str, str] | None:
         """The first non-adjacent pair of shapes in contact at the current pose, or None."""
         for a, b in self.pairs:
-            if fcl.collide(self.objects[a], self.objects[b], fcl.CollisionRequest(), fcl.CollisionResult()):
+            if np.linalg.norm(self.centres[a] - self.centres[b]) > self._radii[a] + self._radii[b]:
+                continue  # the bounding spheres are apart
+            if fcl.collide(self._object(a), self._object(b), fcl.CollisionRequest(), fcl.CollisionResult()):
                 return self.shapes[a].name, self.shapes[b].name
         return None
 
@@ -233,13 +275,14 @@ def _cached_arm(chain: ToolChain) -> ArmCollision:
     return arms[key]
 
 
-def _cached_body(vertices: np.ndarray, faces: np.ndarray) -> fcl.CollisionObject:
+def _cached_body(vertices: np.ndarray, faces: np.ndarray) -> Body:
     """The body's fcl object, built once per thread and mesh (a scene's arrays arrive pickled in each job)."""
-    bodies: dict[str, fcl.CollisionObject] = _LOCAL.__dict__.setdefault("bodies", {})
+    bodies: dict[str, Body] = _LOCAL.__dict__.setdefault("bodies", {})
     key = hashlib.blake2b(np.ascontiguousarray(vertices).tobytes() + np.ascontiguousarray(faces).tobytes(),
                           digest_size=16).hexdigest()
     if key not in bodies:
-        bodies[key] = fcl.CollisionObject(bvh_model(vertices, faces), fcl.Transform())
+        bodies[key] = Body(fcl.CollisionObject(bvh_model(vertices, faces), fcl.Transform()),
+                           np.min(vertices, axis=0), np.max(vertices, axis=0))
     return bodies[key]
 
 
@@ -282,4 +325,5 @@ def collision_report(
     return CollisionReport(body_sample, body_link, self_sample, self_links)
 
 
-__all__ = ["DH_LINK_RADIUS_M", "ArmCollision", "ArmShape", "CollisionReport", "bvh_model", "collision_report"]
+__all__ = ["DH_LINK_RADIUS_M", "ArmCollision", "ArmShape", "Body", "CollisionReport", "bvh_model",
+           "collision_report"]
