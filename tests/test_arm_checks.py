@@ -264,3 +264,17 @@ def test_the_tool_mounting_offsets_the_wrist_on_the_flange() -> None:
     # the flange normal z is the shaft axis x_w (wrist_rpy = Ry(-pi/2)): the wrist moves 5 cm along it
     np.testing.assert_allclose(b.p_w, a.p_w + 0.05 * a.x_w, atol=1e-12)
     np.testing.assert_allclose(b.p_e, a.p_e + 0.05 * a.x_w, atol=1e-12)
+
+
+def test_scene_json_spells_the_base_pose_mounting_and_checks(tmp_path: Path) -> None:
+    from incision_planner.core.scene import settings_from_json, settings_to_json
+
+    robot = {"model": "ur5", "base_xyz": [0.1, 0.0, -0.2], "base_rpy": [0.0, 0.0, 1.5], "mount_xyz": [0, 0, 0.02]}
+    spec = {"robot": robot, "arm_checks": {"velocity_limits": False, "self_collision": True}}
+    settings, weights = settings_from_json(spec)
+    assert settings.chain.robot == replace(ROBOTS["ur5"].build(), base_xyz=(0.1, 0.0, -0.2), base_rpy=(0.0, 0.0, 1.5),
+                                           mount_xyz=(0.0, 0.0, 0.02))
+    assert (settings.check_joint_limits, settings.check_velocity_limits, settings.self_collision) == (True, False, True)
+    assert settings_from_json(settings_to_json(settings, weights)) == (settings, weights)
+    with pytest.raises(ValueError, match=r"^robot\.base_xyz: expected 3 finite numbers"):
+        settings_from_json({"robot": {"model": "ur5", "base_xyz": [0.0, 1.0]}})

@@ -79,9 +79,13 @@ def _to_msg(value: Any, msg: Any) -> Any:
 
 
 def _from_msg(cls: type[_ValueT], msg: Any) -> _ValueT:
-    """The dataclass ``cls`` from its mirror message (sequences become tuples, as the dataclasses hold them)."""
+    """The dataclass ``cls`` from its mirror message (sequences become tuples, as the dataclasses hold them).
+
+    A field the message does not have (one recorded before the field was appended) keeps the default."""
     values: dict[str, Any] = {}
     for field in dataclasses.fields(cls):  # type: ignore[arg-type]
+        if not hasattr(msg, field.name):
+            continue
         item = getattr(msg, field.name)
         default = getattr(cls(), field.name)
         if dataclasses.is_dataclass(default):
@@ -146,7 +150,8 @@ def plan_scene_to_core(msg: PlanScene) -> tuple[Scene, SimulationSettings]:
     forbidden = cloud_to_array(msg.forbidden, "plan_scene.forbidden").points
     path = pose_array_to_array(msg.path, "plan_scene.path").poses
     settings = settings_from_msg(msg.settings, "plan_scene.settings")
-    vertices, faces = np.asarray(msg.body_vertices, dtype=float), np.asarray(msg.body_faces, dtype=np.int64)
+    vertices = np.asarray(getattr(msg, "body_vertices", ()), dtype=float)  # absent from older bags: no body
+    faces = np.asarray(getattr(msg, "body_faces", ()), dtype=np.int64)
     if len(vertices) % 3 or len(faces) % 3:
         raise ValueError(f"plan_scene.body_mesh: {len(vertices)} vertex and {len(faces)} face values, "
                          "expected multiples of 3")
@@ -259,7 +264,9 @@ def record_from_result_msg(msg: RolloutResultMsg, weights: CostWeights) -> Candi
         max_tip_error_m=msg.max_tip_error_m, max_orientation_error_rad=math.nan,
         min_forbidden_distance_m=msg.min_forbidden_distance_m, q0=None, times=np.zeros(0),
         joint_positions=np.zeros((0, 0)), elapsed_s=msg.elapsed_s,
-        joint_limit_margin_rad=msg.joint_limit_margin_rad, joint_velocity_margin_rad_s=msg.joint_velocity_margin_rad_s,
+        # absent from results recorded before the arm checks
+        joint_limit_margin_rad=getattr(msg, "joint_limit_margin_rad", math.nan),
+        joint_velocity_margin_rad_s=getattr(msg, "joint_velocity_margin_rad_s", math.nan),
     )
     return record_from_rollout(msg.candidate_id, msg.index, rollout, weights)
 
@@ -299,8 +306,8 @@ def score_to_record(score: CandidateScore) -> CandidateRecord:
         reason_text="" if score.reason_text == outcome.label else score.reason_text, cost=cost,
         sets=StepSets.empty(), max_rcm_error_m=score.max_rcm_error_m, max_tip_error_m=score.max_tip_error_m,
         min_forbidden_distance_m=score.min_forbidden_distance_m, steps_done=int(score.steps_done), elapsed_s=0.0,
-        joint_limit_margin_rad=score.joint_limit_margin_rad,
-        joint_velocity_margin_rad_s=score.joint_velocity_margin_rad_s,
+        joint_limit_margin_rad=getattr(score, "joint_limit_margin_rad", math.nan),  # absent from older bags
+        joint_velocity_margin_rad_s=getattr(score, "joint_velocity_margin_rad_s", math.nan),
     )
 
 
