@@ -24,6 +24,7 @@ from ..core.plan import plan_document
 from ..core.rollout import Outcome, RolloutResult, SimulationSettings
 from ..core.scene import CandidateGrid, Candidates, Scene
 from ..core.search import CandidateRecord, record_from_rollout
+from ..core.validation import check_body_mesh
 from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array
 
 
@@ -78,9 +79,13 @@ def _to_msg(value: Any, msg: Any) -> Any:
 
 
 def _from_msg(cls: type[_ValueT], msg: Any) -> _ValueT:
-    """The dataclass ``cls`` from its mirror message (sequences become tuples, as the dataclasses hold them)."""
+    """The dataclass ``cls`` from its mirror message (sequences become tuples, as the dataclasses hold them).
+
+    A field the message does not have (one recorded before the field was appended) keeps the default."""
     values: dict[str, Any] = {}
     for field in dataclasses.fields(cls):  # type: ignore[arg-type]
+        if not hasattr(msg, field.name):
+            continue
         item = getattr(msg, field.name)
         default = getattr(cls(), field.name)
         if dataclasses.is_dataclass(default):
@@ -145,10 +150,17 @@ def plan_scene_to_core(msg: PlanScene) -> tuple[Scene, SimulationSettings]:
     forbidden = cloud_to_array(msg.forbidden, "plan_scene.forbidden").points
     path = pose_array_to_array(msg.path, "plan_scene.path").poses
     settings = settings_from_msg(msg.settings, "plan_scene.settings")
+    vertices = np.asarray(getattr(msg, "body_vertices", ()), dtype=float)  # absent from older bags: no body
+    faces = np.asarray(getattr(msg, "body_faces", ()), dtype=np.int64)
+    if len(vertices) % 3 or len(faces) % 3:
+        raise ValueError(f"plan_scene.body_mesh: {len(vertices)} vertex and {len(faces)} face values, "
+                         "expected multiples of 3")
+    check_body_mesh(vertices.reshape(-1, 3), faces.reshape(-1, 3), "plan_scene.body_mesh")
     scene = Scene(
         name=msg.plan_id, frame_id=msg.header.frame_id, forbidden=forbidden,
         tumour_center=point_array(msg.tumour_center), tumour_radius=msg.tumour_radius, path_poses=path,
-        duration=msg.path_duration_s, settings=settings,
+        duration=msg.path_duration_s, settings=settings, body_vertices=vertices.reshape(-1, 3),
+        body_faces=faces.reshape(-1, 3),
     )
     if len(msg.candidates):
         scene = scene.with_candidates(Candidates.from_points([point_array(p) for p in msg.candidates]))
@@ -181,6 +193,8 @@ def rollout_result_to_msg(job: RolloutJob, worker: str, result: RolloutResult) -
     msg.max_tip_error_m = result.max_tip_error_m
     msg.min_forbidden_distance_m = result.min_forbidden_distance_m
     msg.elapsed_s = result.elapsed_s
+    msg.joint_limit_margin_rad = result.joint_limit_margin_rad
+    msg.joint_velocity_margin_rad_s = result.joint_velocity_margin_rad_s
     return msg
 
 
@@ -190,6 +204,7 @@ def failed_result_msg(job: RolloutJob, worker: str, why: str) -> RolloutResultMs
     msg.reason = int(Outcome.NOT_EVALUATED)
     msg.reason_text = why[:1000]
     msg.max_rcm_error_m = msg.max_tip_error_m = msg.min_forbidden_distance_m = math.nan
+    msg.joint_limit_margin_rad = msg.joint_velocity_margin_rad_s = math.nan
     return msg
 
 
@@ -249,6 +264,9 @@ def record_from_result_msg(msg: RolloutResultMsg, weights: CostWeights) -> Candi
         max_tip_error_m=msg.max_tip_error_m, max_orientation_error_rad=math.nan,
         min_forbidden_distance_m=msg.min_forbidden_distance_m, q0=None, times=np.zeros(0),
         joint_positions=np.zeros((0, 0)), elapsed_s=msg.elapsed_s,
+        # absent from results recorded before the arm checks
+        joint_limit_margin_rad=getattr(msg, "joint_limit_margin_rad", math.nan),
+        joint_velocity_margin_rad_s=getattr(msg, "joint_velocity_margin_rad_s", math.nan),
     )
     return record_from_rollout(msg.candidate_id, msg.index, rollout, weights)
 
@@ -265,7 +283,8 @@ def record_to_score(record: CandidateRecord) -> CandidateScore:
         f_kappa=terms.get("F_kappa", nan), kappa_max=cost.kappa_max if cost else nan,
         kappa_mean=cost.kappa_mean if cost else nan, max_rcm_error_m=record.max_rcm_error_m,
         max_tip_error_m=record.max_tip_error_m, min_forbidden_distance_m=record.min_forbidden_distance_m,
-        steps_done=int(record.steps_done),
+        steps_done=int(record.steps_done), joint_limit_margin_rad=record.joint_limit_margin_rad,
+        joint_velocity_margin_rad_s=record.joint_velocity_margin_rad_s,
     )
     score.term_names = list(term_names())
     score.term_values = [float(terms.get(t, nan)) for t in term_names()]
@@ -287,6 +306,8 @@ def score_to_record(score: CandidateScore) -> CandidateRecord:
         reason_text="" if score.reason_text == outcome.label else score.reason_text, cost=cost,
         sets=StepSets.empty(), max_rcm_error_m=score.max_rcm_error_m, max_tip_error_m=score.max_tip_error_m,
         min_forbidden_distance_m=score.min_forbidden_distance_m, steps_done=int(score.steps_done), elapsed_s=0.0,
+        joint_limit_margin_rad=getattr(score, "joint_limit_margin_rad", math.nan),  # absent from older bags
+        joint_velocity_margin_rad_s=getattr(score, "joint_velocity_margin_rad_s", math.nan),
     )
 
 
