@@ -13,6 +13,11 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>incision_msgs_py</exec_depend>
+  <!-- Clinical inputs (core/clinical/). rosdep keys: python3-nibabel, python3-skimage, python3-trimesh; pynrrd has
+       no rosdep key (pip: pynrrd, pinned in requirements/). -->
+  <exec_depend>python3-nibabel</exec_depend>
+  <exec_depend>python3-skimage</exec_depend>
+  <exec_depend>python3-trimesh</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

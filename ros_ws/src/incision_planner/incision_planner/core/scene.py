@@ -342,3 +342,52 @@ def enclosing_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
     if not np.all(np.isfinite(centre)):
         centre = points.mean(axis=0)
     return centre, float(np.max(np.linalg.norm(points - centre, axis=1)))
+
+
+def grid_to_json(grid: CandidateGrid) -> dict[str, Any]:
+    """The inverse of :func:`grid_from_json`: scene.json's ``candidates.grid``."""
+    return {"p_u": list(grid.origin), "axis_1": list(grid.axis_1), "axis_2": list(grid.axis_2), "step": grid.step,
+            "y_r": list(grid.i_range), "z_r": list(grid.j_range)}
+
+
+def write_scene(directory: str | Path, scene: Scene, extra: Mapping[str, Any] | None = None) -> Path:
+    """Write ``scene`` as a scene directory that :func:`load_scene` reads back to the same Scene.
+
+    The arrays go to ``.npy`` files (forbidden, tumour and kidney clouds, path poses), every number to
+    ``scene.json`` (the settings by :func:`settings_to_json`, the candidates as their grid or their points, the
+    tumour sphere). ``extra`` adds top-level keys (e.g. where each array came from: ``sources``); it may not
+    replace the keys the loader reads.
+
+    Returns
+    -------
+    Path
+        The scene.json written.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    arrays = {"forbidden_cloud.npy": scene.forbidden, "tumour_cloud.npy": scene.tumour_cloud,
+              "kidney_cloud.npy": scene.kidney_cloud, "path_poses.npy": scene.path_poses}
+    for name, array in arrays.items():
+        np.save(directory / name, np.asarray(array, dtype=np.float64))
+    candidates: dict[str, Any] = (
+        {"grid": grid_to_json(scene.grid)} if scene.grid is not None
+        else {"points": np.asarray(scene.candidates.points).tolist()}
+    )
+    spec: dict[str, Any] = {
+        "name": scene.name, "frame_id": scene.frame_id, "frame": f"{scene.frame_id}, metres",
+        **settings_to_json(scene.settings, scene.weights),
+        "candidates": candidates,
+        "forbidden": {"cloud": "forbidden_cloud.npy"},
+        "tumour": {"center": np.asarray(scene.tumour_center).tolist(), "radius": scene.tumour_radius,
+                   "cloud": "tumour_cloud.npy"},
+        "kidney": {"cloud": "kidney_cloud.npy", "what": "for display only"},
+        "path": {"poses": "path_poses.npy", "duration_s": scene.duration,
+                 "pose_layout": "N x 7: x, y, z, qx, qy, qz, qw (tool-tip frame {e} in the base frame)"},
+    }
+    clash = sorted(set(extra or {}) & set(spec))
+    if clash:
+        raise ValueError(f"write_scene: extra keys {clash} would replace the scene's own")
+    spec.update(extra or {})
+    path = directory / "scene.json"
+    path.write_text(json.dumps(spec, indent=2) + "\n")
+    return path

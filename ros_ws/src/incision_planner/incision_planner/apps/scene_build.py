@@ -1,0 +1,102 @@
+"""``incision-scene build``: a scene directory (scene.json + .npy, what ``--scene`` reads) and a scene bag from
+clinical files: label maps, meshes, point clouds, Slicer markups, a registration.
+
+    incision-scene build --out DIR --tumour FILE[:LABEL] [--forbidden FILE[:LABEL] ...] [--organ FILE[:LABEL]]
+        [--body FILE[:LABEL]] [--registration FILE] [--path-markups FILE | --path-csv FILE | --path-tilt DEG ...]
+        [--candidates-markups FILE | --grid X,Y,Z:STEP:I0-I1:J0-J1] [--spacing-mm 1.0]
+    python -m incision_planner.apps.scene_build build ...
+
+A label is a value, a segment name (.seg.nrrd) or several joined by '+'. Writes DIR/scene.json (with every file's
+frame, unit and transform under ``sources``), the arrays, DIR/body.stl if --body is given (robot base frame,
+metres) and the scene bag DIR/scene_bag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..core.clinical.build import BuildSpec, Source, build_scene
+from ..core.scene import write_scene
+from ..core.validation import SceneInputError
+from .plan import parse_grid
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="incision-scene", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True)
+    build = commands.add_parser("build", help="build a scene directory and a scene bag from clinical files")
+    build.add_argument("--out", type=Path, required=True, help="the scene directory to write")
+    build.add_argument("--tumour", required=True, help="FILE[:LABEL] label map, mesh or point cloud")
+    build.add_argument("--forbidden", action="append", default=[], metavar="[NAME=]FILE[:LABEL]",
+                       help="a forbidden region (repeatable)")
+    build.add_argument("--organ", help="FILE[:LABEL] the organ the tumour is on (the generated path's plane)")
+    build.add_argument("--body", help="FILE[:LABEL] skin / abdominal wall, written as body.stl")
+    build.add_argument("--registration", type=Path, help="image -> robot base: .txt 4x4, .json, ITK .tfm")
+    build.add_argument("--tumour-radius", type=float, default=0.0, help="rho in metres (0 = enclosing sphere)")
+    build.add_argument("--path-markups", type=Path, help="the path as a markups curve with orientations")
+    build.add_argument("--path-csv", type=Path, help="the path as base-frame poses x,y,z,qx,qy,qz,qw (m)")
+    build.add_argument("--path-margin", type=float, default=0.001, help="generated path: metres outside rho")
+    build.add_argument("--path-tilt", type=float, default=45.0, help="generated path: x_e to the plane, degrees")
+    build.add_argument("--duration", type=float, default=10.0, help="t_o, the path's duration in seconds")
+    build.add_argument("--candidates-markups", type=Path, help="port sites as a markups point list")
+    build.add_argument("--grid", help="eq 28 grid X,Y,Z:STEP:I0-I1:J0-J1 (write --grid=... when X is negative)")
+    build.add_argument("--spacing-mm", type=float, default=1.0, help="surface sampling spacing (< d_c)")
+    build.add_argument("--base-scene", type=Path, help="scene directory whose settings to take (default built-in)")
+    build.add_argument("--name", default="clinical scene")
+    build.add_argument("--no-bag", action="store_true", help="do not write the scene bag")
+    return parser
+
+
+def _forbidden(text: str) -> Source:
+    name, sep, rest = text.partition("=")
+    return Source.parse(rest, name) if sep else Source.parse(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    spec = BuildSpec(
+        forbidden=tuple(_forbidden(text) for text in args.forbidden), tumour=Source.parse(args.tumour, "tumour"),
+        organ=Source.parse(args.organ, "organ") if args.organ else None,
+        body=Source.parse(args.body, "body") if args.body else None, registration=args.registration,
+        tumour_radius=args.tumour_radius, path_markups=args.path_markups, path_csv=args.path_csv,
+        path_margin=args.path_margin, path_tilt_deg=args.path_tilt, duration_s=args.duration,
+        candidates_markups=args.candidates_markups, grid=parse_grid(args.grid) if args.grid else None,
+        spacing_mm=args.spacing_mm, base_scene=args.base_scene, name=args.name,
+    )
+    try:
+        result = build_scene(spec)
+    except (SceneInputError, ValueError, OSError) as error:
+        print(f"incision-scene build: {error}", file=sys.stderr)
+        return 2
+    record = dict(result.record)
+    if result.body is not None:
+        import trimesh
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        trimesh.Trimesh(*result.body, process=False).export(args.out / "body.stl")
+        record["body_mesh"] = "body.stl: robot base frame, metres"
+    extra = {"sources": record, **({"body_mesh": "body.stl"} if result.body is not None else {})}
+    scene_json = write_scene(args.out, result.scene, extra)
+    print(f"wrote {scene_json}: {len(result.scene.forbidden)} forbidden points, tumour rho "
+          f"{result.scene.tumour_radius:.4f} m at {[round(float(x), 4) for x in result.scene.tumour_center]}, "
+          f"{len(result.scene.path_poses)} path poses, {len(result.scene.candidates)} candidates")
+    for entry in [*record["forbidden"], *(record[k] for k in ("tumour", "organ", "body") if k in record)]:
+        print(f"  {entry['file']}: {entry['points']} points, sampling error {entry['sampling_error_mm']:.3f} mm"
+              f" (marching cubes <= {entry['marching_cubes_error_bound_mm']:.3f} mm)")
+    for note in record["notes"]:
+        print(f"  note: {note}")
+    if not args.no_bag:
+        from ..ros.scene_bag import write_scene_bag
+
+        written = write_scene_bag(args.out / "scene_bag", result.scene, json.dumps({"name": result.scene.name}),
+                                  candidates=True)
+        print(f"wrote {args.out / 'scene_bag'}: {', '.join(written)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,230 @@
+"""Assemble a :class:`~..scene.Scene` from clinical files, and the provenance record scene.json keeps of them.
+
+Every input is read in the patient frame (RAS, mm) by :mod:`.surfaces` / :mod:`.markups`, mapped to the robot
+base frame (metres) by one :class:`~.frames.Registration`, and sampled (:mod:`.sampling`). The result is checked
+by :func:`~..validation.validate_scene`, as every scene is, plus the checks only clinical files need (unit
+mix-ups, open meshes where a normal or an inside is needed).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..readers import read_array
+from ..scene import CandidateGrid, Candidates, Scene, enclosing_sphere, load_scene
+from ..validation import SceneInputError, validate_scene
+from .frames import Registration, read_registration
+from .markups import read_markups
+from .path import circle_path, poses_from_frames
+from .sampling import sample_surface
+from .surfaces import Surface, read_surface
+
+__all__ = ["BuildResult", "BuildSpec", "Source", "build_scene", "markups_path"]
+
+#: A patient scene in the base frame spans less than this (metres); a larger one is mm read as m (1000x).
+MAX_SCENE_EXTENT_M = 5.0
+#: ... and more than this: a smaller one is m read as mm.
+MIN_SCENE_EXTENT_M = 0.005
+
+
+@dataclass(frozen=True)
+class Source:
+    """One input file: ``path``, the label for a label map (value, segment name, ``a+b``), a ``name``."""
+
+    path: Path
+    label: str | None = None
+    name: str = ""
+
+    @staticmethod
+    def parse(text: str, name: str = "") -> Source:
+        """``FILE`` or ``FILE:LABEL`` (the label after the last colon, if the name before it is a file)."""
+        head, sep, tail = text.rpartition(":")
+        if sep and head and Path(head).suffix:
+            return Source(Path(head), tail, name or Path(head).name)
+        return Source(Path(text), None, name or Path(text).name)
+
+
+@dataclass(frozen=True, kw_only=True)
+class BuildSpec:
+    """What to build a scene from. Lengths in metres unless the name says otherwise.
+
+    forbidden : the forbidden regions (label maps, meshes, point clouds), each sampled to ``spacing_mm``.
+    tumour : label / mesh / points; its enclosing sphere is rho unless ``tumour_radius`` > 0.
+    organ : the organ the tumour is on (the generated path's tangent plane; written as the display cloud).
+    body : the skin / abdominal wall, written as ``body.stl`` for the arm-body collision check.
+    registration : image (RAS mm) -> base file, or None (identity, mm -> m).
+    path_markups / path_csv : the path as a markups curve with orientations, or a CSV of base-frame poses (N, 7);
+        neither: generated (:func:`~.path.circle_path`) at ``path_margin`` outside rho, tilted ``path_tilt_deg``.
+    candidates_markups : port sites (a markups point list); else ``grid`` (eq 28); else the base scene's.
+    base_scene : the scene directory whose settings (robot, tool, gains, weights, steps) the new scene takes.
+    """
+
+    forbidden: tuple[Source, ...] = ()
+    tumour: Source
+    organ: Source | None = None
+    body: Source | None = None
+    registration: Path | None = None
+    tumour_radius: float = 0.0
+    path_markups: Path | None = None
+    path_csv: Path | None = None
+    path_margin: float = 0.001
+    path_tilt_deg: float = 45.0
+    path_poses: int = 361
+    duration_s: float = 10.0
+    candidates_markups: Path | None = None
+    grid: CandidateGrid | None = None
+    spacing_mm: float = 1.0
+    base_scene: Path | None = None
+    name: str = "clinical scene"
+
+
+@dataclass(frozen=True)
+class BuildResult:
+    """The scene, the body mesh (vertices (V, 3) base frame m, faces) if one was given, the provenance record."""
+
+    scene: Scene
+    body: tuple[NDArray[np.float64], NDArray[np.int64]] | None
+    record: dict[str, Any] = field(default_factory=dict)
+
+
+def _to_base(surface: Surface, registration: Registration) -> Surface:
+    return replace(surface, vertices=registration.apply(surface.vertices))
+
+
+def _closed_mesh(surface: Surface, what: str, source: Source) -> Any:
+    """A trimesh of a watertight surface with outward normals; an open or point surface is an error here."""
+    import trimesh
+
+    if surface.faces is None:
+        raise SceneInputError(f"{what} ({source.path.name})", "a point cloud has no surface: give a mesh or label")
+    mesh = trimesh.Trimesh(surface.vertices, surface.faces, process=True)
+    if not mesh.is_watertight:
+        raise SceneInputError(f"{what} ({source.path.name})", "non-manifold mesh: not watertight, so its outward "
+                                                              "normal / inside is undefined")
+    trimesh.repair.fix_normals(mesh)
+    return mesh
+
+
+def _check_extent(points: NDArray[np.float64], record: dict[str, Any]) -> None:
+    extent = float(np.linalg.norm(np.ptp(points, axis=0)))
+    reach = float(np.max(np.linalg.norm(points, axis=1)))
+    record["extent_m"], record["farthest_from_base_m"] = extent, reach
+    if reach > MAX_SCENE_EXTENT_M:
+        raise SceneInputError("scene", f"suspected unit mismatch: a point is {reach:.4g} m from the robot base, more "
+                                       f"than {MAX_SCENE_EXTENT_M} m (about 1000x too large: a translation in "
+                                       "millimetres read as metres? check the registration's unit)")
+    if extent > MAX_SCENE_EXTENT_M:
+        raise SceneInputError("scene", f"suspected unit mismatch: the scene spans {extent:.4g} m in the base frame, "
+                                       f"more than {MAX_SCENE_EXTENT_M} m (about 1000x too large: millimetres read "
+                                       "as metres? check the registration's unit and the markups' coordinateUnits)")
+    if extent < MIN_SCENE_EXTENT_M:
+        raise SceneInputError("scene", f"suspected unit mismatch: the scene spans {extent:.4g} m, less than "
+                                       f"{MIN_SCENE_EXTENT_M} m (metres read as millimetres?)")
+
+
+def markups_path(path: Path, registration: Registration) -> tuple[NDArray[np.float64], dict[str, Any]]:
+    """Tool-tip poses (P, 7), base frame, metres, from a markups curve: positions and orientations (the columns
+    of each control point's matrix are the tip frame's axes) mapped by ``registration``; and their record."""
+    markups = read_markups(path, ("Curve", "ClosedCurve"))
+    if markups.orientations is None:
+        raise SceneInputError(f"{path.name}.controlPoints.orientation",
+                              "a path curve needs an orientation at every control point (or generate the path)")
+    rotations = np.einsum("ij,njk->nik", registration.rotation, markups.orientations)
+    return poses_from_frames(registration.apply(markups.points), rotations), {
+        "file": markups.frame, "transform": registration.source}
+
+
+def _path(spec: BuildSpec, registration: Registration, centre: NDArray[np.float64], radius: float,
+          organ: Any) -> tuple[NDArray[np.float64], dict[str, Any]]:
+    """The tool-tip poses (P, 7) in the base frame and how they were made."""
+    if spec.path_markups is not None:
+        return markups_path(spec.path_markups, registration)
+    if spec.path_csv is not None:
+        return read_array(spec.path_csv, "path.poses", 7), {
+            "file": f"{spec.path_csv.name}: poses x, y, z, qx, qy, qz, qw, base frame, metres (no conversion)"}
+    if organ is None:
+        raise SceneInputError("path", "no path given: a markups curve, a pose CSV, or an organ to generate it on")
+    # The organ vertex nearest the centre and its (area-weighted, outward) normal: marching-cubes vertices are
+    # within a voxel of each other, so this is the tangent plane there to a voxel.
+    nearest = int(np.argmin(np.linalg.norm(organ.vertices - centre, axis=1)))
+    closest, normal = np.asarray(organ.vertices[nearest]), np.asarray(organ.vertex_normals[nearest])
+    path_radius = radius + spec.path_margin
+    poses = circle_path(centre, normal, path_radius, math.radians(spec.path_tilt_deg), spec.path_poses)
+    return poses, {"generated": f"circle of radius {path_radius:.6g} m (rho + {spec.path_margin} m) around the "
+                                f"tumour centre in the organ's tangent plane (outward normal "
+                                f"{np.round(normal, 6).tolist()} at {np.round(closest, 6).tolist()}), x_e tilted "
+                                f"{spec.path_tilt_deg} deg to the plane, {spec.path_poses} poses"}
+
+
+def build_scene(spec: BuildSpec) -> BuildResult:
+    """Read, convert, sample and check every input of ``spec``; the scene is in the base frame, metres.
+
+    Raises
+    ------
+    SceneInputError
+        Naming the file and the field: see the readers, plus a spacing not below d_c, an open mesh where its
+        normal or inside is needed (organ, body), a suspected unit mismatch, a path the controller cannot track.
+    """
+    base = load_scene(spec.base_scene) if spec.base_scene is not None else load_scene(
+        Path(__file__).resolve().parent.parent / "data" / "nephrectomy")
+    d_c_mm = base.settings.repulsion.d_c * 1e3
+    if not 0 < spec.spacing_mm < d_c_mm:
+        raise SceneInputError("spacing_mm", f"{spec.spacing_mm} mm: must be > 0 and below d_c = {d_c_mm:g} mm, or a "
+                                            "link could pass between samples unseen")
+    registration = read_registration(spec.registration)
+    record: dict[str, Any] = {"registration": registration.as_json(), "spacing_mm": spec.spacing_mm,
+                              "forbidden": [], "frame": f"{base.frame_id}, metres"}
+
+    def sampled(source: Source, what: str) -> tuple[Surface, NDArray[np.float64]]:
+        surface = read_surface(source.path, source.label)
+        samples = sample_surface(surface, spec.spacing_mm)
+        record_entry = {"file": str(source.path.name), "label": source.label, "frame": surface.frame,
+                        "transform": registration.source, "points": len(samples.points),
+                        "sampling_error_mm": samples.error,
+                        "marching_cubes_error_bound_mm": surface.voxel_mm / 2}
+        if what == "forbidden":
+            record["forbidden"].append({"name": source.name, **record_entry})
+        else:
+            record[what] = record_entry
+        return _to_base(surface, registration), registration.apply(samples.points)
+
+    forbidden = [sampled(source, "forbidden")[1] for source in spec.forbidden]
+    tumour_surface, tumour_points = sampled(spec.tumour, "tumour")
+    centre, radius = enclosing_sphere(tumour_surface.vertices)
+    radius = spec.tumour_radius or radius
+    record["tumour"]["sphere"] = {"center_m": centre.tolist(), "radius_m": radius,
+                                  "rho": "given" if spec.tumour_radius else "enclosing sphere"}
+    organ_mesh, organ_points = None, np.zeros((0, 3))
+    if spec.organ is not None:
+        organ_surface, organ_points = sampled(spec.organ, "organ")
+        organ_mesh = _closed_mesh(organ_surface, "organ", spec.organ)
+    body = None
+    if spec.body is not None:
+        body_surface, _ = sampled(spec.body, "body")
+        body_mesh = _closed_mesh(body_surface, "body", spec.body)
+        body = (np.asarray(body_mesh.vertices, dtype=float), np.asarray(body_mesh.faces, dtype=np.int64))
+    poses, record["path"] = _path(spec, registration, centre, radius, organ_mesh)
+    grid = spec.grid
+    if spec.candidates_markups is not None:
+        markups = read_markups(spec.candidates_markups, ("Fiducial",))
+        candidates = Candidates.from_points(registration.apply(markups.points))
+        record["candidates"] = {"file": markups.frame, "transform": registration.source}
+    elif grid is not None:
+        candidates = grid.candidates()
+        record["candidates"] = {"grid": "eq 28 grid, base frame, metres"}
+    else:
+        candidates, grid = base.candidates, base.grid
+        record["candidates"] = {"grid": "the base scene's candidates"}
+    forbidden_points = np.vstack(forbidden) if forbidden else np.zeros((0, 3))
+    _check_extent(np.vstack([forbidden_points, tumour_points, poses[:, :3], candidates.points]), record)
+    scene = replace(base, name=spec.name, forbidden=forbidden_points, tumour_center=centre, tumour_radius=radius,
+                    tumour_cloud=tumour_points, kidney_cloud=organ_points, path_poses=poses,
+                    duration=spec.duration_s, candidates=candidates, grid=grid)
+    record["notes"] = validate_scene(scene)
+    return BuildResult(scene=scene, body=body, record=record)

@@ -1,0 +1,51 @@
+"""A scene's topic messages (the latched scene inputs of :mod:`.topics`), published by the scene publisher node
+and written as a scene bag (``scripts/make_scene_bag.py``, ``incision-scene build``)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+from builtin_interfaces.msg import Time
+
+from ..bag.writer import BagWriter
+from ..core.scene import Scene
+from . import topics
+from .convert import array_to_cloud, array_to_pose_array
+
+__all__ = ["scene_messages", "write_scene_bag"]
+
+# A fixed recording time, so a scene bag is byte-for-byte reproducible.
+START_NS = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z
+
+
+def scene_messages(scene: Scene, stamp: Time, candidates: bool = False) -> list[tuple[str, object]]:
+    """(topic, message) of the forbidden cloud, the tumour cloud, the path and, if ``candidates``, the candidate
+    region (positions, identity orientations). Clouds are float64 so the planner sees exactly the scene's numbers
+    (float32 would round them by ~1e-8 m)."""
+    messages: list[tuple[str, object]] = [
+        (topics.SCENE_FORBIDDEN, array_to_cloud(scene.forbidden, scene.frame_id, stamp, dtype=np.float64)),
+        (topics.SCENE_TUMOUR, array_to_cloud(scene.tumour_cloud, scene.frame_id, stamp, dtype=np.float64)),
+        (topics.SCENE_PATH, array_to_pose_array(scene.path_poses, scene.frame_id, stamp)),
+    ]
+    if candidates:
+        points = np.asarray(scene.candidates.points, dtype=float)
+        poses = np.hstack([points, np.tile([0.0, 0.0, 0.0, 1.0], (len(points), 1))])
+        messages.append((topics.SCENE_CANDIDATES, array_to_pose_array(poses, scene.frame_id, stamp)))
+    return messages
+
+
+def write_scene_bag(out: Path, scene: Scene, description: str, candidates: bool = False) -> list[str]:
+    """Write the scene's messages (:func:`scene_messages`) to a new MCAP bag ``out`` (replaced if it exists);
+    returns the topics written."""
+    if out.exists():
+        shutil.rmtree(out)
+    stamp = Time(sec=START_NS // 1_000_000_000, nanosec=0)
+    messages = scene_messages(scene, stamp, candidates)
+    with BagWriter(out) as bag:
+        bag.set_custom_data("scene", description)
+        for offset, (topic, msg) in enumerate(messages):
+            bag.add_topic(topic, f"{type(msg).__module__.split('.')[0]}/msg/{type(msg).__name__}", latched=True)
+            bag.write_message(topic, msg, START_NS + offset * 1_000_000)
+    return [topic for topic, _ in messages]
