@@ -31,7 +31,7 @@ WS_SOURCES := $(shell find ros_ws/src -type f -not -path '*/__pycache__/*' -not 
 WS_SOURCE_LIST := ros_ws/build/.source-list
 BUILD_STAMP := ros_ws/install/.stamp-build
 
-.PHONY: help setup venv build test lint demo bench plan graph scene plan-client clean distclean FORCE
+.PHONY: help setup venv build test lint demo bench plan graph scene scene-build plan-client clean distclean FORCE
 
 help:
 	@echo "make demo    set up if needed, then run the demo (output in DEMO_OUT=$(DEMO_OUT))"
@@ -42,6 +42,8 @@ help:
 	@echo "make plan    offline plan of the built-in scene (no ROS graph; PLAN_ARGS=...)"
 	@echo "make graph   run planner + 2 simulators + scorer in the foreground (Ctrl-C stops)"
 	@echo "make scene   publish the built-in scene (replay bags/nephrectomy_scene) to a running graph"
+	@echo "make scene-build   the clinical example's scene in SCENE_OUT=$(SCENE_OUT) (SCENE_BUILD_ARGS=...)"
+	@echo "make demo SCENE=DIR   the demo on any scene directory (published by the scene_publisher node)"
 	@echo "make plan-client   call PlanIncision on a running graph (CLIENT_ARGS=..., e.g. --record)"
 	@echo "make clean   remove build outputs (keeps .venv); make distclean also removes .venv"
 
@@ -84,8 +86,20 @@ lint: $(VENV_STAMP)
 test: setup lint
 	$(RUN) pytest tests $(PYTEST_ARGS)
 
+# SCENE=DIR plans that scene directory (e.g. one `make scene-build` wrote) instead of the built-in one.
+SCENE ?=
 demo: setup
-	scripts/demo.sh $(DEMO_OUT)
+	scripts/demo.sh $(DEMO_OUT) $(if $(SCENE),--scene $(SCENE))
+
+# The scene of the shipped clinical example (label map + markups + ITK transform), as the README shows it.
+CLINICAL_EXAMPLE := ros_ws/src/incision_planner/incision_planner/core/data/clinical_example
+SCENE_OUT ?= out/clinical_scene
+SCENE_BUILD_ARGS ?= --tumour $(CLINICAL_EXAMPLE)/labels.nii.gz:3 --tumour-radius 0.01 \
+    --forbidden liver=$(CLINICAL_EXAMPLE)/labels.nii.gz:1 --forbidden vessel=$(CLINICAL_EXAMPLE)/labels.nii.gz:4 \
+    --organ $(CLINICAL_EXAMPLE)/labels.nii.gz:2 --registration $(CLINICAL_EXAMPLE)/registration.tfm \
+    --path-markups $(CLINICAL_EXAMPLE)/path.mrk.json --candidates-markups $(CLINICAL_EXAMPLE)/ports.mrk.json
+scene-build: setup
+	$(RUN) python -m incision_planner.apps.scene_build build --out $(SCENE_OUT) $(SCENE_BUILD_ARGS)
 
 bench: setup
 	@if [[ -f scripts/bench.py ]]; then \

@@ -6,12 +6,17 @@ with recording on, prints the optimal incision and the candidate table, writes O
 bag under OUT/bag/, and stops every process cleanly.
 
     scripts/with_ros_env.sh python scripts/demo.py OUT [--workers 2] [--steps N] [--engine fast|reference]
+                                                   [--scene DIR]
+
+With ``--scene DIR`` (``make demo SCENE=DIR``) any scene directory is planned instead: the scene publisher node
+publishes it on the scene topics, and the planner takes its settings (scene_file) and its rho (tumour_radius).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -30,6 +35,7 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--steps", type=int, default=0, help="override N (0 = the scene's 5000)")
     parser.add_argument("--engine", default="fast", choices=("fast", "reference"))
+    parser.add_argument("--scene", type=Path, help="plan this scene directory (published by scene_publisher)")
     args = parser.parse_args()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -38,13 +44,23 @@ def main() -> int:
 
     started = time.monotonic()
     planner_params = [f"bag_dir:={out / 'bag'}"] + ([f"steps:={args.steps}"] if args.steps else [])
+    if args.scene:
+        scene = json.loads((args.scene / "scene.json").read_text())
+        radius = float(scene.get("tumour", {}).get("radius", 0.0))
+        planner_params += [f"scene_file:={args.scene.resolve()}", f"tumour_radius:={radius!r}"]
     graph = LocalGraph(workers=args.workers, log_dir=out / "logs", planner_params=planner_params,
                        simulator_params=[f"engine:={args.engine}"])
     graph.start()
+    publisher = None
     try:
-        # Replay the recorded scene: it waits until the planner has subscribed, then publishes (latched).
-        subprocess.run([str(executable("replay")), str(SCENE_BAG), "--wait-subscribers", "1", "--hold", "1"],
-                       check=True, timeout=120)
+        if args.scene:
+            # Latched: the planner gets the scene whenever it subscribes; the publisher lives until the end.
+            publisher = subprocess.Popen([str(executable("scene_publisher")), "--ros-args", "-p",
+                                          f"scene:={args.scene.resolve()}"])
+        else:
+            # Replay the recorded scene: it waits until the planner has subscribed, then publishes (latched).
+            subprocess.run([str(executable("replay")), str(SCENE_BAG), "--wait-subscribers", "1", "--hold", "1"],
+                           check=True, timeout=120)
         graph.check_alive()
         ready = time.monotonic()
         client = subprocess.run(
@@ -54,6 +70,9 @@ def main() -> int:
         )
         done = time.monotonic()
     finally:
+        if publisher is not None:
+            publisher.send_signal(signal.SIGINT)
+            publisher.wait(timeout=30)
         codes = graph.stop()
     plan = json.loads((out / "plan.json").read_text()) if (out / "plan.json").exists() else {}
     print(f"\nstart-up (processes, scene replay): {ready - started:.1f} s; planning call: {done - ready:.1f} s; "

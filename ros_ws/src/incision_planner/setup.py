@@ -13,7 +13,7 @@ setup(
     version="0.1.0",
     packages=find_packages(exclude=["test", "tests"]),
     # The built-in scenes (scene.json + *.npy arrays) are read from the installed package.
-    package_data={f"{PACKAGE}.core": ["data/*/*.json", "data/*/*.npy"]},
+    package_data={f"{PACKAGE}.core": ["data/*/*.json", "data/*/*.npy", "data/*/*.nii.gz", "data/*/*.tfm"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -38,6 +38,8 @@ setup(
             "rescore = incision_planner.apps.rescore:main",
             "plan_client = incision_planner.apps.plan_client:main",
             "incision-plan = incision_planner.apps.plan:main",
+            "scene_publisher = incision_planner.ros.scene_publisher_node:main",
+            "incision-scene = incision_planner.apps.scene_build:main",
         ],
     },
 )
