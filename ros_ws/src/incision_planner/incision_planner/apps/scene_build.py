@@ -84,9 +84,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {scene_json}: {len(result.scene.forbidden)} forbidden points, tumour rho "
           f"{result.scene.tumour_radius:.4f} m at {[round(float(x), 4) for x in result.scene.tumour_center]}, "
           f"{len(result.scene.path_poses)} path poses, {len(result.scene.candidates)} candidates")
-    for entry in [*record["forbidden"], *(record[k] for k in ("tumour", "organ", "body") if k in record)]:
-        print(f"  {entry['file']}: {entry['points']} points, sampling error {entry['sampling_error_mm']:.3f} mm"
-              f" (marching cubes <= {entry['marching_cubes_error_bound_mm']:.3f} mm)")
+    named = [(e["name"], e) for e in record["forbidden"]] + [(k, record[k]) for k in ("tumour", "organ", "body")
+                                                                if k in record]
+    for name, entry in named:
+        label = f":{entry['label']}" if entry["label"] else ""
+        bound = entry["marching_cubes_error_bound_mm"]
+        print(f"  {name} ({entry['file']}{label}): {entry['points']} points, sampling error "
+              f"{entry['sampling_error_mm']:.3f} mm (marching cubes <= {bound:.3f} mm)")
     for note in record["notes"]:
         print(f"  note: {note}")
     if not args.no_bag:

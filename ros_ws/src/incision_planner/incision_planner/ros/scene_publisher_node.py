@@ -40,11 +40,11 @@ class ScenePublisherNode(Node):
         super().__init__("scene_publisher")
         config = declare_parameters(self, ScenePublisherConfig)
         scene = load_scene(config.scene)
-        self._publishers = []
+        self._scene_publishers = []  # kept alive: the latched messages stay available
         for name, msg in scene_messages(scene, self.get_clock().now().to_msg(), config.candidates):
             publisher = self.create_publisher(type(msg), name, QOS[name])
             publisher.publish(msg)
-            self._publishers.append(publisher)
+            self._scene_publishers.append(publisher)
         self.get_logger().info(f"published scene {scene.name!r} from {config.scene}: {len(scene.forbidden)} forbidden "
                                f"points, {len(scene.path_poses)} poses, {len(scene.candidates)} candidates")
 
