@@ -24,9 +24,22 @@ from pathlib import Path
 
 from incision_planner.apps.local_graph import LocalGraph, executable
 from incision_planner.bag.reader import bag_info
+from incision_planner.ros import topics
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENE_BAG = ROOT / "bags" / "nephrectomy_scene"
+
+
+def wait_for_scene(planner_log: Path, timeout_s: float) -> None:
+    """Until the planner's log shows it received the required scene topics (a large cloud takes a moment)."""
+    wanted = {topics.SCENE_FORBIDDEN, topics.SCENE_PATH}
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        text = planner_log.read_text(errors="replace") if planner_log.exists() else ""
+        if all(f"received {topic}" in text for topic in wanted):
+            return
+        time.sleep(0.5)
+    raise SystemExit(f"demo: the planner did not receive {', '.join(sorted(wanted))} within {timeout_s} s")
 
 
 def main() -> int:
@@ -57,6 +70,7 @@ def main() -> int:
             # Latched: the planner gets the scene whenever it subscribes; the publisher lives until the end.
             publisher = subprocess.Popen([str(executable("scene_publisher")), "--ros-args", "-p",
                                           f"scene:={args.scene.resolve()}"])
+            wait_for_scene(out / "logs" / "planner.log", timeout_s=180)
         else:
             # Replay the recorded scene: it waits until the planner has subscribed, then publishes (latched).
             subprocess.run([str(executable("replay")), str(SCENE_BAG), "--wait-subscribers", "1", "--hold", "1"],
