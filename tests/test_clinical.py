@@ -361,6 +361,24 @@ def test_generated_path_on_the_organ_and_the_body_mesh(inputs: Path, tmp_path: P
     assert len(load_scene(tmp_path / "s").path_poses) == 361
 
 
+def test_candidates_on_the_body_surface_inside_a_region(inputs: Path) -> None:
+    """The kidney mesh standing in for the abdominal wall: every candidate is on it (between its facets and the
+    analytic ellipsoid) and inside the box; neighbours about the step apart."""
+    _, centre, axes, semi = KIDNEY
+    region = (*(centre - [0.0, 0.05, 0.05]), *(centre + [0.05, 0.05, 0.05]))  # the half x >= the centre's
+    result = build_scene(_spec(inputs, "vessel.stl", candidates_markups=None, body=Source(inputs / "kidney.stl"),
+                               candidates_on_body=0.005, candidates_region=region))
+    points = result.scene.candidates.points
+    assert len(points) > 10 and np.all(points[:, 0] >= centre[0]) and np.all(points[:, 0] <= region[3])
+    level = np.sqrt(np.sum((((points - centre) @ axes) / semi) ** 2, axis=1))  # 1 on the ellipsoid
+    assert level.max() <= 1 + 1e-6 and level.min() > 0.97  # icosphere level 3: facets within 3 % inside
+    gaps = np.sort(np.linalg.norm(points[:, None] - points[None], axis=2), axis=1)[:, 1]
+    assert np.median(gaps) < 0.005
+    with pytest.raises(SceneInputError, match=r"candidates.region: no point of the body surface"):
+        build_scene(_spec(inputs, "vessel.stl", candidates_markups=None, body=Source(inputs / "kidney.stl"),
+                          candidates_on_body=0.005, candidates_region=(5, 5, 5, 6, 6, 6)))
+
+
 def test_bad_files_get_errors_naming_file_field_and_reason(inputs: Path, tmp_path: Path) -> None:
     with pytest.raises(SceneInputError, match=r"labels.nii.gz: label 9: empty label"):
         read_surface(EXAMPLE / "labels.nii.gz", "9")

@@ -3,7 +3,8 @@ clinical files: label maps, meshes, point clouds, Slicer markups, a registration
 
     incision-scene build --out DIR --tumour FILE[:LABEL] [--forbidden FILE[:LABEL] ...] [--organ FILE[:LABEL]]
         [--body FILE[:LABEL]] [--registration FILE] [--path-markups FILE | --path-csv FILE | --path-tilt DEG ...]
-        [--candidates-markups FILE | --grid X,Y,Z:STEP:I0-I1:J0-J1] [--spacing-mm 1.0]
+        [--candidates-markups FILE | --candidates-on-body STEP [--candidates-region BOX] | --grid ...]
+        [--spacing-mm 1.0]
     python -m incision_planner.apps.scene_build build ...
 
 A label is a value, a segment name (.seg.nrrd) or several joined by '+'. Writes DIR/scene.json (with every file's
@@ -43,12 +44,26 @@ def _parser() -> argparse.ArgumentParser:
     build.add_argument("--path-tilt", type=float, default=45.0, help="generated path: x_e to the plane, degrees")
     build.add_argument("--duration", type=float, default=10.0, help="t_o, the path's duration in seconds")
     build.add_argument("--candidates-markups", type=Path, help="port sites as a markups point list")
+    build.add_argument("--candidates-on-body", type=float, default=0.0, metavar="STEP",
+                       help="candidates on the --body surface, about STEP metres apart")
+    build.add_argument("--candidates-region", metavar="X0,Y0,Z0,X1,Y1,Z1",
+                       help="with --candidates-on-body: keep those inside this base-frame box (metres)")
     build.add_argument("--grid", help="eq 28 grid X,Y,Z:STEP:I0-I1:J0-J1 (write --grid=... when X is negative)")
     build.add_argument("--spacing-mm", type=float, default=1.0, help="surface sampling spacing (< d_c)")
     build.add_argument("--base-scene", type=Path, help="scene directory whose settings to take (default built-in)")
     build.add_argument("--name", default="clinical scene")
     build.add_argument("--no-bag", action="store_true", help="do not write the scene bag")
     return parser
+
+
+def _region(text: str | None) -> tuple[float, float, float, float, float, float] | None:
+    if text is None:
+        return None
+    values = [float(v) for v in text.split(",")]
+    if len(values) != 6:
+        raise SystemExit(f"--candidates-region: expected X0,Y0,Z0,X1,Y1,Z1, got {text!r}")
+    x0, y0, z0, x1, y1, z1 = values
+    return x0, y0, z0, x1, y1, z1
 
 
 def _forbidden(text: str) -> Source:
@@ -64,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
         body=Source.parse(args.body, "body") if args.body else None, registration=args.registration,
         tumour_radius=args.tumour_radius, path_markups=args.path_markups, path_csv=args.path_csv,
         path_margin=args.path_margin, path_tilt_deg=args.path_tilt, duration_s=args.duration,
-        candidates_markups=args.candidates_markups, grid=parse_grid(args.grid) if args.grid else None,
+        candidates_markups=args.candidates_markups, candidates_on_body=args.candidates_on_body,
+        candidates_region=_region(args.candidates_region), grid=parse_grid(args.grid) if args.grid else None,
         spacing_mm=args.spacing_mm, base_scene=args.base_scene, name=args.name,
     )
     try:

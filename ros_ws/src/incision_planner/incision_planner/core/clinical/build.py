@@ -61,7 +61,9 @@ class BuildSpec:
     registration : image (RAS mm) -> base file, or None (identity, mm -> m).
     path_markups / path_csv : the path as a markups curve with orientations, or a CSV of base-frame poses (N, 7);
         neither: generated (:func:`~.path.circle_path`) at ``path_margin`` outside rho, tilted ``path_tilt_deg``.
-    candidates_markups : port sites (a markups point list); else ``grid`` (eq 28); else the base scene's.
+    candidates_markups : port sites (a markups point list); else ``candidates_on_body`` > 0: points of the body
+        surface about that far apart (metres) inside ``candidates_region`` (x0, y0, z0, x1, y1, z1: a base-frame
+        box); else ``grid`` (eq 28); else the base scene's.
     base_scene : the scene directory whose settings (robot, tool, gains, weights, steps) the new scene takes.
     """
 
@@ -78,6 +80,8 @@ class BuildSpec:
     path_poses: int = 361
     duration_s: float = 10.0
     candidates_markups: Path | None = None
+    candidates_on_body: float = 0.0
+    candidates_region: tuple[float, float, float, float, float, float] | None = None
     grid: CandidateGrid | None = None
     spacing_mm: float = 1.0
     base_scene: Path | None = None
@@ -138,6 +142,20 @@ def markups_path(path: Path, registration: Registration) -> tuple[NDArray[np.flo
     rotations = np.einsum("ij,njk->nik", registration.rotation, markups.orientations)
     return poses_from_frames(registration.apply(markups.points), rotations), {
         "file": markups.frame, "transform": registration.source}
+
+
+def _body_candidates(spec: BuildSpec, body: Surface | None) -> Candidates:
+    """Candidates on the abdominal wall: the body surface (base frame, m) sampled ``candidates_on_body`` apart,
+    kept inside ``candidates_region``."""
+    if body is None:
+        raise SceneInputError("candidates", "a grid on the abdominal wall needs the body surface (--body)")
+    points = sample_surface(body, spec.candidates_on_body).points
+    if spec.candidates_region is not None:
+        low, high = np.asarray(spec.candidates_region[:3]), np.asarray(spec.candidates_region[3:])
+        points = points[np.all((points >= low) & (points <= high), axis=1)]
+    if not len(points):
+        raise SceneInputError("candidates.region", f"no point of the body surface inside {spec.candidates_region}")
+    return Candidates.from_points(points)
 
 
 def _path(spec: BuildSpec, registration: Registration, centre: NDArray[np.float64], radius: float,
@@ -204,7 +222,7 @@ def build_scene(spec: BuildSpec) -> BuildResult:
     if spec.organ is not None:
         organ_surface, organ_points = sampled(spec.organ, "organ")
         organ_mesh = _closed_mesh(organ_surface, "organ", spec.organ)
-    body = None
+    body, body_surface = None, None
     if spec.body is not None:
         body_surface, _ = sampled(spec.body, "body")
         body_mesh = _closed_mesh(body_surface, "body", spec.body)
@@ -215,6 +233,11 @@ def build_scene(spec: BuildSpec) -> BuildResult:
         markups = read_markups(spec.candidates_markups, ("Fiducial",))
         candidates = Candidates.from_points(registration.apply(markups.points))
         record["candidates"] = {"file": markups.frame, "transform": registration.source}
+    elif spec.candidates_on_body > 0:
+        candidates = _body_candidates(spec, body_surface)
+        grid = None
+        record["candidates"] = {"body surface": f"points about {spec.candidates_on_body} m apart on the body "
+                                                f"surface inside the box {spec.candidates_region}"}
     elif grid is not None:
         candidates = grid.candidates()
         record["candidates"] = {"grid": "eq 28 grid, base frame, metres"}
