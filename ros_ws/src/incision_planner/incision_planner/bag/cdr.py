@@ -17,6 +17,7 @@ deterministic.
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 from rclpy.serialization import deserialize_message, serialize_message
@@ -32,7 +33,7 @@ from rosidl_parser.definition import (
 
 from .errors import CdrError
 
-__all__ = ["cdr_size", "serialize_exact", "trim_cdr"]
+__all__ = ["cdr_size", "exact_joint_state", "serialize_exact", "trim_cdr"]
 
 _ENCAPSULATION_HEADER_SIZE = 4
 _CDR_LE = b"\x00\x01"
@@ -139,15 +140,17 @@ def cdr_size(msg: Any) -> int:
     return _ENCAPSULATION_HEADER_SIZE + layout.pos
 
 
-def _exact(msg: Any, raw: bytes) -> bytes:
+def _check_encapsulation(raw: bytes) -> None:
     if raw[:2] != _CDR_LE:
         raise CdrError(f"unexpected CDR encapsulation {raw[:4].hex()} (expected little-endian XCDR1 0001)")
-    layout = _Layout()
-    _walk_message(msg, layout)
+
+
+def _cut(raw: bytes, layout: _Layout, what: str) -> bytes:
+    """``raw`` cut to the walked ``layout``'s length, its padding bytes zeroed."""
     size = _ENCAPSULATION_HEADER_SIZE + layout.pos
     if len(raw) < size:
         raise CdrError(
-            f"serialized {type(msg).__name__} is {len(raw)} bytes but its CDR layout needs {size}: "
+            f"serialized {what} is {len(raw)} bytes but its CDR layout needs {size}: "
             "the buffer does not have the expected encoding"
         )
     buf = bytearray(raw[:size])
@@ -155,6 +158,13 @@ def _exact(msg: Any, raw: bytes) -> bytes:
     for start, end in layout.pads:
         buf[_ENCAPSULATION_HEADER_SIZE + start : _ENCAPSULATION_HEADER_SIZE + end] = bytes(end - start)
     return bytes(buf)
+
+
+def _exact(msg: Any, raw: bytes) -> bytes:
+    _check_encapsulation(raw)
+    layout = _Layout()
+    _walk_message(msg, layout)
+    return _cut(raw, layout, type(msg).__name__)
 
 
 def serialize_exact(msg: Any) -> bytes:
@@ -193,3 +203,41 @@ def trim_cdr(data: bytes, msg_type: type) -> bytes:
     """
     msg = deserialize_message(data, msg_type)
     return _exact(msg, bytes(data))
+
+
+_U32 = struct.Struct("<I")
+
+
+def exact_joint_state(data: bytes) -> tuple[bytes, str]:
+    """A sensor_msgs/JointState's CDR ``data`` cut to its exact length, padding zeroed (as :func:`exact_cdr`),
+    and its ``header.frame_id``, read from the bytes without deserializing (a recorder's high-rate streams).
+
+    The layout: stamp (int32, uint32), frame_id (string), name (sequence<string>), then position, velocity and
+    effort (sequence<double>, elements 8-aligned). Raises CdrError when ``data`` does not hold one.
+    """
+    raw = bytes(data)
+    _check_encapsulation(raw)
+    layout = _Layout()
+    base = _ENCAPSULATION_HEADER_SIZE
+    try:
+        layout.pos = 8  # stamp
+        (length,) = _U32.unpack_from(raw, base + layout.pos)
+        frame_id = raw[base + layout.pos + 4: base + layout.pos + 3 + length].decode("utf-8")
+        layout.pos += 4 + length
+        layout.align(4)
+        (names,) = _U32.unpack_from(raw, base + layout.pos)
+        layout.pos += 4
+        for _ in range(names):
+            layout.align(4)
+            (length,) = _U32.unpack_from(raw, base + layout.pos)
+            layout.pos += 4 + length
+        for _ in range(3):  # position, velocity, effort
+            layout.align(4)
+            (count,) = _U32.unpack_from(raw, base + layout.pos)
+            layout.pos += 4
+            if count:
+                layout.align(8)
+                layout.pos += 8 * count
+    except (struct.error, UnicodeDecodeError) as error:
+        raise CdrError(f"not a JointState's CDR ({len(raw)} bytes): {error}") from None
+    return _cut(raw, layout, "JointState"), frame_id

@@ -1,0 +1,47 @@
+"""The recorder's JointState fast path: the exact CDR and the frame read from the bytes equal what the
+generic walk over the deserialized message gives (bag/cdr.py), for every shape of a JointState."""
+
+from __future__ import annotations
+
+import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+
+from incision_planner.bag.cdr import cdr_size, exact_cdr, exact_joint_state
+from incision_planner.bag.errors import CdrError
+
+
+def joint_state(frame: str, names: list[str], position: int, velocity: int, effort: int) -> JointState:
+    msg = JointState(name=names, position=[0.5 * k for k in range(position)],
+                     velocity=[-1.0 * k for k in range(velocity)], effort=[1e-3 * k for k in range(effort)])
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 345
+    return msg
+
+
+SHAPES = [
+    ("plan_1/candidate_7", [f"joint_{k}" for k in range(7)] + ["tool_joint_1", "tool_joint_2"], 9, 0, 0),
+    ("plan_1/optimum", ["a", "bb", "ccc"], 3, 3, 3),  # names of 1, 2, 3 chars: every string padding
+    ("", [], 0, 0, 0),  # empty everything: no element alignment
+    ("p/ü", ["x"], 0, 1, 0),  # a multi-byte frame; velocity alone
+    ("abc", [], 1, 0, 2),  # frame of 4 bytes with its NUL: the name count right after, aligned
+]
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=[s[0] or "empty" for s in SHAPES])
+def test_exact_joint_state_equals_the_generic_walk(shape) -> None:
+    msg = joint_state(*shape)
+    raw = bytes(serialize_message(msg))
+    for data in (raw, raw + b"\xff" * 7):  # an rmw buffer longer than the message is cut the same
+        exact, frame = exact_joint_state(data)
+        assert frame == shape[0]
+        assert exact == exact_cdr(msg, data)
+        assert len(exact) == cdr_size(msg)
+
+
+def test_a_truncated_joint_state_is_refused() -> None:
+    raw = bytes(serialize_message(joint_state(*SHAPES[0])))
+    with pytest.raises(CdrError):
+        exact_joint_state(raw[: len(raw) // 2])
+    with pytest.raises(CdrError, match="encapsulation"):
+        exact_joint_state(b"\x00\x00" + raw[2:])
