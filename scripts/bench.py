@@ -8,7 +8,10 @@ machine hits both engines alike), on one core:
   full 5000-step rollouts, wall time of the whole rollout (IK included) per step integrated;
 * ``plan_s``: a plan of the 60 candidates. The fast plan is timed; the reference plan (~5 min) is extrapolated
   from the measured reference cost per step times the steps of the 60-candidate plan (labelled as such);
-  the ROS graph times come from ``incision_planner.apps.bench_graph.plan_wall_time`` when it exists;
+  the ROS graph times come from ``incision_planner.apps.bench_graph.plan_times`` when it exists, with the
+  plan's stages through the graph (``graph_stages_s``) and a recorded plan (``recorded``: ``call_s``,
+  ``planning_s``, ``bag_closed_s``, ``report_closed_s``: the answer does not wait for the bag);
+* ``dense_grid_s``: one offline plan of the 2 mm grid (1196 candidates) on 2 processes;
 * ``cloud_scaling``: forbidden clouds of 1k, 10k and 100k points made from the built-in liver cloud (random
   sub-sample, or densified on its own surface: random points in the triangles of each point and two of its
   nearest neighbours, with 0.1 mm of jitter), so they stay where the tool passes;
@@ -94,6 +97,26 @@ def grid_candidates(scene: Scene, factor: int) -> Candidates:
     yy, zz = np.meshgrid(y, z, indexing="ij")
     grid = np.stack([np.full(yy.size, points[0, 0]), yy.ravel(), zz.ravel()], axis=1)
     return Candidates.from_points(grid)
+
+
+def dense_grid(scene: Scene, step: float = 0.002) -> Candidates:
+    """Candidates every ``step`` m over the rectangle of eq 28 that the built-in grid spans (2 mm: 46 x 26 =
+    1196 candidates for the paper's 9 x 5 cm region)."""
+    points = scene.candidates.points
+    axes = [np.linspace(points[:, a].min(), points[:, a].max(),
+                        round((points[:, a].max() - points[:, a].min()) / step) + 1) for a in (1, 2)]
+    yy, zz = np.meshgrid(*axes, indexing="ij")
+    return Candidates.from_points(np.stack([np.full(yy.size, points[0, 0]), yy.ravel(), zz.ravel()], axis=1))
+
+
+def bench_dense_grid(scene: Scene, processes: int = 2) -> dict[str, Any]:
+    """One offline plan of the dense 2 mm grid (fast engine, ``processes`` processes), as ``make plan`` runs it."""
+    variant = scene.with_candidates(dense_grid(scene))
+    plan = plan_scene(variant, rollout=fast.fast_rollout, processes=processes)
+    steps = sum(c.steps_done for c in plan.candidates)
+    return {"dense_grid_s": plan.wall_time_s,
+            "dense_grid": {"candidates": len(variant.candidates), "processes": processes, "steps": steps,
+                           "feasible": sum(c.feasible for c in plan.candidates)}}
 
 
 def time_rollouts(rollout, geometry: Scene, points: np.ndarray, settings: SimulationSettings
@@ -197,13 +220,21 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
         spec = importlib.util.find_spec("incision_planner.apps.bench_graph")
     except ModuleNotFoundError:
         spec = None
-    plan_wall_time = getattr(importlib.import_module(spec.name), "plan_wall_time", None) if spec else None
-    if plan_wall_time is None:
-        notes["plan_s_ros_note"] = ("incision_planner.apps.bench_graph.plan_wall_time(workers) does not exist "
+    bench_graph = importlib.import_module(spec.name) if spec else None
+    if bench_graph is None or not hasattr(bench_graph, "plan_times"):
+        notes["plan_s_ros_note"] = ("incision_planner.apps.bench_graph.plan_times(workers) does not exist "
                                     "yet: the ROS graph timings are left null")
     else:
-        result["ros_1_worker"] = float(plan_wall_time(1))
-        result["ros_2_workers"] = float(plan_wall_time(2))
+        stages = {name: bench_graph.medians(bench_graph.plan_times(workers))
+                  for name, workers in (("ros_1_worker", 1), ("ros_2_workers", 2))}
+        for name, times in stages.items():
+            result[name] = times["planning_s"]
+        notes["graph_stages_s"] = stages
+        notes["graph_stages_note"] = (
+            "medians of the plans' stages as the bench client sees their messages: call -> first job "
+            "(dispatch_s), -> last accepted result (rollouts_s), -> the scorer's complete ranking (scoring_s), "
+            "-> the answer (optimum_and_answer_s: the optimum's re-run and its trajectory)")
+        notes["recorded"] = bench_graph.medians(bench_graph.plan_times(2, record=True))
     return {"plan_s": result, **notes}
 
 
@@ -349,6 +380,20 @@ def _graph_targets(plan_s: dict[str, Any], rss: dict[str, Any]) -> dict[str, boo
     }
 
 
+def _speed_targets(fast_us: float, plans: dict[str, Any], dense_grid_s: float) -> dict[str, bool | None]:
+    """Issue 12's targets (None where the graph was not measured)."""
+    recorded, plan_s = plans.get("recorded"), plans["plan_s"]
+    two = plan_s.get("ros_2_workers")
+    return {
+        "recorded_call_over_planning_le_1.3": None if recorded is None else
+        recorded["call_s"] / recorded["planning_s"] <= 1.3,
+        "ros_2_workers_over_fast_batch_2_threads_le_1.5": None if two is None else
+        two / plan_s["fast_batch_2_threads"] <= 1.5,
+        "fast_le_5_us_per_step": fast_us <= 5.0,
+        "dense_grid_le_20_s": dense_grid_s <= 20.0,
+    }
+
+
 # ------------------------------------------------------------------------------------------------ main
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -377,6 +422,9 @@ def main(argv: list[str] | None = None) -> int:
     log("plans of the 60 candidates ...")
     plans = bench_plans(scene, repeats, side["reference_us_per_step"])
     log(f"  {plans['plan_s']}")
+    log("dense 2 mm grid, offline ...")
+    dense = bench_dense_grid(scene)
+    log(f"  {dense['dense_grid_s']:.1f} s for {dense['dense_grid']['candidates']} candidates")
     log("cloud scaling ...")
     cloud_sizes = (1_000, 4_005, 10_000, 100_000)
     clouds = bench_clouds(scene, repeats, cloud_sizes)
@@ -394,6 +442,7 @@ def main(argv: list[str] | None = None) -> int:
         "fast_us_per_step": fast_us,
         "speedup": ref_us / fast_us,
         **plans,
+        **dense,
         "cloud_scaling": cloud_rows,
         "cloud_scaling_builtin_4005": [r for r in clouds if r["size"] == 4_005],
         "cloud_scaling_growth_1k_to_100k": cloud_rows[-1]["us_per_step"] / cloud_rows[0]["us_per_step"],
@@ -409,6 +458,7 @@ def main(argv: list[str] | None = None) -> int:
             "cloud_growth_1k_to_100k_le_2": cloud_rows[-1]["us_per_step"] / cloud_rows[0]["us_per_step"] <= 2.0,
             "f_terms_within_1e-6": max(v for k, v in equivalence.items() if k.startswith("max_rel")) <= 1e-6,
             **_graph_targets(plans["plan_s"], rss),
+            **_speed_targets(fast_us, plans, dense["dense_grid_s"]),
         },
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
                     "cpus": len(os.sched_getaffinity(0)), "repeats": repeats,
@@ -429,6 +479,8 @@ def main(argv: list[str] | None = None) -> int:
         ("plan of 60: fast s, 2 processes", f"{plans['plan_s']['fast_2_processes']:.2f}"),
         ("60 rollouts: fast batch s, 2 threads", f"{plans['plan_s']['fast_batch_2_threads']:.2f}"),
         ("plan of 60: ROS 1 / 2 workers s", f"{plans['plan_s']['ros_1_worker']} / {plans['plan_s']['ros_2_workers']}"),
+        *[(f"recorded plan of 60: {k}", f"{v:.2f}") for k, v in plans.get("recorded", {}).items()],
+        ("dense 2 mm grid offline s", f"{dense['dense_grid_s']:.1f}"),
         *[(f"cloud {r['size']:>7} pts: us/step", f"{r['us_per_step']:.2f}") for r in clouds],
         *[(f"candidates {r['size']:>4}: us/step (plan s)", f"{r['us_per_step']:.2f} ({r['plan_s']:.1f})")
           for r in candidates],

@@ -49,15 +49,18 @@ def main() -> int:
         ready = time.monotonic()
         client = subprocess.run(
             [str(executable("plan_client")), "--json", str(out / "plan.json"), "--record",
-             "--bag-dir", str(out / "bag"), "--wait-service", "60"],
+             "--bag-dir", str(out / "bag"), "--wait-service", "60", "--wait-bag"],
             timeout=3600,
         )
         done = time.monotonic()
     finally:
         codes = graph.stop()
     plan = json.loads((out / "plan.json").read_text()) if (out / "plan.json").exists() else {}
-    print(f"\nstart-up (processes, scene replay): {ready - started:.1f} s; planning call: {done - ready:.1f} s; "
-          f"planning time reported by the planner: {plan.get('wall_time_s', float('nan')):.2f} s")
+    print(f"\nstart-up (processes, scene replay): {ready - started:.1f} s; plan_client: {done - ready:.1f} s")
+    nan = float("nan")
+    print(f"planning time (the planner's): {plan.get('wall_time_s', nan):.2f} s; call (request to answer): "
+          f"{plan.get('call_s', nan):.2f} s; bag closed: {plan.get('bag_closed_s', nan):.2f} s and report written: "
+          f"{plan.get('report_closed_s', nan):.2f} s after the request")
     if plan.get("bag_path"):
         info = bag_info(plan["bag_path"])
         print(f"bag {plan['bag_path']}: {info.size_bytes / 1e6:.2f} MB, {info.message_count} messages")

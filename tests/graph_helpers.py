@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseArray
-from incision_msgs_py.msg import PlanProgress, WorkerStatus
+from incision_msgs_py.msg import PlanProgress, RecordingStatus, WorkerStatus
 from incision_msgs_py.srv import PlanIncision
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -51,6 +51,9 @@ class Client:
         self._service_ready = False
         self.statuses: list[WorkerStatus] = []
         self.node.create_subscription(WorkerStatus, topics.WORKER_STATUS, self.statuses.append, topics.HEARTBEAT)
+        self.recordings: list[RecordingStatus] = []
+        self.node.create_subscription(RecordingStatus, topics.RECORDING, self.recordings.append,
+                                      topics.PLAN_SCENE_QOS)
 
     def publish(self, topic: str, msg: Any) -> None:
         if topic not in self._publishers:
@@ -107,6 +110,19 @@ class Client:
         if not self.spin_until(future.done, timeout_s):
             raise TimeoutError(f"no answer within {timeout_s} s")
         return future.result()
+
+    def wait_for_recording(self, plan_id: str, timeout_s: float = 300.0) -> RecordingStatus:
+        """Until the recorder says the plan's bag and report are closed (they close after the answer): that
+        status."""
+        def closed() -> RecordingStatus | None:
+            return next((s for s in self.recordings if s.plan_id == plan_id and s.bag_closed and s.report_closed),
+                        None)
+
+        if not self.spin_until(lambda: closed() is not None, timeout_s):
+            raise TimeoutError(f"plan {plan_id}: bag and report not closed after {timeout_s} s")
+        status = closed()
+        assert status is not None
+        return status
 
     def close(self) -> None:
         self.node.destroy_node()

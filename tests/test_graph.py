@@ -81,6 +81,10 @@ def first_answer(first_graph, tmp_path_factory):
     from incision_msgs_py.srv import PlanIncision
 
     response = client.call(PlanIncision.Request(record=True, bag_dir=str(bag_dir)), timeout_s=900)
+    assert not response.bag_complete  # answered before the recorder has drained the plan's traffic
+    closed = client.wait_for_recording(response.plan_id)  # the bag is read after its closed status
+    assert closed.bag_complete and closed.bag_path == response.bag_path, closed.message
+    assert closed.report_path == response.bag_path + "_report"
     graph.check_alive()
     return response, published
 

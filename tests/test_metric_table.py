@@ -131,6 +131,7 @@ def test_a_metric_added_through_the_table_reaches_plan_json_service_and_bag(tmp_
         request.grid.origin.x, request.grid.origin.y, request.grid.origin.z = -0.29, -0.0944, 0.75
         request.grid.axis_1.y = request.grid.axis_2.z = 1.0
         response = client.call(request, timeout_s=300)
+        client.wait_for_recording(response.plan_id)
     finally:
         client.close()
         graph.stop()

@@ -677,6 +677,7 @@ def test_ten_concurrent_calls_with_two_scenes_each_equal_the_single_call(tmp_pat
             for k, answer in answers.items():
                 assert_same_answer(answer, single[scenes[k], names[k]])
                 if record_dir is not None and k in (0, 7):  # its bag holds its plan: re-scored, the same bits
+                    callers[k].wait_for_recording(answer.plan_id)
                     rescored = {row["candidate_id"]: row["F"] for row in rescore_bag(answer.bag_path)["candidates"]}
                     assert {s.candidate_id: float(s.f).hex() for s in answer.candidates} == {
                         c: float(f).hex() for c, f in rescored.items()}

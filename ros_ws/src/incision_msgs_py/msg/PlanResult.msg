@@ -18,3 +18,4 @@ uint32 dropped_points
 string bag_path
 float64 planning_time_s
 string settings_json                   # every setting the plan ran with (scene.json layout + summary)
+bool bag_complete                      # see PlanIncision.srv

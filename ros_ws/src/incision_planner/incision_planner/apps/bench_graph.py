@@ -1,8 +1,9 @@
 """The built-in scene's plan timed through the ROS graph (for scripts/bench.py): planner + N workers + scorer.
 
 Starts the graph in a private domain, publishes the built-in scene, makes one untimed call (the workers load
-their compiled kernels and the DDS endpoints match), then times ``repeats`` calls and returns the median of
-the planning time the planner reports (from the request's arrival to its answer).
+their compiled kernels and the DDS endpoints match), then times ``repeats`` calls: the planning time the planner
+reports (from the request's arrival to its answer), the call as the client sees it, the stages of the plan as
+its messages mark them, and for a recorded plan the time until its bag and its report are closed.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from incision_msgs_py.msg import PlanProgress, PlanScores, RecordingStatus, RolloutJob
 from incision_msgs_py.srv import PlanIncision
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -49,36 +51,93 @@ def _publish_scene_and_wait(node: Node, executor: SingleThreadedExecutor, forbid
     return client
 
 
-def plan_times(workers: int, repeats: int = 3, domain: int | None = None) -> dict[str, list[float]]:
-    """``{"planning_s": [...], "call_s": [...]}`` of ``repeats`` plans of the 60-candidate built-in scene."""
-    domain = domain or (os.getpid() + 17 * workers) % 100 + 1
+class _Watch:
+    """Arrival times (``time.monotonic()``, s) at the bench client of what marks a plan's stages: its first job,
+    its last accepted result, the scorer's complete ranking, and its recording's closed statuses."""
+
+    def __init__(self, node: Node) -> None:
+        self.first_job: dict[str, float] = {}
+        self.all_results: dict[str, float] = {}
+        self.ranked: dict[str, float] = {}
+        self.bag_closed: dict[str, float] = {}
+        self.report_closed: dict[str, float] = {}
+        node.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
+        node.create_subscription(PlanProgress, topics.PROGRESS, self._on_progress, topics.STREAM)
+        node.create_subscription(PlanScores, topics.SCORES, self._on_scores, topics.PLAN_SCENE_QOS)
+        node.create_subscription(RecordingStatus, topics.RECORDING, self._on_recording, topics.PLAN_SCENE_QOS)
+
+    def _on_job(self, msg: RolloutJob) -> None:
+        self.first_job.setdefault(msg.plan_id, time.monotonic())
+
+    def _on_progress(self, msg: PlanProgress) -> None:
+        if msg.done >= msg.total:
+            self.all_results.setdefault(msg.plan_id, time.monotonic())
+
+    def _on_scores(self, msg: PlanScores) -> None:
+        if msg.complete:
+            self.ranked.setdefault(msg.plan_id, time.monotonic())
+
+    def _on_recording(self, msg: RecordingStatus) -> None:
+        if msg.bag_closed:
+            self.bag_closed.setdefault(msg.plan_id, time.monotonic())
+        if msg.report_closed:
+            self.report_closed.setdefault(msg.plan_id, time.monotonic())
+
+    def stages(self, plan_id: str, called: float, answered: float) -> dict[str, float]:
+        """Where a plan's time went, s: call -> first job (dispatch), -> last result (rollouts, streams and
+        results through DDS), -> complete ranking (scorer), -> answer (the optimum's re-run and its trajectory)."""
+        job, results, ranked = self.first_job[plan_id], self.all_results[plan_id], self.ranked[plan_id]
+        return {"dispatch_s": job - called, "rollouts_s": results - job, "scoring_s": ranked - results,
+                "optimum_and_answer_s": answered - ranked}
+
+
+def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
+               record: bool = False) -> dict[str, list[float]]:
+    """``{"planning_s": [...], "call_s": [...], <stage>: [...]}`` of ``repeats`` plans of the 60-candidate
+    built-in scene (stages: :meth:`_Watch.stages`); recorded (``record``), also ``bag_closed_s`` and
+    ``report_closed_s``: from the call to the recorder's statuses."""
+    domain = domain or (os.getpid() + 17 * workers + 7 * record) % 100 + 1
     env = {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     scene = builtin_scene()
     logs = Path(tempfile.mkdtemp(prefix=f"bench_graph_{workers}_"))
+    bags = logs / "bags"
     graph = LocalGraph(workers=workers, log_dir=logs, simulator_params=["engine:=fast"], env=env)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
     node = Node("bench_client", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    times: dict[str, list[float]] = {"planning_s": [], "call_s": []}
+    watch = _Watch(node)
+    times: dict[str, list[float]] = {}
     graph.start()
+
+    def spin_until(done: Any, what: str) -> None:
+        while not done():
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - started > 900:
+                raise TimeoutError(f"{what} not in 900 s; logs in {logs}")
+
     try:
         client = _publish_scene_and_wait(node, executor, scene.forbidden, np.float64, logs)
         time.sleep(1.0)
         for attempt in range(repeats + 1):
             started = time.monotonic()
-            future = client.call_async(PlanIncision.Request())
-            while not future.done():
-                executor.spin_once(timeout_sec=0.1)
-                if time.monotonic() - started > 900:
-                    raise TimeoutError(f"no answer in 900 s; logs in {logs}")
+            future = client.call_async(PlanIncision.Request(record=record, bag_dir=str(bags)))
+            spin_until(future.done, "an answer")
+            answered = time.monotonic()
             response = future.result()
             if not response.success:
                 raise RuntimeError(f"plan failed: {response.message}")
+            measured = {"call_s": answered - started, "planning_s": response.planning_time_s}
+            spin_until(lambda: response.plan_id in watch.ranked, "the scorer's ranking")  # noqa: B023
+            measured.update(watch.stages(response.plan_id, started, answered))
+            if record:
+                spin_until(lambda: response.plan_id in watch.report_closed, "the bag and report closed")  # noqa: B023
+                measured["bag_closed_s"] = watch.bag_closed[response.plan_id] - started
+                measured["report_closed_s"] = watch.report_closed[response.plan_id] - started
             if attempt:  # the first call is the warm-up
-                times["call_s"].append(time.monotonic() - started)
-                times["planning_s"].append(response.planning_time_s)
+                for key, value in measured.items():
+                    times.setdefault(key, []).append(value)
     finally:
         node.destroy_node()
         executor.shutdown()
@@ -87,9 +146,9 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None) -> dic
     return times
 
 
-def plan_wall_time(workers: int) -> float:
-    """Median planning time (s) of the 60-candidate built-in plan through the graph with ``workers`` workers."""
-    return statistics.median(plan_times(workers)["planning_s"])
+def medians(times: dict[str, list[float]]) -> dict[str, float]:
+    """The median of each of :func:`plan_times`' series."""
+    return {key: statistics.median(values) for key, values in times.items()}
 
 
 def _vm_hwm_mb(pid: int) -> float:

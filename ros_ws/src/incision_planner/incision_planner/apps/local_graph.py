@@ -54,6 +54,8 @@ class LocalGraph:
     workers : number of simulator processes.   log_dir : where each process writes its output.
     planner_params, simulator_params, scorer_params : ``name:=value`` ROS parameter overrides.
     env : extra environment (e.g. a private ROS_DOMAIN_ID); the current environment is inherited.
+    prefix : a command every process runs under (e.g. ``ip netns exec NS``: a graph spread over network
+        namespaces, as over hosts).
     """
 
     workers: int = 2
@@ -62,6 +64,7 @@ class LocalGraph:
     simulator_params: Sequence[str] = ()
     scorer_params: Sequence[str] = ()
     env: dict[str, str] = field(default_factory=dict)
+    prefix: Sequence[str] = ()
     processes: list[Process] = field(default_factory=list)
 
     def _start(self, exe: str, node_name: str, params: Sequence[str]) -> Process:
@@ -69,7 +72,7 @@ class LocalGraph:
         log_path = self.log_dir / f"{node_name}.log"
         log = log_path.open("wb")
         # The same YAML files as the launch file of a full ROS install, then the caller's overrides.
-        args = [str(executable(exe)), "--ros-args", "-r", f"__node:={node_name}",
+        args = [*self.prefix, str(executable(exe)), "--ros-args", "-r", f"__node:={node_name}",
                 "--params-file", str(config_file(f"{exe}.yaml"))]
         for param in params:
             args += ["-p", param]

@@ -1,7 +1,7 @@
 """``plan_client``: call PlanIncision on a running graph, print the candidate table, write plan.json.
 
     plan_client [--json PATH] [--record] [--bag-dir DIR] [--grid X,Y,Z:STEP:I0-I1:J0-J1] [--weight w_x=5]
-                [--wait-service S] [--timeout S]
+                [--wait-service S] [--timeout S] [--wait-bag]
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from incision_msgs_py.msg import RecordingStatus
 from incision_msgs_py.srv import PlanIncision
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -53,17 +54,45 @@ def response_to_plan_json(response: PlanIncision.Response) -> dict[str, Any]:
     )
 
 
-def call(node: Node, request: PlanIncision.Request, wait_service_s: float, timeout_s: float) -> PlanIncision.Response:
+def call(node: Node, request: PlanIncision.Request, wait_service_s: float, timeout_s: float
+         ) -> tuple[PlanIncision.Response, float]:
+    """The answer, and when the request was sent (``time.monotonic()``, s)."""
     client = node.create_client(PlanIncision, topics.SERVICE)
     if not client.wait_for_service(timeout_sec=wait_service_s):
         raise TimeoutError(f"service {topics.SERVICE} not available after {wait_service_s:g} s (is `planner` running?)")
     # The request topic matches first; a request sent before the reply path has matched can go unanswered.
     time.sleep(1.0)
+    sent = time.monotonic()
     future = client.call_async(request)
     rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
     if not future.done():
         raise TimeoutError(f"no answer from {topics.SERVICE} within {timeout_s:g} s")
-    return future.result()
+    return future.result(), sent
+
+
+def wait_for_recording(node: Node, plan_id: str, timeout_s: float) -> dict[str, float]:
+    """Until the recorder says the plan's bag and report are closed: when each closed (``time.monotonic()``,
+    s; ``bag_complete`` 1.0 or 0.0). Raises TimeoutError."""
+    closed: dict[str, float] = {}
+
+    def on_status(msg: RecordingStatus) -> None:
+        if msg.plan_id == plan_id:
+            if msg.bag_closed:
+                closed.setdefault("bag_closed", time.monotonic())
+                closed["bag_complete"] = float(msg.bag_complete)
+            if msg.report_closed:
+                closed.setdefault("report_closed", time.monotonic())
+            if msg.message:
+                print(f"recorder: {msg.message}", file=sys.stderr)
+
+    subscription = node.create_subscription(RecordingStatus, topics.RECORDING, on_status, topics.PLAN_SCENE_QOS)
+    deadline = time.monotonic() + timeout_s
+    while "report_closed" not in closed and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    node.destroy_subscription(subscription)
+    if "report_closed" not in closed:
+        raise TimeoutError(f"plan {plan_id}: the bag and report not closed within {timeout_s:g} s")
+    return closed
 
 
 def main(args: list[str] | None = None) -> int:
@@ -78,19 +107,31 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--weight", action="append", default=[], help="weight override, e.g. w_x=5")
     parser.add_argument("--wait-service", type=float, default=30.0, help="seconds to wait for the service")
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the answer")
+    parser.add_argument("--wait-bag", action="store_true",
+                        help="after a recorded plan's answer, wait until its bag and report are closed")
     options = parser.parse_args(argv)
     rclpy.init(args=args)
     node = Node("plan_client")
     try:
-        started = time.monotonic()
-        response = call(node, build_request(options), options.wait_service, options.timeout)
+        response, sent = call(node, build_request(options), options.wait_service, options.timeout)
+        call_s = time.monotonic() - sent
         plan = response_to_plan_json(response)
         if response.candidates:
             print(format_table(plan))
             print(format_summary(plan))
-        print(f"success: {response.success}; {response.message or 'ok'}; call took {time.monotonic() - started:.2f} s")
+        print(f"success: {response.success}; {response.message or 'ok'}; planning {response.planning_time_s:.2f} s, "
+              f"call {call_s:.2f} s")
+        plan["call_s"] = call_s
         if response.bag_path:
             print(f"bag: {response.bag_path}")
+            if options.wait_bag:
+                closed = wait_for_recording(node, response.plan_id, options.timeout)
+                plan["bag_closed_s"] = closed["bag_closed"] - sent
+                plan["report_closed_s"] = closed["report_closed"] - sent
+                plan["bag_complete"] = bool(closed.get("bag_complete"))
+                print(f"bag closed {plan['bag_closed_s']:.2f} s after the call "
+                      f"({'complete' if plan['bag_complete'] else 'INCOMPLETE'}), report "
+                      f"{plan['report_closed_s']:.2f} s after it")
         if options.json:
             options.json.parent.mkdir(parents=True, exist_ok=True)
             options.json.write_text(json.dumps(plan, indent=2))

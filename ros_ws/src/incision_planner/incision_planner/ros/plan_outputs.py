@@ -1,8 +1,8 @@
 """What a plan leaves behind, for the planner node: its scene (latched, with markers), its progress, its answer
 (a PlanResult, which the service response copies), its bag and the report next to it.
 
-:class:`PlanOutputs` owns the publishers of these and the recorder; it never blocks an executor thread:
-closing a bag and writing a report run on a thread of their own (:func:`off_executor`).
+:class:`PlanOutputs` owns the publishers of these and the recorder process (:mod:`.recorder`), which writes the
+bags and reports off the answer's path; it never blocks an executor thread (:func:`off_executor`).
 """
 
 from __future__ import annotations
@@ -15,14 +15,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
-from incision_msgs_py.msg import PlanProgress, PlanResult, PlanScene, PlanScores
+from incision_msgs_py.msg import PlanProgress, PlanResult, PlanScene, PlanScores, RecordingStatus
+from incision_msgs_py.srv import RecordPlan
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from ..bag.errors import BagError
 from ..core.chain import ToolChain
 from ..core.plan import plan_settings
 from ..core.rollout import Outcome
@@ -31,7 +32,7 @@ from ..core.urdf import chain_urdf
 from ..planning.session import Received, Trajectory
 from . import topics
 from .messages import make_plan_scene, plan_json_from_scores, point_msg
-from .recorder import PlanRecorder
+from .recorder import RecorderProcess, recorder_service
 from .visualization import scene_markers
 
 ResponseT = TypeVar("ResponseT")
@@ -62,7 +63,7 @@ class PlanCall:
 
 class PlanOutputs:
     """The planner's outputs: plan scenes and their markers, progress, results, the robot description (latched,
-    at once), and each recorded plan's bag and report.
+    at once), and each recorded plan's bag and report, which its recorder (a child process) writes.
 
     Parameters
     ----------
@@ -73,7 +74,7 @@ class PlanOutputs:
 
     def __init__(self, node: Node, chain: ToolChain, write_report: bool,
                  on_recording_error: Callable[[str, str], None]) -> None:
-        self._node, self._chain, self._write_report = node, chain, write_report
+        self._node = node
         self._log = node.get_logger()
         self._plan_scene = node.create_publisher(PlanScene, topics.PLAN_SCENE, topics.PLAN_SCENE_QOS)
         self._scene_markers = node.create_publisher(MarkerArray, topics.SCENE_MARKERS, topics.LATCHED)
@@ -81,25 +82,44 @@ class PlanOutputs:
         self._result = node.create_publisher(PlanResult, topics.PLAN_RESULT, topics.LATCHED)
         self._description = node.create_publisher(String, topics.ROBOT_DESCRIPTION, topics.LATCHED)
         self._description.publish(String(data=chain_urdf(chain)))
-        self.recorder = PlanRecorder(f"{node.get_name()}_recorder", node.context, on_recording_error)
-        self._report_lock = threading.Lock()
+        self.recorder = RecorderProcess(node.get_name(), write_report)
+        group = ReentrantCallbackGroup()
+        self._record = node.create_client(RecordPlan, recorder_service(node.get_name()), callback_group=group)
+        self._recorded: set[str] = set()  # plans whose bag is open, until their result is published
 
-    def start(self, call: PlanCall) -> tuple[str, list[str]]:
-        """Open the plan's bag if it is recorded, then publish its scene and markers. Returns the bag's path
-        ("" when not recorded) and the call's notes, with why the plan is not recorded if its bag failed."""
+        def on_status(msg: RecordingStatus) -> None:
+            if msg.message:
+                on_recording_error(msg.plan_id, msg.message)
+
+        node.create_subscription(RecordingStatus, topics.RECORDING, on_status, topics.PLAN_SCENE_QOS,
+                                 callback_group=group)
+
+    async def start(self, call: PlanCall) -> tuple[str, list[str]]:
+        """Have the recorder open the plan's bag if it is recorded, then publish its scene and markers. Returns
+        the bag's path ("" when not recorded) and the call's notes, with why the plan is not recorded if its bag
+        failed."""
         notes, bag_path = list(call.notes), ""
         if call.bag is not None:
-            try:
-                self.recorder.start(call.plan_id, call.bag)
-                bag_path = str(call.bag)
-            except (BagError, OSError) as error:
+            error = await self._ask_recorder(RecordPlan.Request(plan_id=call.plan_id, bag_path=str(call.bag)))
+            if error:
                 notes.append(f"not recorded: {error}")
                 self._log.error(f"plan {call.plan_id}: not recorded: {error}")
+            else:
+                bag_path = str(call.bag)
+                self._recorded.add(call.plan_id)
         s = call.scene
         self._plan_scene.publish(plan_scene_msg(call, self._node.get_clock().now().to_msg()))
         self._scene_markers.publish(scene_markers(s.frame_id, s.forbidden, s.tumour_center, s.tumour_radius,
                                                   s.path_poses))
         return bag_path, notes
+
+    async def _ask_recorder(self, request: RecordPlan.Request, timeout_s: float = 30.0) -> str:
+        """Call the recorder's service (it may still be starting): "" or why it failed."""
+        if not self._record.service_is_ready() and not await off_executor(
+                lambda: self._record.wait_for_service(timeout_sec=timeout_s)):
+            return f"the recorder ({self.recorder.node_name}) is not running"
+        response = await self._record.call_async(request)
+        return "" if response.success else str(response.message)
 
     def progress(self, plan_id: str, received: Received, workers: int) -> None:
         msg = PlanProgress(plan_id=plan_id, done=received.done, total=received.total, workers=workers,
@@ -107,25 +127,17 @@ class PlanOutputs:
         msg.header.stamp = self._node.get_clock().now().to_msg()
         self._progress.publish(msg)
 
-    async def finish(self, call: PlanCall, result: PlanResult, trajectory: Trajectory | None) -> None:
-        """Publish the plan's result; a recorded plan's bag is closed once the recorder has caught up with the
-        plan's traffic, then its report is written (``result.message`` notes a report that failed)."""
+    def finish(self, result: PlanResult) -> None:
+        """Publish the plan's result. A recorded plan's recorder closes its bag once it has written the plan's
+        traffic up to this result, then writes its report, and says so on :data:`topics.RECORDING`."""
+        self._recorded.discard(result.plan_id)
         self._result.publish(result)
-        if not result.bag_path:
-            return
-
-        def close() -> None:  # waits for the recorder to catch up: not on an executor thread
-            self.recorder.stop(call.plan_id)
-            if self._write_report and result.candidates:
-                with self._report_lock:
-                    write_plan_report(result, call, self._chain, trajectory, Path(result.bag_path + "_report"),
-                                      self._log)
-
-        await off_executor(close)
 
     async def abandon(self, plan_id: str) -> None:
         """Close the bag of a plan that ended in an internal error, if it has one."""
-        await off_executor(lambda: self.recorder.stop(plan_id, quiet_s=0.0))
+        if plan_id in self._recorded:
+            self._recorded.discard(plan_id)
+            await self._ask_recorder(RecordPlan.Request(plan_id=plan_id, close=True))
 
 
 def plan_scene_msg(call: PlanCall, stamp: Any) -> PlanScene:
@@ -192,10 +204,10 @@ def copy_result(result: PlanResult, response: ResponseT) -> ResponseT:
     return response
 
 
-def write_plan_report(result: PlanResult, call: PlanCall, chain: ToolChain, trajectory: Trajectory | None,
-                      out_dir: Path, logger: RcutilsLogger) -> None:
+def write_plan_report(result: PlanResult, scene: Scene, chain: ToolChain, trajectory: Trajectory | None,
+                      out_dir: Path, logger: RcutilsLogger) -> str:
     """The plan report next to its bag, with the tool's trace from the optimum's joint trajectory as its
-    worker published it; a failure is logged and noted in ``result.message``, the plan's answer stands."""
+    worker published it. Returns "" or, when it failed (also logged), why."""
     try:
         from ..report import write_report
         from ..report.trace import trace_from_joint_positions
@@ -204,13 +216,14 @@ def write_plan_report(result: PlanResult, call: PlanCall, chain: ToolChain, traj
                                           else None, json.loads(result.settings_json), result.planning_time_s)
         trace = None
         if trajectory is not None and len(trajectory.times):
-            trace = trace_from_joint_positions(chain, call.scene.candidates.points[result.optimal_candidate_id],
+            trace = trace_from_joint_positions(chain, scene.candidates.points[result.optimal_candidate_id],
                                                trajectory.times, trajectory.positions)
-        files = write_report(plan_json, call.scene, out_dir, trace=trace, resimulate=False)
+        files = write_report(plan_json, scene, out_dir, trace=trace, resimulate=False)
         logger.info(f"plan {result.plan_id}: report in {files.report_md.parent}")
+        return ""
     except (OSError, ValueError) as error:
         logger.error(f"plan {result.plan_id}: report not written: {error}")
-        result.message = "; ".join(filter(None, [result.message, f"report not written: {error}"]))
+        return f"report not written: {error}"
 
 
 def off_executor(function: Callable[[], Any]) -> Future:

@@ -3,8 +3,8 @@
 One call: validate the scene topics and the request -> publish the plan's scene (latched) -> one job per
 candidate, handed to live workers as they have room (re-assigning the jobs of a worker that stops sending
 heartbeats, and re-running malformed results) -> wait for the scorer's complete ranking -> one more job, the
-optimum run again by a worker that publishes its trajectory -> reply, publish the result, close the plan's
-bag and write its report.
+optimum run again by a worker that publishes its trajectory -> publish the result and reply; the recorder (a
+process of its own) closes the plan's bag and writes its report after the answer.
 
 The node declares its parameters, feeds what it hears to the plan session (:mod:`..planning.session`: slots,
 jobs, results, the failure policy) and publishes what the session hands back. The service callback is a
@@ -293,7 +293,7 @@ class PlannerNode(Node):
 
     async def _run_plan(self, call: PlanCall) -> PlanResult:
         plan_id, scene, log = call.plan_id, call.scene, self.get_logger()
-        bag_path, notes = self.outputs.start(call)
+        bag_path, notes = await self.outputs.start(call)
         finished = Future()
         self.session.start(plan_id, scene.candidates, self.settings.steps, self.settings.record_every,
                            time.monotonic(), finished.set_result, tuple(notes))
@@ -311,7 +311,7 @@ class PlannerNode(Node):
                              self.session.notes(plan_id), time.monotonic() - call.called_at,
                              self.get_clock().now().to_msg(), log)
         result.bag_path = bag_path
-        await self.outputs.finish(call, result, self.session.trajectory(plan_id))
+        self.outputs.finish(result)  # answered now: the recorder closes the bag and writes the report
         return result
 
 

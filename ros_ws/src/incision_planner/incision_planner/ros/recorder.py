@@ -1,129 +1,162 @@
-"""Records a plan's traffic to an MCAP bag (rosbag2 layout) from inside the planner node.
+"""Records plans' traffic to MCAP bags (rosbag2 layout): a node in a process of its own, which the planner starts.
 
-Raw subscriptions to every topic of the graph deliver the serialized messages as they travelled; while a plan
-is being recorded they are written to its bag (trimmed to their exact CDR length, which independent readers
-such as rosbags require). The latest message of each latched scene topic is kept, so a bag starts with the
-scene its plan used. A failing bag (unwritable directory, full disk) is reported and the plan goes on.
+The planner asks it to open a plan's bag (service ``/<node>/record``, incision_msgs_py/srv/RecordPlan) before the
+plan starts, and answers its caller as soon as the plan is scored: the recorder, off the answer's path, drains the
+plan's traffic into the bag, closes it once the plan's PlanResult has arrived and no message of the plan has
+arrived for ``quiet_s``, then draws the plan's report next to it. It says so on :data:`topics.RECORDING`
+(RecordingStatus, latched): when a bag fails (the recording of that plan stops, the plan goes on), when it is
+closed, and when the report is written.
 
-The recorder is a node of its own with a single-threaded executor on its own thread: a plan's JointState
-stream is tens of thousands of messages, which rclpy's multi-threaded executor dispatches about 8x slower
-(measured here: 1.2k vs 10k messages/s). The JointState streams are subscribed only while a bag is open (the
-workers keep a transient-local history, so nothing published just before is lost), and every message that
-names its plan (``plan_id``, or a JointState's ``<plan_id>/...`` frame) goes only to that plan's bag.
+Raw subscriptions to every topic of the graph deliver the serialized messages as they travelled; they are written
+trimmed to their exact CDR length (which independent readers such as rosbags require). The latest message of
+each latched scene topic is kept, so a bag starts with the scene its plan used. The JointState streams are
+subscribed only while a bag is open (the workers keep a transient-local history, so nothing published just
+before is lost), and every message that names its plan (``plan_id``, or a JointState's ``<plan_id>/...`` frame)
+goes only to that plan's bag. A single-threaded executor: rclpy's multi-threaded one dispatches a stream about
+8x slower (measured here: 1.2k vs 10k messages/s).
 """
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
-from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+import numpy as np
+from incision_msgs_py.msg import PlanResult, PlanScene, RecordingStatus
+from incision_msgs_py.srv import RecordPlan
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState, PointCloud2
 
-from ..bag.cdr import exact_cdr, trim_cdr
+from ..bag.cdr import exact_cdr, exact_joint_state, trim_cdr
 from ..bag.errors import BagError
 from ..bag.writer import BagWriter, message_type_name
+from ..planning.session import Trajectory
 from . import topics
+from .convert import cloud_to_array
+from .messages import plan_scene_to_core, weights_from_msg
+from .params import declare_parameters
+from .runtime import spin_node
 
 # Everything a plan's bag holds: the topic table.
 RECORDED = topics.TOPICS
 # High-rate streams: subscribed only while a plan is being recorded.
-_STREAMS = {t.name for t in RECORDED if t.stream}
+_JOINT_STATE_STREAMS = {t.name for t in RECORDED if t.stream and t.type is JointState}
 # State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
 _LATCHED_TOPICS = {t.name for t in RECORDED if t.qos.durability == topics.LATCHED.durability and t.qos.depth <= 16}
 _SCENE_AND_ROBOT = {t.name for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIPTION}  # a bag starts with them
 
 
-class PlanRecorder:
-    """A recorder node (raw subscriptions) feeding the bags of the plans being recorded.
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder's ROS parameters.
 
-    Parameters
-    ----------
-    name : node name.  context : the rclpy context (the planner's).
-    on_error : called with a message when a bag fails (the recording of that plan stops, nothing else).
+    write_report : draw each plan's report next to its bag once the bag is closed.
+    quiet_s : a plan's bag closes once its PlanResult is in and no message of the plan has arrived for this long, s.
+    max_wait_s : ... or this long after its PlanResult, whatever still arrives, s.
     """
 
-    def __init__(self, name: str, context: Context | None, on_error: Callable[[str, str], None]) -> None:
-        node = Node(name, context=context)
-        self._node = node
-        self._on_error = on_error
-        self._lock = threading.Lock()
-        self._bags: dict[str, BagWriter] = {}
+    write_report: bool = True
+    quiet_s: float = 0.5
+    max_wait_s: float = 120.0
+
+
+@dataclass
+class _Recording:
+    """One plan's open bag and what its report needs (the plan's own messages, deserialized)."""
+
+    bag: BagWriter
+    last_owned: float  # time.monotonic() when a message naming the plan last arrived, s
+    answered_at: float | None = None  # ... when its PlanResult arrived
+    scene: PlanScene | None = None
+    result: PlanResult | None = None
+    optimum: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns -> joint positions (n + m,) rad
+
+
+class RecorderNode(Node):
+    """The recorder: raw subscriptions feeding the bags of the plans being recorded."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("planner_recorder", **kwargs)
+        self.config: RecorderConfig = declare_parameters(self, RecorderConfig)
+        self._plans: dict[str, _Recording] = {}
         self._last_latched: dict[str, tuple[bytes, int]] = {}
         self._types = {t.name: t.type for t in RECORDED}
-        self._last_write = time.monotonic()
-        self._last_owned: dict[str, float] = {}  # per recorded plan: when a message naming it last arrived
-        self._answered: set[str] = set()  # recorded plans whose PlanResult has been written
         self._qos = {t.name: t.qos for t in RECORDED}
         self._stream_subscriptions: list[Any] = []
+        self._reports: list[threading.Thread] = []
         for topic in RECORDED:
             if not topic.stream:
                 self._subscribe(topic.name, topic.type)
-        self._executor = SingleThreadedExecutor(context=context)
-        self._executor.add_node(node)
-        self._thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
-        self._thread.start()
+        self._status = self.create_publisher(RecordingStatus, topics.RECORDING, topics.PLAN_SCENE_QOS)
+        self.create_service(RecordPlan, "~/record", self._on_record)
+        self.create_timer(0.05, self._close_finished)
 
-    def _spin(self) -> None:
-        try:
-            self._executor.spin()
-        except ExternalShutdownException:
-            pass
-
+    # ------------------------------------------------------------------ receiving
     def _subscribe(self, name: str, msg_type: type) -> Any:
         qos = self._qos[name]
         # A deep reader queue: the recorder must not lose messages while it is behind (latched topics have
         # writer depth 1, but a burst of markers must still be recorded one by one).
         deep = QoSProfile(history=qos.history, depth=max(qos.depth, 5000), reliability=qos.reliability,
                           durability=qos.durability)
-        return self._node.create_subscription(msg_type, name, self._callback(name), deep, raw=True)
-
-    def _callback(self, topic: str) -> Callable[[bytes], None]:
-        def receive(data: bytes) -> None:
-            self._receive(topic, data)
-
-        return receive
+        return self.create_subscription(msg_type, name, lambda data: self._receive(name, data), deep, raw=True)
 
     def _receive(self, topic: str, data: bytes) -> None:
         now = time.time_ns()
-        with self._lock:
-            if topic in _LATCHED_TOPICS:
-                self._last_latched[topic] = (bytes(data), now)
-            bags = list(self._bags.items())
-        if not bags:
+        if topic in _LATCHED_TOPICS:
+            self._last_latched[topic] = (bytes(data), now)
+        if not self._plans:
             return
-        msg = deserialize_message(bytes(data), self._types[topic])
-        exact = exact_cdr(msg, data)
-        owner = getattr(msg, "plan_id", None)
-        if owner is None and topic in _STREAMS:
-            owner = msg.header.frame_id.split("/", 1)[0]
-        for plan_id, bag in bags:
-            if not owner or owner == plan_id:
-                self._write(plan_id, bag, topic, exact, now)
-        if topic != topics.WORKER_STATUS:  # heartbeats never stop: they do not count as plan traffic
-            self._last_write = time.monotonic()
-            if owner and any(owner == plan_id for plan_id, _ in bags):
-                self._last_owned[owner] = self._last_write
-                if topic == topics.PLAN_RESULT:
-                    self._answered.add(owner)
+        msg: Any = None
+        if topic in _JOINT_STATE_STREAMS:  # the bulk of a plan: its owner and exact bytes without deserializing
+            exact, frame_id = exact_joint_state(data)
+            owner = frame_id.split("/", 1)[0]
+        else:
+            msg, frame_id = deserialize_message(bytes(data), self._types[topic]), ""
+            exact = exact_cdr(msg, data)
+            owner = getattr(msg, "plan_id", None)
+        for plan_id in [p for p in self._plans if not owner or owner == p]:
+            self._write(plan_id, topic, exact, now)
+        recording = self._plans.get(owner) if owner else None
+        if recording is None or topic == topics.WORKER_STATUS:  # heartbeats never stop: not plan traffic
+            return
+        recording.last_owned = time.monotonic()
+        if topic == topics.PLAN_RESULT:
+            recording.result, recording.answered_at = msg, recording.last_owned
+        elif topic == topics.PLAN_SCENE:
+            recording.scene = msg
+        elif topic == topics.OPTIMAL_JOINT_STATES and frame_id.endswith("/optimum"):
+            state = deserialize_message(exact, JointState)
+            recording.optimum[state.header.stamp.sec * 1_000_000_000 + state.header.stamp.nanosec] = np.array(
+                state.position, dtype=float)
 
-    def _write(self, plan_id: str, bag: BagWriter, topic: str, data: bytes, stamp_ns: int) -> None:
+    def _write(self, plan_id: str, topic: str, data: bytes, stamp_ns: int) -> None:
         try:
-            bag.write(topic, data, stamp_ns)
+            self._plans[plan_id].bag.write(topic, data, stamp_ns)
         except BagError as error:
-            with self._lock:
-                self._bags.pop(plan_id, None)
-            self._on_error(plan_id, f"recording stopped: {error}")
-            try:
-                bag.close()
-            except BagError:
-                pass
+            self._close(plan_id, complete=False, message=f"recording stopped: {error}")
+
+    # ------------------------------------------------------------------ opening and closing
+    def _on_record(self, request: RecordPlan.Request, response: RecordPlan.Response) -> RecordPlan.Response:
+        if request.close:
+            if request.plan_id in self._plans:
+                self._close(request.plan_id, complete=False, message="")
+            response.success = True
+            return response
+        try:
+            self.start(request.plan_id, Path(request.bag_path))
+            response.success = True
+        except (BagError, OSError) as error:
+            response.success, response.message = False, str(error)
+        return response
 
     def start(self, plan_id: str, path: Path) -> None:
         """Open the plan's bag and write the scene it uses. Raises BagError if the bag cannot be created."""
@@ -135,56 +168,129 @@ class PlanRecorder:
         except BagError:
             bag.close()
             raise
-        with self._lock:
-            latched = dict(self._last_latched)
-            self._bags[plan_id] = bag
-            if not self._stream_subscriptions:
-                self._stream_subscriptions = [self._subscribe(t.name, t.type) for t in RECORDED if t.stream]
-        for topic, (data, stamp) in sorted(latched.items(), key=lambda item: item[1][1]):
-            if topic in _SCENE_AND_ROBOT:
-                self._write(plan_id, bag, topic, trim_cdr(data, self._types[topic]), stamp)
+        self._plans[plan_id] = _Recording(bag=bag, last_owned=time.monotonic())
+        if not self._stream_subscriptions:
+            self._stream_subscriptions = [self._subscribe(t.name, t.type) for t in RECORDED if t.stream]
+        for topic, (data, stamp) in sorted(self._last_latched.items(), key=lambda item: item[1][1]):
+            if topic in _SCENE_AND_ROBOT and plan_id in self._plans:
+                self._write(plan_id, topic, trim_cdr(data, self._types[topic]), stamp)
+        self.get_logger().info(f"plan {plan_id}: recording to {path}")
 
-    def stop(self, plan_id: str, quiet_s: float = 0.5, max_wait_s: float = 120.0) -> Any:
-        """Close the plan's bag once no message of this plan has arrived for ``quiet_s`` (the recorder may be
-        behind the graph: the last joint states can still be queued when the plan completes); returns its path.
-        The wait is bounded (``max_wait_s``) but generous: the recorder writes ~1-3k messages/s, so a 5000-step
-        plan's ~28k JointStates can take tens of seconds to drain, and a bag cut short would lose them.
-        Only the plan's own traffic counts, so other plans running meanwhile do not hold its bag open. With
-        ``quiet_s > 0`` it first waits for the plan's own PlanResult (published just before this call), which
-        ends the plan's traffic: a plan whose last other message is older than ``quiet_s`` is not cut short."""
-        deadline = time.monotonic() + max_wait_s
-        while quiet_s > 0 and time.monotonic() < deadline and plan_id not in self._answered:
-            time.sleep(0.02)
-        while time.monotonic() < deadline and time.monotonic() - self._last_owned.get(
-                plan_id, self._last_write) < quiet_s:
-            time.sleep(0.05)
-        streams: list[Any] = []
-        with self._lock:
-            self._last_owned.pop(plan_id, None)
-            self._answered.discard(plan_id)
-            bag = self._bags.pop(plan_id, None)
-            if not self._bags:  # nothing recorded any more: stop receiving the high-rate streams
-                streams, self._stream_subscriptions = self._stream_subscriptions, []
-        for subscription in streams:
-            self._node.destroy_subscription(subscription)
-        if bag is None:
-            return None
+    def _close_finished(self) -> None:
+        """Close the bags of the plans whose result is in and whose traffic has drained (the timer)."""
+        now = time.monotonic()
+        for plan_id, recording in list(self._plans.items()):
+            if recording.answered_at is not None and (now - recording.last_owned >= self.config.quiet_s
+                                                      or now - recording.answered_at >= self.config.max_wait_s):
+                self._close(plan_id, complete=True, message="")
+
+    def _close(self, plan_id: str, complete: bool, message: str) -> None:
+        """Close the plan's bag, say so, and draw its report (in the background) when the bag is complete."""
+        recording = self._plans.pop(plan_id)
+        if not self._plans:  # nothing recorded any more: stop receiving the high-rate streams
+            for subscription in self._stream_subscriptions:
+                self.destroy_subscription(subscription)
+            self._stream_subscriptions = []
         try:
-            bag.close()
+            recording.bag.close()
         except BagError as error:
-            self._on_error(plan_id, f"closing the bag failed: {error}")
-        return bag.path
+            complete, message = False, "; ".join(filter(None, [message, f"closing the bag failed: {error}"]))
+        if message:
+            self.get_logger().error(f"plan {plan_id}: {message}")
+        status = RecordingStatus(plan_id=plan_id, bag_path=str(recording.bag.path), bag_closed=True,
+                                 bag_complete=complete, message=message)
+        report = self.config.write_report and complete and recording.result is not None and \
+            recording.scene is not None and len(recording.result.candidates) > 0
+        status.report_closed = not report
+        if report:
+            status.report_path = str(recording.bag.path) + "_report"
+        self._publish(status)
+        self.get_logger().info(f"plan {plan_id}: bag closed ({'complete' if complete else 'cut short'})")
+        if report:
+            thread = threading.Thread(target=self._report, args=(recording, status), name="report", daemon=True)
+            self._reports.append(thread)
+            thread.start()
+
+    def _publish(self, status: RecordingStatus) -> None:
+        if not self.context.ok():  # stopping (SIGINT): the bags are closed, nobody is told any more
+            return
+        status.header.stamp = self.get_clock().now().to_msg()
+        self._status.publish(status)
+
+    def _report(self, recording: _Recording, status: RecordingStatus) -> None:
+        """Draw the plan's report from its recorded scene, result and optimum (a thread of its own)."""
+        from .plan_outputs import write_plan_report  # matplotlib: only in the recorder, only when drawing
+
+        assert recording.scene is not None and recording.result is not None
+        scene, settings = plan_scene_to_core(recording.scene)
+        scene = replace(scene, name=f"plan {scene.name}", weights=weights_from_msg(recording.scene.weights,
+                                                                                   "plan_scene.weights"))
+        tumour = self._last_latched.get(topics.SCENE_TUMOUR)
+        if tumour is not None:
+            scene = replace(scene, tumour_cloud=cloud_to_array(deserialize_message(tumour[0], PointCloud2),
+                                                               topics.SCENE_TUMOUR).points)
+        stamps = sorted(recording.optimum)
+        trajectory = Trajectory(times=np.array(stamps, dtype=float) * 1e-9,
+                                positions=np.array([recording.optimum[s] for s in stamps], dtype=float))
+        error = write_plan_report(recording.result, scene, settings.chain.build(), trajectory if stamps else None,
+                                  Path(status.report_path), self.get_logger())
+        status.report_closed, status.message = True, error  # (published already: this is the next status)
+        if error:
+            status.report_path = ""
+        self._publish(status)
 
     def close_all(self) -> None:
-        """Close every open bag (a planner stopped mid-plan leaves complete, readable bags) and the node."""
-        with self._lock:
-            bags = list(self._bags.values())
-            self._bags.clear()
-        for bag in bags:
+        """Close every open bag (a planner stopped mid-plan leaves complete, readable bags) and wait for the
+        reports being drawn."""
+        for plan_id in list(self._plans):
+            self._close(plan_id, complete=False, message="")
+        for thread in self._reports:
+            thread.join(timeout=30.0)
+
+
+def recorder_service(planner_name: str) -> str:
+    """The record service of the planner's recorder (its node is ``<planner>_recorder``)."""
+    return f"/{planner_name}_recorder/record"
+
+
+class RecorderProcess:
+    """The planner's recorder, a child process: stopped with the planner (SIGINT, then SIGKILL), and killed by
+    the kernel if the planner dies (PR_SET_PDEATHSIG), so a killed planner leaves a bag torn as it was.
+
+    Parameters
+    ----------
+    planner_name : the planner's node name (the recorder is ``<planner_name>_recorder``).
+    write_report : the recorder draws each plan's report.
+    """
+
+    def __init__(self, planner_name: str, write_report: bool) -> None:
+        self.node_name = f"{planner_name}_recorder"
+        self.popen = subprocess.Popen(
+            [sys.executable, "-m", __name__, "--ros-args", "-r", f"__node:={self.node_name}",
+             "-p", f"write_report:={'true' if write_report else 'false'}"],
+            preexec_fn=_die_with_parent, env=os.environ.copy())
+
+    def close_all(self, timeout_s: float = 60.0) -> None:
+        """Stop the recorder: it closes the bags still open and finishes the reports being drawn."""
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGINT)
             try:
-                bag.close()
-            except BagError:
-                pass
-        self._executor.shutdown(timeout_sec=1.0)
-        self._thread.join(timeout=2.0)  # its spin has returned (the context is shut down): nothing uses the node
-        self._node.destroy_node()
+                self.popen.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+
+
+def _die_with_parent() -> None:
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+
+
+def main(args: list[str] | None = None) -> None:
+    spin_node(args, RecorderNode, before_destroy=lambda node: node.close_all())
+
+
+if __name__ == "__main__":
+    main()

@@ -43,6 +43,9 @@ TRACE_MARKERS = "/incision_planner/trace_markers"  # visualization_msgs/MarkerAr
 OPTIMAL_JOINT_STATES = "/incision_planner/optimal_joint_states"  # sensor_msgs/JointState: optimum's rollout
 
 SERVICE = "/incision_planner/plan_incision"  # incision_msgs_py/srv/PlanIncision
+# The recorder's own: when a plan's bag and report are closed (latched, PLAN_SCENE_QOS); not in a bag, which
+# is closed by then. Its service (incision_msgs_py/srv/RecordPlan) is ``/<recorder node>/record``.
+RECORDING = "/incision_planner/recording"  # incision_msgs_py/RecordingStatus
 
 
 def _reliable(depth: int, latched: bool) -> QoSProfile:
