@@ -113,7 +113,7 @@ class PlanOutputs:
                                                   s.path_poses))
         return bag_path, notes
 
-    async def _ask_recorder(self, request: RecordPlan.Request, timeout_s: float = 30.0) -> str:
+    async def _ask_recorder(self, request: RecordPlan.Request, timeout_s: float = 120.0) -> str:
         """Call the recorder's service (it may still be starting): "" or why it failed."""
         if not self._record.service_is_ready() and not await off_executor(
                 lambda: self._record.wait_for_service(timeout_sec=timeout_s)):
