@@ -61,12 +61,13 @@ class RecorderConfig:
 
     write_report : draw each plan's report next to its bag once the bag is closed.
     quiet_s : a plan's bag closes once its PlanResult is in and no message of the plan has arrived for this long, s.
-    max_wait_s : ... or this long after its PlanResult, whatever still arrives, s.
+    max_wait_s : ... or, cut short (``bag_complete`` false), this long after its PlanResult while its messages
+        still arrive, s (generous: on a loaded machine the recorder may trail a plan by minutes).
     """
 
     write_report: bool = True
     quiet_s: float = 0.5
-    max_wait_s: float = 120.0
+    max_wait_s: float = 900.0
 
 
 @dataclass
@@ -75,6 +76,7 @@ class _Recording:
 
     bag: BagWriter
     last_owned: float  # time.monotonic() when a message naming the plan last arrived, s
+    last_owned_tick: int = 0  # ... and the close timer's tick count then
     answered_at: float | None = None  # ... when its PlanResult arrived
     scene: PlanScene | None = None
     result: PlanResult | None = None
@@ -93,6 +95,7 @@ class RecorderNode(Node):
         self._qos = {t.name: t.qos for t in RECORDED}
         self._stream_subscriptions: list[Any] = []
         self._reports: list[threading.Thread] = []
+        self._ticks = 0
         for topic in RECORDED:
             if not topic.stream:
                 self._subscribe(topic.name, topic.type)
@@ -128,7 +131,7 @@ class RecorderNode(Node):
         recording = self._plans.get(owner) if owner else None
         if recording is None or topic == topics.WORKER_STATUS:  # heartbeats never stop: not plan traffic
             return
-        recording.last_owned = time.monotonic()
+        recording.last_owned, recording.last_owned_tick = time.monotonic(), self._ticks
         if topic == topics.PLAN_RESULT:
             recording.result, recording.answered_at = msg, recording.last_owned
         elif topic == topics.PLAN_SCENE:
@@ -177,12 +180,20 @@ class RecorderNode(Node):
         self.get_logger().info(f"plan {plan_id}: recording to {path}")
 
     def _close_finished(self) -> None:
-        """Close the bags of the plans whose result is in and whose traffic has drained (the timer)."""
+        """Close the bags of the plans whose result is in and whose traffic has drained (the timer). Drained: no
+        message of the plan for ``quiet_s`` and for several ticks, so a recorder that was not scheduled for a
+        while (a loaded machine) takes what is queued for it before it decides."""
+        self._ticks += 1
         now = time.monotonic()
         for plan_id, recording in list(self._plans.items()):
-            if recording.answered_at is not None and (now - recording.last_owned >= self.config.quiet_s
-                                                      or now - recording.answered_at >= self.config.max_wait_s):
+            if recording.answered_at is None:
+                continue
+            if now - recording.last_owned >= self.config.quiet_s and self._ticks - recording.last_owned_tick >= 3:
                 self._close(plan_id, complete=True, message="")
+            elif now - recording.answered_at >= self.config.max_wait_s:  # still behind: say the bag is cut short
+                self._close(plan_id, complete=False, message=(
+                    f"recording stopped {self.config.max_wait_s:g} s after the plan's result with its traffic still "
+                    "arriving: the bag may lack its last messages"))
 
     def _close(self, plan_id: str, complete: bool, message: str) -> None:
         """Close the plan's bag, say so, and draw its report (in the background) when the bag is complete."""
