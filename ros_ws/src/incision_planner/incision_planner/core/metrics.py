@@ -45,6 +45,7 @@ __all__ = [
     "set_names",
     "term_labels",
     "term_names",
+    "weight_contributions",
     "weight_defaults",
     "weight_names",
 ]
@@ -538,6 +539,23 @@ def cost_terms(sets: StepSets, weights: CostWeights) -> CostTerms:
     return CostTerms(
         f=sum(terms.values()), terms=terms, kappa_max=float(kappa.max()), kappa_mean=float(kappa.mean()),
     )
+
+
+def weight_contributions(sets: StepSets, weights: CostWeights) -> dict[str, tuple[Weighting, float]]:
+    """Each weight's share of ``F`` at ``weights``: weight name -> (how it enters, its rows' contribution).
+
+    F is affine in ``1 / w`` for a DIVIDE weight and in ``1 / w^2`` for a SCALE weight, so scaling ``w`` by a
+    factor ``s`` scales its contribution by ``1 / s`` or ``1 / s^2`` with every other term unchanged (the weight
+    sensitivity of ``core.studies`` solves for its switching points with this).
+    """
+    _check_sets(sets)
+    _check_weights(weights)
+    shares: dict[str, tuple[Weighting, float]] = {}
+    for metric in _table:
+        if metric.weight is not None:
+            _, before = shares.get(metric.weight, (metric.weighting, 0.0))
+            shares[metric.weight] = (metric.weighting, before + _contribution(metric, sets, weights))
+    return shares
 
 
 def _load_plugins() -> None:

@@ -7,7 +7,9 @@ A plan document is a JSON object::
      "excluded": {reason: count},
      "settings": {...},                   # scene.json layout (loads back with scene.settings_from_json) + summary
      "wall_time_s": float,
-     ...}                                 # optional sections: "refinement", "plan_id", "weights", "complete"
+     ...}                                 # optional sections: "refinement", "plan_id", "weights", "complete",
+                                          # and the studies' (core/studies.py): "uncertainty",
+                                          # "weight_sensitivity", "bases" (see :func:`with_studies`)
 
 A row: ``candidate_id``, ``index`` [i, j] (or [-1, -1]), ``point`` [x, y, z] base frame m, ``feasible``,
 ``reason`` (an Outcome label), ``reason_text``, ``F``, one key per F term of the metric table (``F_f``,
@@ -38,6 +40,7 @@ __all__ = [
     "plan_terms",
     "plan_to_json",
     "record_to_json",
+    "with_studies",
 ]
 
 
@@ -98,6 +101,30 @@ def plan_document(
 def plan_to_json(plan: PlanResult) -> dict[str, Any]:
     """The offline plan as a plan.json document."""
     return plan_document(plan.candidates, plan.optimal_id, plan.settings, plan.wall_time_s)
+
+
+STUDY_KEYS = ("uncertainty", "weight_sensitivity", "bases")
+
+
+def with_studies(document: Mapping[str, Any], **studies: Any) -> dict[str, Any]:
+    """``document`` with the studies' sections (the ``to_json`` of ``core.studies``' answers).
+
+    ``uncertainty``: ``{model, rule, robust_candidate_id, robust_p_feasible, nominal_candidate_id,
+    nominal_p_feasible, studied, candidates: [{candidate_id, draws, p_feasible, F_mean, F_p90, F_worst,
+    worst_min_distance_m, F_nominal}], perturbations: [...], draws: [{candidate_id, draw, reason, F,
+    min_forbidden_distance_m}]}``; ``weight_sensitivity``: ``[{weight, value, factor_range, low_factor,
+    high_factor, low_runner_up, high_runner_up}]``; ``bases``: ``{best, unreachable_bases, bases: [{base,
+    unreachable, optimal_candidate_id, F: [...], reason: [...]}]}``.
+
+    Raises
+    ------
+    ValueError
+        For a section name that is not a study's.
+    """
+    unknown = sorted(set(studies) - set(STUDY_KEYS))
+    if unknown:
+        raise ValueError(f"plan: unknown study section(s) {unknown} (known: {', '.join(STUDY_KEYS)})")
+    return {**document, **studies}
 
 
 def plan_settings(scene: Scene) -> dict[str, Any]:

@@ -111,6 +111,30 @@ def _run_one(args: tuple[RolloutFunction, Scene, np.ndarray, SimulationSettings]
     return rollout(scene, point, settings)
 
 
+def run_rollouts(
+    jobs: Sequence[tuple[Scene, np.ndarray]], *, rollout: RolloutFunction = reference_rollout, processes: int = 1,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> list[RolloutResult]:
+    """Run one rollout per ``(scene, incision point (3,) base frame m)`` job, in order (the plan's and the studies'
+    jobs alike), in this process or on ``processes`` worker processes; ``progress(done, total, elapsed_s)``."""
+    started = time.perf_counter()
+    total = len(jobs)
+    args = [(rollout, scene, point, scene.settings) for scene, point in jobs]
+    results: list[RolloutResult] = []
+    if processes <= 1:
+        for job in args:
+            results.append(_run_one(job))
+            if progress:
+                progress(len(results), total, time.perf_counter() - started)
+    else:
+        with ProcessPoolExecutor(max_workers=processes) as pool:
+            for result in pool.map(_run_one, args):
+                results.append(result)
+                if progress:
+                    progress(len(results), total, time.perf_counter() - started)
+    return results
+
+
 def plan_scene(
     scene: Scene, *, rollout: RolloutFunction = reference_rollout, processes: int = 1,
     progress: Callable[[int, int, float], None] | None = None,
@@ -126,19 +150,8 @@ def plan_scene(
     """
     started = time.perf_counter()
     total = len(scene.candidates)
-    jobs = [(rollout, scene, scene.candidates.points[k], scene.settings) for k in range(total)]
-    results: list[RolloutResult] = []
-    if processes <= 1:
-        for job in jobs:
-            results.append(_run_one(job))
-            if progress:
-                progress(len(results), total, time.perf_counter() - started)
-    else:
-        with ProcessPoolExecutor(max_workers=processes) as pool:
-            for result in pool.map(_run_one, jobs):
-                results.append(result)
-                if progress:
-                    progress(len(results), total, time.perf_counter() - started)
+    results = run_rollouts([(scene, scene.candidates.points[k]) for k in range(total)], rollout=rollout,
+                           processes=processes, progress=progress)
     records = tuple(
         record_from_rollout(k, scene.candidates.indices[k], results[k], scene.weights) for k in range(total)
     )
@@ -161,4 +174,5 @@ __all__ = [
     "rank",
     "record_from_rollout",
     "rescore",
+    "run_rollouts",
 ]

@@ -1,0 +1,259 @@
+"""Studies (core/studies.py): registration error and organ shift, weight sensitivity, base placement.
+
+Expected values come from geometry (a translation along the closest-approach direction), from the hand formula
+of two candidates' switching weight, and from invariances; the scenes are small (few candidates and steps).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from incision_planner.core.engines import rollout_engine
+from incision_planner.core.metrics import CostWeights, StepSets, cost_terms
+from incision_planner.core.rollout import Outcome
+from incision_planner.core.scene import Candidates, builtin_scene
+from incision_planner.core.search import CandidateRecord, plan_scene, rescore, run_rollouts
+from incision_planner.core.studies import (
+    BasePose,
+    Perturbation,
+    PerturbationModel,
+    apply_perturbation,
+    base_grid,
+    run_bases,
+    run_uncertainty,
+    scene_in_base,
+    weight_sensitivity,
+)
+
+FAST = rollout_engine("fast")
+
+
+def _run(processes: int = 1):
+    return lambda jobs: run_rollouts(jobs, rollout=FAST, processes=processes)
+
+
+@pytest.fixture(scope="module")
+def small():
+    """Two candidates of the paper's grid over the first 120 steps of the path, and their nominal plan."""
+    scene = builtin_scene()
+    points = scene.candidates.points[[13, 28]]
+    scene = replace(scene.with_candidates(Candidates.from_points(points)),
+                    settings=replace(scene.settings, steps=120, record_every=1))
+    return scene, plan_scene(scene, rollout=FAST)
+
+
+def test_zero_perturbation_leaves_the_scene_bit_identical(small) -> None:
+    scene, _ = small
+    same = apply_perturbation(scene, Perturbation(centre=(0.1, -0.2, 0.7)))
+    for name in ("forbidden", "tumour_center", "tumour_cloud", "kidney_cloud", "path_poses"):
+        assert np.array_equal(getattr(same, name), getattr(scene, name)), name
+    assert same.candidates is scene.candidates
+
+
+def test_zero_perturbation_study_reproduces_the_nominal_plan(small) -> None:
+    scene, plan = small
+    study = run_uncertainty(scene, plan, PerturbationModel(draws=2, seed=3), run=_run())
+    assert study.studied == (0, 1)
+    for draw in study.draws:
+        nominal = plan.candidates[draw.candidate_id]
+        assert draw.outcome is nominal.outcome
+        assert draw.f == nominal.cost.f  # exactly: every draw is the nominal rollout
+        assert draw.min_forbidden_distance_m == nominal.min_forbidden_distance_m
+    for row in study.candidates:
+        assert row.p_feasible == 1.0 and row.f_p90 == row.f_worst == row.nominal_f
+    assert study.robust_id == study.nominal_id == plan.optimal_id
+
+
+def _closest_approach(scene, point):
+    """(m, unit direction from the forbidden point to the tool) at the rollout's closest approach, from the
+    recorded configurations (record_every = 1) and the chain's link segments."""
+    result = FAST(scene, point, scene.settings)
+    chain = scene.settings.chain.build()
+    best = (math.inf, None)
+    for q in result.joint_positions:
+        for a, b in chain.kinematics(q).segments:
+            ab = b - a
+            t = np.clip((scene.forbidden - a) @ ab / (ab @ ab), 0.0, 1.0)
+            closest = a + t[:, None] * ab
+            gap = closest - scene.forbidden
+            d = np.linalg.norm(gap, axis=1)
+            i = int(np.argmin(d))
+            if d[i] < best[0]:
+                best = (float(d[i]), gap[i] / d[i])
+    assert best[0] == pytest.approx(result.min_forbidden_distance_m, abs=1e-12)
+    return best
+
+
+def test_translation_along_the_closest_approach_flips_exactly_at_m_minus_d_c(small) -> None:
+    """The tool's motion does not depend on the anatomy: shifting it by s towards the tool leaves a minimum
+    distance of m - s, infeasible (<= d_c) exactly when s >= m - d_c."""
+    scene, _ = small
+    point = scene.candidates.points[0]
+    m, direction = _closest_approach(scene, point)
+    d_c = scene.settings.repulsion.d_c
+    assert m > d_c
+    tolerance = 1e-8  # m: rounding of the shifted cloud, far below the 1 um the step resolves
+    outcomes = {}
+    for s in (m - d_c - tolerance, m - d_c + tolerance):
+        moved = apply_perturbation(scene, Perturbation(translation=s * direction))
+        result = FAST(moved, point, scene.settings)
+        outcomes[s] = result.outcome
+        if result.feasible:
+            assert result.min_forbidden_distance_m == pytest.approx(m - s, abs=1e-9)
+    assert list(outcomes.values()) == [Outcome.FEASIBLE, Outcome.VIOLATES_FORBIDDEN_REGION]
+
+
+def test_same_seed_same_answer_on_one_or_two_processes(small) -> None:
+    scene, plan = small
+    model = PerturbationModel(draws=3, rot_sigma_deg=1.0, trans_sigma_mm=2.0, forbidden_shift_sigma_mm=1.0,
+                              seed=11)
+    assert [p.to_json() for p in model.sample(scene)] == [p.to_json() for p in model.sample(scene)]
+    one = run_uncertainty(scene, plan, model, run=_run(1)).to_json()
+    two = run_uncertainty(scene, plan, model, run=_run(2)).to_json()
+    assert one == two
+    other = replace(model, seed=12).sample(scene)
+    assert [p.to_json() for p in other] != one["perturbations"]
+    # the stated statistics of each candidate, from its draws
+    for row in one["candidates"]:
+        draws = [d for d in one["draws"] if d["candidate_id"] == row["candidate_id"]]
+        feasible = [d["F"] for d in draws if d["reason"] == "feasible"]
+        assert row["p_feasible"] == len(feasible) / 3
+        if feasible:
+            assert row["F_worst"] == max(feasible)
+            assert min(feasible) <= row["F_p90"] <= max(feasible)
+
+
+def test_robust_rule_and_fallback() -> None:
+    """Least 90th-percentile F among candidates feasible in >= 95 % of draws; else the most often feasible."""
+    from incision_planner.core.studies import DrawResult, summarize_uncertainty
+
+    scene = builtin_scene()
+    plan = _plan_of([(1.0, 1.0), (1.0, 2.0), (1.0, 3.0)])
+    perturbations = PerturbationModel(draws=20).sample(scene)
+    # candidate 0: F 1 but infeasible in 2 of 20 draws; 1: always feasible, F 5; 2: always feasible, F 4 .. 6
+    results = {}
+    for d in range(20):
+        results[(0, d)] = DrawResult(0, d, Outcome.VIOLATES_FORBIDDEN_REGION if d < 2 else Outcome.FEASIBLE,
+                                     math.nan if d < 2 else 1.0, 0.001)
+        results[(1, d)] = DrawResult(1, d, Outcome.FEASIBLE, 5.0, 0.004)
+        results[(2, d)] = DrawResult(2, d, Outcome.FEASIBLE, 4.0 + d / 10, 0.003)
+    study = summarize_uncertainty(plan, PerturbationModel(draws=20), perturbations, results, (0, 1, 2))
+    assert study.of(0).p_feasible == 0.9
+    # candidate 2's 90th percentile: 4 + 17.1 / 10 = 5.71 > 5 -> candidate 1
+    assert study.of(2).f_p90 == pytest.approx(5.71)
+    assert study.robust_id == 1 and study.nominal_id == 0
+    assert study.of(0).worst_min_distance_m == 0.001
+    for d in range(20):  # nobody clears 95 %: the most often feasible
+        results[(1, d)] = replace(results[(1, d)], outcome=Outcome.VIOLATES_FORBIDDEN_REGION, f=math.nan)
+        results[(2, d)] = replace(results[(2, d)], outcome=Outcome.VIOLATES_FORBIDDEN_REGION, f=math.nan)
+    assert summarize_uncertainty(plan, PerturbationModel(draws=20), perturbations, results,
+                                 (0, 1, 2)).robust_id == 0
+
+
+def _record(candidate_id: int, sets: StepSets, weights: CostWeights) -> CandidateRecord:
+    return CandidateRecord(
+        candidate_id=candidate_id, index=(candidate_id, 0), point=np.zeros(3), outcome=Outcome.FEASIBLE,
+        reason_text="", cost=cost_terms(sets, weights), sets=sets, max_rcm_error_m=0.0, max_tip_error_m=0.0,
+        min_forbidden_distance_m=0.01, steps_done=len(sets), elapsed_s=0.0,
+    )
+
+
+def _constant_sets(k_c: float = 0.0, k_delta: float = 0.0, kappa: float = 1.0, n: int = 4) -> StepSets:
+    """Constant sets: each term is 2 v^2 (max^2 + mean^2) over its weight as eqs 22-25 say."""
+    zero = np.zeros(n)
+    return StepSets(np.full(n, k_c), zero, zero, np.full(n, k_delta), np.full(n, kappa))
+
+
+def _plan_of(pairs):
+    """A plan of constant-set candidates (k_c, kappa) with the default weights."""
+    from incision_planner.core.search import PlanResult, rank
+
+    weights = CostWeights()
+    records = tuple(_record(k, _constant_sets(k_c=a, kappa=kappa), weights) for k, (a, kappa) in enumerate(pairs))
+    return PlanResult(candidates=records, optimal_id=rank(records), weights=weights, settings={}, wall_time_s=0.0)
+
+
+def test_divide_weight_switching_point_is_the_hand_formula() -> None:
+    """A: F_f = 2 a^2 / w_x, F_kappa = 2 kA^2; B: F_f = 0, F_kappa = 2 kB^2. They tie at
+    w_x* = 2 a^2 / (F_kappa,B - F_kappa,A) = a^2 / (kB^2 - kA^2)."""
+    weights = CostWeights()
+    a, kA, kB = 3.0, 2.0, 2.5
+    records = [_record(0, _constant_sets(k_c=a, kappa=kA), weights), _record(1, _constant_sets(kappa=kB), weights)]
+    assert records[0].cost.f_f == 2 * a**2 / weights.w_x and records[1].cost.f_kappa == 2 * kB**2
+    w_star = a**2 / (kB**2 - kA**2)
+    intervals = {i.weight: i for i in weight_sensitivity(records, weights)}
+    w_x = intervals["w_x"]
+    assert w_x.low == pytest.approx(w_star / weights.w_x, rel=1e-12) and w_x.low_runner_up == 1
+    assert w_x.high == 10.0 and w_x.high_runner_up is None
+    for other in ("w_tau", "w_a", "w_delta"):  # equal (zero) contributions: the optimum holds over the range
+        assert (intervals[other].low, intervals[other].high) == (0.1, 10.0)
+    # and re-scoring either side of the edge agrees
+    plan = _plan_of([(a, kA), (0.0, kB)])
+    for factor, winner in ((w_x.low * 0.999, 1), (w_x.low * 1.001, 0)):
+        assert rescore(plan, weights.replace(w_x=weights.w_x * factor)).optimal_id == winner
+
+
+def test_scale_weight_switching_point_is_the_hand_formula() -> None:
+    """A: F_delta = 2 (delta / w_delta)^2; with w_delta scaled by s it equals B's extra F_kappa at
+    s* = delta / (w_delta sqrt(kB^2 - kA^2))."""
+    weights = CostWeights()
+    delta, kA, kB = 0.0012, 2.0, 2.5
+    records = [_record(0, _constant_sets(k_delta=delta, kappa=kA), weights),
+               _record(1, _constant_sets(kappa=kB), weights)]
+    s_star = delta / (weights.w_delta * math.sqrt(kB**2 - kA**2))
+    interval = {i.weight: i for i in weight_sensitivity(records, weights)}["w_delta"]
+    assert interval.low == pytest.approx(s_star, rel=1e-12) and interval.low_runner_up == 1
+    assert interval.high == 10.0
+
+
+def test_weight_sensitivity_rejects_a_bad_range() -> None:
+    weights = CostWeights()
+    records = [_record(0, _constant_sets(kappa=2.0), weights)]
+    with pytest.raises(ValueError, match="factor_range"):
+        weight_sensitivity(records, weights, (2.0, 10.0))
+
+
+def test_base_moved_with_the_whole_scene_gives_the_same_costs(small) -> None:
+    scene, plan = small
+    t = np.array([0.3, -0.2, 0.05])
+    moved = replace(
+        scene, forbidden=scene.forbidden + t, tumour_center=scene.tumour_center + t,
+        tumour_cloud=scene.tumour_cloud + t, kidney_cloud=scene.kidney_cloud + t,
+        path_poses=np.hstack([scene.path_poses[:, :3] + t, scene.path_poses[:, 3:]]),
+        candidates=Candidates.from_points(scene.candidates.points + t),
+    )
+    far = BasePose(origin=(5.0, 0.0, 0.0))
+    study = run_bases(moved, [BasePose(origin=tuple(t)), far], run=_run())
+    for record, nominal in zip(study.table[0], plan.candidates, strict=True):
+        assert record.outcome is nominal.outcome
+        assert record.cost.f == pytest.approx(nominal.cost.f, rel=1e-7)
+        assert record.min_forbidden_distance_m == pytest.approx(nominal.min_forbidden_distance_m, abs=1e-9)
+    assert study.unreachable == (1,)
+    assert all(r.outcome is Outcome.UNREACHABLE for r in study.table[1])
+    assert study.best == (0, plan.optimal_id)
+    document = study.to_json()
+    assert document["unreachable_bases"] == [1] and document["bases"][1]["optimal_candidate_id"] is None
+
+
+def test_a_base_turned_with_the_scene_is_the_identity() -> None:
+    """scene_in_base with a yaw: points and orientations in the base frame, the inverse of turning them."""
+    scene = builtin_scene()
+    base = BasePose(origin=(0.1, 0.2, 0.0), yaw=math.pi / 2)
+    inside = scene_in_base(scene, base)
+    # a point p of the planning frame is at R^T (p - o): for yaw 90 deg, (x, y) -> (y - 0.2, -(x - 0.1))
+    p = scene.candidates.points[0]
+    assert np.allclose(inside.candidates.points[0], [p[1] - 0.2, -(p[0] - 0.1), p[2]], atol=1e-15)
+    assert np.allclose(inside.grid.candidates().points, inside.candidates.points, atol=1e-12)
+
+
+def test_base_grid_and_list() -> None:
+    grid = base_grid("0:0.2:3,-0.1:0.1:2,0.0,90")
+    assert len(grid) == 6 and grid[0].origin == (0.0, -0.1, 0.0) and grid[0].yaw == pytest.approx(math.pi / 2)
+    listed = base_grid("0,0,0;0.5,0,0,45")
+    assert [b.origin for b in listed] == [(0.0, 0.0, 0.0), (0.5, 0.0, 0.0)]
+    with pytest.raises(ValueError, match="--bases"):
+        base_grid("0,0")
