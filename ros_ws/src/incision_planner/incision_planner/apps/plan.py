@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -17,11 +18,21 @@ import numpy as np
 
 from ..core.engines import ENGINES, rollout_engine
 from ..core.metrics import parse_weight_overrides
-from ..core.plan import plan_to_json
+from ..core.plan import plan_to_json, with_studies
 from ..core.refine import dense_grid, refine
 from ..core.robots import ROBOTS
 from ..core.scene import BUILTIN_SCENE_DIR, CandidateGrid, Candidates, Scene, apply_overrides, load_scene
-from ..core.search import default_processes, plan_scene
+from ..core.search import default_processes, plan_scene, run_rollouts
+from ..core.studies import (
+    BaseStudy,
+    PerturbationModel,
+    UncertaintyStudy,
+    WeightInterval,
+    base_grid,
+    run_bases,
+    run_uncertainty,
+    weight_sensitivity,
+)
 from ..core.validation import validate_scene
 
 
@@ -59,7 +70,63 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--report", type=Path, metavar="DIR",
                         help="write a report (heat maps, 3-D tool trace, report.md) into DIR")
+    study = parser.add_argument_group("studies (core/studies.py)")
+    study.add_argument("--uncertainty", type=int, default=0, metavar="N",
+                       help="uncertainty study: N perturbed scenes (registration error, organ shift) per candidate")
+    study.add_argument("--reg-rot-deg", type=float, default=0.0, help="registration rotation sigma per axis, deg")
+    study.add_argument("--reg-trans-mm", type=float, default=0.0, help="registration translation sigma per axis, mm")
+    study.add_argument("--reg-centre", help="centre of the registration rotation X,Y,Z m (default: tumour centre)")
+    study.add_argument("--forbidden-shift-mm", type=float, default=0.0,
+                       help="organ shift: sigma per axis of the forbidden cloud's own shift, mm")
+    study.add_argument("--tumour-shift-mm", type=float, default=0.0,
+                       help="organ shift: sigma per axis of the tumour's own shift, mm")
+    study.add_argument("--study-seed", type=int, default=0, help="seed of the draws")
+    study.add_argument("--study-candidates", type=int, default=STUDY_CANDIDATES, metavar="K",
+                       help="draw for the K best nominal candidates only (0: every candidate the anatomy can "
+                       f"change; default {STUDY_CANDIDATES})")
+    study.add_argument("--weight-sensitivity", nargs="?", const="0.1:10", metavar="LOW:HIGH",
+                       help="weight intervals over which the optimum holds, factors LOW..HIGH (default 0.1:10)")
+    study.add_argument("--bases", metavar="FILE|GRID",
+                       help="base placement: X0:X1:NX,Y0:Y1:NY[,Z[,YAW_DEG]], x,y,z[,yaw_deg];... or a file of "
+                       "such lines (planning frame, m, deg)")
     return parser
+
+
+# The uncertainty study's default bound: the best few nominal candidates are the ones a shift can reorder (on
+# the built-in scene the best five lie within 3 % of each other), and 32 draws of 5 stay within a minute.
+STUDY_CANDIDATES = 5
+
+
+def perturbation_model(args: argparse.Namespace) -> PerturbationModel:
+    """The uncertainty study's model from the CLI's flags."""
+    centre = None
+    if args.reg_centre:
+        try:
+            centre = tuple(float(v) for v in args.reg_centre.split(","))
+        except ValueError as error:
+            raise ValueError(f"--reg-centre: expected X,Y,Z, got {args.reg_centre!r}") from error
+    return PerturbationModel(
+        draws=args.uncertainty, rot_sigma_deg=args.reg_rot_deg, trans_sigma_mm=args.reg_trans_mm,
+        centre=centre, forbidden_shift_sigma_mm=args.forbidden_shift_mm,  # type: ignore[arg-type]
+        tumour_shift_sigma_mm=args.tumour_shift_mm, seed=args.study_seed,
+    )
+
+
+def factor_range(text: str) -> tuple[float, float]:
+    try:
+        low, high = (float(v) for v in text.split(":"))
+    except ValueError as error:
+        raise ValueError(f"--weight-sensitivity: expected LOW:HIGH, got {text!r}") from error
+    return low, high
+
+
+def read_bases(text: str) -> str:
+    """``--bases``: a grid or list spec, or a file holding one (one base per line, '#' comments)."""
+    path = Path(text)
+    if path.is_file():
+        lines = [line.split("#", 1)[0].strip() for line in path.read_text().splitlines()]
+        return ";".join(line for line in lines if line)
+    return text
 
 
 def scene_from_args(args: argparse.Namespace) -> Scene:
@@ -128,12 +195,73 @@ def format_summary(plan: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def format_uncertainty(study: UncertaintyStudy, plan: dict[str, Any]) -> str:
+    """The uncertainty study's answer: the robust and the nominal optimum with their P(feasible)."""
+    rows = {r["candidate_id"]: r for r in plan["candidates"]}
+    m = study.model
+    lines = [f"uncertainty: {m.draws} draws (rotation sigma {m.rot_sigma_deg:g} deg, translation sigma "
+             f"{m.trans_sigma_mm:g} mm, forbidden shift {m.forbidden_shift_sigma_mm:g} mm, tumour shift "
+             f"{m.tumour_shift_sigma_mm:g} mm, seed {m.seed}) for candidates {list(study.studied)}",
+             f"  {'':1} {'index':>8} {'P(feasible)':>11} {'F nominal':>10} {'F mean':>10} {'F p90':>10} "
+             f"{'F worst':>10} {'worst d[mm]':>11}"]
+    for cid in study.studied:
+        r = study.of(cid)
+        assert r is not None
+        mark = "R" if cid == study.robust_id else ("N" if cid == study.nominal_id else " ")
+        lines.append(f"  {mark} {rows[cid]['index']!s:>8} {r.p_feasible:>11.3f} {_fmt(r.nominal_f)} "
+                     f"{_fmt(r.f_mean)} {_fmt(r.f_p90)} {_fmt(r.f_worst)} {_fmt(r.worst_min_distance_m * 1e3, 11)}")
+    for label, cid in (("robust", study.robust_id), ("nominal", study.nominal_id)):
+        r = study.of(cid)
+        if cid is None or r is None:
+            lines.append(f"{label} optimum: none")
+            continue
+        lines.append(f"{label} optimum: index {rows[cid]['index']} (candidate {cid}), P(feasible) = "
+                     f"{r.p_feasible:.3f}, F p90 = {_fmt(r.f_p90).strip()}, F nominal = {_fmt(r.nominal_f).strip()}")
+    lines.append(f"rule: {study.rule}")
+    return "\n".join(lines)
+
+
+def format_weight_intervals(intervals: tuple[WeightInterval, ...], plan: dict[str, Any]) -> str:
+    rows = {r["candidate_id"]: r for r in plan["candidates"]}
+
+    def who(cid: int | None) -> str:
+        return "holds to the range's end" if cid is None else f"then index {rows[cid]['index']} takes over"
+
+    lines = ["weight sensitivity (factor of each weight over which the optimum holds):"]
+    for i in intervals:
+        lines.append(f"  {i.weight} = {i.value:g}: x{i.low:.4g} ({who(i.low_runner_up)}) .. x{i.high:.4g} "
+                     f"({who(i.high_runner_up)})")
+    return "\n".join(lines)
+
+
+def format_bases(study: BaseStudy) -> str:
+    lines = ["base placement (base origin [m], yaw [deg]: feasible candidates, best F):"]
+    for b, (base, records) in enumerate(zip(study.bases, study.table, strict=True)):
+        feasible = [r for r in records if r.cost is not None]
+        best = min(feasible, key=lambda r: r.cost.f, default=None)  # type: ignore[union-attr]
+        where = ", ".join(f"{x:+.3f}" for x in base.origin)
+        text = ("unreachable from here for every candidate" if b in study.unreachable
+                else f"{len(feasible)} feasible" + (f", best {best.index} F {best.cost.f:.6g}"  # type: ignore[union-attr]
+                                                    if best else ""))
+        lines.append(f"  [{b}] ({where}) {math.degrees(base.yaw):+.1f}: {text}")
+    if study.best is None:
+        lines.append("best (base, incision): none feasible")
+    else:
+        b, k = study.best
+        lines.append(f"best (base, incision): base [{b}], index {study.table[b][k].index} "
+                     f"F {study.table[b][k].cost.f:.6g}")  # type: ignore[union-attr]
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         scene = scene_from_args(args)
         for note in validate_scene(scene):  # the service's rules and texts; a SceneInputError is a ValueError
             print(f"incision-plan: {note}", file=sys.stderr)
+        model = perturbation_model(args) if args.uncertainty else None
+        factors = factor_range(args.weight_sensitivity) if args.weight_sensitivity else None
+        bases = base_grid(read_bases(args.bases)) if args.bases else None
     except (ValueError, FileNotFoundError) as error:
         print(f"incision-plan: {error}", file=sys.stderr)
         return 2
@@ -144,6 +272,7 @@ def main(argv: list[str] | None = None) -> int:
         remaining = elapsed / done * (total - done)
         print(f"[{done}/{total}] {elapsed:6.1f} s elapsed, ~{remaining:5.1f} s left", file=sys.stderr, flush=True)
 
+    started = time.perf_counter()
     print(
         f"planning {scene.name}: {len(scene.candidates)} candidates x {scene.settings.steps} steps "
         f"on {args.processes} process(es), {args.engine} engine", file=sys.stderr, flush=True,
@@ -156,8 +285,38 @@ def main(argv: list[str] | None = None) -> int:
     plan_json = plan_to_json(plan)
     if refinement is not None:
         plan_json["refinement"] = refinement.to_json()
+
+    def run(jobs: list[tuple[Scene, np.ndarray]]) -> list[Any]:
+        return run_rollouts(jobs, rollout=rollout_engine(args.engine), processes=args.processes,
+                            progress=progress)
+
+    studies: dict[str, Any] = {}
+    uncertainty = intervals = base_study = None
+    if model is not None:
+        uncertainty = run_uncertainty(scene, plan, model, run=run, limit=args.study_candidates)
+        studies["uncertainty"] = uncertainty.to_json()
+    if factors is not None:
+        try:
+            intervals = weight_sensitivity(plan.candidates, plan.weights, factors)
+        except ValueError as error:
+            print(f"incision-plan: {error}", file=sys.stderr)
+            return 2
+        studies["weight_sensitivity"] = [i.to_json() for i in intervals]
+    if bases is not None:
+        base_study = run_bases(scene, bases, run=run)
+        studies["bases"] = base_study.to_json()
+    if studies:
+        plan_json = with_studies(plan_json, **studies)
     print(format_table(plan_json))
     print(format_summary(plan_json))
+    if uncertainty is not None:
+        print(format_uncertainty(uncertainty, plan_json))
+    if intervals is not None:
+        print(format_weight_intervals(intervals, plan_json))
+    if base_study is not None:
+        print(format_bases(base_study))
+    if studies:
+        print(f"wall time with the studies: {time.perf_counter() - started:.1f} s")
     if refinement is not None:
         print(f"refinement: F {refinement.grid_best_f:.6g} on the grid -> {refinement.best_f:.6g} "
               f"({100 * refinement.improvement:.2f} % lower) with {refinement.rollouts} more rollouts in "

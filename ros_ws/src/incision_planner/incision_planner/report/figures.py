@@ -50,6 +50,8 @@ __all__ = [
     "save_heatmap",
     "save_heatmaps",
     "save_scene_figure",
+    "save_study_maps",
+    "save_weight_intervals",
 ]
 
 DPI = 100
@@ -492,6 +494,85 @@ def save_scene_figure(
     fig.suptitle(f"{what} - {_scene_title(plan or {}, scene.name)}", fontsize=11)
     fig.legend(handles=_scene_legend(), loc="lower center", ncol=5, fontsize=8, frameon=False)
     fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.1, wspace=0.05)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+# ---- the studies (core/studies.py): P(feasible), the robust score, the weight intervals ----
+
+STUDY_SIZE_PX = (1400, 600)  # study_maps.png: P(feasible) | log10 F p90
+WEIGHTS_SIZE_PX = (900, 500)  # weight_intervals.png
+
+
+def save_study_maps(plan: Mapping[str, Any], path: Path) -> Path:
+    """Two heat maps of the uncertainty study over the candidate grid: the probability of staying feasible
+    (0..1) and the robust score (log10 of the 90th-percentile F); cells without draws grey, the robust optimum
+    outlined in cyan, the nominal one in white."""
+    study = plan["uncertainty"]
+    by_id = {int(r["candidate_id"]): r for r in study["candidates"]}
+    rows = plan["candidates"]
+    on_grid = candidates_on_grid(rows)
+    fig, axes = _new_figure(STUDY_SIZE_PX, 1, 2)
+    points = np.array([r["point"] for r in rows], dtype=float).reshape(-1, 3)
+    a, b = _scatter_axes(points)
+    cells = {int(r["candidate_id"]): (_index(r) if on_grid else (points[k, a], points[k, b]))
+             for k, r in enumerate(rows)}
+    p90 = {cid: math.log10(max(float(r["F_p90"]), LOG_FLOOR)) for cid, r in by_id.items()
+           if r["draws"] and r["F_p90"] is not None}
+    maps = (
+        ("P(feasible) over the draws", {cid: float(r["p_feasible"]) for cid, r in by_id.items() if r["draws"]},
+         Normalize(0.0, 1.0), "probability of staying feasible"),
+        ("robust score: 90th-percentile F", p90, _norm(list(p90.values())), r"$\log_{10}$ F (90th percentile)"),
+    )
+    cmap = colormaps[COLORMAP]
+    for ax, (title, values, norm, label) in zip(axes[0], maps, strict=True):
+        for cid, (x, y) in cells.items():
+            colour = cmap(norm(values[cid]))[:3] if cid in values else MISSING_RGB
+            ax.add_patch(Rectangle((x - 0.5, y - 0.5) if on_grid else (x - 0.004, y - 0.004),
+                                   1.0 if on_grid else 0.008, 1.0 if on_grid else 0.008, facecolor=colour,
+                                   edgecolor="white", linewidth=0.6))
+        for key, rgb in (("nominal_candidate_id", (1.0, 1.0, 1.0)), ("robust_candidate_id", OPTIMUM_RGB)):
+            cid = study.get(key)
+            if cid is not None and int(cid) in cells:
+                x, y = cells[int(cid)]
+                size = (1.0 if on_grid else 0.008) * (1 - 2 * OPTIMUM_INSET)
+                ax.add_patch(Rectangle((x - size / 2, y - size / 2), size, size, fill=False, edgecolor=rgb,
+                                       linewidth=OPTIMUM_LINEWIDTH_PT, zorder=5))
+        ax.autoscale_view()
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("grid index i = $y_r$" if on_grid else f"{'xyz'[a]} [m]")
+        ax.set_ylabel("grid index j = $z_r$" if on_grid else f"{'xyz'[b]} [m]")
+        ax.set_title(title, fontsize=11)
+        fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, fraction=0.046, pad=0.04).set_label(label)
+    model = study["model"]
+    fig.suptitle(f"Uncertainty study: {model['draws']} draws, rotation {model['rot_sigma_deg']:g} deg, translation "
+                 f"{model['trans_sigma_mm']:g} mm (robust optimum cyan, nominal white, grey: no draws)", fontsize=10)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def save_weight_intervals(plan: Mapping[str, Any], path: Path) -> Path:
+    """One bar per weight: the factor interval (log axis) over which the nominal optimum stays the optimum."""
+    intervals = plan["weight_sensitivity"]
+    fig, axes = _new_figure(WEIGHTS_SIZE_PX)
+    ax = axes[0, 0]
+    for y, item in enumerate(intervals):
+        low, high = item["factor_range"]
+        ax.plot([low, high], [y, y], color=MISSING_RGB, linewidth=8, solid_capstyle="butt")
+        ax.plot([item["low_factor"], item["high_factor"]], [y, y], color=colormaps[COLORMAP](0.6), linewidth=8,
+                solid_capstyle="butt")
+        for factor, who, align in ((item["low_factor"], item["low_runner_up"], "right"),
+                                   (item["high_factor"], item["high_runner_up"], "left")):
+            if who is not None:
+                ax.annotate(f"#{who}", (factor, y + 0.2), ha=align, fontsize=8)
+    ax.axvline(1.0, color="black", linewidth=0.8)
+    ax.set_xscale("log")
+    ax.set_yticks(range(len(intervals)), [f"{i['weight']} = {i['value']:g}" for i in intervals])
+    ax.set_xlabel("factor on the weight (the optimum holds over the coloured part; #id takes over beyond)")
+    ax.set_title("Weight sensitivity of the optimum (re-scored, no new rollouts)", fontsize=11)
+    fig.subplots_adjust(left=0.2, right=0.95, bottom=0.15)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
     return path

@@ -25,10 +25,12 @@ from .figures import (
     save_heatmap,
     save_heatmaps,
     save_scene_figure,
+    save_study_maps,
+    save_weight_intervals,
 )
 from .trace import Trace, optimal_trace
 
-__all__ = ["ReportFiles", "format_markdown", "write_report"]
+__all__ = ["ReportFiles", "format_markdown", "study_lines", "write_report"]
 
 SYNTHETIC_NOTE = (
     "**Synthetic scene.** The paper publishes no geometry: this scene was built to match its description "
@@ -177,6 +179,55 @@ def format_markdown(
     return "\n".join(lines)
 
 
+def study_lines(plan: Mapping[str, Any]) -> list[str]:
+    """The studies' sections of the report (core/studies.py): robust vs nominal optimum, the weight intervals,
+    the base x incision table. Empty when the plan has no study."""
+    rows = {r["candidate_id"]: r for r in plan["candidates"]}
+
+    def where(cid: Any) -> str:
+        return "-" if cid is None else f"#{cid} {_index_text(rows[cid])}"
+
+    lines: list[str] = []
+    study = plan.get("uncertainty")
+    if study:
+        lines += ["## Uncertainty study", "", f"Rule: {study['rule']}.", "",
+                  f"- robust optimum {where(study['robust_candidate_id'])}: P(feasible) "
+                  f"{_num(study['robust_p_feasible'], 3)}",
+                  f"- nominal optimum {where(study['nominal_candidate_id'])}: P(feasible) "
+                  f"{_num(study['nominal_p_feasible'], 3)}", "",
+                  "| candidate | draws | P(feasible) | F nominal | F mean | F p90 | F worst | worst distance [m] |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in study["candidates"]:
+            if r["draws"]:
+                lines.append(f"| {where(r['candidate_id'])} | {r['draws']} | {_num(r['p_feasible'], 3)} | "
+                             f"{_num(r['F_nominal'])} | {_num(r['F_mean'])} | {_num(r['F_p90'])} | "
+                             f"{_num(r['F_worst'])} | {_num(r['worst_min_distance_m'], 3)} |")
+        lines.append("")
+    intervals = plan.get("weight_sensitivity")
+    if intervals:
+        lines += ["## Weight sensitivity", "", "| weight | value | optimum holds for factors | below: | above: |",
+                  "|---|---:|---|---|---|"]
+        for i in intervals:
+            lines.append(f"| {i['weight']} | {i['value']:g} | {_num(i['low_factor'])} .. {_num(i['high_factor'])} "
+                         f"| {where(i['low_runner_up'])} | {where(i['high_runner_up'])} |")
+        lines.append("")
+    bases = plan.get("bases")
+    if bases:
+        ids = list(rows)
+        lines += ["## Base placement (F of each incision from each base)", "",
+                  "| base [m], yaw [rad] | " + " | ".join(where(c) for c in ids) + " |",
+                  "|---|" + "---:|" * len(ids)]
+        for row in bases["bases"]:
+            base = ", ".join(f"{x:+.3f}" for x in row["base"]["origin"]) + f"; {row['base']['yaw']:+.3f}"
+            cells = ("unreachable" if row["unreachable"] else _num(f) if f is not None else r.replace("_", " ")
+                     for f, r in zip(row["F"], row["reason"], strict=True))
+            lines.append(f"| {base} | " + " | ".join(cells) + " |")
+        best = bases.get("best")
+        lines += ["", f"Best (base, incision): base {best['base_index']}, {where(best['candidate_id'])}, F "
+                      f"{_num(best['F'], 6)}." if best else "No feasible (base, incision) pair.", ""]
+    return lines
+
+
 def write_report(
     plan: Mapping[str, Any], scene: Scene, out_dir: Path, *, trace: Trace | None = None, resimulate: bool = True,
     rollout: RolloutFunction | None = None,
@@ -214,12 +265,20 @@ def write_report(
             figures[f"{METRICS[key][0]}"] = heatmaps[key].path.name
         if not candidates_on_grid(plan["candidates"]):
             figures = {f"{k} (candidates not on a grid: scatter)": v for k, v in figures.items()}
+    if plan.get("uncertainty"):
+        figures["uncertainty: P(feasible) and the robust score"] = save_study_maps(
+            plan, out_dir / "study_maps.png").name
+    if plan.get("weight_sensitivity"):
+        figures["weight intervals"] = save_weight_intervals(plan, out_dir / "weight_intervals.png").name
     scene_path = save_scene_figure(scene, out_dir / "scene_3d.png", plan=plan, trace=trace)
     figures["scene and tool trace (Fig. 3)"] = scene_path.name
     notes = []
     if trace is not None:
         notes.append(f"The tool trace in `{scene_path.name}` was re-simulated with the core for the optimum: "
                      f"{len(trace)} joint states, outcome {trace.outcome.replace('_', ' ')}.")
+    studies = study_lines(plan)
+    if studies:  # one note: its table rows must not be separated by blank lines
+        notes.append("\n".join(studies))
     report_md = out_dir / "report.md"
     report_md.write_text(format_markdown(plan, scene_name=scene.name, figures=figures, notes=notes))
     return ReportFiles(out_dir=out_dir, report_md=report_md, heatmaps=heatmaps, heatmaps_grid=grid_path,
