@@ -207,6 +207,31 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
     return {"plan_s": result, **notes}
 
 
+def bench_study(scene: Scene, repeats: int) -> dict[str, Any]:
+    """The uncertainty study of ``make plan PLAN_ARGS="--uncertainty 32 --reg-rot-deg 1 --reg-trans-mm 2"``
+    (its default bound of candidates), offline on 1 and 2 processes: nominal plan + draws, seconds."""
+    from functools import partial
+
+    from incision_planner.apps.plan import STUDY_CANDIDATES
+    from incision_planner.core.search import run_rollouts
+    from incision_planner.core.studies import PerturbationModel, run_uncertainty
+
+    model = PerturbationModel(draws=32, rot_sigma_deg=1.0, trans_sigma_mm=2.0)
+    runs: dict[int, list[float]] = {1: [], 2: []}
+    for processes in runs:
+        for _ in range(repeats):
+            started = time.perf_counter()
+            plan = plan_scene(scene, rollout=fast.fast_rollout, processes=processes)
+            run_uncertainty(scene, plan, model, limit=STUDY_CANDIDATES,
+                            run=partial(run_rollouts, rollout=fast.fast_rollout, processes=processes))
+            runs[processes].append(time.perf_counter() - started)
+    return {"study_s": {"offline_1_process": _median(runs[1]), "offline_2_processes": _median(runs[2]),
+                        "ros_1_worker": None, "ros_2_workers": None},
+            "study_s_note": (f"32 draws (1 deg, 2 mm) for the {STUDY_CANDIDATES} best nominal candidates plus the "
+                             "nominal plan; the study does not run through the ROS graph yet (null)"),
+            "study_s_runs": runs}
+
+
 def bench_clouds(scene: Scene, repeats: int, sizes: tuple[int, ...]) -> list[dict[str, Any]]:
     points = scene.candidates.points[list(SCALING_CANDIDATES)]
     rows = []
@@ -377,6 +402,9 @@ def main(argv: list[str] | None = None) -> int:
     log("plans of the 60 candidates ...")
     plans = bench_plans(scene, repeats, side["reference_us_per_step"])
     log(f"  {plans['plan_s']}")
+    log("uncertainty study ...")
+    study = bench_study(scene, repeats)
+    log(f"  {study['study_s']}")
     log("cloud scaling ...")
     cloud_sizes = (1_000, 4_005, 10_000, 100_000)
     clouds = bench_clouds(scene, repeats, cloud_sizes)
@@ -394,6 +422,7 @@ def main(argv: list[str] | None = None) -> int:
         "fast_us_per_step": fast_us,
         "speedup": ref_us / fast_us,
         **plans,
+        **study,
         "cloud_scaling": cloud_rows,
         "cloud_scaling_builtin_4005": [r for r in clouds if r["size"] == 4_005],
         "cloud_scaling_growth_1k_to_100k": cloud_rows[-1]["us_per_step"] / cloud_rows[0]["us_per_step"],

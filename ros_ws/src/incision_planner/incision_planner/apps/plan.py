@@ -29,6 +29,7 @@ from ..core.studies import (
     UncertaintyStudy,
     WeightInterval,
     base_grid,
+    check_factor_range,
     run_bases,
     run_uncertainty,
     weight_sensitivity,
@@ -113,11 +114,13 @@ def perturbation_model(args: argparse.Namespace) -> PerturbationModel:
 
 
 def factor_range(text: str) -> tuple[float, float]:
+    """``--weight-sensitivity LOW:HIGH``, checked before anything is simulated."""
     try:
         low, high = (float(v) for v in text.split(":"))
+        return check_factor_range((low, high))
     except ValueError as error:
-        raise ValueError(f"--weight-sensitivity: expected LOW:HIGH, got {text!r}") from error
-    return low, high
+        raise ValueError(f"--weight-sensitivity: expected LOW:HIGH with 0 < LOW <= 1 <= HIGH, got {text!r} "
+                         f"({error})") from error
 
 
 def read_bases(text: str) -> str:
@@ -262,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
         model = perturbation_model(args) if args.uncertainty else None
         factors = factor_range(args.weight_sensitivity) if args.weight_sensitivity else None
         bases = base_grid(read_bases(args.bases)) if args.bases else None
+        if args.refine and (model or bases):
+            raise ValueError("--refine: not with --uncertainty or --bases (their draws are of the grid's candidates)")
     except (ValueError, FileNotFoundError) as error:
         print(f"incision-plan: {error}", file=sys.stderr)
         return 2
@@ -295,12 +300,8 @@ def main(argv: list[str] | None = None) -> int:
     if model is not None:
         uncertainty = run_uncertainty(scene, plan, model, run=run, limit=args.study_candidates)
         studies["uncertainty"] = uncertainty.to_json()
-    if factors is not None:
-        try:
-            intervals = weight_sensitivity(plan.candidates, plan.weights, factors)
-        except ValueError as error:
-            print(f"incision-plan: {error}", file=sys.stderr)
-            return 2
+    if factors is not None and plan.optimal_id is not None:
+        intervals = weight_sensitivity(plan.candidates, plan.weights, factors)
         studies["weight_sensitivity"] = [i.to_json() for i in intervals]
     if bases is not None:
         base_study = run_bases(scene, bases, run=run)

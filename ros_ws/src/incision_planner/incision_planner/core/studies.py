@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .linalg import matrix_to_quat, quat_to_matrix
 from .metrics import CostWeights, Weighting, cost_terms, weight_contributions
@@ -50,6 +51,7 @@ __all__ = [
     "WeightInterval",
     "apply_perturbation",
     "base_grid",
+    "check_factor_range",
     "contenders",
     "draw_result",
     "rotation_matrix",
@@ -77,7 +79,7 @@ def rotation_matrix(rotation_vector: Sequence[float]) -> np.ndarray:
     return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * (K @ K)
 
 
-def _vec3(value: Sequence[float], what: str) -> tuple[float, float, float]:
+def _vec3(value: ArrayLike, what: str) -> tuple[float, float, float]:
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{what}: expected 3 finite numbers, got {list(arr)}")
@@ -197,8 +199,9 @@ class PerturbationModel:
         values = normals * sigmas[None, :, None]
         centre = self.centre if self.centre is not None else _vec3(scene.tumour_center, "scene.tumour_center")
         return tuple(
-            Perturbation(rotation_vector=v[0], translation=v[1], centre=centre, forbidden_shift=v[2],
-                         tumour_shift=v[3])  # type: ignore[arg-type]  # (3,) arrays, checked by _vec3
+            Perturbation(rotation_vector=_vec3(v[0], "rotation"), translation=_vec3(v[1], "translation"),
+                         centre=centre, forbidden_shift=_vec3(v[2], "forbidden shift"),
+                         tumour_shift=_vec3(v[3], "tumour shift"))
             for v in values
         )
 
@@ -421,6 +424,14 @@ class WeightInterval:
                 "high_runner_up": self.high_runner_up}
 
 
+def check_factor_range(factor_range: Sequence[float]) -> tuple[float, float]:
+    """``(low, high)`` of a weight-sensitivity range; ValueError unless 0 < low <= 1 <= high < inf."""
+    low, high = (float(x) for x in factor_range)
+    if not (0.0 < low <= 1.0 <= high and math.isfinite(high)):
+        raise ValueError(f"weight_sensitivity.factor_range: need 0 < low <= 1 <= high, got {tuple(factor_range)}")
+    return low, high
+
+
 def weight_sensitivity(
     records: Sequence[CandidateRecord], weights: CostWeights, factor_range: tuple[float, float] = (0.1, 10.0),
 ) -> tuple[WeightInterval, ...]:
@@ -437,9 +448,7 @@ def weight_sensitivity(
     ValueError
         ``weight_sensitivity.factor_range`` not 0 < low <= 1 <= high, or no feasible record.
     """
-    low_limit, high_limit = (float(x) for x in factor_range)
-    if not (0.0 < low_limit <= 1.0 <= high_limit and math.isfinite(high_limit)):
-        raise ValueError(f"weight_sensitivity.factor_range: need 0 < low <= 1 <= high, got {factor_range}")
+    low_limit, high_limit = check_factor_range(factor_range)
     scored = [r for r in records if r.cost is not None and math.isfinite(r.cost.f)]
     if not scored:
         raise ValueError("weight_sensitivity: no feasible candidate to compare")
@@ -520,8 +529,9 @@ def scene_in_base(scene: Scene, base: BasePose) -> Scene:
     poses[:, 3:] = [matrix_to_quat(R.T @ quat_to_matrix(q / np.linalg.norm(q))) for q in poses[:, 3:]]
     grid = scene.grid
     if grid is not None:
-        grid = replace(grid, origin=tuple(points(grid.origin)[0]), axis_1=tuple(R.T @ np.asarray(grid.axis_1)),
-                       axis_2=tuple(R.T @ np.asarray(grid.axis_2)))
+        grid = replace(grid, origin=_vec3(points(np.asarray(grid.origin))[0], "grid.origin"),
+                       axis_1=_vec3(R.T @ np.asarray(grid.axis_1), "grid.axis_1"),
+                       axis_2=_vec3(R.T @ np.asarray(grid.axis_2), "grid.axis_2"))
     candidates = Candidates(points=points(scene.candidates.points), indices=scene.candidates.indices)
     return replace(
         scene, forbidden=points(scene.forbidden), tumour_center=points(scene.tumour_center)[0],
