@@ -257,3 +257,41 @@ def test_base_grid_and_list() -> None:
     assert [b.origin for b in listed] == [(0.0, 0.0, 0.0), (0.5, 0.0, 0.0)]
     with pytest.raises(ValueError, match="--bases"):
         base_grid("0,0")
+
+
+def test_cli_prints_the_studies_and_writes_them_to_plan_json_and_the_report(tmp_path, capsys) -> None:
+    from incision_planner.apps.plan import main
+
+    out, report = tmp_path / "plan.json", tmp_path / "report"
+    code = main(["--steps", "60", "--grid=-0.29,-0.0944,0.75:0.01:2-3:3-4", "--processes", "1", "--quiet",
+                 "--uncertainty", "3", "--reg-rot-deg", "1", "--reg-trans-mm", "2", "--weight-sensitivity",
+                 "--bases", "0,0,0;5,0,0", "--json", str(out), "--report", str(report)])
+    text = capsys.readouterr().out
+    assert code == 0
+    assert "robust optimum: index" in text and "nominal optimum: index" in text and "P(feasible)" in text
+    assert "[1] (+5.000, +0.000, +0.000) +0.0: unreachable from here for every candidate" in text
+    import json
+
+    plan = json.loads(out.read_text())
+    study = plan["uncertainty"]
+    assert study["nominal_candidate_id"] == plan["optimal"]["candidate_id"]
+    assert len(study["draws"]) == 3 * len(study["studied"]) and study["model"]["draws"] == 3
+    assert [i["weight"] for i in plan["weight_sensitivity"]] == list(CostWeights())
+    assert plan["bases"]["unreachable_bases"] == [1]
+    # the base at the planning frame's origin is the plan itself
+    assert plan["bases"]["bases"][0]["F"] == [row["F"] for row in plan["candidates"]]
+    markdown = (report / "report.md").read_text()
+    assert "## Uncertainty study" in markdown and "## Weight sensitivity" in markdown
+    assert "## Base placement" in markdown and "unreachable" in markdown
+    assert (report / "study_maps.png").is_file() and (report / "weight_intervals.png").is_file()
+
+
+def test_cli_rejects_a_bad_study_flag_before_simulating(capsys) -> None:
+    from incision_planner.apps.plan import main
+
+    assert main(["--weight-sensitivity", "2:10"]) == 2
+    assert "--weight-sensitivity" in capsys.readouterr().err
+    assert main(["--bases", "1,2"]) == 2
+    assert "--bases" in capsys.readouterr().err
+    assert main(["--uncertainty", "2", "--reg-rot-deg", "-1"]) == 2
+    assert "rot_sigma_deg" in capsys.readouterr().err

@@ -526,7 +526,8 @@ def scene_in_base(scene: Scene, base: BasePose) -> Scene:
 
     poses = np.asarray(scene.path_poses, dtype=float).copy()
     poses[:, :3] = points(poses[:, :3])
-    poses[:, 3:] = [matrix_to_quat(R.T @ quat_to_matrix(q / np.linalg.norm(q))) for q in poses[:, 3:]]
+    if base.yaw != 0.0:  # without a turn the orientations stay bit for bit (no quaternion round trip)
+        poses[:, 3:] = [matrix_to_quat(R.T @ quat_to_matrix(q / np.linalg.norm(q))) for q in poses[:, 3:]]
     grid = scene.grid
     if grid is not None:
         grid = replace(grid, origin=_vec3(points(np.asarray(grid.origin))[0], "grid.origin"),
