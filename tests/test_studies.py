@@ -295,3 +295,16 @@ def test_cli_rejects_a_bad_study_flag_before_simulating(capsys) -> None:
     assert "--bases" in capsys.readouterr().err
     assert main(["--uncertainty", "2", "--reg-rot-deg", "-1"]) == 2
     assert "rot_sigma_deg" in capsys.readouterr().err
+
+
+def test_a_candidate_excluded_by_its_own_motion_gets_no_draws() -> None:
+    """The anatomy does not move the robot: unreachable / IK / tracking exclusions hold in every draw."""
+    from incision_planner.core.studies import contenders
+
+    plan = _plan_of([(1.0, 3.0), (1.0, 2.0), (1.0, 4.0), (1.0, 5.0)])
+    moved = list(plan.candidates)
+    moved[2] = replace(moved[2], outcome=Outcome.UNREACHABLE, cost=None)
+    moved[3] = replace(moved[3], outcome=Outcome.VIOLATES_FORBIDDEN_REGION, cost=None)
+    plan = replace(plan, candidates=tuple(moved))
+    assert contenders(plan) == [1, 0, 3]  # feasible by F, then the forbidden region's, never the unreachable
+    assert contenders(plan, limit=2) == [1, 0]

@@ -86,6 +86,11 @@ def _vec3(value: ArrayLike, what: str) -> tuple[float, float, float]:
     return float(arr[0]), float(arr[1]), float(arr[2])
 
 
+def _finite(value: float) -> float | None:
+    """JSON has no NaN: a value that is not finite is written as null (as core.plan does)."""
+    return float(value) if math.isfinite(value) else None
+
+
 # ---------------------------------------------------------------------------------------------- uncertainty
 @dataclass(frozen=True)
 class Perturbation:
@@ -228,9 +233,7 @@ class DrawResult:
 
     def to_json(self) -> dict[str, Any]:
         return {"candidate_id": self.candidate_id, "draw": self.draw, "reason": self.outcome.label,
-                "F": self.f if math.isfinite(self.f) else None,
-                "min_forbidden_distance_m": (self.min_forbidden_distance_m
-                                             if math.isfinite(self.min_forbidden_distance_m) else None)}
+                "F": _finite(self.f), "min_forbidden_distance_m": _finite(self.min_forbidden_distance_m)}
 
 
 def draw_result(candidate_id: int, draw: int, result: RolloutResult, weights: CostWeights) -> DrawResult:
@@ -253,8 +256,8 @@ def contenders(plan: PlanResult, limit: int = 0) -> list[int]:
     the study's cost, stated in its answer.
     """
     feasible = sorted((r for r in plan.candidates if r.feasible), key=lambda r: (r.cost.f, r.candidate_id))  # type: ignore[union-attr]
-    touching = [r for r in plan.candidates if r.outcome is Outcome.VIOLATES_FORBIDDEN_REGION]
-    ids = [r.candidate_id for r in (*feasible, *touching)]
+    others = [r for r in plan.candidates if not r.feasible and r.outcome not in _MOTION_OUTCOMES]
+    ids = [r.candidate_id for r in (*feasible, *others)]
     return ids[:limit] if limit > 0 else ids
 
 
@@ -273,12 +276,9 @@ class CandidateRobustness:
     nominal_f: float
 
     def to_json(self) -> dict[str, Any]:
-        def num(x: float) -> float | None:
-            return float(x) if math.isfinite(x) else None
-
         return {"candidate_id": self.candidate_id, "draws": self.draws, "p_feasible": self.p_feasible,
-                "F_mean": num(self.f_mean), "F_p90": num(self.f_p90), "F_worst": num(self.f_worst),
-                "worst_min_distance_m": num(self.worst_min_distance_m), "F_nominal": num(self.nominal_f)}
+                "F_mean": _finite(self.f_mean), "F_p90": _finite(self.f_p90), "F_worst": _finite(self.f_worst),
+                "worst_min_distance_m": _finite(self.worst_min_distance_m), "F_nominal": _finite(self.nominal_f)}
 
 
 @dataclass(frozen=True)
