@@ -548,6 +548,7 @@ def save_study_maps(plan: Mapping[str, Any], path: Path) -> Path:
     model = study["model"]
     fig.suptitle(f"Uncertainty study: {model['draws']} draws, rotation {model['rot_sigma_deg']:g} deg, translation "
                  f"{model['trans_sigma_mm']:g} mm (robust optimum cyan, nominal white, grey: no draws)", fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.95, wspace=0.4)  # room for the left colour bar's label
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
     return path
@@ -568,6 +569,7 @@ def save_weight_intervals(plan: Mapping[str, Any], path: Path) -> Path:
             if who is not None:
                 ax.annotate(f"#{who}", (factor, y + 0.2), ha=align, fontsize=8)
     ax.axvline(1.0, color="black", linewidth=0.8)
+    ax.set_ylim(-0.7, len(intervals) - 0.3)  # room for the runner-up labels above each bar
     ax.set_xscale("log")
     ax.set_yticks(range(len(intervals)), [f"{i['weight']} = {i['value']:g}" for i in intervals])
     ax.set_xlabel("factor on the weight (the optimum holds over the coloured part; #id takes over beyond)")
