@@ -947,3 +947,18 @@ def test_one_million_points_is_fast():
     t2 = time.perf_counter()
     np.testing.assert_array_equal(out.points, pts.astype(np.float32))
     assert t1 - t0 < 1.0 and t2 - t1 < 1.0, (t1 - t0, t2 - t1)  # ~20 ms and ~10 ms here; generous for CI
+
+
+def test_a_study_draw_travels_in_its_rollout_job_bit_for_bit() -> None:
+    """The perturbation a worker applies is the one the study drew (RolloutJob's appended fields)."""
+    from incision_planner.core.studies import PerturbationModel
+    from incision_planner.ros.messages import job_perturbation, make_job, set_job_perturbation
+
+    scene = load_scene(Path(__file__).resolve().parent.parent
+                       / "ros_ws/src/incision_planner/incision_planner/core/data/nephrectomy")
+    draws = PerturbationModel(draws=2, rot_sigma_deg=1.0, trans_sigma_mm=2.0, forbidden_shift_sigma_mm=0.5,
+                              tumour_shift_sigma_mm=0.5, seed=4).sample(scene)
+    job = make_job("plan_x", 3, "/worker", 0, 7, (1, 2), np.array([0.1, 0.2, 0.3]))
+    assert job_perturbation(job) is None  # an ordinary job: the plan scene as it is
+    set_job_perturbation(job, 1, draws[1])
+    assert job.draw == 1 and job_perturbation(job) == draws[1]

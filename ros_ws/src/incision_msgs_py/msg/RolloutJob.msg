@@ -10,3 +10,13 @@ geometry_msgs/Point point              # candidate incision point, base frame
 bool publish_optimum                   # the plan's optimum, run again after the ranking: publish its joint
                                        # states on optimal_joint_states (frame <plan_id>/optimum) and its
                                        # trace markers, not on rollout_joint_states
+# A draw of an uncertainty study (incision_planner core/studies.py): the worker runs the plan scene with the
+# anatomy moved (p -> R(rotation_vector) (p - centre) + centre + translation, then the forbidden cloud by
+# forbidden_shift and the tumour by tumour_shift; base frame, rad and m); the path and the incision stay.
+bool perturbed                         # false: the plan scene as it is (every other job)
+uint32 draw                            # the draw's number in its study
+geometry_msgs/Vector3 rotation_vector
+geometry_msgs/Vector3 translation
+geometry_msgs/Point centre
+geometry_msgs/Vector3 forbidden_shift
+geometry_msgs/Vector3 tumour_shift

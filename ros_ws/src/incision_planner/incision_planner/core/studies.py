@@ -1,7 +1,8 @@
 """Studies of a plan a surgeon can trust: registration error and organ shift, the weights, the robot's base.
 
-Three studies, all ROS-free, all built from ordinary rollouts (``search.run_rollouts`` offline, RolloutJobs on
-the graph) or from stored sets (no rollout at all):
+Three studies, all ROS-free, all built from ordinary rollouts (``search.run_rollouts`` offline; a simulator
+worker runs a draw that a RolloutJob carries, though the planner does not hand out study jobs yet) or from
+stored sets (no rollout at all):
 
 * **Uncertainty** (:class:`PerturbationModel`, :func:`apply_perturbation`, :func:`summarize_uncertainty`).
   The model: the robot executes what was planned *in its base frame* -- the incision point and the tool-tip

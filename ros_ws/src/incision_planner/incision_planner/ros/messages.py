@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
-from geometry_msgs.msg import Point
+from geometry_msgs.msg import Point, Vector3
 from incision_msgs_py.msg import (
     CandidateScore,
     GridSpec,
@@ -24,6 +24,7 @@ from ..core.plan import plan_document
 from ..core.rollout import Outcome, RolloutResult, SimulationSettings
 from ..core.scene import CandidateGrid, Candidates, Scene
 from ..core.search import CandidateRecord, record_from_rollout
+from ..core.studies import Perturbation
 from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array
 
 
@@ -161,6 +162,28 @@ def make_job(plan_id: str, job_id: int, worker: str, attempt: int, candidate_id:
     job.index = [int(index[0]), int(index[1])]
     job.point = point_msg(point)
     return job
+
+
+_PERTURBATION_FIELDS = ("rotation_vector", "translation", "centre", "forbidden_shift", "tumour_shift")
+
+
+def set_job_perturbation(job: RolloutJob, draw: int, perturbation: Perturbation) -> RolloutJob:
+    """Mark ``job`` as draw ``draw`` of an uncertainty study, run with the anatomy moved by ``perturbation``."""
+    job.perturbed = True
+    job.draw = int(draw)
+    for name in _PERTURBATION_FIELDS:
+        x, y, z = getattr(perturbation, name)
+        setattr(job, name, Point(x=x, y=y, z=z) if name == "centre" else Vector3(x=x, y=y, z=z))
+    return job
+
+
+def job_perturbation(job: RolloutJob) -> Perturbation | None:
+    """The anatomy's displacement a job asks for (None for an ordinary job); ValueError names a bad field."""
+    if not job.perturbed:
+        return None
+    values = {name: (getattr(job, name).x, getattr(job, name).y, getattr(job, name).z)
+              for name in _PERTURBATION_FIELDS}
+    return Perturbation(**values)
 
 
 def _result_for(job: RolloutJob, worker: str) -> RolloutResultMsg:

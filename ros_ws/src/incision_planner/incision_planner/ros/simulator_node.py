@@ -28,8 +28,9 @@ from ..core.chain import ToolChain
 from ..core.engines import ENGINES, rollout_engine
 from ..core.rollout import SimulationSettings
 from ..core.scene import Scene
+from ..core.studies import apply_perturbation
 from . import topics
-from .messages import failed_result_msg, plan_scene_to_core, point_array, rollout_result_to_msg
+from .messages import failed_result_msg, job_perturbation, plan_scene_to_core, point_array, rollout_result_to_msg
 from .params import declare_parameters
 from .runtime import spin_node
 from .visualization import trace_markers
@@ -155,7 +156,9 @@ class SimulatorNode(Node):
                 continue
             point = point_array(job.point)
             try:
-                result = self._rollout(entry.scene, point, entry.settings)
+                perturbation = job_perturbation(job)  # a study's draw: the anatomy moved, the plan kept
+                scene = entry.scene if perturbation is None else apply_perturbation(entry.scene, perturbation)
+                result = self._rollout(scene, point, entry.settings)
             except Exception as error:  # a bug must not kill the worker: report it (the planner re-runs the
                 # job elsewhere, then gives up after max_attempts) and carry on
                 self.get_logger().error(f"plan {job.plan_id} job {job.job_id}: rollout failed: {error!r}")
