@@ -34,6 +34,7 @@ from incision_planner.core.scene import (
 )
 from incision_planner.core.trajectory import minimum_jerk
 from incision_planner.core.validation import (
+    MIN_TUMOUR_RADIUS,
     SceneInputError,
     check_path_spacing,
     check_points,
@@ -180,6 +181,55 @@ def test_the_enclosing_sphere_needs_four_points() -> None:
     assert radius == pytest.approx(1.0, abs=1e-12)
     error = _error(lambda: enclosing_sphere(points[:3]))
     assert str(error) == "tumour: need at least 4 points (T, 3) to fit a sphere, got (3, 3)"
+
+
+def _disc(centre: np.ndarray, radius: float, normal: np.ndarray) -> np.ndarray:
+    """A flat disc of points: its centre, and rings up to the rim at ``radius``, 12 angles each (every point has
+    its mirror image through the centre)."""
+    u = np.cross(normal, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal / np.linalg.norm(normal), u)
+    angles = np.arange(12) * (2 * np.pi / 12)
+    rings = [centre + r * (np.cos(a) * u + np.sin(a) * v) for r in (0.25 * radius, radius) for a in angles]
+    return np.array([centre, *rings])
+
+
+def test_defect6_degenerate_tumour_clouds_get_their_enclosing_sphere() -> None:
+    """Issue 13 defect 6: coincident, collinear and coplanar clouds have no least-squares sphere (its
+    minimum-norm solution put the centre ~0.5 m away); each gets the sphere about its bounding box's centre
+    that encloses it (at least MIN_TUMOUR_RADIUS), with a note."""
+    c = np.array([-0.41, -0.11, 0.71])  # the built-in tumour's centre, away from the origin
+    notes: list[str] = []
+    centre, radius = enclosing_sphere(np.tile(c, (4, 1)), notes)  # 4 identical points
+    np.testing.assert_allclose(centre, c, atol=1e-15)
+    assert radius == MIN_TUMOUR_RADIUS
+    assert "4 points are coincident" in notes[0] and "raised to the minimum 0.001 m" in notes[1]
+
+    notes = []
+    centre, radius = enclosing_sphere(_disc(c, 0.005, np.array([0.3, -0.2, 1.0])), notes)  # a 1 cm disc
+    np.testing.assert_allclose(centre, c, atol=1e-12)
+    assert radius == pytest.approx(0.005, abs=1e-12)
+    assert len(notes) == 1 and "are coplanar" in notes[0]
+
+    notes = []
+    a, b = c, c + np.array([0.012, -0.016, 0.0])  # a 2 cm segment
+    centre, radius = enclosing_sphere(a + np.linspace(0.0, 1.0, 9)[:, None] * (b - a), notes)
+    np.testing.assert_allclose(centre, (a + b) / 2, atol=1e-12)
+    assert radius == pytest.approx(0.01, abs=1e-12)
+    assert len(notes) == 1 and "are collinear" in notes[0]
+
+    # a disc 1 um thick: the fit is full rank but its centre is far off the disc; every point stays enclosed in a
+    # sphere no larger than the disc's
+    disc = _disc(c, 0.005, np.array([0.0, 0.0, 1.0]))
+    disc[1::2, 2] += 1e-6
+    notes = []
+    centre, radius = enclosing_sphere(disc, notes)
+    assert np.all(np.linalg.norm(disc - centre, axis=1) <= radius + 1e-15)
+    assert radius <= 0.005 + 1e-6 and "nearly flat" in notes[0]
+
+    notes = []
+    enclosing_sphere(c + np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]), notes)
+    assert notes == []  # a sphere's points: the fit, no note
 
 
 def test_the_tumour_sphere_must_be_finite() -> None:

@@ -24,7 +24,7 @@ from .proximity import RepulsionParams
 from .readers import read_array
 from .robots import RobotSpec, robot_entry
 from .rollout import SimulationSettings
-from .validation import check_candidate_points, check_grid, check_tumour_points
+from .validation import MIN_TUMOUR_RADIUS, check_candidate_points, check_grid, check_tumour_points
 
 BUILTIN_SCENE_DIR = Path(__file__).resolve().parent / "data" / "nephrectomy"
 
@@ -322,12 +322,18 @@ def settings_to_json(settings: SimulationSettings, weights: CostWeights) -> dict
     }
 
 
-def enclosing_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """A sphere enclosing a tumour cloud: (centre (3,), radius), same frame as ``points`` (T, 3), T >= 4.
+def enclosing_sphere(points: np.ndarray, notes: list[str] | None = None) -> tuple[np.ndarray, float]:
+    """A sphere enclosing a tumour cloud: (centre (3,), radius), same frame as ``points`` (T, 3), T >= 4, metres.
 
     The centre is the least-squares sphere through the points (|p|^2 = 2 c.p + k is linear in c and k; exact
     for a sampled sphere surface such as the built-in scene's tumour), the radius the distance to the farthest
     point, so that every point is enclosed (the paper encloses the tumour in a sphere, section VI).
+
+    A degenerate cloud has no such sphere: coincident, collinear or coplanar points (the fit is rank-deficient
+    and its minimum-norm solution puts the centre anywhere along the missing directions), or a fit whose centre
+    lies outside the cloud's bounding box (a nearly flat cloud). Its sphere is centred on the bounding box's
+    centre instead (the midpoint of a segment, the centre of a symmetric disc), and a finding is appended to
+    ``notes``. The radius is at least MIN_TUMOUR_RADIUS, so that a point-like tumour still counts (noted too).
 
     Raises
     ------
@@ -336,9 +342,27 @@ def enclosing_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
     """
     points = np.asarray(points, dtype=float)
     check_tumour_points(points)
-    design = np.hstack([2.0 * points, np.ones((len(points), 1))])
-    solution, *_ = np.linalg.lstsq(design, np.einsum("ij,ij->i", points, points), rcond=None)
-    centre = solution[:3]
-    if not np.all(np.isfinite(centre)):
-        centre = points.mean(axis=0)
-    return centre, float(np.max(np.linalg.norm(points - centre, axis=1)))
+    findings = []
+    low, high = points.min(axis=0), points.max(axis=0)
+    extent = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)  # (3,) descending
+    span = int(np.sum(extent > 1e-9 * max(float(extent[0]), 1e-300)))  # dimensions the cloud spans: 0..3
+    centre = None
+    if span == 3:
+        design = np.hstack([2.0 * points, np.ones((len(points), 1))])
+        solution, *_ = np.linalg.lstsq(design, np.einsum("ij,ij->i", points, points), rcond=None)
+        margin = 1e-6 * float(np.linalg.norm(high - low))
+        if np.all(np.isfinite(solution)) and np.all(solution[:3] >= low - margin) \
+                and np.all(solution[:3] <= high + margin):
+            centre = solution[:3]
+    if centre is None:
+        centre = 0.5 * (low + high)
+        shape = ("coincident", "collinear", "coplanar", "nearly flat")[span]
+        findings.append(f"tumour: the {len(points)} points are {shape}, no sphere fits them: using the sphere "
+                        f"about their bounding box's centre that encloses them")
+    radius = float(np.max(np.linalg.norm(points - centre, axis=1)))
+    if radius < MIN_TUMOUR_RADIUS:
+        findings.append(f"tumour: enclosing radius {radius:.3g} m raised to the minimum {MIN_TUMOUR_RADIUS:g} m")
+        radius = MIN_TUMOUR_RADIUS
+    if notes is not None:
+        notes += findings
+    return centre, radius

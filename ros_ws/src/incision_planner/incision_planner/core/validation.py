@@ -34,6 +34,7 @@ __all__ = [
     "MIN_JERK_PEAK_FACTOR",
     "MIN_PATH_POSES",
     "MIN_TUMOUR_POINTS",
+    "MIN_TUMOUR_RADIUS",
     "POSE_COMPONENTS",
     "SceneInputError",
     "check_candidate_points",
@@ -462,6 +463,8 @@ def check_grid(grid: CandidateGrid) -> None:
 
 #: Fewest points a sphere is fitted to (4 unknowns: the centre and |c|^2 - r^2).
 MIN_TUMOUR_POINTS = 4
+#: m; the smallest tumour sphere fitted to a cloud (coincident points would give rho = 0, which disables F_delta).
+MIN_TUMOUR_RADIUS = 1e-3
 
 
 def check_tumour_points(points: NDArray[np.float64]) -> None:

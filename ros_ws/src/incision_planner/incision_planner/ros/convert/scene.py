@@ -92,8 +92,9 @@ def scene_from_msgs(
     frame = check_frames(frames, expected_frame)
 
     tumour_points = tumour_arr.points if tumour_arr is not None else np.zeros((0, 3))
+    notes: list[str] = []
     if len(tumour_points):
-        centre, radius = enclosing_sphere(tumour_points)
+        centre, radius = enclosing_sphere(tumour_points, notes)  # notes a degenerate cloud
         radius = tumour_radius or radius
     else:
         centre, radius = np.zeros(3), 0.0
@@ -102,7 +103,6 @@ def scene_from_msgs(
         path_poses=path_arr.poses, tumour_cloud=tumour_points, kidney_cloud=np.zeros((0, 3)),
     )
 
-    notes: list[str] = []
     for name, cloud in (("forbidden", forbidden_arr), ("tumour", tumour_arr)):
         if cloud is not None and cloud.dropped_nonfinite:
             notes.append(f"{name}: dropped {cloud.dropped_nonfinite} non-finite point(s), {len(cloud)} left")
