@@ -356,3 +356,46 @@ def test_a_pause_of_the_planner_itself_is_not_the_workers_silence() -> None:
     for k in range(1, 111):  # then the worker really falls silent: the plan fails as without a pause
         s.tick(23.0 + 0.1 * k)
     assert [v.kind for v in plan.verdicts] == [PlanVerdict.NO_WORKER]
+
+
+def test_defect5_a_planner_pause_neither_fails_nor_reassigns_its_running_jobs() -> None:
+    """Issue 13 defect 5: frozen 14 s while its worker kept sending heartbeats, the planner hands out jobs
+    (its timer's first act) before it has read the heartbeats queued meanwhile. The worker is not declared
+    gone: its jobs stay with it (a re-assignment with max_attempts = 1 would fail the plan), and their results
+    complete the plan."""
+    plan = Plan(k=2, max_attempts=1)
+    s = plan.session
+    s.heartbeat("w", 0.0, idle=True)
+    orders = s.dispatch(0.0)
+    assert [o.worker for o in orders] == ["w", "w"]
+    for k in range(1, 11):
+        s.heartbeat("w", 0.1 * k, idle=False)
+        s.dispatch(0.1 * k)
+        s.tick(0.1 * k)
+    assert s.dispatch(15.0) == []  # resumed: the last heartbeat read is 14 s old
+    assert s.tick(15.0) == [] and plan.verdicts == []
+    s.heartbeat("w", 15.01, idle=False)  # the queued heartbeats
+    for order in orders:
+        assert s.on_result(reply(order), 15.1).intake is Intake.ACCEPTED
+    assert s.on_scores("p", "ranking", plan.ranking(optimal=1), 15.2)
+    optimum = plan.optimum_order(15.2)
+    assert (optimum.worker, optimum.attempt) == ("w", 0)
+    s.on_result(reply(optimum), 15.3)
+    plan.stream(15.3)
+    assert plan.verdicts == [Verdict(PlanVerdict.DONE)]
+
+
+def test_after_a_pause_a_worker_that_really_stopped_is_still_found_out() -> None:
+    """The pause takes no time off a worker's silence after it: its jobs go to another worker as without it."""
+    plan = Plan(k=1)
+    s = plan.session
+    s.heartbeat("w", 0.0, idle=False)
+    (order,) = s.dispatch(0.0)
+    s.tick(0.5)
+    s.dispatch(20.0)  # a pause: w's heartbeat of 0.0 counts as one of 19.5
+    for k in range(1, 25):  # the timer runs again: w silent up to 2.9 s of running time, live
+        s.heartbeat("v", 20.0 + 0.1 * k, idle=True)
+        assert s.dispatch(20.0 + 0.1 * k) == []
+        s.tick(20.0 + 0.1 * k)
+    (again,) = s.dispatch(22.6)  # 3.1 s: gone, its job re-assigned
+    assert (again.job_id, again.worker, again.attempt) == (order.job_id, "v", 1)

@@ -82,6 +82,20 @@ class Dispatcher:
             else:
                 self._idle_since.pop(worker, None)
 
+    def pause(self, since: float, until: float) -> None:
+        """The planner itself did not run from ``since`` to ``until`` (s): heartbeats queued meanwhile are not
+        read yet, so the pause counts as no time: every heartbeat, idle report and hand-out up to ``since`` moves
+        ``until - since`` later (no worker is declared gone and no job re-assigned for it)."""
+        by = until - since
+        with self._lock:
+            for clock in (self._heartbeats, self._idle_since):
+                for worker, t in clock.items():
+                    clock[worker] = t + by if t <= since else t
+            for plan in self._plans.values():
+                for job in plan.jobs.values():
+                    if job.worker is not None and job.assigned_at <= since:
+                        job.assigned_at += by
+
     def live_workers(self, now: float) -> list[str]:
         with self._lock:
             return self._live(now)

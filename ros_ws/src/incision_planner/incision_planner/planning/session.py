@@ -352,6 +352,7 @@ class Session(Generic[ResultT, ScoresT]):
     def dispatch(self, now: float) -> list[JobOrder]:
         """Hand pending jobs to workers with room: the orders to publish."""
         with self._lock:
+            self._clock(now, tick=False)
             optimum_of = {p.optimum.key: p for p in self._plans.values() if p.optimum is not None}
             orders = []
             for job in self.dispatcher.assign(now):
@@ -427,7 +428,7 @@ class Session(Generic[ResultT, ScoresT]):
         candidate is feasible; else when the optimum's re-run is in, result and joint states. Failing that,
         in this order: a job failed ``max_attempts`` times (FAILED_ATTEMPTS); no worker alive, and none heard
         of for ``no_worker_timeout_s`` since the plan started or the planner resumed from a pause (ticks more
-        than PAUSE_S apart) (NO_WORKER); older than ``plan_timeout_s`` (TIMED_OUT). Once the optimum's job is
+        than PAUSE_S apart: :meth:`_clock`) (NO_WORKER); older than ``plan_timeout_s`` (TIMED_OUT). Once the optimum's job is
         out, each of these (and its joint states still missing STREAM_WAIT_S after its result) is OPTIMUM_LOST
         instead: the ranking stands. Before the ranking, with every candidate answered: the last result older
         than RESEND_AFTER_S, and no re-send for as long, within ``scorer_timeout_s``: RESEND; beyond
@@ -485,9 +486,7 @@ class Session(Generic[ResultT, ScoresT]):
         resends: list[Resend[ResultT]] = []
         finished = []
         with self._lock:
-            if self._last_tick is not None and now - self._last_tick > self.PAUSE_S:
-                self._resumed_at = now
-            self._last_tick = now
+            self._clock(now, tick=True)
             for plan in list(self._plans.values()):
                 if plan.verdict is not None:
                     continue
@@ -503,6 +502,18 @@ class Session(Generic[ResultT, ScoresT]):
         return resends
 
     # ------------------------------------------------------------------ internals (under self._lock)
+    def _clock(self, now: float, tick: bool) -> None:
+        """The timer ticks every 0.1 s: a tick, or a dispatch, more than PAUSE_S after the last tick is the
+        planner resuming from a pause (stopped, starved), with the heartbeats that arrived meanwhile still
+        queued. Whichever of the two comes first counts the workers' silence from now on, and takes the pause
+        off their clocks (no worker is gone, no job re-assigned for it)."""
+        if self._last_tick is not None and now - self._last_tick > self.PAUSE_S:
+            self._resumed_at = now
+            self.dispatcher.pause(self._last_tick, now)
+            self._last_tick = now
+        elif tick:
+            self._last_tick = now
+
     def _ranked(self, plan: _PlanState[ResultT, ScoresT]) -> bool:
         return plan.ranking is not None and plan.ranking.complete and self.dispatcher.is_complete(plan.plan_id)
 
