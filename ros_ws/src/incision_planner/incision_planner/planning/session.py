@@ -428,7 +428,7 @@ class Session(Generic[ResultT, ScoresT]):
         candidate is feasible; else when the optimum's re-run is in, result and joint states. Failing that,
         in this order: a job failed ``max_attempts`` times (FAILED_ATTEMPTS); no worker alive, and none heard
         of for ``no_worker_timeout_s`` since the plan started or the planner resumed from a pause (ticks more
-        than PAUSE_S apart: :meth:`_clock`) (NO_WORKER); older than ``plan_timeout_s`` (TIMED_OUT). Once the optimum's job is
+        than PAUSE_S apart) (NO_WORKER); older than ``plan_timeout_s`` (TIMED_OUT). Once the optimum's job is
         out, each of these (and its joint states still missing STREAM_WAIT_S after its result) is OPTIMUM_LOST
         instead: the ranking stands. Before the ranking, with every candidate answered: the last result older
         than RESEND_AFTER_S, and no re-send for as long, within ``scorer_timeout_s``: RESEND; beyond
