@@ -23,11 +23,12 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
 from incision_planner.core.admittance import AdmittanceGains
-from incision_planner.core.scene import load_scene
+from incision_planner.core.scene import builtin_scene, load_scene, share_clouds
 from incision_planner.core.validation import SceneInputError, check_frames, check_path_spacing
 from incision_planner.ros.convert import (
     CloudArray,
     PathArray,
+    SceneCache,
     array_to_cloud,
     array_to_pose_array,
     cloud_to_array,
@@ -35,6 +36,7 @@ from incision_planner.ros.convert import (
     pose_array_to_array,
     scene_from_msgs,
 )
+from incision_planner.ros.messages import make_plan_scene, plan_scene_to_core
 
 SCENE = Path("/work/shared/scenes/nephrectomy")
 #: the paper's PD stiffness k1 = 1000, from which the spacing bounds below are derived by hand
@@ -947,3 +949,45 @@ def test_one_million_points_is_fast():
     t2 = time.perf_counter()
     np.testing.assert_array_equal(out.points, pts.astype(np.float32))
     assert t1 - t0 < 1.0 and t2 - t1 < 1.0, (t1 - t0, t2 - t1)  # ~20 ms and ~10 ms here; generous for CI
+
+
+def test_defect8_an_unchanged_scene_is_one_copy_for_every_plan():
+    """Issue 13 defect 8: the plans of an unchanged scene share its clouds, in the planner (the same scene
+    messages are converted once) and in a worker (an equal cloud of the next plan scene is the one it holds)."""
+    scene = builtin_scene()
+    msgs = (array_to_cloud(scene.forbidden, scene.frame_id, dtype=np.float64),
+            array_to_cloud(scene.tumour_cloud, scene.frame_id, dtype=np.float64),
+            array_to_pose_array(scene.path_poses, scene.frame_id), None)
+    conversions = []
+
+    def convert(inputs):
+        conversions.append(inputs)
+        return scene_from_msgs(scene, *inputs)
+
+    cache = SceneCache()
+    first = cache.get(msgs, lambda: convert(msgs))
+    second = cache.get(msgs, lambda: convert(msgs))
+    assert len(conversions) == 1 and second.scene.forbidden is first.scene.forbidden
+    # a new message (published again, equal): converted again, and it shares the clouds it has in common
+    again = (array_to_cloud(scene.forbidden, scene.frame_id, dtype=np.float64), *msgs[1:])
+    third = cache.get(again, lambda: convert(again))
+    assert len(conversions) == 2 and third.scene.forbidden is not first.scene.forbidden
+    shared = share_clouds(third.scene, first.scene)
+    assert shared.forbidden is first.scene.forbidden and shared.tumour_cloud is first.scene.tumour_cloud
+    # a conversion that raises leaves nothing cached
+    with pytest.raises(ValueError, match="boom"):
+        cache.get(msgs, lambda: (_ for _ in ()).throw(ValueError("boom")))
+    assert cache.get(msgs, lambda: convert(msgs)).scene.forbidden is not first.scene.forbidden
+
+    # a worker: two plans' scenes of the same geometry hold one forbidden cloud; a changed one is its own
+    def plan_scene(plan_id, forbidden):
+        return plan_scene_to_core(make_plan_scene(plan_id, scene.frame_id, forbidden, scene.tumour_center,
+                                                  scene.tumour_radius, scene.path_poses, scene.duration,
+                                                  scene.settings, scene.weights, False, 4))[0]
+
+    a, b = plan_scene("a", scene.forbidden), plan_scene("b", scene.forbidden)
+    assert b.forbidden is not a.forbidden and share_clouds(b, a).forbidden is a.forbidden
+    moved = plan_scene("c", scene.forbidden + [0.0, 0.0, 1e-3])
+    kept = share_clouds(moved, a)
+    assert kept.forbidden is not a.forbidden
+    np.testing.assert_array_equal(kept.forbidden, scene.forbidden + [0.0, 0.0, 1e-3])

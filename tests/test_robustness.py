@@ -29,7 +29,7 @@ from graph_helpers import Client, graph_env, private_domain
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-from incision_msgs_py.msg import RolloutJob, RolloutResult, WorkerStatus
+from incision_msgs_py.msg import PlannerSession, RolloutJob, RolloutResult, WorkerStatus
 from incision_msgs_py.srv import PlanIncision
 from mcap.reader import make_reader
 from rclpy.executors import SingleThreadedExecutor
@@ -482,6 +482,9 @@ class FakeWorker:
         self.status = self.node.create_publisher(WorkerStatus, topics.WORKER_STATUS, topics.HEARTBEAT)
         self.results = self.node.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
         self.job_sub = self.node.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
+        self.session_id = ""  # the planner session it serves, as a worker does
+        self.node.create_subscription(PlannerSession, topics.PLANNER_SESSION,
+                                      lambda msg: setattr(self, "session_id", msg.session_id), topics.LATCHED)
         self.node.create_timer(0.2, self._heartbeat)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -495,7 +498,7 @@ class FakeWorker:
             pass
 
     def _heartbeat(self) -> None:
-        self.status.publish(WorkerStatus(worker=self.worker, queued=0, busy=False))
+        self.status.publish(WorkerStatus(worker=self.worker, queued=0, busy=False, session_id=self.session_id))
 
     def ready(self) -> bool:
         """Matched with the planner (jobs, heartbeats) and the scorer (results)."""
@@ -508,7 +511,8 @@ class FakeWorker:
         with self._lock:
             kind = self.kinds[len(self.jobs) % len(self.kinds)]
             self.jobs.append(job)
-        msg = RolloutResult(plan_id=job.plan_id, job_id=job.job_id, worker=self.worker, candidate_id=job.candidate_id)
+        msg = RolloutResult(plan_id=job.plan_id, job_id=job.job_id, worker=self.worker, candidate_id=job.candidate_id,
+                            session_id=job.session_id)
         msg.index = list(job.index)
         msg.point = job.point
         msg.reason = int(Outcome.FEASIBLE)

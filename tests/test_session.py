@@ -399,3 +399,28 @@ def test_after_a_pause_a_worker_that_really_stopped_is_still_found_out() -> None
         s.tick(20.0 + 0.1 * k)
     (again,) = s.dispatch(22.6)  # 3.1 s: gone, its job re-assigned
     assert (again.job_id, again.worker, again.attempt) == (order.job_id, "v", 1)
+
+
+def test_a_result_from_a_worker_not_given_the_job_is_ignored() -> None:
+    """Issue 14: only a worker the job was handed to may answer it; a well-formed result of any other name
+    (an impostor on the domain, a replayed bag) does not count, and the job stays with its worker."""
+    plan = Plan(k=1)
+    s = plan.session
+    s.heartbeat("w", 0.0, idle=True)
+    (order,) = s.dispatch(0.0)
+    assert s.on_result(reply(order, worker="impostor"), 0.5).intake is Intake.NOT_GIVEN
+    assert s.on_result(reply(order, worker="impostor", ok=False), 0.6).intake is Intake.NOT_GIVEN  # no re-run
+    assert s.dispatch(0.7) == []
+    assert s.on_result(reply(order), 1.0).intake is Intake.ACCEPTED
+
+
+def test_a_late_result_of_the_worker_a_job_was_taken_from_still_counts() -> None:
+    plan = Plan(k=1)
+    s = plan.session
+    s.heartbeat("slow", 0.0, idle=False)
+    (first,) = s.dispatch(0.0)
+    s.heartbeat("v", 3.5, idle=True)
+    (again,) = s.dispatch(3.5)  # slow silent 3.5 s: its job goes to v
+    assert again.worker == "v"
+    assert s.on_result(reply(first), 4.0).intake is Intake.ACCEPTED  # handed to slow too: its result counts
+    assert s.on_result(reply(again), 4.1).intake is Intake.DUPLICATE

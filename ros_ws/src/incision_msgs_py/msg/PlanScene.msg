@@ -12,3 +12,5 @@ geometry_msgs/Point[] candidates       # the candidate incision points, by candi
 bool override_weights                  # score this plan with `weights` instead of the scorer's parameters
 incision_msgs_py/CostWeights weights
 incision_msgs_py/SimulationSettings settings   # every other setting of the rollout (robot, tool, gains, dt, steps, ...)
+string session_id                      # the planner session that started this plan (PlannerSession)
+builtin_interfaces/Time session_started  # when that planner started

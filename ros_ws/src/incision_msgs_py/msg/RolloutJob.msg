@@ -10,3 +10,4 @@ geometry_msgs/Point point              # candidate incision point, base frame
 bool publish_optimum                   # the plan's optimum, run again after the ranking: publish its joint
                                        # states on optimal_joint_states (frame <plan_id>/optimum) and its
                                        # trace markers, not on rollout_joint_states
+string session_id                      # the planner session that handed it out (PlannerSession)

@@ -19,3 +19,4 @@ float64 max_rcm_error_m
 float64 max_tip_error_m
 float64 min_forbidden_distance_m
 float64 elapsed_s
+string session_id                      # the job's session, echoed

@@ -322,6 +322,20 @@ def settings_to_json(settings: SimulationSettings, weights: CostWeights) -> dict
     }
 
 
+#: The Scene fields that hold point clouds (the large arrays of a scene).
+CLOUD_FIELDS: tuple[str, ...] = ("forbidden", "tumour_cloud", "kidney_cloud")
+
+
+def share_clouds(scene: Scene, previous: Scene | None) -> Scene:
+    """``scene`` holding ``previous``'s cloud arrays where they are equal (shape and values): plans of an unchanged
+    scene share one copy of each cloud (a 5-million-point forbidden cloud is 120 MB) instead of one per plan."""
+    if previous is None:
+        return scene
+    same = {name: getattr(previous, name) for name in CLOUD_FIELDS
+            if np.array_equal(getattr(scene, name), getattr(previous, name))}
+    return replace(scene, **same) if same else scene
+
+
 def enclosing_sphere(points: np.ndarray, notes: list[str] | None = None) -> tuple[np.ndarray, float]:
     """A sphere enclosing a tumour cloud: (centre (3,), radius), same frame as ``points`` (T, 3), T >= 4, metres.
 

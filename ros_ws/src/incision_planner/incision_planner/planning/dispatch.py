@@ -35,6 +35,7 @@ class Job:
     worker: str | None = None
     assigned_at: float = 0.0
     failed_on: set[str] = field(default_factory=set)  # workers whose run of this job failed or was lost
+    handed_to: set[str] = field(default_factory=set)  # every worker it was given: the only ones whose result counts
     problem: str = ""  # why the last run failed
 
 
@@ -171,6 +172,7 @@ class Dispatcher:
                         continue
                     worker = min(room, key=lambda w: (load[w], w))
                     job.worker, job.assigned_at = worker, now
+                    job.handed_to.add(worker)
                     load[worker] += 1
                     assigned.append(job)
                 plan.pending.extendleft(reversed(waiting))

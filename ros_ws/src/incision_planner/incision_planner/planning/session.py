@@ -150,6 +150,7 @@ class Intake(Enum):
 
     NOT_OURS = "not_ours"  # no such plan here
     UNKNOWN_JOB = "unknown_job"  # no such job in the plan (or another candidate's)
+    NOT_GIVEN = "not_given"  # a job the planner never handed to that worker (an impostor): ignored
     MALFORMED = "malformed"  # rejected: the job runs again, on another worker when one is live
     DUPLICATE = "duplicate"  # the job was done already (a slow worker finishing a re-assigned job)
     ACCEPTED = "accepted"  # a candidate's first valid result
@@ -366,7 +367,8 @@ class Session(Generic[ResultT, ScoresT]):
             return orders
 
     def on_result(self, result: ResultT, now: float) -> Received:
-        """A worker's result: accepted (the first valid one per job), a duplicate, or malformed (re-run)."""
+        """A worker's result: accepted (the first valid one per job), a duplicate, or malformed (re-run); only
+        from a worker the job was handed to (any other is NOT_GIVEN, whatever it holds)."""
         with self._lock:
             plan = self._plans.get(result.plan_id)
             if plan is None:
@@ -377,6 +379,8 @@ class Session(Generic[ResultT, ScoresT]):
             job = self.dispatcher.job(key, job_id)
             if job is None or result.candidate_id != (job.candidate_id if optimum is None else optimum.candidate_id):
                 return Received(Intake.UNKNOWN_JOB)
+            if result.worker not in job.handed_to:
+                return Received(Intake.NOT_GIVEN)
             problem = self._check(result, plan.steps, job.point)
             if problem:
                 self.dispatcher.reject(key, job_id, result.worker, f"{result.worker}: {problem}")

@@ -165,7 +165,8 @@ def make_job(plan_id: str, job_id: int, worker: str, attempt: int, candidate_id:
 
 def _result_for(job: RolloutJob, worker: str) -> RolloutResultMsg:
     """A result addressed like its job (plan, job, candidate, index, point), from ``worker``."""
-    msg = RolloutResultMsg(plan_id=job.plan_id, job_id=job.job_id, worker=worker, candidate_id=job.candidate_id)
+    msg = RolloutResultMsg(plan_id=job.plan_id, job_id=job.job_id, worker=worker, candidate_id=job.candidate_id,
+                           session_id=job.session_id)
     msg.index = list(job.index)
     msg.point = job.point
     return msg

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
-from incision_msgs_py.msg import PlanProgress, PlanResult, PlanScene, PlanScores
+from incision_msgs_py.msg import PlannerSession, PlanProgress, PlanResult, PlanScene, PlanScores
 from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 from rclpy.task import Future
@@ -68,12 +68,14 @@ class PlanOutputs:
     ----------
     node : the planner node (publishers, clock, logger, context).   chain : the robot + tool of every plan.
     write_report : write a report next to each recorded plan's bag.
+    session : the planner's session, published latched; every plan scene carries it.
     on_recording_error : ``(plan_id, message)`` when a plan's bag fails (its recording stops, the plan goes on).
     """
 
     def __init__(self, node: Node, chain: ToolChain, write_report: bool,
-                 on_recording_error: Callable[[str, str], None]) -> None:
-        self._node, self._chain, self._write_report = node, chain, write_report
+                 on_recording_error: Callable[[str, str], None], session: PlannerSession) -> None:
+        self._node, self._chain, self._write_report, self._session = node, chain, write_report, session
+        node.create_publisher(PlannerSession, topics.PLANNER_SESSION, topics.LATCHED).publish(session)
         self._log = node.get_logger()
         self._plan_scene = node.create_publisher(PlanScene, topics.PLAN_SCENE, topics.PLAN_SCENE_QOS)
         self._scene_markers = node.create_publisher(MarkerArray, topics.SCENE_MARKERS, topics.LATCHED)
@@ -96,7 +98,9 @@ class PlanOutputs:
                 notes.append(f"not recorded: {error}")
                 self._log.error(f"plan {call.plan_id}: not recorded: {error}")
         s = call.scene
-        self._plan_scene.publish(plan_scene_msg(call, self._node.get_clock().now().to_msg()))
+        scene_msg = plan_scene_msg(call, self._node.get_clock().now().to_msg())
+        scene_msg.session_id, scene_msg.session_started = self._session.session_id, self._session.header.stamp
+        self._plan_scene.publish(scene_msg)
         self._scene_markers.publish(scene_markers(s.frame_id, s.forbidden, s.tumour_center, s.tumour_radius,
                                                   s.path_poses))
         return bag_path, notes

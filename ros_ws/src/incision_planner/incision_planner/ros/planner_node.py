@@ -17,12 +17,13 @@ from __future__ import annotations
 import itertools
 import threading
 import time
+import uuid
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from incision_msgs_py.msg import PlanResult, PlanScores, RolloutJob, RolloutResult, WorkerStatus
+from incision_msgs_py.msg import PlannerSession, PlanResult, PlanScores, RolloutJob, RolloutResult, WorkerStatus
 from incision_msgs_py.srv import PlanIncision
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
@@ -36,7 +37,7 @@ from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, apply_overrides, 
 from ..core.validation import SceneInputError
 from ..planning.session import Intake, PlanVerdict, Ranking, Session, SessionConfig, Verdict
 from . import topics
-from .convert import ReceivedScene, msgs_to_points, scene_from_msgs
+from .convert import ReceivedScene, SceneCache, msgs_to_points, scene_from_msgs
 from .messages import grid_from_msg, make_job, result_problem, weights_from_msg
 from .params import declare_parameters
 from .plan_outputs import PlanCall, PlanOutputs, copy_result, plan_result
@@ -121,6 +122,7 @@ class PlannerNode(Node):
         self.session: Session[RolloutResult, PlanScores] = Session(self.config.session(), result_check)
         self._lock = threading.Lock()
         self._scene_msgs: dict[str, Any] = {}
+        self._scene_cache = SceneCache()  # an unchanged scene: one copy of its clouds for every plan
         self._plan_counter = itertools.count(1)
 
         inputs, graph = MutuallyExclusiveCallbackGroup(), ReentrantCallbackGroup()
@@ -139,7 +141,13 @@ class PlannerNode(Node):
         # but not the scorer (each reader is served on its own).
         self._results_pub = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
         self._chain = self.settings.chain.build()
-        self.outputs = PlanOutputs(self, self._chain, self.config.write_report, self._on_recording_error)
+        # This run's session: workers serve it (their heartbeats say so), jobs and results carry it; a replayed
+        # bag's jobs and results (another session) are nobody's.
+        self.session_id = uuid.uuid4().hex
+        planner_session = PlannerSession(session_id=self.session_id)
+        planner_session.header.stamp = self.get_clock().now().to_msg()
+        self.outputs = PlanOutputs(self, self._chain, self.config.write_report, self._on_recording_error,
+                                   planner_session)
         self.create_timer(0.1, self._tick, callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(PlanIncision, topics.SERVICE, self._on_plan, callback_group=ReentrantCallbackGroup())
         self.get_logger().info(
@@ -164,13 +172,19 @@ class PlannerNode(Node):
         return receive
 
     def _on_worker_status(self, msg: WorkerStatus) -> None:
-        self.session.heartbeat(msg.worker, time.monotonic(), idle=not msg.busy and msg.queued == 0)
+        if msg.session_id == self.session_id:  # a worker that has heard of this session (else: not ours yet)
+            self.session.heartbeat(msg.worker, time.monotonic(), idle=not msg.busy and msg.queued == 0)
 
     def _on_result(self, msg: RolloutResult) -> None:
+        if msg.session_id != self.session_id:  # another session's (a replayed bag, an earlier planner)
+            return
         got = self.session.on_result(msg, time.monotonic())
         log = self.get_logger()
         if got.intake is Intake.UNKNOWN_JOB:
             log.warning(f"plan {msg.plan_id}: result for unknown job {msg.job_id} ignored")
+        elif got.intake is Intake.NOT_GIVEN:
+            log.warning(f"plan {msg.plan_id}: result of {msg.worker!r} for job {msg.job_id}, which it was not "
+                        f"given: ignored")
         elif got.intake is Intake.MALFORMED:
             log.warning(f"plan {msg.plan_id}: malformed result from {msg.worker} for candidate "
                         f"{msg.candidate_id} ({got.problem}): re-run")
@@ -206,7 +220,7 @@ class PlannerNode(Node):
                                           f"{order.worker} (attempt {order.attempt + 1})")
             job = make_job(order.plan_id, order.job_id, order.worker, order.attempt, order.candidate_id,
                            order.index, order.point)
-            job.publish_optimum = order.optimum
+            job.publish_optimum, job.session_id = order.optimum, self.session_id
             self._jobs_pub.publish(job)
 
     def _tick(self) -> None:
@@ -236,11 +250,11 @@ class PlannerNode(Node):
                      tumour_radius=0.0, path_poses=np.zeros((0, 7)), duration=self.duration,
                      candidates=self.default_candidates, settings=self.settings, weights=self.weights)
         own_candidates = len(request.candidates) > 0 or request.use_grid  # else the region topic, else the default
-        received = scene_from_msgs(
-            base, msgs[topics.SCENE_FORBIDDEN], msgs.get(topics.SCENE_TUMOUR), msgs[topics.SCENE_PATH],
-            None if own_candidates else msgs.get(topics.SCENE_CANDIDATES),
-            expected_frame=self.config.frame_id or None, tumour_radius=self.config.tumour_radius,
-        )
+        inputs = (msgs[topics.SCENE_FORBIDDEN], msgs.get(topics.SCENE_TUMOUR), msgs[topics.SCENE_PATH],
+                  None if own_candidates else msgs.get(topics.SCENE_CANDIDATES))
+        with self._lock:  # calls run concurrently
+            received = self._scene_cache.get(inputs, lambda: scene_from_msgs(
+                base, *inputs, expected_frame=self.config.frame_id or None, tumour_radius=self.config.tumour_radius))
         candidates = received.scene.candidates
         if len(request.candidates):
             candidates = Candidates.from_points(msgs_to_points(request.candidates, "request.candidates"))

@@ -8,7 +8,10 @@ keeps its own.
 A result may arrive before its plan's scene (DDS matches each pair of endpoints on its own, so a scorer that
 discovered a worker before the planner gets the worker's results first): it is held, a few plans' worth at
 most, until the scene comes. A result is only used if it is well-formed and is for the plan's candidate point,
-the planner's own check, so the ranking never holds a result the planner rejected.
+the planner's own check, so the ranking never holds a result the planner rejected; and only from a worker the
+planner handed that candidate's job to (heard on the jobs topic), of the plan's planner session. Only plan scenes
+of a live planner's session (announced on ``planner_session``, which no bag holds) are scored: a plan bag played
+into the graph changes no ranking.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
-from incision_msgs_py.msg import PlanScene, PlanScores, RolloutResult
+from incision_msgs_py.msg import PlannerSession, PlanScene, PlanScores, RolloutJob, RolloutResult
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -28,6 +31,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.metrics import CostWeights, weight_defaults
 from ..core.search import CandidateRecord, rank
+from ..planning.handouts import Handouts
 from . import topics
 from .messages import (
     point_array,
@@ -41,6 +45,9 @@ from .params import config_with, declare_parameters
 from .runtime import spin_node
 
 _MAX_ORPHANS_PER_PLAN = 1024
+#: s; a result for a candidate whose job the scorer never heard of (it missed it: started after the job went
+#: out) is used when it is still unheard of this long after the result first came (the planner's re-send).
+_JOB_WAIT_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -78,6 +85,9 @@ class _PlanState:
     records: dict[int, CandidateRecord] = field(default_factory=dict)  # scored results, for `scored_with`
     scored_with: CostWeights | None = None
     published_at: float = -math.inf
+    # results whose job was not heard of yet, by (candidate id, worker): the latest and when the first came
+    unconfirmed: dict[tuple[int, str], tuple[RolloutResult, float]] = field(default_factory=dict)
+    session_id: str = ""  # the planner session that started the plan
 
 
 class ScorerNode(Node):
@@ -87,11 +97,16 @@ class ScorerNode(Node):
         self.weights = declare_weights(self)
         self._plans: OrderedDict[str, _PlanState] = OrderedDict()
         self._orphans: OrderedDict[str, list[RolloutResult]] = OrderedDict()  # results before their plan scene
+        self._handouts = Handouts(self.config.keep_plans)  # who may answer which candidate
+        self._sessions: set[str] = set()  # live planners' sessions heard of
+        self._unheard: OrderedDict[str, PlanScene] = OrderedDict()  # plan scenes of sessions not heard of yet
         self._lock = threading.Lock()
         self._scores = self.create_publisher(PlanScores, topics.SCORES, topics.PLAN_SCENE_QOS)
         self._markers = self.create_publisher(MarkerArray, topics.MARKERS, topics.LATCHED)
         self.create_subscription(PlanScene, topics.PLAN_SCENE, self._on_plan_scene, topics.PLAN_SCENE_QOS)
         self.create_subscription(RolloutResult, topics.RESULTS, self._on_result, topics.RESULTS_QOS)
+        self.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
+        self.create_subscription(PlannerSession, topics.PLANNER_SESSION, self._on_planner_session, topics.LATCHED)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.get_logger().info(f"scorer ready, weights {self.weights}")
@@ -122,7 +137,22 @@ class ScorerNode(Node):
             self._publish(plan_id, force=True)
 
     # ------------------------------------------------------------------ inputs
+    def _on_planner_session(self, msg: PlannerSession) -> None:
+        with self._lock:
+            self._sessions.add(msg.session_id)
+            held = [m for m in self._unheard.values() if m.session_id == msg.session_id]
+            for m in held:
+                del self._unheard[m.plan_id]
+        for scene in held:  # they came before the session
+            self._on_plan_scene(scene)
+
     def _on_plan_scene(self, msg: PlanScene) -> None:
+        with self._lock:
+            if msg.session_id not in self._sessions:  # a replayed bag's, or its planner not heard of yet
+                self._unheard[msg.plan_id] = msg
+                while len(self._unheard) > self.config.keep_plans:
+                    self._unheard.popitem(last=False)
+                return
         steps = 0
         try:
             steps = int(msg.settings.steps)
@@ -135,7 +165,7 @@ class ScorerNode(Node):
             if msg.plan_id in self._plans:
                 return
             self._plans[msg.plan_id] = _PlanState(msg.candidate_count, steps, msg.header.frame_id, override,
-                                                  points)
+                                                  points, session_id=msg.session_id)
             while len(self._plans) > self.config.keep_plans:
                 self._plans.popitem(last=False)
             early = self._orphans.pop(msg.plan_id, [])
@@ -153,8 +183,20 @@ class ScorerNode(Node):
                 while len(self._orphans) > self.config.orphan_plans:
                     self._orphans.popitem(last=False)
                 return
-            if msg.candidate_id in plan.results or msg.candidate_id >= plan.total:
+            if msg.candidate_id in plan.results or msg.candidate_id >= plan.total or msg.session_id != plan.session_id:
                 return
+            given = self._handouts.given(msg.plan_id, msg.candidate_id, msg.worker)
+            if given is False:
+                self.get_logger().warning(f"plan {msg.plan_id}: result of {msg.worker!r} for candidate "
+                                          f"{msg.candidate_id}, whose job it was not given: ignored")
+                return
+            if given is None:
+                key, now = (msg.candidate_id, msg.worker), time.monotonic()
+                first = plan.unconfirmed.get(key, (msg, now))[1]
+                if now - first < _JOB_WAIT_S:
+                    plan.unconfirmed[key] = (msg, first)
+                    return
+            plan.unconfirmed.pop((msg.candidate_id, msg.worker), None)
             expected = plan.points[msg.candidate_id] if msg.candidate_id < len(plan.points) else None
             problem = result_problem(msg, plan.steps, expected)
             if problem:
@@ -162,6 +204,14 @@ class ScorerNode(Node):
                 return
             plan.results[msg.candidate_id] = msg
         self._publish(msg.plan_id)
+
+    def _on_job(self, msg: RolloutJob) -> None:
+        with self._lock:
+            self._handouts.hand(msg.plan_id, msg.candidate_id, msg.worker)
+            plan = self._plans.get(msg.plan_id)
+            held = plan.unconfirmed.pop((msg.candidate_id, msg.worker), None) if plan is not None else None
+        if held is not None:  # its result came first
+            self._on_result(held[0])
 
     # ------------------------------------------------------------------ outputs
     def score(self, plan_id: str) -> tuple[list[CandidateRecord], int | None, CostWeights] | None:

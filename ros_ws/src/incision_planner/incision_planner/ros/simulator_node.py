@@ -4,7 +4,9 @@ Declares its parameters, keeps the plan scenes it has seen, and for each job: ru
 by default), publishes the rollout's joint trajectory as ``sensor_msgs/JointState`` (decimated) and the
 candidate's metric sets as ``RolloutResult``. A job marked ``publish_optimum`` (the plan's optimum, run again
 once the plan is ranked) publishes its trajectory as the plan's optimum instead, with the tool's trace as
-markers: the planner itself never simulates. Heartbeats tell the planner it is alive. The rollouts run on a
+markers: the planner itself never simulates. Heartbeats tell the planner it is alive, and which planner
+session it serves (the one announced on ``planner_session``); only that session's jobs are run, so a replayed
+plan bag (another session's plan scenes and jobs) makes no worker simulate. The rollouts run on a
 plain thread so that the executor keeps serving heartbeats and subscriptions while a rollout is computed.
 """
 
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from incision_msgs_py.msg import PlanScene, RolloutJob, RolloutResult, WorkerStatus
+from incision_msgs_py.msg import PlannerSession, PlanScene, RolloutJob, RolloutResult, WorkerStatus
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from sensor_msgs.msg import JointState
@@ -27,7 +29,7 @@ from visualization_msgs.msg import MarkerArray
 from ..core.chain import ToolChain
 from ..core.engines import ENGINES, rollout_engine
 from ..core.rollout import SimulationSettings
-from ..core.scene import Scene
+from ..core.scene import Scene, share_clouds
 from . import topics
 from .messages import failed_result_msg, plan_scene_to_core, point_array, rollout_result_to_msg
 from .params import declare_parameters
@@ -74,7 +76,8 @@ class SimulatorNode(Node):
         self.config: SimulatorConfig = declare_parameters(self, SimulatorConfig)
         self.worker = self.get_fully_qualified_name()
         self._rollout = rollout_engine(self.config.engine)
-        self._scenes: OrderedDict[str, _PlanEntry] = OrderedDict()
+        self._scenes: OrderedDict[tuple[str, str], _PlanEntry] = OrderedDict()  # by (session id, plan id)
+        self._session_id = ""  # the live planner's session ("" until it is heard of)
         self._scene_ready = threading.Condition()
         self._jobs: queue.Queue[RolloutJob | None] = queue.Queue()
         self._busy = False
@@ -87,6 +90,7 @@ class SimulatorNode(Node):
         self._status = self.create_publisher(WorkerStatus, topics.WORKER_STATUS, topics.HEARTBEAT)
         self.create_subscription(PlanScene, topics.PLAN_SCENE, self._on_plan_scene, topics.PLAN_SCENE_QOS)
         self.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
+        self.create_subscription(PlannerSession, topics.PLANNER_SESSION, self._on_planner_session, topics.LATCHED)
         self.create_timer(self.config.heartbeat_period_s, self._heartbeat)
         self._thread = threading.Thread(target=self._work, name="rollouts", daemon=True)
         self._thread.start()
@@ -100,34 +104,43 @@ class SimulatorNode(Node):
         except ValueError as error:
             self.get_logger().error(f"plan {msg.plan_id}: unusable plan scene: {error}")
             return
-        entry = _PlanEntry(scene, settings, settings.chain.build(), msg.header.frame_id)
+        with self._scene_ready:  # the latest plan of the session: its clouds, if unchanged, are shared
+            latest = next((e.scene for key, e in reversed(self._scenes.items()) if key[0] == msg.session_id), None)
+        entry = _PlanEntry(share_clouds(scene, latest), settings, settings.chain.build(), msg.header.frame_id)
         with self._scene_ready:
-            self._scenes[msg.plan_id] = entry
+            self._scenes[(msg.session_id, msg.plan_id)] = entry
             while len(self._scenes) > self.config.cache_plans:
                 self._scenes.popitem(last=False)
             self._scene_ready.notify_all()
 
+    def _on_planner_session(self, msg: PlannerSession) -> None:
+        self._session_id = msg.session_id
+        self.get_logger().info(f"serving planner session {msg.session_id}")
+        self._heartbeat()  # the planner hands jobs only to workers that serve its session
+
     def _on_job(self, job: RolloutJob) -> None:
-        if job.worker == self.worker:
+        if job.worker == self.worker and job.session_id == self._session_id and self._session_id:
             self._jobs.put(job)
 
     def _heartbeat(self) -> None:
         # `busy` and `queued` let the planner notice a job that never reached this worker (it reports idle).
-        status = WorkerStatus(worker=self.worker, queued=self._jobs.qsize(), busy=self._busy)
+        status = WorkerStatus(worker=self.worker, queued=self._jobs.qsize(), busy=self._busy,
+                              session_id=self._session_id)
         status.header.stamp = self.get_clock().now().to_msg()
         self._status.publish(status)
 
     # ------------------------------------------------------------------ work
-    def _scene_for(self, plan_id: str) -> _PlanEntry | None:
+    def _scene_for(self, job: RolloutJob) -> _PlanEntry | None:
+        key = (job.session_id, job.plan_id)
         deadline = time.monotonic() + self.config.scene_wait_s
         with self._scene_ready:
-            while plan_id not in self._scenes:
+            while key not in self._scenes:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return None
                 self._scene_ready.wait(left)
-            self._scenes.move_to_end(plan_id)  # least recently used goes first
-            return self._scenes[plan_id]
+            self._scenes.move_to_end(key)  # least recently used goes first
+            return self._scenes[key]
 
     def _work(self) -> None:
         if self.config.engine == "fast":
@@ -146,7 +159,7 @@ class SimulatorNode(Node):
             if job is None:
                 return
             self._busy = True
-            entry = self._scene_for(job.plan_id)
+            entry = self._scene_for(job)
             if entry is None:
                 why = f"no plan scene for plan {job.plan_id} within scene_wait_s = {self.config.scene_wait_s:g} s"
                 self.get_logger().warning(f"plan {job.plan_id}: {why}, job {job.job_id} given back")

@@ -42,6 +42,9 @@ SCENE_MARKERS = "/incision_planner/scene_markers"  # visualization_msgs/MarkerAr
 TRACE_MARKERS = "/incision_planner/trace_markers"  # visualization_msgs/MarkerArray (latched): optimum's trace
 OPTIMAL_JOINT_STATES = "/incision_planner/optimal_joint_states"  # sensor_msgs/JointState: optimum's rollout
 
+# The live planner's session (latched). Not a row of TOPICS: never recorded, so no bag can replay a session.
+PLANNER_SESSION = "/incision_planner/planner_session"  # incision_msgs_py/PlannerSession (latched)
+
 SERVICE = "/incision_planner/plan_incision"  # incision_msgs_py/srv/PlanIncision
 
 
@@ -73,6 +76,8 @@ class Topic(NamedTuple):
     name : the topic.  type : its message class.  qos : the profile its publishers offer.
     scene_input : a scene topic the planning station publishes and the planner reads.
     stream : a high-rate stream (the recorder subscribes to it only while a plan is being recorded).
+    view : what a viewer plays from a plan's bag (RViz, Foxglove): read by no node of the graph but as the
+        plan's own output, so playing these into a live graph changes no plan (:data:`VIEW_TOPICS`).
     """
 
     name: str
@@ -80,6 +85,7 @@ class Topic(NamedTuple):
     qos: QoSProfile
     scene_input: bool = False
     stream: bool = False
+    view: bool = False
 
 
 # Every topic of the graph, in the order a plan's bag lists them.
@@ -91,15 +97,17 @@ TOPICS: tuple[Topic, ...] = (
     Topic(PLAN_SCENE, PlanScene, PLAN_SCENE_QOS),
     Topic(JOBS, RolloutJob, STREAM),
     Topic(RESULTS, RolloutResult, RESULTS_QOS),
-    Topic(ROLLOUT_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True),
+    Topic(ROLLOUT_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True, view=True),
     Topic(WORKER_STATUS, WorkerStatus, HEARTBEAT),
     Topic(SCORES, PlanScores, PLAN_SCENE_QOS),
-    Topic(MARKERS, MarkerArray, LATCHED),
+    Topic(MARKERS, MarkerArray, LATCHED, view=True),
     Topic(PROGRESS, PlanProgress, STREAM),
     Topic(PLAN_RESULT, PlanResult, LATCHED),
-    Topic(ROBOT_DESCRIPTION, String, LATCHED),
-    Topic(SCENE_MARKERS, MarkerArray, LATCHED),
-    Topic(TRACE_MARKERS, MarkerArray, LATCHED),
-    Topic(OPTIMAL_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True),
+    Topic(ROBOT_DESCRIPTION, String, LATCHED, view=True),
+    Topic(SCENE_MARKERS, MarkerArray, LATCHED, view=True),
+    Topic(TRACE_MARKERS, MarkerArray, LATCHED, view=True),
+    Topic(OPTIMAL_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True, view=True),
 )
 SCENE_INPUTS: tuple[Topic, ...] = tuple(t for t in TOPICS if t.scene_input)
+#: The topics of the README's viewing recipe (``ros2 bag play <bag> --topics ...``).
+VIEW_TOPICS: tuple[str, ...] = tuple(t.name for t in TOPICS if t.view)

@@ -8,7 +8,9 @@ same error text from both.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseArray
@@ -19,7 +21,7 @@ from ...core.validation import check_frames, check_same_frame, validate_scene
 from .clouds import cloud_to_array
 from .poses import pose_array_to_array
 
-__all__ = ["ReceivedScene", "scene_from_msgs"]
+__all__ = ["ReceivedScene", "SceneCache", "scene_from_msgs"]
 
 
 @dataclass(frozen=True)
@@ -120,3 +122,22 @@ def scene_from_msgs(
         scene = scene.with_candidates(Candidates.from_points(region.poses[:, :3]))
     dropped = forbidden_arr.dropped_nonfinite + (tumour_arr.dropped_nonfinite if tumour_arr is not None else 0)
     return ReceivedScene(scene, tuple(notes), dropped)
+
+
+class SceneCache:
+    """The last conversion of the scene topics, reused while the messages are the very same objects (nothing was
+    published since): the plans of an unchanged scene share its arrays instead of converting a copy each."""
+
+    def __init__(self) -> None:
+        self._msgs: tuple[Any, ...] = ()  # held, so their ids stay theirs
+        self._received: ReceivedScene | None = None
+
+    def get(self, msgs: Sequence[Any], convert: Callable[[], ReceivedScene]) -> ReceivedScene:
+        """``convert()``'s value for these messages (None for an absent one): the last one if they are the same
+        objects as last time, else a new conversion (an error is raised, not kept)."""
+        key = tuple(msgs)
+        same = len(key) == len(self._msgs) and all(a is b for a, b in zip(key, self._msgs, strict=True))
+        if self._received is None or not same:
+            self._received = None  # a conversion that raises leaves nothing behind
+            self._received, self._msgs = convert(), key
+        return self._received

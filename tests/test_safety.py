@@ -1,0 +1,167 @@
+"""Safety of the live graph (issues 13 and 14): tiny and degenerate tumour clouds, a scene published before the
+planner starts, an impostor worker, and a recorded plan played back into a running graph.
+
+One graph (planner, 1 reference-engine worker, scorer) over DDS on a private domain, short plans (200 steps,
+4 candidates of the built-in grid), as in test_robustness.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from graph_helpers import Client, graph_env, private_domain
+from incision_msgs_py.msg import RolloutJob, RolloutResult
+from incision_msgs_py.srv import PlanIncision
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from test_robustness import PLANNER, SCENE, SIMULATOR, STEPS, Feeder, assert_same_answer, log_count, request
+
+from incision_planner.apps.local_graph import LocalGraph, executable
+from incision_planner.core.rollout import Outcome
+from incision_planner.ros import topics
+from incision_planner.ros.convert import array_to_cloud
+from incision_planner.ros.messages import set_sets
+
+#: a worker's log line for each rollout it ran
+ROLLOUT_LINE = r"plan \S+ candidate \d+ \[.*\]: "
+
+
+@dataclass
+class SafetyGraph:
+    graph: LocalGraph
+    client: Client
+    feeder: Feeder
+    domain: int
+    baseline: PlanIncision.Response  # the first call: the built-in scene, published before the planner started
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SafetyGraph]:
+    tmp = tmp_path_factory.mktemp("safety")
+    domain = private_domain()
+    client = Client(domain, f"safety_client_{domain}")
+    graph = None
+    try:
+        client.publish_scene(SCENE)  # latched, before any node of the graph exists
+        graph = LocalGraph(workers=1, log_dir=tmp / "logs", planner_params=[*PLANNER, f"bag_dir:={tmp / 'bags'}"],
+                           simulator_params=SIMULATOR, env=graph_env(domain)).start()
+        client.wait_for_service()
+        baseline = client.call(request(record=True), timeout_s=300)
+        yield SafetyGraph(graph, client, Feeder(graph, client), domain, baseline)
+    finally:
+        client.close()
+        if graph is not None:
+            graph.stop()
+
+
+def test_a_planner_started_after_the_scene_was_published_still_plans(live: SafetyGraph) -> None:
+    """Issue 13 scene race: the scene topics are latched, so a planner that starts after they were published
+    (the scene bag replayed with ``replay --hold``, a planning station that published first) gets them."""
+    assert live.baseline.success, live.baseline.message
+    assert len(live.baseline.candidates) == 4 and live.baseline.bag_path
+
+
+def test_defect1_tiny_tumour_cloud_answered(live: SafetyGraph) -> None:
+    """Issue 13 defect 1: a tumour cloud of 1-3 points is answered with an error naming the tumour, and the
+    planner goes on serving."""
+    for count in (1, 3):
+        live.feeder.publish(topics.SCENE_TUMOUR, array_to_cloud(SCENE.tumour_cloud[:count], SCENE.frame_id))
+        response = live.client.call(request(), timeout_s=120)
+        live.graph.check_alive()
+        assert not response.success
+        assert response.message == f"tumour: need at least 4 points (T, 3) to fit a sphere, got ({count}, 3)"
+    # 4 identical points (defect 6): a 1 mm sphere about them, said so in the answer
+    live.feeder.publish(topics.SCENE_TUMOUR, array_to_cloud(np.tile(SCENE.tumour_center, (4, 1)), SCENE.frame_id,
+                                                            dtype=np.float64))
+    response = live.client.call(request(), timeout_s=300)
+    assert response.success, response.message
+    assert "4 points are coincident" in response.message and "raised to the minimum 0.001 m" in response.message
+    live.feeder.publish(topics.SCENE_TUMOUR, array_to_cloud(SCENE.tumour_cloud, SCENE.frame_id, dtype=np.float64))
+    assert_same_answer(live.client.call(request(record=True), timeout_s=300), live.baseline)
+
+
+class Impostor:
+    """A node on the graph's domain that answers every job handed to another worker at once, with a well-formed
+    result under its own name (feasible, zero forces: a better F than any real rollout)."""
+
+    def __init__(self, domain: int) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node("impostor", context=self.context)
+        self.sent: list[RolloutResult] = []
+        self.results = self.node.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
+        self.jobs = self.node.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # shutdown
+            pass
+
+    def _on_job(self, job: RolloutJob) -> None:
+        msg = RolloutResult(plan_id=job.plan_id, job_id=job.job_id, worker=self.node.get_fully_qualified_name(),
+                            candidate_id=job.candidate_id, session_id=job.session_id)
+        msg.index, msg.point = list(job.index), job.point
+        msg.reason, msg.steps_done = int(Outcome.FEASIBLE), STEPS
+        set_sets(msg, {"k_c": [0.0] * STEPS, "k_tau": [0.0] * STEPS, "k_a": [0.0] * STEPS, "k_delta": [1.0] * STEPS,
+                       "k_kappa": [1.5] * STEPS})
+        msg.max_rcm_error_m = msg.max_tip_error_m = 0.0
+        msg.min_forbidden_distance_m = 1.0
+        self.results.publish(msg)
+        self.sent.append(msg)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=5)
+
+
+def test_results_for_jobs_a_worker_was_not_given_are_ignored(live: SafetyGraph) -> None:
+    """Issue 14: the impostor's results (for jobs handed to the real worker) reach the planner and the scorer
+    first; both ignore them, and the answer equals the clean run."""
+    impostor = Impostor(live.domain)
+    try:
+        assert live.client.spin_until(lambda: impostor.jobs.get_publisher_count() >= 1
+                                      and impostor.results.get_subscription_count() >= 2, 30.0)
+        response = live.client.call(request(), timeout_s=300)
+        assert len(impostor.sent) >= len(request().candidates)
+    finally:
+        impostor.close()
+    assert_same_answer(response, live.baseline)
+    assert log_count(live.graph, r"result of '/impostor' for job \d+, which it was not given: ignored") >= 4
+    assert log_count(live.graph, r"result of '/impostor' for candidate \d+, whose job it was not given", "scorer") \
+        >= 4
+
+
+def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph) -> None:
+    """Issue 13: every topic of a recorded plan played back into the running graph (its plan scene and jobs
+    addressed to the live worker's name, its results and scores): no worker runs a rollout, the live answer
+    is the same."""
+    bag = Path(live.baseline.bag_path)
+    rollouts = log_count(live.graph, ROLLOUT_LINE, "simulator_1")
+    assert rollouts >= 5  # the baseline's 4 candidates and its optimum (at least)
+    env = {**os.environ, **graph_env(live.domain)}
+    played = subprocess.run([str(executable("replay")), str(bag), "--rate", "4", "--wait-subscribers", "1",
+                             "--wait-timeout", "3", "--hold", "2"], env=env, capture_output=True, text=True,
+                            timeout=120, stdin=subprocess.DEVNULL)
+    assert played.returncode == 0, played.stderr
+    live.client.spin_until(lambda: False, 2.0)  # anything the play started would be under way by now
+    live.graph.check_alive()
+    assert log_count(live.graph, ROLLOUT_LINE, "simulator_1") == rollouts
+    assert_same_answer(live.client.call(request(), timeout_s=300), live.baseline)
+    assert math.isfinite(live.baseline.f)
+
