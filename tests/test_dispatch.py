@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from incision_planner.planning.dispatch import Dispatcher
+from incision_planner.planning.handouts import Handouts
 
 
 def book(candidates: int = 5, **kwargs) -> Dispatcher:
@@ -141,3 +142,18 @@ def test_a_plan_added_first_is_served_before_the_plans_already_queued() -> None:
     assert d.complete("urgent", 0)
     # then the plans in their order of arrival again
     assert [(j.plan_id, j.job_id) for j in d.assign(0.1)] == [("p", 0)]
+
+
+def test_handouts_name_the_workers_a_candidates_job_went_to() -> None:
+    """The scorer's view of the jobs topic (issue 14): a result counts only from a worker its job went to."""
+    book = Handouts(keep_plans=2)
+    assert book.given("p", 0, "w") is None  # no job heard of: the caller waits
+    book.hand("p", 0, "w")
+    book.hand("p", 0, "v")  # re-assigned: both may answer
+    assert book.given("p", 0, "w") and book.given("p", 0, "v")
+    assert book.given("p", 0, "impostor") is False and book.given("p", 1, "w") is None
+    book.hand("q", 0, "w")
+    book.hand("r", 0, "w")  # the third plan: the least recently handed out is dropped
+    assert book.given("p", 0, "w") is None and book.given("q", 0, "w")
+    with pytest.raises(ValueError, match="keep_plans"):
+        Handouts(0)

@@ -165,3 +165,9 @@ def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph)
     assert_same_answer(live.client.call(request(), timeout_s=300), live.baseline)
     assert math.isfinite(live.baseline.f)
 
+
+
+def test_the_readme_viewing_recipe_plays_the_view_topics() -> None:
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    (line,) = [ln for ln in readme.splitlines() if ln.startswith("ros2 bag play <bag> --topics ")]
+    assert line.split("--topics ")[1].split() == list(topics.VIEW_TOPICS)
