@@ -68,14 +68,17 @@ class PlanOutputs:
     ----------
     node : the planner node (publishers, clock, logger, context).   chain : the robot + tool of every plan.
     write_report : write a report next to each recorded plan's bag.
-    session : the planner's session, published latched; every plan scene carries it.
+    session : the planner's session, published latched with the plans in flight (again at each plan's start and
+        end); every plan scene carries it.
     on_recording_error : ``(plan_id, message)`` when a plan's bag fails (its recording stops, the plan goes on).
     """
 
     def __init__(self, node: Node, chain: ToolChain, write_report: bool,
                  on_recording_error: Callable[[str, str], None], session: PlannerSession) -> None:
         self._node, self._chain, self._write_report, self._session = node, chain, write_report, session
-        node.create_publisher(PlannerSession, topics.PLANNER_SESSION, topics.LATCHED).publish(session)
+        self._session_pub = node.create_publisher(PlannerSession, topics.PLANNER_SESSION, topics.LATCHED)
+        self._session_lock = threading.Lock()
+        self._session_pub.publish(session)
         self._log = node.get_logger()
         self._plan_scene = node.create_publisher(PlanScene, topics.PLAN_SCENE, topics.PLAN_SCENE_QOS)
         self._scene_markers = node.create_publisher(MarkerArray, topics.SCENE_MARKERS, topics.LATCHED)
@@ -97,6 +100,7 @@ class PlanOutputs:
             except (BagError, OSError) as error:
                 notes.append(f"not recorded: {error}")
                 self._log.error(f"plan {call.plan_id}: not recorded: {error}")
+        self._in_flight(call.plan_id, True)  # before its jobs: workers run only the jobs of plans in flight
         s = call.scene
         scene_msg = plan_scene_msg(call, self._node.get_clock().now().to_msg())
         scene_msg.session_id, scene_msg.session_started = self._session.session_id, self._session.header.stamp
@@ -104,6 +108,16 @@ class PlanOutputs:
         self._scene_markers.publish(scene_markers(s.frame_id, s.forbidden, s.tumour_center, s.tumour_radius,
                                                   s.path_poses))
         return bag_path, notes
+
+    def ended(self, plan_id: str) -> None:
+        """The plan is over (answered): its jobs, if played again from a bag, are nobody's."""
+        self._in_flight(plan_id, False)
+
+    def _in_flight(self, plan_id: str, running: bool) -> None:
+        with self._session_lock:
+            plans = [p for p in self._session.plans if p != plan_id] + ([plan_id] if running else [])
+            self._session.plans = plans
+            self._session_pub.publish(self._session)
 
     def progress(self, plan_id: str, received: Received, workers: int) -> None:
         msg = PlanProgress(plan_id=plan_id, done=received.done, total=received.total, workers=workers,

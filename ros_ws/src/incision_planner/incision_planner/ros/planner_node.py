@@ -294,6 +294,7 @@ class PlannerNode(Node):
             return response
         finally:
             self.session.remove(plan_id)
+            self.outputs.ended(plan_id)
             self.session.slots.release()
 
     async def _acquire_slot(self, plan_id: str) -> None:

@@ -5,9 +5,10 @@ by default), publishes the rollout's joint trajectory as ``sensor_msgs/JointStat
 candidate's metric sets as ``RolloutResult``. A job marked ``publish_optimum`` (the plan's optimum, run again
 once the plan is ranked) publishes its trajectory as the plan's optimum instead, with the tool's trace as
 markers: the planner itself never simulates. Heartbeats tell the planner it is alive, and which planner
-session it serves (the one announced on ``planner_session``); only that session's jobs are run, so a replayed
-plan bag (another session's plan scenes and jobs) makes no worker simulate. The rollouts run on a
-plain thread so that the executor keeps serving heartbeats and subscriptions while a rollout is computed.
+session it serves (the one announced on ``planner_session``); only the jobs of that session's plans in flight
+are run, so a replayed plan bag (another session's plan scenes and jobs, or this session's ended plans) makes no
+worker simulate. The rollouts run on a plain thread so that the executor keeps serving heartbeats and
+subscriptions while a rollout is computed.
 """
 
 from __future__ import annotations
@@ -35,6 +36,11 @@ from .messages import failed_result_msg, plan_scene_to_core, point_array, rollou
 from .params import declare_parameters
 from .runtime import spin_node
 from .visualization import trace_markers
+
+#: Jobs held until their plan is announced in flight (a job may overtake the announcement: another topic), at
+#: most this many for at most _HOLD_S s (a replayed bag's jobs of ended plans are never announced).
+_MAX_HELD_JOBS = 10000
+_HOLD_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -78,6 +84,8 @@ class SimulatorNode(Node):
         self._rollout = rollout_engine(self.config.engine)
         self._scenes: OrderedDict[tuple[str, str], _PlanEntry] = OrderedDict()  # by (session id, plan id)
         self._session_id = ""  # the live planner's session ("" until it is heard of)
+        self._in_flight: set[str] = set()  # its plans in flight
+        self._held: list[tuple[float, RolloutJob]] = []  # (when it came, job) before its plan's announcement
         self._scene_ready = threading.Condition()
         self._jobs: queue.Queue[RolloutJob | None] = queue.Queue()
         self._busy = False
@@ -114,13 +122,31 @@ class SimulatorNode(Node):
             self._scene_ready.notify_all()
 
     def _on_planner_session(self, msg: PlannerSession) -> None:
-        self._session_id = msg.session_id
-        self.get_logger().info(f"serving planner session {msg.session_id}")
+        with self._scene_ready:
+            if msg.session_id != self._session_id:
+                self.get_logger().info(f"serving planner session {msg.session_id}")
+            self._session_id, self._in_flight = msg.session_id, set(msg.plans)
+            ready = [job for _, job in self._held if self._runnable(job)]
+            self._held = [(t, job) for t, job in self._held if not self._runnable(job)]
+        for job in ready:
+            self._jobs.put(job)
         self._heartbeat()  # the planner hands jobs only to workers that serve its session
 
     def _on_job(self, job: RolloutJob) -> None:
-        if job.worker == self.worker and job.session_id == self._session_id and self._session_id:
-            self._jobs.put(job)
+        if job.worker != self.worker or not job.session_id:
+            return
+        with self._scene_ready:
+            if not self._runnable(job):
+                now = time.monotonic()
+                self._held = [(t, held) for t, held in self._held if now - t <= _HOLD_S]
+                if len(self._held) < _MAX_HELD_JOBS:
+                    self._held.append((now, job))
+                return
+        self._jobs.put(job)
+
+    def _runnable(self, job: RolloutJob) -> bool:
+        """A job of a plan in flight of the session this worker serves (under ``_scene_ready``)."""
+        return job.session_id == self._session_id and job.plan_id in self._in_flight
 
     def _heartbeat(self) -> None:
         # `busy` and `queued` let the planner notice a job that never reached this worker (it reports idle).
