@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from incision_planner.planning.dispatch import Dispatcher
+from incision_planner.planning.handouts import Handouts
 
 
 def book(candidates: int = 5, **kwargs) -> Dispatcher:
@@ -163,3 +164,18 @@ def test_one_assignment_round_shares_the_room_between_plans() -> None:
     d.heartbeat("a", 0.0)
     d.heartbeat("b", 0.0)
     assert sorted((j.plan_id, j.job_id) for j in d.assign(0.0)) == [("p", 0), ("p", 1), ("q", 0), ("q", 1)]
+
+
+def test_handouts_name_the_workers_a_candidates_job_went_to() -> None:
+    """The scorer's view of the jobs topic (issue 14): a result counts only from a worker its job went to."""
+    book = Handouts(keep_plans=2)
+    assert book.given("p", 0, "w") is None  # no job heard of: the caller waits
+    book.hand("p", 0, "w")
+    book.hand("p", 0, "v")  # re-assigned: both may answer
+    assert book.given("p", 0, "w") and book.given("p", 0, "v")
+    assert book.given("p", 0, "impostor") is False and book.given("p", 1, "w") is None
+    book.hand("q", 0, "w")
+    book.hand("r", 0, "w")  # the third plan: the least recently handed out is dropped
+    assert book.given("p", 0, "w") is None and book.given("q", 0, "w")
+    with pytest.raises(ValueError, match="keep_plans"):
+        Handouts(0)

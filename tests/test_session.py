@@ -356,3 +356,71 @@ def test_a_pause_of_the_planner_itself_is_not_the_workers_silence() -> None:
     for k in range(1, 111):  # then the worker really falls silent: the plan fails as without a pause
         s.tick(23.0 + 0.1 * k)
     assert [v.kind for v in plan.verdicts] == [PlanVerdict.NO_WORKER]
+
+
+def test_defect5_a_planner_pause_neither_fails_nor_reassigns_its_running_jobs() -> None:
+    """Issue 13 defect 5: frozen 14 s while its worker kept sending heartbeats, the planner hands out jobs
+    (its timer's first act) before it has read the heartbeats queued meanwhile. The worker is not declared
+    gone: its jobs stay with it (a re-assignment with max_attempts = 1 would fail the plan), and their results
+    complete the plan."""
+    plan = Plan(k=2, max_attempts=1)
+    s = plan.session
+    s.heartbeat("w", 0.0, idle=True)
+    orders = s.dispatch(0.0)
+    assert [o.worker for o in orders] == ["w", "w"]
+    for k in range(1, 11):
+        s.heartbeat("w", 0.1 * k, idle=False)
+        s.dispatch(0.1 * k)
+        s.tick(0.1 * k)
+    assert s.dispatch(15.0) == []  # resumed: the last heartbeat read is 14 s old
+    assert s.tick(15.0) == [] and plan.verdicts == []
+    s.heartbeat("w", 15.01, idle=False)  # the queued heartbeats
+    for order in orders:
+        assert s.on_result(reply(order), 15.1).intake is Intake.ACCEPTED
+    assert s.on_scores("p", "ranking", plan.ranking(optimal=1), 15.2)
+    optimum = plan.optimum_order(15.2)
+    assert (optimum.worker, optimum.attempt) == ("w", 0)
+    s.on_result(reply(optimum), 15.3)
+    plan.stream(15.3)
+    assert plan.verdicts == [Verdict(PlanVerdict.DONE)]
+
+
+def test_after_a_pause_a_worker_that_really_stopped_is_still_found_out() -> None:
+    """The pause takes no time off a worker's silence after it: its jobs go to another worker as without it."""
+    plan = Plan(k=1)
+    s = plan.session
+    s.heartbeat("w", 0.0, idle=False)
+    (order,) = s.dispatch(0.0)
+    s.tick(0.5)
+    s.dispatch(20.0)  # a pause: w's heartbeat of 0.0 counts as one of 19.5
+    for k in range(1, 25):  # the timer runs again: w silent up to 2.9 s of running time, live
+        s.heartbeat("v", 20.0 + 0.1 * k, idle=True)
+        assert s.dispatch(20.0 + 0.1 * k) == []
+        s.tick(20.0 + 0.1 * k)
+    (again,) = s.dispatch(22.6)  # 3.1 s: gone, its job re-assigned
+    assert (again.job_id, again.worker, again.attempt) == (order.job_id, "v", 1)
+
+
+def test_a_result_from_a_worker_not_given_the_job_is_ignored() -> None:
+    """Issue 14: only a worker the job was handed to may answer it; a well-formed result of any other name
+    (an impostor on the domain, a replayed bag) does not count, and the job stays with its worker."""
+    plan = Plan(k=1)
+    s = plan.session
+    s.heartbeat("w", 0.0, idle=True)
+    (order,) = s.dispatch(0.0)
+    assert s.on_result(reply(order, worker="impostor"), 0.5).intake is Intake.NOT_GIVEN
+    assert s.on_result(reply(order, worker="impostor", ok=False), 0.6).intake is Intake.NOT_GIVEN  # no re-run
+    assert s.dispatch(0.7) == []
+    assert s.on_result(reply(order), 1.0).intake is Intake.ACCEPTED
+
+
+def test_a_late_result_of_the_worker_a_job_was_taken_from_still_counts() -> None:
+    plan = Plan(k=1)
+    s = plan.session
+    s.heartbeat("slow", 0.0, idle=False)
+    (first,) = s.dispatch(0.0)
+    s.heartbeat("v", 3.5, idle=True)
+    (again,) = s.dispatch(3.5)  # slow silent 3.5 s: its job goes to v
+    assert again.worker == "v"
+    assert s.on_result(reply(first), 4.0).intake is Intake.ACCEPTED  # handed to slow too: its result counts
+    assert s.on_result(reply(again), 4.1).intake is Intake.DUPLICATE

@@ -14,3 +14,5 @@ incision_msgs_py/CostWeights weights
 incision_msgs_py/SimulationSettings settings   # every other setting of the rollout (robot, tool, gains, dt, steps, ...)
 float64[] body_vertices                # the patient's body mesh (no arm link may enter it): V x 3 vertices, m
 uint32[] body_faces                    # and F x 3 vertex indices; both empty: no body
+string session_id                      # the planner session that started this plan (PlannerSession)
+builtin_interfaces/Time session_started  # when that planner started

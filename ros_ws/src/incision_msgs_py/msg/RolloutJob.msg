@@ -20,3 +20,4 @@ geometry_msgs/Vector3 translation
 geometry_msgs/Point centre
 geometry_msgs/Vector3 forbidden_shift
 geometry_msgs/Vector3 tumour_shift
+string session_id                      # the planner session that handed it out (PlannerSession)

@@ -21,3 +21,4 @@ float64 min_forbidden_distance_m
 float64 elapsed_s
 float64 joint_limit_margin_rad         # least distance of an arm joint to its position limit, rad (< 0: beyond)
 float64 joint_velocity_margin_rad_s    # least (velocity limit - |joint velocity|) of the arm joints, rad/s
+string session_id                      # the job's session, echoed

@@ -39,6 +39,7 @@ class Job:
     worker: str | None = None
     assigned_at: float = 0.0
     failed_on: set[str] = field(default_factory=set)  # workers whose run of this job failed or was lost
+    handed_to: set[str] = field(default_factory=set)  # every worker it was given: the only ones whose result counts
     problem: str = ""  # why the last run failed
 
 
@@ -85,6 +86,20 @@ class Dispatcher:
                 self._idle_since.setdefault(worker, now)
             else:
                 self._idle_since.pop(worker, None)
+
+    def pause(self, since: float, until: float) -> None:
+        """The planner itself did not run from ``since`` to ``until`` (s): heartbeats queued meanwhile are not
+        read yet, so the pause counts as no time: every heartbeat, idle report and hand-out up to ``since`` moves
+        ``until - since`` later (no worker is declared gone and no job re-assigned for it)."""
+        by = until - since
+        with self._lock:
+            for clock in (self._heartbeats, self._idle_since):
+                for worker, t in clock.items():
+                    clock[worker] = t + by if t <= since else t
+            for plan in self._plans.values():
+                for job in plan.jobs.values():
+                    if job.worker is not None and job.assigned_at <= since:
+                        job.assigned_at += by
 
     def live_workers(self, now: float) -> list[str]:
         with self._lock:
@@ -175,6 +190,7 @@ class Dispatcher:
                 waiting.append(job.job_id)
                 continue
             job.worker = min(room, key=lambda w: (load[w], w))
+            job.handed_to.add(job.worker)
             load[job.worker] += 1
             taken = job
         plan.pending.extendleft(reversed(waiting))

@@ -150,6 +150,7 @@ class Intake(Enum):
 
     NOT_OURS = "not_ours"  # no such plan here
     UNKNOWN_JOB = "unknown_job"  # no such job in the plan (or another candidate's)
+    NOT_GIVEN = "not_given"  # a job the planner never handed to that worker (an impostor): ignored
     MALFORMED = "malformed"  # rejected: the job runs again, on another worker when one is live
     DUPLICATE = "duplicate"  # the job was done already (a slow worker finishing a re-assigned job)
     ACCEPTED = "accepted"  # a candidate's first valid result
@@ -352,6 +353,7 @@ class Session(Generic[ResultT, ScoresT]):
     def dispatch(self, now: float) -> list[JobOrder]:
         """Hand pending jobs to workers with room: the orders to publish."""
         with self._lock:
+            self._clock(now, tick=False)
             optimum_of = {p.optimum.key: p for p in self._plans.values() if p.optimum is not None}
             orders = []
             for job in self.dispatcher.assign(now):
@@ -365,7 +367,8 @@ class Session(Generic[ResultT, ScoresT]):
             return orders
 
     def on_result(self, result: ResultT, now: float) -> Received:
-        """A worker's result: accepted (the first valid one per job), a duplicate, or malformed (re-run)."""
+        """A worker's result: accepted (the first valid one per job), a duplicate, or malformed (re-run); only
+        from a worker the job was handed to (any other is NOT_GIVEN, whatever it holds)."""
         with self._lock:
             plan = self._plans.get(result.plan_id)
             if plan is None:
@@ -376,6 +379,8 @@ class Session(Generic[ResultT, ScoresT]):
             job = self.dispatcher.job(key, job_id)
             if job is None or result.candidate_id != (job.candidate_id if optimum is None else optimum.candidate_id):
                 return Received(Intake.UNKNOWN_JOB)
+            if result.worker not in job.handed_to:
+                return Received(Intake.NOT_GIVEN)
             problem = self._check(result, plan.steps, job.point)
             if problem:
                 self.dispatcher.reject(key, job_id, result.worker, f"{result.worker}: {problem}")
@@ -485,9 +490,7 @@ class Session(Generic[ResultT, ScoresT]):
         resends: list[Resend[ResultT]] = []
         finished = []
         with self._lock:
-            if self._last_tick is not None and now - self._last_tick > self.PAUSE_S:
-                self._resumed_at = now
-            self._last_tick = now
+            self._clock(now, tick=True)
             for plan in list(self._plans.values()):
                 if plan.verdict is not None:
                     continue
@@ -503,6 +506,18 @@ class Session(Generic[ResultT, ScoresT]):
         return resends
 
     # ------------------------------------------------------------------ internals (under self._lock)
+    def _clock(self, now: float, tick: bool) -> None:
+        """The timer ticks every 0.1 s: a tick, or a dispatch, more than PAUSE_S after the last tick is the
+        planner resuming from a pause (stopped, starved), with the heartbeats that arrived meanwhile still
+        queued. Whichever of the two comes first counts the workers' silence from now on, and takes the pause
+        off their clocks (no worker is gone, no job re-assigned for it)."""
+        if self._last_tick is not None and now - self._last_tick > self.PAUSE_S:
+            self._resumed_at = now
+            self.dispatcher.pause(self._last_tick, now)
+            self._last_tick = now
+        elif tick:
+            self._last_tick = now
+
     def _ranked(self, plan: _PlanState[ResultT, ScoresT]) -> bool:
         return plan.ranking is not None and plan.ranking.complete and self.dispatcher.is_complete(plan.plan_id)
 

@@ -200,7 +200,8 @@ def job_perturbation(job: RolloutJob) -> Perturbation | None:
 
 def _result_for(job: RolloutJob, worker: str) -> RolloutResultMsg:
     """A result addressed like its job (plan, job, candidate, index, point), from ``worker``."""
-    msg = RolloutResultMsg(plan_id=job.plan_id, job_id=job.job_id, worker=worker, candidate_id=job.candidate_id)
+    msg = RolloutResultMsg(plan_id=job.plan_id, job_id=job.job_id, worker=worker, candidate_id=job.candidate_id,
+                           session_id=job.session_id)
     msg.index = list(job.index)
     msg.point = job.point
     return msg

@@ -47,7 +47,7 @@ from .params import declare_parameters
 from .runtime import spin_node
 
 # Everything a plan's bag holds: the topic table.
-RECORDED = topics.TOPICS
+RECORDED = topics.RECORDED
 # High-rate streams: subscribed only while a plan is being recorded.
 _JOINT_STATE_STREAMS = {t.name for t in RECORDED if t.stream and t.type is JointState}
 # State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
@@ -286,7 +286,8 @@ class RecorderProcess:
         self.popen = subprocess.Popen(
             [sys.executable, "-m", __name__, "--ros-args", "-r", f"__node:={self.node_name}",
              "-p", f"write_report:={'true' if write_report else 'false'}",
-             "-p", f"max_bag_bytes:={limits.max_bytes}", "-p", f"min_free_bytes:={limits.min_free_bytes}"],
+             "-p", f"max_bag_bytes:={limits.max_bytes}", "-p", f"min_free_bytes:={limits.min_free_bytes}",
+             *_enclave_args()],
             preexec_fn=_die_with_parent, env=os.environ.copy())
 
     def close_all(self, timeout_s: float = 60.0) -> None:
@@ -298,6 +299,16 @@ class RecorderProcess:
             except subprocess.TimeoutExpired:
                 self.popen.kill()
                 self.popen.wait()
+
+
+def _enclave_args() -> list[str]:
+    """``--enclave`` of the recorder's own SROS2 identity when the planner runs secured (its environment, which
+    the child inherits, says so): the recorder's permissions are not the planner's (ros/security.py)."""
+    if os.environ.get("ROS_SECURITY_ENABLE", "").lower() != "true":
+        return []
+    from .security import enclave_path
+
+    return ["--enclave", enclave_path("recorder")]
 
 
 def _die_with_parent() -> None:

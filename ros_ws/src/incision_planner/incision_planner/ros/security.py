@@ -2,9 +2,9 @@
 
 Each process of the graph runs in an enclave (its identity: key, certificate, permissions). The permissions of
 an enclave allow exactly the topics and services its roles use, as the ``publishers`` / ``subscribers``
-columns of :data:`topics.TOPICS` and the rows of :data:`topics.SERVICES` say; the recorder (inside the
-planner process, or ``ros2 bag record`` in its own enclave) subscribes to every row. Beside them each node may
-use what every rclpy node creates (``/rosout``, ``/parameter_events``, ``/clock``, its parameter and
+columns of :data:`topics.TOPICS` and the rows of :data:`topics.SERVICES` say; the recorder (the planner's
+recorder process, or ``ros2 bag record``, both in the recorder enclave) subscribes to every recorded row.
+Beside them each node may use what every rclpy node creates (``/rosout``, ``/parameter_events``, ``/clock``, its parameter and
 type-description services). Everything else is denied.
 
 The output is an SROS2 policy file (``policy.xsd`` 0.2.0), which ``ros2 security create_permission`` turns
@@ -24,7 +24,7 @@ from typing import NamedTuple
 from . import topics
 
 ROOT_ENCLAVE = "/incision_planner"
-RECORDER = "recorder"  # a role beside topics.ROLES: subscribes to every row of the topic table
+RECORDER = topics.RECORDER  # subscribes to every recorded row of the topic table
 
 # What every rclpy node uses (the sros2 templates' common/node/*.xml), relative names expanded per node.
 NODE_PUBLISHES = ("/rosout", "/parameter_events")
@@ -55,7 +55,8 @@ def enclave_path(name: str) -> str:
 def enclaves(workers: int) -> tuple[Enclave, ...]:
     """The graph's enclaves for ``workers`` simulator processes (node names ``simulator_1`` ...).
 
-    The planner's recorder is a node in the planner's process, so it shares the planner's enclave.
+    The planner's recorder is a process of its own (``planner_recorder``, started by the planner with the
+    recorder's enclave), beside rosbag2's recorder.
     """
     if workers < 1:
         raise ValueError(f"workers: need at least 1 simulator, got {workers}")
@@ -63,11 +64,10 @@ def enclaves(workers: int) -> tuple[Enclave, ...]:
         return Enclave(enclave_path(kind), tuple(NodeRoles(name, (role,)) for name in names))
 
     return (
-        Enclave(enclave_path("planner"), (NodeRoles("planner", (topics.PLANNER,)),
-                                          NodeRoles("planner_recorder", (RECORDER,)))),
+        single("planner", topics.PLANNER, "planner"),
         single("simulator", topics.SIMULATOR, *(f"simulator_{k + 1}" for k in range(workers))),
         single("scorer", topics.SCORER, "scorer"),
-        single("recorder", RECORDER, "rosbag2_recorder"),
+        single("recorder", RECORDER, "planner_recorder", "rosbag2_recorder"),
         single("client", topics.CLIENT, "plan_client", "bag_replay"),
         single("viewer", topics.VIEWER, "rviz", "foxglove_bridge"),
     )
@@ -85,12 +85,13 @@ class Access(NamedTuple):
 def access(roles: Iterable[str]) -> Access:
     """The graph's topics and services that ``roles`` use, in table order."""
     wanted = set(roles)
-    unknown = wanted - set(topics.ROLES) - {RECORDER}
+    unknown = wanted - set(topics.ROLES)
     if unknown:
-        raise ValueError(f"roles: unknown {sorted(unknown)} (known: {', '.join((*topics.ROLES, RECORDER))})")
+        raise ValueError(f"roles: unknown {sorted(unknown)} (known: {', '.join(topics.ROLES)})")
     return Access(
         publish=tuple(t.name for t in topics.TOPICS if wanted & set(t.publishers)),
-        subscribe=tuple(t.name for t in topics.TOPICS if RECORDER in wanted or wanted & set(t.subscribers)),
+        subscribe=tuple(t.name for t in topics.TOPICS
+                        if (RECORDER in wanted and t.recorded) or wanted & set(t.subscribers)),
         reply=tuple(s.name for s in topics.SERVICES if wanted & set(s.servers)),
         request=tuple(s.name for s in topics.SERVICES if wanted & set(s.clients)),
     )

@@ -8,15 +8,17 @@ from typing import NamedTuple
 
 from geometry_msgs.msg import PoseArray
 from incision_msgs_py.msg import (
+    PlannerSession,
     PlanProgress,
     PlanResult,
     PlanScene,
     PlanScores,
+    RecordingStatus,
     RolloutJob,
     RolloutResult,
     WorkerStatus,
 )
-from incision_msgs_py.srv import PlanIncision
+from incision_msgs_py.srv import PlanIncision, RecordPlan
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
@@ -43,10 +45,14 @@ SCENE_MARKERS = "/incision_planner/scene_markers"  # visualization_msgs/MarkerAr
 TRACE_MARKERS = "/incision_planner/trace_markers"  # visualization_msgs/MarkerArray (latched): optimum's trace
 OPTIMAL_JOINT_STATES = "/incision_planner/optimal_joint_states"  # sensor_msgs/JointState: optimum's rollout
 
+# The live planner's session (latched). Never recorded (a control row of TOPICS), so no bag can replay a session.
+PLANNER_SESSION = "/incision_planner/planner_session"  # incision_msgs_py/PlannerSession (latched)
+
 SERVICE = "/incision_planner/plan_incision"  # incision_msgs_py/srv/PlanIncision
-# The recorder's own: when a plan's bag and report are closed (latched, PLAN_SCENE_QOS); not in a bag, which
-# is closed by then. Its service (incision_msgs_py/srv/RecordPlan) is ``/<recorder node>/record``.
+# The recorder's own: when a plan's bag and report are closed (latched, PLAN_SCENE_QOS); not in a bag (a control
+# row of TOPICS), which is closed by then. Its service (incision_msgs_py/srv/RecordPlan) is ``/<recorder node>/record``.
 RECORDING = "/incision_planner/recording"  # incision_msgs_py/RecordingStatus
+RECORD_SERVICE = "/planner_recorder/record"  # incision_msgs_py/srv/RecordPlan of the default planner's recorder
 
 
 def _reliable(depth: int, latched: bool) -> QoSProfile:
@@ -72,13 +78,14 @@ JOINT_STATES_QOS = _reliable(50000, latched=True)
 HEARTBEAT = _reliable(10, latched=False)
 
 # The roles of the graph's processes: who publishes and who subscribes each row (the SROS2 permissions of
-# ros/security.py are generated from these columns). The recorder is no column: it subscribes to every row.
+# ros/security.py are generated from these columns). The recorder subscribes to every recorded row besides.
 PLANNER = "planner"
 SIMULATOR = "simulator"
 SCORER = "scorer"
 CLIENT = "client"  # the planning station: publishes the scene, calls the service
 VIEWER = "viewer"  # RViz / Foxglove: reads what the graph shows
-ROLES = (PLANNER, SIMULATOR, SCORER, CLIENT, VIEWER)
+RECORDER = "recorder"  # the planner's recorder process (or rosbag2's): reads every recorded row
+ROLES = (PLANNER, SIMULATOR, SCORER, CLIENT, VIEWER, RECORDER)
 
 
 class Topic(NamedTuple):
@@ -88,6 +95,10 @@ class Topic(NamedTuple):
     scene_input : a scene topic the planning station publishes and the planner reads.
     stream : a high-rate stream (the recorder subscribes to it only while a plan is being recorded).
     publishers, subscribers : the roles (:data:`ROLES`) whose nodes publish / subscribe to it.
+    view : what a viewer plays from a plan's bag (RViz, Foxglove): read by no node of the graph but as the
+        plan's own output, so playing these into a live graph changes no plan (:data:`VIEW_TOPICS`).
+    recorded : in a plan's bag (every row but the graph's control topics: the planner session, which no bag
+        may replay, and the recorder's own status, published once the bag is closed).
     """
 
     name: str
@@ -97,6 +108,8 @@ class Topic(NamedTuple):
     stream: bool = False
     publishers: tuple[str, ...] = ()
     subscribers: tuple[str, ...] = ()
+    view: bool = False
+    recorded: bool = True
 
 
 class Service(NamedTuple):
@@ -115,25 +128,35 @@ TOPICS: tuple[Topic, ...] = (
     Topic(SCENE_PATH, PoseArray, LATCHED, scene_input=True, publishers=(CLIENT,), subscribers=(PLANNER,)),
     Topic(SCENE_CANDIDATES, PoseArray, LATCHED, scene_input=True, publishers=(CLIENT,), subscribers=(PLANNER,)),
     Topic(PLAN_SCENE, PlanScene, PLAN_SCENE_QOS, publishers=(PLANNER,), subscribers=(SIMULATOR, SCORER)),
-    Topic(JOBS, RolloutJob, STREAM, publishers=(PLANNER,), subscribers=(SIMULATOR,)),
+    # The scorer reads the hand-outs too: it uses a result only from the worker its job went to.
+    Topic(JOBS, RolloutJob, STREAM, publishers=(PLANNER,), subscribers=(SIMULATOR, SCORER)),
     # The planner re-sends results the scorer is missing.
     Topic(RESULTS, RolloutResult, RESULTS_QOS, publishers=(SIMULATOR, PLANNER), subscribers=(PLANNER, SCORER)),
     Topic(ROLLOUT_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True, publishers=(SIMULATOR,),
-          subscribers=(VIEWER,)),
+          subscribers=(VIEWER,), view=True),
     Topic(WORKER_STATUS, WorkerStatus, HEARTBEAT, publishers=(SIMULATOR,), subscribers=(PLANNER,)),
     Topic(SCORES, PlanScores, PLAN_SCENE_QOS, publishers=(SCORER,), subscribers=(PLANNER, VIEWER)),
-    Topic(MARKERS, MarkerArray, LATCHED, publishers=(SCORER,), subscribers=(VIEWER,)),
+    Topic(MARKERS, MarkerArray, LATCHED, publishers=(SCORER,), subscribers=(VIEWER,), view=True),
     Topic(PROGRESS, PlanProgress, STREAM, publishers=(PLANNER,), subscribers=(VIEWER,)),
     Topic(PLAN_RESULT, PlanResult, LATCHED, publishers=(PLANNER,), subscribers=(VIEWER,)),
-    Topic(ROBOT_DESCRIPTION, String, LATCHED, publishers=(PLANNER,), subscribers=(VIEWER,)),
-    Topic(SCENE_MARKERS, MarkerArray, LATCHED, publishers=(PLANNER,), subscribers=(VIEWER,)),
-    Topic(TRACE_MARKERS, MarkerArray, LATCHED, publishers=(SIMULATOR,), subscribers=(VIEWER,)),
+    Topic(ROBOT_DESCRIPTION, String, LATCHED, publishers=(PLANNER,), subscribers=(VIEWER,), view=True),
+    Topic(SCENE_MARKERS, MarkerArray, LATCHED, publishers=(PLANNER,), subscribers=(VIEWER,), view=True),
+    Topic(TRACE_MARKERS, MarkerArray, LATCHED, publishers=(SIMULATOR,), subscribers=(VIEWER,), view=True),
     Topic(OPTIMAL_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True, publishers=(SIMULATOR,),
-          subscribers=(PLANNER, VIEWER)),
+          subscribers=(PLANNER, VIEWER), view=True),
+    # Control topics, never recorded.
+    Topic(PLANNER_SESSION, PlannerSession, LATCHED, publishers=(PLANNER,), subscribers=(SIMULATOR, SCORER),
+          recorded=False),
+    Topic(RECORDING, RecordingStatus, PLAN_SCENE_QOS, publishers=(RECORDER,), subscribers=(PLANNER, CLIENT),
+          recorded=False),
 )
 SCENE_INPUTS: tuple[Topic, ...] = tuple(t for t in TOPICS if t.scene_input)
+RECORDED: tuple[Topic, ...] = tuple(t for t in TOPICS if t.recorded)
+#: The topics of the README's viewing recipe (``ros2 bag play <bag> --topics ...``).
+VIEW_TOPICS: tuple[str, ...] = tuple(t.name for t in TOPICS if t.view)
 
-# Every service of the graph.
+# Every service of the graph. The recorder's is ``/<planner node>_recorder/record`` (the default planner's here).
 SERVICES: tuple[Service, ...] = (
     Service(SERVICE, PlanIncision, servers=(PLANNER,), clients=(CLIENT,)),
+    Service(RECORD_SERVICE, RecordPlan, servers=(RECORDER,), clients=(PLANNER,)),
 )
