@@ -13,7 +13,6 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>incision_msgs_py</exec_depend>
-  <exec_depend>python3-trimesh</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
