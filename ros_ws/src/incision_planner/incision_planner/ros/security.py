@@ -4,8 +4,8 @@ Each process of the graph runs in an enclave (its identity: key, certificate, pe
 an enclave allow exactly the topics and services its roles use, as the ``publishers`` / ``subscribers``
 columns of :data:`topics.TOPICS` and the rows of :data:`topics.SERVICES` say; the recorder (the planner's
 recorder process, or ``ros2 bag record``, both in the recorder enclave) subscribes to every recorded row.
-Beside them each node may use what every rclpy node creates (``/rosout``, ``/parameter_events``, ``/clock``, its parameter and
-type-description services). Everything else is denied.
+Beside them each node may use what every rclpy node creates (``/rosout``, ``/parameter_events``, ``/clock``,
+its parameter and type-description services). Everything else is denied.
 
 The output is an SROS2 policy file (``policy.xsd`` 0.2.0), which ``ros2 security create_permission`` turns
 into the signed DDS permissions of each enclave (scripts/sros2_keystore.sh does it for all of them)::
