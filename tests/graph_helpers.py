@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import tempfile
 import time
 from collections.abc import Callable
 from typing import Any
@@ -20,6 +21,10 @@ from sensor_msgs.msg import PointCloud2
 from incision_planner.core.scene import Scene
 from incision_planner.ros import topics
 from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
+
+# The test graphs' recording root: the temporary directory, so that the requests' bag_dir (a pytest tmp_path,
+# absolute) names a directory inside it, as the planner's bag_dir policy requires.
+RECORDING_ROOT = f"bag_dir:={os.path.realpath(tempfile.gettempdir())}"
 
 _domains = itertools.count()
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from graph_helpers import Client, graph_env, private_domain
+from graph_helpers import RECORDING_ROOT, Client, graph_env, private_domain
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
@@ -41,7 +41,7 @@ except ImportError:  # the graph test does not depend on which engine the worker
     ENGINE, ROLLOUT = "reference", reference_rollout
 
 STEPS, DT = 1000, 0.01
-PLANNER = [f"steps:={STEPS}", f"dt:={DT}"]
+PLANNER = [f"steps:={STEPS}", f"dt:={DT}", RECORDING_ROOT]
 
 
 def scene_for_test():

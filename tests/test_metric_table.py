@@ -106,7 +106,7 @@ def test_a_metric_added_through_the_table_reaches_plan_json_service_and_bag(tmp_
     check_rows(offline["candidates"], W_ONE)
     assert offline["optimal"]["F_one"] == pytest.approx(2.0 / W_ONE)
 
-    from graph_helpers import Client, graph_env, private_domain
+    from graph_helpers import RECORDING_ROOT, Client, graph_env, private_domain
     from incision_msgs_py.msg import GridSpec
     from incision_msgs_py.srv import PlanIncision
 
@@ -118,7 +118,8 @@ def test_a_metric_added_through_the_table_reaches_plan_json_service_and_bag(tmp_
     scene = dataclasses.replace(scene, settings=dataclasses.replace(scene.settings, steps=STEPS, dt=DT))
     domain = private_domain()
     graph_environment = {**graph_env(domain), "PYTHONPATH": env["PYTHONPATH"], metrics.PLUGINS_ENV: "toy_metric"}
-    graph = LocalGraph(workers=1, log_dir=tmp_path / "logs", planner_params=[f"steps:={STEPS}", f"dt:={DT}"],
+    graph = LocalGraph(workers=1, log_dir=tmp_path / "logs",
+                       planner_params=[f"steps:={STEPS}", f"dt:={DT}", RECORDING_ROOT],
                        simulator_params=["engine:=fast"], env=graph_environment)
     graph.start()
     client = Client(domain)

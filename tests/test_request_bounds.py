@@ -41,12 +41,19 @@ def test_a_relative_name_resolves_inside_the_root(root: Path, name: str) -> None
     assert got == (root / name).resolve()
 
 
+@pytest.mark.parametrize("name", ["inside", "inside/sub", "link_in/sub"])
+def test_an_absolute_path_inside_the_root_is_that_directory(root: Path, name: str) -> None:
+    got = resolve_bag_dir(root, str(root / name), allow_client_dirs=True)
+    assert got.is_relative_to(root.resolve()) and got == (root / name).resolve()
+
+
 @pytest.mark.parametrize(("name", "why"), [
-    ("/tmp/elsewhere", "absolute"), ("../outside", "'..'"), ("sub/../../outside", "'..'"),
-    ("sub/../inside", "'..'"), ("~", "'~'"), ("~/bags", "'~'"), ("~root/bags", "'~'"),
+    ("/tmp/elsewhere", "absolute"), ("ROOT/link_out", "absolute"), ("../outside", "'..'"),
+    ("sub/../../outside", "'..'"), ("sub/../inside", "'..'"), ("~", "'~'"), ("~/bags", "'~'"), ("~root/bags", "'~'"),
     ("link_out", "symlink"), ("link_out/deeper", "symlink"), ("a\0b", "NUL"),
 ])
 def test_names_that_leave_the_root_are_refused_naming_the_field(root: Path, name: str, why: str) -> None:
+    name = name.replace("ROOT", str(root))  # an absolute path into the root that a symlink leads out of
     before = sorted(p.name for p in root.parent.rglob("*"))
     with pytest.raises(BagDirError, match=r"^request\.bag_dir: ") as error:
         resolve_bag_dir(root, name, allow_client_dirs=True)

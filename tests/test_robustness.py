@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import Point, Pose, PoseArray
-from graph_helpers import Client, graph_env, private_domain
+from graph_helpers import RECORDING_ROOT, Client, graph_env, private_domain
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
@@ -46,7 +46,7 @@ from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 from incision_planner.ros.messages import set_sets
 
 STEPS = 200
-PLANNER = [f"steps:={STEPS}"]
+PLANNER = [f"steps:={STEPS}", RECORDING_ROOT]
 SIMULATOR = ["engine:=reference"]
 SCENE = builtin_scene()
 #: a few candidates of the paper's grid (all feasible at 200 steps)

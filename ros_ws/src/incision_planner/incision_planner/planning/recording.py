@@ -2,8 +2,9 @@
 
 The planner writes bags only inside its recording root (the ``bag_dir`` parameter, set by whoever runs the
 planner). A request's ``bag_dir`` may name a directory inside that root, relative to it; it is refused, before
-anything is created, when it is absolute, starts with ``~``, has a ``..`` component, or leads out of the root
-through a symlink; the ``allow_client_bag_dirs`` parameter turns client-chosen directories off entirely.
+anything is created, when it is an absolute path outside the root, starts with ``~``, has a ``..`` component,
+or leads out of the root through a symlink (an absolute path inside the root is that directory); the
+``allow_client_bag_dirs`` parameter turns client-chosen directories off entirely.
 The disk bounds of a bag (its size, the root's free space) are the bag writer's
 (:class:`~incision_planner.bag.writer.BagLimits`).
 
@@ -48,8 +49,9 @@ def resolve_bag_dir(root: str | Path, requested: str, allow_client_dirs: bool) -
     Raises
     ------
     BagDirError
-        Naming ``request.bag_dir`` and the reason: client directories are off, the name is absolute, starts
-        with ``~``, has a ``..`` component or a NUL character, or leaves the root through a symlink.
+        Naming ``request.bag_dir`` and the reason: client directories are off, the name is an absolute path
+        outside the root, starts with ``~``, has a ``..`` component or a NUL character, or leaves the root
+        through a symlink.
     """
     base = Path(root).expanduser().resolve()
     if not requested:
@@ -60,14 +62,17 @@ def resolve_bag_dir(root: str | Path, requested: str, allow_client_dirs: bool) -
     if "\0" in requested:
         raise BagDirError("contains a NUL character")
     name = PurePosixPath(requested)
-    if name.is_absolute():
-        raise BagDirError(f"{requested!r} refused: absolute paths are not allowed; name a directory relative "
-                          f"to the recording root")
     if requested.startswith("~"):
         raise BagDirError(f"{requested!r} refused: '~' is not expanded; name a directory relative to the "
                           f"recording root")
     if ".." in name.parts:
         raise BagDirError(f"{requested!r} refused: '..' components are not allowed")
+    if name.is_absolute():  # allowed only where it names a directory of the root (symlinks followed)
+        target = Path(name).resolve()
+        if not target.is_relative_to(base):
+            raise BagDirError(f"{requested!r} refused: an absolute path outside the recording root; name a "
+                              f"directory relative to the root")
+        return target
     target = (base / name).resolve()  # follows every symlink that exists along the way
     if not target.is_relative_to(base):
         raise BagDirError(f"{requested!r} refused: leads out of the recording root through a symlink")
