@@ -65,10 +65,10 @@ def test_policy_lists_exactly_the_topic_table(policy: ET.ElementTree) -> None:
 
 # The design: which roles each node of each enclave plays (the recorders read every row besides).
 NODE_ROLES = {
-    ("planner", "planner"): {topics.PLANNER}, ("planner", "planner_recorder"): set(),
+    ("planner", "planner"): {topics.PLANNER}, ("recorder", "planner_recorder"): {topics.RECORDER},
     ("simulator", "simulator_1"): {topics.SIMULATOR}, ("simulator", "simulator_2"): {topics.SIMULATOR},
     ("simulator", "simulator_3"): {topics.SIMULATOR}, ("scorer", "scorer"): {topics.SCORER},
-    ("recorder", "rosbag2_recorder"): set(), ("client", "plan_client"): {topics.CLIENT},
+    ("recorder", "rosbag2_recorder"): {topics.RECORDER}, ("client", "plan_client"): {topics.CLIENT},
     ("client", "bag_replay"): {topics.CLIENT}, ("viewer", "rviz"): {topics.VIEWER},
     ("viewer", "foxglove_bridge"): {topics.VIEWER},
 }
@@ -82,7 +82,8 @@ def test_each_node_gets_its_roles_and_nothing_else(policy: ET.ElementTree) -> No
         granted = by_node[security.enclave_path(kind), node]
         for row in topics.TOPICS:
             assert (row.name in granted["publish"]) == bool(roles & set(row.publishers)), (node, row.name)
-            assert (row.name in granted["subscribe"]) == (node in RECORDERS or bool(roles & set(row.subscribers))), \
+            recorded = node in RECORDERS and row.recorded  # a recorder reads every recorded row
+            assert (row.name in granted["subscribe"]) == (recorded or bool(roles & set(row.subscribers))), \
                 (node, row.name)
         for service in topics.SERVICES:
             assert (service.name in granted["reply"]) == bool(roles & set(service.servers)), (node, service.name)
