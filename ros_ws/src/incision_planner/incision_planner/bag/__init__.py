@@ -1,8 +1,8 @@
 """MCAP recording in the rosbag2 (Jazzy) layout, a library: write, read, inspect, repair bags, plan a replay.
 
 The writer and reader need no ROS installation (only ``mcap`` and ``pyyaml``); serializing rclpy messages
-(:mod:`.cdr`) and deserializing them use rclpy's serialization and the message packages. Import those parts
-from their modules; this package namespace re-exports the ROS-free API only. Nothing here is a node or imports
+(:mod:`.cdr`) and deserializing them use rclpy's serialization and the message packages: take those parts
+out of their own modules; this package namespace re-exports the ROS-free API only. Nothing here is a node or imports
 ``ros``/``apps``: the replay node is :mod:`incision_planner.ros.replay_node`, re-scoring a bag is
 :mod:`incision_planner.apps.rescore`.
 """

@@ -91,8 +91,8 @@ def _parse_label(label: str | None, path: Path, names: dict[str, int] | None = N
                 values.append(int(item))
             except ValueError:
                 known = f" (segments: {', '.join(names)})" if names else ""
-                raise SceneInputError(f"{path.name}: label {label}", f"not a label value or segment name{known}") \
-                    from None
+                why = f"not a label value or segment name{known}"
+                raise SceneInputError(f"{path.name}: label {label}", why) from None
     return values
 
 
