@@ -46,7 +46,9 @@ from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 from incision_planner.ros.messages import set_sets
 
 STEPS = 200
-PLANNER = [f"steps:={STEPS}", RECORDING_ROOT]
+# No free-space floor: the full-disk test fills a 4 MB tmpfs to see the real ENOSPC reported (the floor, 1 GiB by
+# default, would refuse the bag first; tests/test_request_bounds.py holds it).
+PLANNER = [f"steps:={STEPS}", RECORDING_ROOT, "min_free_bytes:=0"]
 SIMULATOR = ["engine:=reference"]
 SCENE = builtin_scene()
 #: a few candidates of the paper's grid (all feasible at 200 steps)
