@@ -433,7 +433,9 @@ def test_garbage_never_crashes_the_planner(bad: BadSceneGraph, case: tuple[str, 
     topic, msg = case
     bad.feeder.publish(topic, msg)
     answer = bad.call(request(ids=(20,)))
-    if not answer.success:  # an error naming the input it is about
+    # Refused: an error naming the input it is about. Planned: a garbage path may leave no candidate feasible (the
+    # answer then says so, with the exclusions), which is an answer, not an input error.
+    if not answer.success and not answer.message.startswith("no feasible candidate (excluded: "):
         assert re.match(r"(forbidden|tumour|path)[.:\[ ]", answer.message), answer.message
     bad.feeder.publish(topic, {topics.SCENE_FORBIDDEN: lambda: array_to_cloud(SCENE.forbidden, SCENE.frame_id,
                                                                                dtype=np.float64),
