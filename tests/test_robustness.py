@@ -23,17 +23,14 @@ from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import Point, Pose, PoseArray
-from graph_helpers import RECORDING_ROOT, Client, graph_env, private_domain
+from graph_helpers import RECORDING_ROOT, BackgroundNode, Client, graph_env, private_domain
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from incision_msgs_py.msg import PlannerSession, RolloutJob, RolloutResult, WorkerStatus
 from incision_msgs_py.srv import PlanIncision
 from mcap.reader import make_reader
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import PointCloud2, PointField
 
@@ -471,14 +468,12 @@ MALFORMED = {"short_k_c": f"set_values: {3 + 4 * STEPS} values for 5 sets x step
              "failed": "rollout failed: ValueError('fake')"}
 
 
-class FakeWorker:
+class FakeWorker(BackgroundNode):
     """A simulator stand-in in this process: heartbeats like a worker, answers every job addressed to it with a
     malformed result (cycling through ``kinds``) at once."""
 
     def __init__(self, domain: int, name: str = "fake_worker", kinds: Sequence[str] = tuple(MALFORMED)) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node(name, context=self.context)
+        super().__init__(domain, name)
         self.worker = self.node.get_fully_qualified_name()
         self.kinds = list(kinds)
         self.jobs: list[RolloutJob] = []
@@ -490,16 +485,7 @@ class FakeWorker:
         self.node.create_subscription(PlannerSession, topics.PLANNER_SESSION,
                                       lambda msg: setattr(self, "session_id", msg.session_id), topics.LATCHED)
         self.node.create_timer(0.2, self._heartbeat)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # shutdown
-            pass
+        self.start()
 
     def _heartbeat(self) -> None:
         self.status.publish(WorkerStatus(worker=self.worker, queued=0, busy=False, session_id=self.session_id))
@@ -541,13 +527,6 @@ class FakeWorker:
             sets = {name: [] for name in sets}
         set_sets(msg, sets)
         self.results.publish(msg)
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5)
-
 
 def test_malformed_results_are_rejected_and_rerun_elsewhere(tmp_path: Path) -> None:
     """One real worker and a fake one that answers every job at once with a malformed result (always idle, so

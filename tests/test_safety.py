@@ -10,19 +10,15 @@ from __future__ import annotations
 import math
 import os
 import subprocess
-import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
-from graph_helpers import Client, graph_env, private_domain
+from graph_helpers import BackgroundNode, Client, graph_env, private_domain
 from incision_msgs_py.msg import RolloutJob, RolloutResult
 from incision_msgs_py.srv import PlanIncision
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from test_robustness import PLANNER, SCENE, SIMULATOR, STEPS, Feeder, assert_same_answer, log_count, request
 
 from incision_planner.apps.local_graph import LocalGraph, executable
@@ -89,27 +85,16 @@ def test_defect1_tiny_tumour_cloud_answered(live: SafetyGraph) -> None:
     assert_same_answer(live.client.call(request(record=True), timeout_s=300), live.baseline)
 
 
-class Impostor:
+class Impostor(BackgroundNode):
     """A node on the graph's domain that answers every job handed to another worker at once, with a well-formed
     result under its own name (feasible, zero forces: a better F than any real rollout)."""
 
     def __init__(self, domain: int) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node("impostor", context=self.context)
+        super().__init__(domain, "impostor")
         self.sent: list[RolloutResult] = []
         self.results = self.node.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
         self.jobs = self.node.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # shutdown
-            pass
+        self.start()
 
     def _on_job(self, job: RolloutJob) -> None:
         msg = RolloutResult(plan_id=job.plan_id, job_id=job.job_id, worker=self.node.get_fully_qualified_name(),
@@ -122,12 +107,6 @@ class Impostor:
         msg.min_forbidden_distance_m = 1.0
         self.results.publish(msg)
         self.sent.append(msg)
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5)
 
 
 def test_results_for_jobs_a_worker_was_not_given_are_ignored(live: SafetyGraph) -> None:
