@@ -209,9 +209,12 @@ class ScorerNode(Node):
         with self._lock:
             self._handouts.hand(msg.plan_id, msg.candidate_id, msg.worker)
             plan = self._plans.get(msg.plan_id)
-            held = plan.unconfirmed.pop((msg.candidate_id, msg.worker), None) if plan is not None else None
-        if held is not None:  # its result came first
-            self._on_result(held[0])
+            # Results of this candidate that came before its hand-out, from any worker: now they can be judged
+            # (the one it was handed to is used, any other is ignored, and said so).
+            held = [plan.unconfirmed.pop(key) for key in list(plan.unconfirmed) if key[0] == msg.candidate_id] \
+                if plan is not None else []
+        for result, _ in held:
+            self._on_result(result)
 
     # ------------------------------------------------------------------ outputs
     def score(self, plan_id: str) -> tuple[list[CandidateRecord], int | None, CostWeights] | None:
