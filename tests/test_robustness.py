@@ -430,10 +430,11 @@ def test_garbage_never_crashes_the_planner(bad: BadSceneGraph, case: tuple[str, 
     topic, msg = case
     bad.feeder.publish(topic, msg)
     answer = bad.call(request(ids=(20,)))
-    # Refused: an error naming the input it is about. Planned: a garbage path may leave no candidate feasible (the
-    # answer then says so, with the exclusions), which is an answer, not an input error.
+    # Refused: an error naming the input it is about, by its field ("forbidden: ...", decoding) or by its topic
+    # ("/scene/forbidden: ...", a size bound). Planned: a garbage path may leave no candidate feasible (the answer
+    # then says so, with the exclusions), which is an answer, not an input error.
     if not answer.success and not answer.message.startswith("no feasible candidate (excluded: "):
-        assert re.match(r"(forbidden|tumour|path)[.:\[ ]", answer.message), answer.message
+        assert re.match(r"(/scene/)?(forbidden|tumour|path)[.:\[ ]", answer.message), answer.message
     bad.feeder.publish(topic, {topics.SCENE_FORBIDDEN: lambda: array_to_cloud(SCENE.forbidden, SCENE.frame_id,
                                                                                dtype=np.float64),
                                topics.SCENE_TUMOUR: lambda: array_to_cloud(SCENE.tumour_cloud, SCENE.frame_id,
