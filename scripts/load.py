@@ -114,8 +114,8 @@ class Caller:
         rclpy.try_shutdown(context=self.context)
 
 
-def make_request(points: np.ndarray, ids: tuple[int, ...], record: bool, bag_dir: str) -> PlanIncision.Request:
-    req = PlanIncision.Request(record=record, bag_dir=bag_dir)
+def make_request(points: np.ndarray, ids: tuple[int, ...], record: bool) -> PlanIncision.Request:
+    req = PlanIncision.Request(record=record)
     req.candidates = [Point(x=float(points[k][0]), y=float(points[k][1]), z=float(points[k][2])) for k in ids]
     return req
 
@@ -149,7 +149,10 @@ def main() -> int:
         domain = args.domain or (int(os.environ.get("ROS_DOMAIN_ID", os.getpid() % 100)) + 53) % 100 + 1
     graph = None
     if not args.attach:
-        params = [f"steps:={args.steps}"] if args.steps else []
+        # Recorded plans go to a fresh directory, the planner's own recording root (a request may not name a
+        # directory outside the root, so the calls name none).
+        params = [f"bag_dir:={tempfile.mkdtemp(prefix='load_bags_')}"]
+        params += [f"steps:={args.steps}"] if args.steps else []
         graph = LocalGraph(workers=args.workers, log_dir=args.logs, planner_params=params,
                            simulator_params=[f"engine:={args.engine}"],
                            env={"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
@@ -159,7 +162,6 @@ def main() -> int:
               f"(logs in {args.logs})", flush=True)
     callers: list[Caller] = []
     scene_node: Caller | None = None
-    bag_dir = tempfile.mkdtemp(prefix="load_bags_") if args.record else ""
     try:
         scene = builtin_scene()
         scene_node = Caller(domain, "load_scene")
@@ -178,7 +180,7 @@ def main() -> int:
         # warm-up: the planner has the scene (retry while it says a topic is missing) and is compiled
         started = time.monotonic()
         while True:
-            answer = scene_node.call(make_request(points, tuple(range(k)), False, ""), args.call_timeout)
+            answer = scene_node.call(make_request(points, tuple(range(k)), False), args.call_timeout)
             if answer is not None and answer.success:
                 break
             if time.monotonic() - started > 120 or (answer is not None and "no message received" not in answer.message):
@@ -202,7 +204,7 @@ def main() -> int:
                 ids = tuple(sorted(set(ids)))
                 n += 1
                 t0 = time.monotonic()
-                response = callers[c].call(make_request(points, ids, args.record, bag_dir), args.call_timeout)
+                response = callers[c].call(make_request(points, ids, args.record), args.call_timeout)
                 latency = time.monotonic() - t0
                 if response is None:
                     tally.add(Call(c, ids, latency, False, f"no answer within {args.call_timeout:g} s"))
