@@ -811,3 +811,27 @@ def test_replay_timeline_and_qos_need_no_ros(tmp_path: Path) -> None:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PKG_SRC), os.environ.get("PYTHONPATH", "")]))
     out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", f"bag/ imports {out.stdout.strip()}"
+
+
+def test_plan_bags_keep_the_scene_inputs_under_their_own_names() -> None:
+    """Issue 13: a plan bag's scene inputs are recorded under /incision_planner/input/..., every other topic under
+    its live name, and ``replay --scene`` maps both a plan bag's recorded inputs and a scene bag's topics back to
+    /scene/*, nothing else."""
+    from incision_planner.ros import topics
+    from incision_planner.ros.replay_node import parse_args
+
+    inputs = {t.name for t in topics.SCENE_INPUTS}
+    assert inputs == {"/scene/forbidden", "/scene/tumour", "/scene/path", "/scene/candidates"}
+    for topic in topics.RECORDED:
+        name = topics.bag_topic(topic.name)
+        if topic.name in inputs:
+            assert name == "/incision_planner/input" + topic.name
+        else:
+            assert name == topic.name
+        assert topics.scene_input_of(name) == (topic.name if topic.name in inputs else None)
+        assert topics.scene_input_of(topic.name) == (topic.name if topic.name in inputs else None)  # a scene bag
+    # no recorded name is a topic any node of the live graph subscribes to as a scene input
+    assert not {topics.bag_topic(t.name) for t in topics.RECORDED} & inputs
+    assert parse_args(["bag", "--scene"]).scene and parse_args(["bag"]).scene is False
+    with pytest.raises(SystemExit):
+        parse_args(["bag", "--scene", "--topics", "/scene/path"])

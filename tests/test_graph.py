@@ -138,9 +138,9 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
         for connection, _, raw in reader.messages():
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
             msg = reader.deserialize(raw, connection.msgtype)
-            if connection.topic == topics.SCENE_FORBIDDEN:
+            if connection.topic == topics.bag_topic(topics.SCENE_FORBIDDEN):
                 np.testing.assert_array_equal(_cloud_points(msg), scene.forbidden)
-            elif connection.topic == topics.SCENE_PATH:
+            elif connection.topic == topics.bag_topic(topics.SCENE_PATH):
                 poses = np.array([[p.position.x, p.position.y, p.position.z, p.orientation.x, p.orientation.y,
                                    p.orientation.z, p.orientation.w] for p in msg.poses])
                 np.testing.assert_array_equal(poses, scene.path_poses)
@@ -163,7 +163,10 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
                 best = by_id_for_trace[response.optimal_candidate_id]
                 assert (dot.pose.position.x, dot.pose.position.y, dot.pose.position.z) == (
                     best.point.x, best.point.y, best.point.z)
-    assert counts[topics.SCENE_FORBIDDEN] == counts[topics.SCENE_PATH] == counts[topics.SCENE_TUMOUR] == 1
+    # the scene inputs as received, under their recorded names only (a plain play hands no live planner a scene)
+    assert [counts[topics.bag_topic(t)] for t in (topics.SCENE_FORBIDDEN, topics.SCENE_PATH, topics.SCENE_TUMOUR)] \
+        == [1, 1, 1]
+    assert not set(counts) & {t.name for t in topics.SCENE_INPUTS}
     assert counts[topics.JOBS] >= 60 and counts[topics.PLAN_RESULT] == 1 and counts[topics.PLAN_SCENE] == 1
     # what RViz / Foxglove need to replay the optimum: the robot + tool URDF and its joint trajectory
     import pinocchio as pin
@@ -302,8 +305,7 @@ def test_without_workers_a_fresh_planner_errs_then_replay_reproduces_the_answer(
         assert topics.SCENE_FORBIDDEN in early.message and topics.SCENE_PATH in early.message
 
         replay = subprocess.run(
-            [str(executable("replay")), response.bag_path, "--topics", topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR,
-             topics.SCENE_PATH, "--wait-subscribers", "1", "--hold", "1"],
+            [str(executable("replay")), response.bag_path, "--scene", "--wait-subscribers", "1", "--hold", "1"],
             env={**os.environ, **graph_env(domain)}, timeout=120, capture_output=True, text=True,
         )
         assert replay.returncode == 0, replay.stderr

@@ -128,10 +128,12 @@ def test_results_for_jobs_a_worker_was_not_given_are_ignored(live: SafetyGraph) 
 
 def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph) -> None:
     """Issue 13: every topic of a recorded plan played back into the running graph (its plan scene and jobs
-    addressed to the live worker's name, its results and scores): no worker runs a rollout, the live answer
-    is the same."""
+    addressed to the live worker's name, its results and scores, its recorded scene inputs): no worker runs a
+    rollout, the planner receives no scene, the live answer is the same."""
     bag = Path(live.baseline.bag_path)
     rollouts = log_count(live.graph, ROLLOUT_LINE, "simulator_1")
+    scenes_received = log_count(live.graph, r"received /scene/", "planner")
+    assert scenes_received >= 3  # the live scene: forbidden, tumour, path
     assert rollouts >= 5  # the baseline's 4 candidates and its optimum (at least)
     env = {**os.environ, **graph_env(live.domain)}
     played = subprocess.run([str(executable("replay")), str(bag), "--rate", "4", "--wait-subscribers", "1",
@@ -141,6 +143,7 @@ def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph)
     live.client.spin_until(lambda: False, 2.0)  # anything the play started would be under way by now
     live.graph.check_alive()
     assert log_count(live.graph, ROLLOUT_LINE, "simulator_1") == rollouts
+    assert log_count(live.graph, r"received /scene/", "planner") == scenes_received
     assert_same_answer(live.client.call(request(), timeout_s=300), live.baseline)
     assert math.isfinite(live.baseline.f)
 

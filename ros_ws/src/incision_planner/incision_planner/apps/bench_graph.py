@@ -128,6 +128,13 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
             spin_until(future.done, "an answer")
             answered = time.monotonic()
             response = future.result()
+            while not attempt and not response.success and "no message received yet" in response.message:
+                # The warm-up call may reach a planner that has matched the scene's publishers but not yet taken
+                # their latched messages: call again (untimed, like the warm-up itself).
+                executor.spin_once(timeout_sec=0.5)
+                future = client.call_async(PlanIncision.Request(record=record, bag_dir="bags"))
+                spin_until(future.done, "an answer")
+                response = future.result()
             if not response.success:
                 raise RuntimeError(f"plan failed: {response.message}")
             measured = {"call_s": answered - started, "planning_s": response.planning_time_s}

@@ -150,7 +150,7 @@ class RecorderNode(Node):
 
     def _write(self, plan_id: str, topic: str, data: bytes, stamp_ns: int) -> None:
         try:
-            self._plans[plan_id].bag.write(topic, data, stamp_ns)
+            self._plans[plan_id].bag.write(topics.bag_topic(topic), data, stamp_ns)
         except BagError as error:
             self._close(plan_id, complete=False, message=f"recording stopped: {error}")
 
@@ -173,7 +173,8 @@ class RecorderNode(Node):
         bag = BagWriter(path, limits=self.config.limits())
         try:
             for topic in RECORDED:
-                bag.add_topic(topic.name, message_type_name(topic.type), latched=topic.name in _LATCHED_TOPICS)
+                bag.add_topic(topics.bag_topic(topic.name), message_type_name(topic.type),
+                              latched=topic.name in _LATCHED_TOPICS)
             bag.set_custom_data("plan_id", plan_id)
         except BagError:
             bag.close()

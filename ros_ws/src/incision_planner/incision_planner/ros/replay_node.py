@@ -2,7 +2,7 @@
 
 Usage::
 
-    replay BAG [--rate R] [--topics T [T ...]] [--wait-subscribers N] [--wait-timeout S]
+    replay BAG [--rate R] [--topics T [T ...] | --scene] [--wait-subscribers N] [--wait-timeout S]
                [--loop] [--hold S]
 
 Messages are published as the recorded CDR bytes (rclpy's ``Publisher.publish`` accepts ``bytes`` and
@@ -11,7 +11,9 @@ publisher offers the QoS recorded in the bag (latched topics: reliable + transie
 subscribers still get the last message). Before the first message the player waits until every replayed
 topic has at least ``--wait-subscribers`` matched subscriptions, or ``--wait-timeout`` seconds have passed
 (then it warns and plays anyway). ``--hold`` keeps the publishers alive after the last message (for
-late subscribers of latched topics). The QoS and the timeline come from :mod:`incision_planner.bag.replay`.
+late subscribers of latched topics). ``--scene`` plays only the scene inputs, under their live names: a scene
+bag's ``/scene/*`` topics, or the inputs a plan bag keeps under ``/incision_planner/input/scene/*`` (so a plan is
+re-planned only when asked). The QoS and the timeline come from :mod:`incision_planner.bag.replay`.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from ..bag.errors import BagError
 from ..bag.reader import bag_info, message_class
 from ..bag.replay import replay_qos, timeline
 from ..bag.writer import TopicRecord
+from .topics import scene_input_of
 
 __all__ = ["BagReplayer", "ReplayOptions", "main", "parse_args", "qos_profile_for"]
 
@@ -47,6 +50,7 @@ class ReplayOptions:
     bag: Path
     rate: float = 1.0
     topics: tuple[str, ...] | None = None
+    scene: bool = False
     wait_subscribers: int = 0
     wait_timeout_s: float = 10.0
     loop: bool = False
@@ -104,13 +108,15 @@ class BagReplayer(Node):
                 self.get_logger().warning(f"topics not in bag {options.bag}: {', '.join(missing)}")
         self.topics = {
             t.name: t for t in info.topics if (wanted is None or t.name in wanted) and t.message_count > 0
+            and (not options.scene or scene_input_of(t.name) is not None)
         }
         if not self.topics:
             raise BagError(f"bag {options.bag} has no messages on the requested topics")
-        self.publishers_by_topic: dict[str, Publisher] = {}
+        self.publishers_by_topic: dict[str, Publisher] = {}  # by the bag's topic name
         for name, topic in self.topics.items():
             cls = message_class(topic.type_name)
-            self.publishers_by_topic[name] = self.create_publisher(cls, name, qos_profile_for(topic))
+            live = (scene_input_of(name) or name) if options.scene else name
+            self.publishers_by_topic[name] = self.create_publisher(cls, live, qos_profile_for(topic))
         self.published = 0
 
     # ------------------------------------------------------------------
@@ -183,7 +189,10 @@ def parse_args(argv: Sequence[str]) -> ReplayOptions:
     parser = argparse.ArgumentParser(prog="replay", description="Replay a rosbag2 MCAP bag.")
     parser.add_argument("bag", type=Path, help="bag directory or .mcap file")
     parser.add_argument("--rate", type=float, default=1.0, help="playback rate factor (default 1)")
-    parser.add_argument("--topics", nargs="+", default=None, metavar="TOPIC", help="only these topics")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--topics", nargs="+", default=None, metavar="TOPIC", help="only these topics")
+    which.add_argument("--scene", action="store_true",
+                       help="only the scene inputs, under their live names (/scene/*), from a scene or plan bag")
     parser.add_argument(
         "--wait-subscribers", type=int, default=0, metavar="N",
         help="wait until every topic has N matched subscribers before playing (default 0)",
@@ -203,6 +212,7 @@ def parse_args(argv: Sequence[str]) -> ReplayOptions:
             bag=ns.bag,
             rate=ns.rate,
             topics=tuple(ns.topics) if ns.topics else None,
+            scene=ns.scene,
             wait_subscribers=ns.wait_subscribers,
             wait_timeout_s=ns.wait_timeout,
             loop=ns.loop,

@@ -151,6 +151,25 @@ TOPICS: tuple[Topic, ...] = (
           recorded=False),
 )
 SCENE_INPUTS: tuple[Topic, ...] = tuple(t for t in TOPICS if t.scene_input)
+
+# In a plan's bag the scene inputs are kept under this prefix (``/incision_planner/input/scene/forbidden``): the
+# bag still holds the scene exactly as the planner received it, but playing the bag into a live graph hands no
+# planner an old scene. ``replay BAG --scene`` (or ``ros2 bag play --remap``) publishes them under their names.
+RECORDED_INPUT_PREFIX = "/incision_planner/input"
+_SCENE_INPUT_NAMES = frozenset(t.name for t in SCENE_INPUTS)
+
+
+def bag_topic(name: str) -> str:
+    """The name a topic of :data:`TOPICS` has in a plan's bag: a scene input under :data:`RECORDED_INPUT_PREFIX`,
+    every other topic under its own name."""
+    return RECORDED_INPUT_PREFIX + name if name in _SCENE_INPUT_NAMES else name
+
+
+def scene_input_of(bag_name: str) -> str | None:
+    """The scene input topic a bag's topic carries (a plan bag's recorded input, or a scene bag's own topic), or
+    None for any other topic."""
+    name = bag_name.removeprefix(RECORDED_INPUT_PREFIX)
+    return name if name in _SCENE_INPUT_NAMES else None
 RECORDED: tuple[Topic, ...] = tuple(t for t in TOPICS if t.recorded)
 #: The topics of the README's viewing recipe (``ros2 bag play <bag> --topics ...``).
 VIEW_TOPICS: tuple[str, ...] = tuple(t.name for t in TOPICS if t.view)
