@@ -1,5 +1,6 @@
 """Safety of the live graph (issues 13 and 14): tiny and degenerate tumour clouds, a scene published before the
-planner starts, an impostor worker, and a recorded plan played back into a running graph.
+planner starts, an impostor worker, a recorded plan played back into a running graph, and an unchanged cloud
+sent once for many plans.
 
 One graph (planner, 1 reference-engine worker, scorer) over DDS on a private domain, short plans (200 steps,
 4 candidates of the built-in grid), as in test_robustness.
@@ -17,14 +18,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from graph_helpers import BackgroundNode, Client, graph_env, private_domain
-from incision_msgs_py.msg import RolloutJob, RolloutResult
+from incision_msgs_py.msg import PlanScene, RolloutJob, RolloutResult
 from incision_msgs_py.srv import PlanIncision
 from test_robustness import PLANNER, SCENE, SIMULATOR, STEPS, Feeder, assert_same_answer, log_count, request
 
 from incision_planner.apps.local_graph import LocalGraph, executable
 from incision_planner.core.rollout import Outcome
 from incision_planner.ros import topics
-from incision_planner.ros.convert import array_to_cloud
+from incision_planner.ros.convert import array_to_cloud, cloud_to_array
 from incision_planner.ros.messages import set_sets
 
 #: a worker's log line for each rollout it ran
@@ -153,3 +154,45 @@ def test_the_readme_viewing_recipe_plays_the_view_topics() -> None:
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     (line,) = [ln for ln in readme.splitlines() if ln.startswith("ros2 bag play <bag> --topics ")]
     assert line.split("--topics ")[1].split() == list(topics.VIEW_TOPICS)
+
+
+def test_defect8_an_unchanged_cloud_is_sent_once_and_a_late_worker_still_plans(live: SafetyGraph) -> None:
+    """Issue 13 defect 8 on the wire: plan scenes of an unchanged forbidden cloud carry no cloud and name the plan
+    scene that does, which is in the topic's history; a worker that joins afterwards gets the carrier from the
+    history and runs jobs of a plan that names it; a recorded plan's bag holds the whole cloud."""
+    from rosbags.highlevel import AnyReader
+
+    history: list[PlanScene] = []
+    live.client.node.create_subscription(PlanScene, topics.PLAN_SCENE, history.append, topics.PLAN_SCENE_QOS)
+    first = live.client.call(request(), timeout_s=300)
+    second = live.client.call(request(record=True), timeout_s=300)
+    assert live.client.spin_until(lambda: second.plan_id in {s.plan_id for s in history}, 30)
+    cloud = np.asarray(SCENE.forbidden, dtype=np.float64)
+    session = next(s.session_id for s in history if s.plan_id == first.plan_id)
+    ours = [s for s in history if s.session_id == session]
+    named = 0
+    for k, scene in enumerate(ours):
+        if scene.forbidden_from:  # no cloud; its carrier came before it, at most depth - 1 plan scenes back
+            named += 1
+            assert len(scene.forbidden.data) == 0
+            back = [j for j in range(k) if ours[j].plan_id == scene.forbidden_from]
+            assert back and k - back[0] <= topics.PLAN_SCENE_QOS.depth - 1
+            assert not ours[back[0]].forbidden_from
+        else:
+            np.testing.assert_array_equal(cloud_to_array(scene.forbidden, "forbidden").points, cloud)
+    assert named >= 2  # first and second (the scene did not change since the baseline)
+    assert {first.plan_id, second.plan_id} <= {s.plan_id for s in ours if s.forbidden_from}
+
+    late = live.graph.start_worker("simulator_late")
+    live.client.wait_for_workers({"/simulator_1", "/simulator_late"})
+    third = live.client.call(request(), timeout_s=300)
+    assert_same_answer(third, live.baseline)
+    assert log_count(live.graph, rf"plan {third.plan_id} candidate \d+ \[.*\]: ", late.name) >= 1
+    assert "unusable plan scene" not in late.log_path.read_text()
+
+    with AnyReader([Path(second.bag_path)]) as reader:
+        (connection,) = [c for c in reader.connections if c.topic == topics.PLAN_SCENE]
+        (recorded,) = [reader.deserialize(raw, connection.msgtype) for _, _, raw in reader.messages([connection])]
+    assert recorded.forbidden_from == "" and recorded.plan_id == second.plan_id
+    points = np.frombuffer(bytes(recorded.forbidden.data), dtype="<f8").reshape(-1, 3)
+    np.testing.assert_array_equal(points, cloud)

@@ -16,3 +16,7 @@ float64[] body_vertices                # the patient's body mesh (no arm link ma
 uint32[] body_faces                    # and F x 3 vertex indices; both empty: no body
 string session_id                      # the planner session that started this plan (PlannerSession)
 builtin_interfaces/Time session_started  # when that planner started
+string forbidden_from                  # "": `forbidden` is this plan's forbidden cloud. Else `forbidden` is empty and
+                                       # the cloud is, unchanged, that of the plan scene of this plan id (same
+                                       # session), published at most depth - 1 messages earlier on this topic, so
+                                       # a late subscriber's history holds it (planning/cloud_sharing.py)

@@ -145,10 +145,15 @@ def make_plan_scene(
     return msg
 
 
-def plan_scene_to_core(msg: PlanScene) -> tuple[Scene, SimulationSettings]:
+def plan_scene_to_core(msg: PlanScene, forbidden: np.ndarray | None = None) -> tuple[Scene, SimulationSettings]:
     """The plan's scene (with its settings, and its candidates when the message lists them) from a PlanScene,
-    and the settings alone, as a worker uses them."""
-    forbidden = cloud_to_array(msg.forbidden, "plan_scene.forbidden").points
+    and the settings alone, as a worker uses them. ``forbidden`` (M, 3) m: the cloud of the plan scene that
+    ``msg.forbidden_from`` names, for a message that carries none."""
+    if forbidden is None:
+        if getattr(msg, "forbidden_from", ""):
+            raise ValueError(f"plan_scene.forbidden_from: the cloud is that of plan {msg.forbidden_from!r}, "
+                             "which was not received")
+        forbidden = cloud_to_array(msg.forbidden, "plan_scene.forbidden").points
     path = pose_array_to_array(msg.path, "plan_scene.path").poses
     settings = settings_from_msg(msg.settings, "plan_scene.settings")
     vertices = np.asarray(getattr(msg, "body_vertices", ()), dtype=float)  # absent from older bags: no body

@@ -31,6 +31,7 @@ from ..core.plan import plan_settings
 from ..core.rollout import Outcome
 from ..core.scene import Scene
 from ..core.urdf import chain_urdf
+from ..planning.cloud_sharing import CloudSharing
 from ..planning.session import Received, Trajectory
 from . import topics
 from .messages import make_plan_scene, plan_json_from_scores, point_msg
@@ -86,6 +87,8 @@ class PlanOutputs:
         self._session_pub.publish(session)
         self._log = node.get_logger()
         self._plan_scene = node.create_publisher(PlanScene, topics.PLAN_SCENE, topics.PLAN_SCENE_QOS)
+        self._cloud_sharing = CloudSharing(topics.PLAN_SCENE_QOS.depth)  # an unchanged cloud is sent once
+        self._plan_scene_lock = threading.Lock()  # one order of plan scenes for the sharing and the wire
         self._scene_markers = node.create_publisher(MarkerArray, topics.SCENE_MARKERS, topics.LATCHED)
         self._progress = node.create_publisher(PlanProgress, topics.PROGRESS, topics.STREAM)
         self._result = node.create_publisher(PlanResult, topics.PLAN_RESULT, topics.LATCHED)
@@ -118,9 +121,11 @@ class PlanOutputs:
                 self._recorded.add(call.plan_id)
         self._in_flight(call.plan_id, True)  # before its jobs: workers run only the jobs of plans in flight
         s = call.scene
-        scene_msg = plan_scene_msg(call, self._node.get_clock().now().to_msg())
-        scene_msg.session_id, scene_msg.session_started = self._session.session_id, self._session.header.stamp
-        self._plan_scene.publish(scene_msg)
+        with self._plan_scene_lock:
+            carrier = self._cloud_sharing.source_for(call.plan_id, s.forbidden)
+            scene_msg = plan_scene_msg(call, self._node.get_clock().now().to_msg(), forbidden_from=carrier)
+            scene_msg.session_id, scene_msg.session_started = self._session.session_id, self._session.header.stamp
+            self._plan_scene.publish(scene_msg)
         self._scene_markers.publish(scene_markers(s.frame_id, s.forbidden, s.tumour_center, s.tumour_radius,
                                                   s.path_poses))
         return bag_path, notes
@@ -162,11 +167,14 @@ class PlanOutputs:
             await self._ask_recorder(RecordPlan.Request(plan_id=plan_id, close=True))
 
 
-def plan_scene_msg(call: PlanCall, stamp: Any) -> PlanScene:
-    """The plan's latched scene for the workers and the scorer, with its candidates."""
+def plan_scene_msg(call: PlanCall, stamp: Any, forbidden_from: str = "") -> PlanScene:
+    """The plan's latched scene for the workers and the scorer, with its candidates; without its forbidden cloud
+    when ``forbidden_from`` names the earlier plan scene that carries it (planning/cloud_sharing.py)."""
     s = call.scene
-    msg = make_plan_scene(call.plan_id, s.frame_id, s.forbidden, s.tumour_center, s.tumour_radius, s.path_poses,
-                          s.duration, s.settings, s.weights, call.override_weights, len(s.candidates), stamp)
+    msg = make_plan_scene(call.plan_id, s.frame_id, s.forbidden[:0] if forbidden_from else s.forbidden,
+                          s.tumour_center, s.tumour_radius, s.path_poses, s.duration, s.settings, s.weights,
+                          call.override_weights, len(s.candidates), stamp)
+    msg.forbidden_from = forbidden_from
     msg.candidates = [point_msg(p) for p in s.candidates.points]
     msg.body_vertices = np.asarray(s.body_vertices, dtype=float).ravel().tolist()
     msg.body_faces = np.asarray(s.body_faces, dtype=np.int64).ravel().tolist()

@@ -33,10 +33,10 @@ from incision_msgs_py.msg import PlanResult, PlanScene, RecordingStatus
 from incision_msgs_py.srv import RecordPlan
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState, PointCloud2
 
-from ..bag.cdr import exact_cdr, exact_joint_state, trim_cdr
+from ..bag.cdr import exact_cdr, exact_joint_state, serialize_exact, trim_cdr
 from ..bag.errors import BagError
 from ..bag.writer import UNBOUNDED, BagLimits, BagWriter, message_type_name
 from ..planning.session import Trajectory
@@ -98,6 +98,8 @@ class RecorderNode(Node):
         self.config: RecorderConfig = declare_parameters(self, RecorderConfig)
         self._plans: dict[str, _Recording] = {}
         self._last_latched: dict[str, tuple[bytes, int]] = {}
+        # The forbidden clouds of the last plan scenes that carried one, by (session id, plan id), oldest first.
+        self._clouds: dict[tuple[str, str], PointCloud2] = {}
         self._types = {t.name: t.type for t in RECORDED}
         self._qos = {t.name: t.qos for t in RECORDED}
         self._stream_subscriptions: list[Any] = []
@@ -123,12 +125,19 @@ class RecorderNode(Node):
         now = time.time_ns()
         if topic in _LATCHED_TOPICS:
             self._last_latched[topic] = (bytes(data), now)
+        scene = whole = None
+        if topic == topics.PLAN_SCENE:  # read even when nothing is recorded: a later plan may name its cloud
+            scene = deserialize_message(bytes(data), PlanScene)
+            whole = self._whole(scene)
         if not self._plans:
             return
         msg: Any = None
         if topic in _JOINT_STATE_STREAMS:  # the bulk of a plan: its owner and exact bytes without deserializing
             exact, frame_id = exact_joint_state(data)
             owner = frame_id.split("/", 1)[0]
+        elif scene is not None:  # a bag's plan scene holds its cloud, whichever plan scene carried it
+            msg, frame_id = scene, ""
+            exact = exact_cdr(scene, data) if whole is scene else serialize_exact(whole)
         else:
             msg, frame_id = deserialize_message(bytes(data), self._types[topic]), ""
             exact = exact_cdr(msg, data)
@@ -142,11 +151,29 @@ class RecorderNode(Node):
         if topic == topics.PLAN_RESULT:
             recording.result, recording.answered_at = msg, recording.last_owned
         elif topic == topics.PLAN_SCENE:
-            recording.scene = msg
+            recording.scene = whole
         elif topic == topics.OPTIMAL_JOINT_STATES and frame_id.endswith("/optimum"):
             state = deserialize_message(exact, JointState)
             recording.optimum[state.header.stamp.sec * 1_000_000_000 + state.header.stamp.nanosec] = np.array(
                 state.position, dtype=float)
+
+    def _whole(self, scene: PlanScene) -> PlanScene:
+        """``scene`` with its forbidden cloud: as it came if it carries it (kept for the plan scenes that will name
+        it), else a copy with the cloud of the plan scene it names (``forbidden_from``), or as it came (with an
+        error logged) if that one was never heard."""
+        if not scene.forbidden_from:
+            self._clouds[(scene.session_id, scene.plan_id)] = scene.forbidden
+            while len(self._clouds) > topics.PLAN_SCENE_QOS.depth:
+                self._clouds.pop(next(iter(self._clouds)))
+            return scene
+        cloud = self._clouds.get((scene.session_id, scene.forbidden_from))
+        if cloud is None:
+            self.get_logger().error(f"plan {scene.plan_id}: its forbidden cloud is that of plan "
+                                    f"{scene.forbidden_from}, which the recorder never heard: recorded without it")
+            return scene
+        whole = deserialize_message(serialize_message(scene), PlanScene)
+        whole.forbidden, whole.forbidden_from = cloud, ""
+        return whole
 
     def _write(self, plan_id: str, topic: str, data: bytes, stamp_ns: int) -> None:
         try:

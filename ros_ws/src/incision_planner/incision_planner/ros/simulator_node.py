@@ -84,6 +84,9 @@ class SimulatorNode(Node):
         self.worker = self.get_fully_qualified_name()
         self._rollout = rollout_engine(self.config.engine)
         self._scenes: OrderedDict[tuple[str, str], _PlanEntry] = OrderedDict()  # by (session id, plan id)
+        # The forbidden clouds of the plan scenes that carried one, by (session id, plan id): later plan scenes of
+        # an unchanged scene name their carrier, at most the topic's depth back (planning/cloud_sharing.py).
+        self._clouds: OrderedDict[tuple[str, str], np.ndarray] = OrderedDict()
         self._session_id = ""  # the live planner's session ("" until it is heard of)
         self._in_flight: set[str] = set()  # its plans in flight
         self._held: list[tuple[float, RolloutJob]] = []  # (when it came, job) before its plan's announcement
@@ -108,8 +111,10 @@ class SimulatorNode(Node):
 
     # ------------------------------------------------------------------ callbacks
     def _on_plan_scene(self, msg: PlanScene) -> None:
+        with self._scene_ready:
+            carried = self._clouds.get((msg.session_id, msg.forbidden_from)) if msg.forbidden_from else None
         try:
-            scene, settings = plan_scene_to_core(msg)
+            scene, settings = plan_scene_to_core(msg, carried)
         except ValueError as error:
             self.get_logger().error(f"plan {msg.plan_id}: unusable plan scene: {error}")
             return
@@ -117,6 +122,10 @@ class SimulatorNode(Node):
             latest = next((e.scene for key, e in reversed(self._scenes.items()) if key[0] == msg.session_id), None)
         entry = _PlanEntry(share_clouds(scene, latest), settings, settings.chain.build(), msg.header.frame_id)
         with self._scene_ready:
+            if not msg.forbidden_from:
+                self._clouds[(msg.session_id, msg.plan_id)] = entry.scene.forbidden
+                while len(self._clouds) > topics.PLAN_SCENE_QOS.depth:
+                    self._clouds.popitem(last=False)
             self._scenes[(msg.session_id, msg.plan_id)] = entry
             while len(self._scenes) > self.config.cache_plans:
                 self._scenes.popitem(last=False)
