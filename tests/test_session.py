@@ -424,3 +424,57 @@ def test_a_late_result_of_the_worker_a_job_was_taken_from_still_counts() -> None
     assert again.worker == "v"
     assert s.on_result(reply(first), 4.0).intake is Intake.ACCEPTED  # handed to slow too: its result counts
     assert s.on_result(reply(again), 4.1).intake is Intake.DUPLICATE
+
+
+# ---------------------------------------------------------------------------------------------- cancel
+def test_a_cancelled_plan_hands_out_nothing_more_and_ignores_late_results() -> None:
+    plan = Plan(k=10, max_outstanding=2)
+    plan.session.heartbeat("w", 0.0, idle=True)
+    out = plan.session.dispatch(0.0)
+    assert len(out) == 2  # max_outstanding
+    assert plan.session.on_result(reply(out[0]), 1.0).intake is Intake.ACCEPTED
+    assert plan.session.cancel("p", "its caller cancelled it")
+    # one of 10 rollouts ran; the verdict is final at once and says so
+    assert plan.verdicts == [Verdict(PlanVerdict.CANCELLED, "cancelled (its caller cancelled it) after 1 of 10 "
+                                                           "rollouts")]
+    assert plan.session.verdict("p", 1.0).kind is PlanVerdict.CANCELLED
+    assert not PlanVerdict.CANCELLED.ranked and PlanVerdict.CANCELLED.final
+    # the 8 pending jobs are withdrawn: a worker with room gets none of them
+    plan.session.heartbeat("w2", 1.0, idle=True)
+    assert plan.session.dispatch(1.0) == []
+    assert plan.session.on_result(reply(out[1]), 2.0).intake is Intake.CANCELLED  # was out: ignored
+    assert plan.session.tick(2.0) == [] and len(plan.verdicts) == 1
+    assert not plan.session.cancel("p", "again")  # one verdict per plan
+    assert not plan.session.cancel("nope", "not in flight")
+
+
+def test_cancelling_one_plan_leaves_the_others_jobs_alone() -> None:
+    session: Session[Result, str] = Session(replace(CONFIG, max_outstanding=1), check)
+    big, small = Plan(k=50, plan_id="big", session=session), Plan(k=4, plan_id="small", session=session)
+    session.heartbeat("w", 0.0, idle=True)
+    session.cancel("big", "its client left")
+    handed = []
+    for step in range(4):
+        (order,) = session.dispatch(float(step))
+        handed.append(order.plan_id)
+        assert session.on_result(reply(order), float(step)).intake is Intake.ACCEPTED
+    assert handed == ["small"] * 4 and session.dispatch(5.0) == []
+    assert big.verdicts[0].reason == "cancelled (its client left) after 0 of 50 rollouts" and not small.verdicts
+
+
+def test_a_call_withdrawn_from_the_line_never_gets_a_slot() -> None:
+    slots = Slots(1)
+    granted: list[str] = []
+
+    def a() -> None:
+        granted.append("a")
+
+    def b() -> None:
+        granted.append("b")
+
+    assert slots.acquire(lambda: None) == 0
+    assert slots.acquire(a) == 1 and slots.acquire(b) == 2
+    assert slots.withdraw(a) and not slots.withdraw(a)
+    slots.release()
+    assert granted == ["b"] and (slots.running, slots.waiting) == (1, 0)
+    assert not slots.withdraw(b)  # granted already: it releases its slot instead

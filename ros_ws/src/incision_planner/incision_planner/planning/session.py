@@ -13,7 +13,8 @@ hand-made clocks (tests/test_session.py). A plan goes through:
    worker, which publishes its joint trajectory (the planner never simulates). That job carries the optimal
    candidate's ``candidate_id``, so the scorer, which keeps the first result per candidate, ignores its
    result, and ``job_id`` = K (one past the candidates' job ids), so the session tells it apart;
-4. a verdict (:meth:`Session.verdict`, the one failure policy): done, or why not.
+4. a verdict (:meth:`Session.verdict`, the one failure policy): done, or why not; or, at any time before,
+   cancelled by its caller (:meth:`Session.cancel`): its jobs are withdrawn at once.
 """
 
 from __future__ import annotations
@@ -96,6 +97,7 @@ class PlanVerdict(Enum):
     TIMED_OUT = "timed_out"  # the plan took longer than plan_timeout_s
     SCORER_SILENT = "scorer_silent"  # every candidate answered, no complete ranking within scorer_timeout_s
     RESEND = "resend"  # every candidate answered a while ago, the ranking is incomplete: send its results again
+    CANCELLED = "cancelled"  # its caller cancelled it, or left (:meth:`Session.cancel`)
 
     @property
     def final(self) -> bool:
@@ -155,6 +157,7 @@ class Intake(Enum):
     DUPLICATE = "duplicate"  # the job was done already (a slow worker finishing a re-assigned job)
     ACCEPTED = "accepted"  # a candidate's first valid result
     OPTIMUM = "optimum"  # the optimum's re-run
+    CANCELLED = "cancelled"  # a result of a cancelled plan, still arriving: ignored
 
 
 @dataclass(frozen=True)
@@ -218,6 +221,15 @@ class Slots:
                 self._running -= 1
         if waiter is not None:
             waiter()
+
+    def withdraw(self, on_granted: Callable[[], None]) -> bool:
+        """A call leaves the line before its slot came (it was cancelled). False when it is not in line (its
+        slot was granted already: it must :meth:`release` it)."""
+        with self._lock:
+            if on_granted not in self._waiting:
+                return False
+            self._waiting.remove(on_granted)
+            return True
 
     @property
     def running(self) -> int:
@@ -373,6 +385,8 @@ class Session(Generic[ResultT, ScoresT]):
             plan = self._plans.get(result.plan_id)
             if plan is None:
                 return Received(Intake.NOT_OURS)
+            if plan.verdict is not None and plan.verdict.kind is PlanVerdict.CANCELLED:
+                return Received(Intake.CANCELLED)
             optimum = plan.optimum if plan.optimum is not None and result.job_id == plan.optimum.job_id else None
             # the optimum's job is the only job of its own dispatcher entry
             key, job_id = (plan.plan_id, result.job_id) if optimum is None else (optimum.key, 0)
@@ -423,6 +437,22 @@ class Session(Generic[ResultT, ScoresT]):
             plan.optimum.states[stamp_ns] = np.asarray(positions, dtype=float)
             _, finished = self._settle(plan, now, tick=False)
         self._announce(finished)
+
+    def cancel(self, plan_id: str, why: str) -> bool:
+        """End a running plan now, CANCELLED (its caller cancelled it, or left: ``why``): no job of it is handed
+        out any more, its pending jobs are withdrawn, and results that still arrive are ignored
+        (:attr:`Intake.CANCELLED`). The verdict's reason says how many rollouts had run. False when the plan is
+        not in flight or already ended (it keeps its verdict)."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is None or plan.verdict is not None:
+                return False
+            done, total = self.dispatcher.progress(plan_id)
+            plan.verdict = Verdict(PlanVerdict.CANCELLED, f"cancelled ({why}) after {done} of {total} rollouts")
+            self._drop_jobs(plan)
+            finished = (plan.on_finish, plan.verdict)
+        self._announce(finished)
+        return True
 
     # ------------------------------------------------------------------ the policy
     def verdict(self, plan_id: str, now: float) -> Verdict:
