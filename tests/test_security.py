@@ -29,7 +29,8 @@ TABLE_SERVICES = {s.name for s in topics.SERVICES}
 
 def grants(profile: ET.Element) -> dict[str, set[str]]:
     """{"publish"|"subscribe"|"reply"|"request": names} that one policy profile allows."""
-    found: dict[str, set[str]] = {"publish": set(), "subscribe": set(), "reply": set(), "request": set()}
+    found: dict[str, set[str]] = {"publish": set(), "subscribe": set(), "reply": set(), "request": set(),
+                                  "execute": set(), "call": set()}
     for group in profile:
         for permission, value in group.attrib.items():
             assert value == "ALLOW", (group.tag, permission, value)
@@ -61,6 +62,8 @@ def test_policy_lists_exactly_the_topic_table(policy: ET.ElementTree) -> None:
         services_allowed |= granted["reply"] | granted["request"]
     assert topics_allowed - every_node == TABLE_TOPICS
     assert services_allowed - set(security.NODE_SERVICES) == TABLE_SERVICES
+    actions_allowed = set().union(*(g["execute"] | g["call"] for g in profiles(policy).values()))
+    assert actions_allowed == {s.name for s in topics.SERVICES if s.action} == {topics.ACTION}
 
 
 # The design: which roles each node of each enclave plays (the recorders read every row besides).
@@ -86,8 +89,9 @@ def test_each_node_gets_its_roles_and_nothing_else(policy: ET.ElementTree) -> No
             assert (row.name in granted["subscribe"]) == (recorded or bool(roles & set(row.subscribers))), \
                 (node, row.name)
         for service in topics.SERVICES:
-            assert (service.name in granted["reply"]) == bool(roles & set(service.servers)), (node, service.name)
-            assert (service.name in granted["request"]) == bool(roles & set(service.clients)), (node, service.name)
+            serve, use = ("execute", "call") if service.action else ("reply", "request")
+            assert (service.name in granted[serve]) == bool(roles & set(service.servers)), (node, service.name)
+            assert (service.name in granted[use]) == bool(roles & set(service.clients)), (node, service.name)
         # What rclpy gives every node: logging, parameter events, its parameter services.
         assert set(security.NODE_PUBLISHES) <= granted["publish"] and "~/get_parameters" in granted["reply"]
     # Nobody but the planning station may publish a scene, nobody but the planner hand out jobs.

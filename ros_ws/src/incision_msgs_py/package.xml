@@ -3,13 +3,14 @@
 <package format="3">
   <name>incision_msgs_py</name>
   <version>0.1.0</version>
-  <description>Messages and services of the incision planner: plan scene, rollout jobs and results, candidate scores, and the PlanIncision service.</description>
+  <description>Messages, services and actions of the incision planner: plan scene, rollout jobs and results, candidate scores, the PlanIncision service and action.</description>
   <maintainer email="maintainers@incision-planner.org">incision planner maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <buildtool_depend>ament_cmake</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
 
+  <depend>action_msgs</depend>
   <depend>builtin_interfaces</depend>
   <depend>geometry_msgs</depend>
   <depend>sensor_msgs</depend>

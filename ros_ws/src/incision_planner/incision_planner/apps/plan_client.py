@@ -1,7 +1,11 @@
 """``plan_client``: call PlanIncision on a running graph, print the candidate table, write plan.json.
 
     plan_client [--json PATH] [--record] [--bag-dir DIR] [--grid X,Y,Z:STEP:I0-I1:J0-J1] [--weight w_x=5]
-                [--wait-service S] [--timeout S] [--wait-bag]
+                [--wait-service S] [--timeout S] [--wait-bag] [--action]
+
+``--action`` sends the call as a goal of the PlanIncision action instead: the plan's progress is printed as it
+comes, and Ctrl-C (SIGINT) cancels the goal (the planner stops the plan and frees its workers) and prints
+what was cancelled.
 """
 
 from __future__ import annotations
@@ -14,15 +18,21 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from action_msgs.msg import GoalStatus
+from incision_msgs_py.action import PlanIncision as PlanIncisionAction
 from incision_msgs_py.msg import RecordingStatus
 from incision_msgs_py.srv import PlanIncision
+from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
 from ..core.metrics import CostWeights, parse_weight_overrides
 from ..ros import topics
 from ..ros.messages import plan_json_from_scores, weights_to_msg
+from ..ros.plan_outputs import copy_fields
 from .plan import format_summary, format_table, parse_grid
 
 
@@ -70,6 +80,50 @@ def call(node: Node, request: PlanIncision.Request, wait_service_s: float, timeo
     return future.result(), sent
 
 
+def spin_until(node: Node, future: Future, timeout_s: float, what: str) -> Any:
+    """Spin until ``future`` is done (its result), in short turns so that Ctrl-C interrupts; TimeoutError."""
+    deadline = time.monotonic() + timeout_s
+    while not future.done() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    if not future.done():
+        raise TimeoutError(f"{what} within {timeout_s:g} s")
+    return future.result()
+
+
+def print_feedback(feedback: PlanIncisionAction.Feedback) -> None:
+    if feedback.waiting:
+        print(f"waiting for a slot: place {feedback.waiting} in line", file=sys.stderr)
+    else:
+        eta = f", about {feedback.eta_s:.0f} s left" if feedback.eta_s >= 0 else ""
+        print(f"plan {feedback.plan_id}: {feedback.done}/{feedback.total} candidates, {feedback.workers} worker(s), "
+              f"{feedback.elapsed_s:.1f} s{eta}", file=sys.stderr)
+
+
+def send_goal(node: Node, request: PlanIncision.Request, wait_server_s: float, timeout_s: float
+              ) -> tuple[PlanIncisionAction.Result, int, float]:
+    """The request as a goal of the PlanIncision action: its result, its final status (action_msgs/GoalStatus)
+    and when it was sent (``time.monotonic()``, s). Ctrl-C cancels the goal and waits for its (cancelled) result."""
+    client = ActionClient(node, PlanIncisionAction, topics.ACTION)
+    if not client.wait_for_server(timeout_sec=wait_server_s):
+        raise TimeoutError(f"action {topics.ACTION} not available after {wait_server_s:g} s (is `planner` running?)")
+    time.sleep(1.0)  # as for the service: let the reply paths match before the goal is sent
+    sent = time.monotonic()
+    goal = spin_until(node, client.send_goal_async(copy_fields(request, PlanIncisionAction.Goal()),
+                                                   feedback_callback=lambda msg: print_feedback(msg.feedback)),
+                      wait_server_s, f"goal not accepted by {topics.ACTION}")
+    if not goal.accepted:
+        raise TimeoutError(f"goal rejected by {topics.ACTION}")
+    result = goal.get_result_async()
+    try:
+        answer = spin_until(node, result, timeout_s, f"no result from {topics.ACTION}")
+    except (KeyboardInterrupt, TimeoutError) as stop:
+        print(f"plan_client: {'interrupted' if isinstance(stop, KeyboardInterrupt) else stop}: cancelling the goal",
+              file=sys.stderr)
+        spin_until(node, goal.cancel_goal_async(), wait_server_s, "the cancel not acknowledged")
+        answer = spin_until(node, result, wait_server_s, "no result after the cancel")
+    return answer.result, answer.status, sent
+
+
 def wait_for_recording(node: Node, plan_id: str, timeout_s: float) -> dict[str, float]:
     """Until the recorder says the plan's bag and report are closed: when each closed (``time.monotonic()``,
     s; ``bag_complete`` 1.0 or 0.0). Raises TimeoutError."""
@@ -109,11 +163,21 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the answer")
     parser.add_argument("--wait-bag", action="store_true",
                         help="after a recorded plan's answer, wait until its bag and report are closed")
+    parser.add_argument("--action", action="store_true",
+                        help="send the call as a PlanIncision action goal: progress as it comes, Ctrl-C cancels")
     options = parser.parse_args(argv)
-    rclpy.init(args=args)
+    # With --action, Ctrl-C must leave the context up to send the cancel (rclpy's handler would shut it down).
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO if options.action else None)
     node = Node("plan_client")
+    cancelled = False
     try:
-        response, sent = call(node, build_request(options), options.wait_service, options.timeout)
+        if options.action:
+            response, status, sent = send_goal(node, build_request(options), options.wait_service, options.timeout)
+            cancelled = status == GoalStatus.STATUS_CANCELED
+            if cancelled:
+                print(f"cancelled: plan {response.plan_id or '(not started)'}: {response.message}")
+        else:
+            response, sent = call(node, build_request(options), options.wait_service, options.timeout)
         call_s = time.monotonic() - sent
         plan = response_to_plan_json(response)
         if response.candidates:
@@ -136,7 +200,7 @@ def main(args: list[str] | None = None) -> int:
             options.json.parent.mkdir(parents=True, exist_ok=True)
             options.json.write_text(json.dumps(plan, indent=2))
             print(f"wrote {options.json}")
-        return 0 if response.success else 1
+        return 0 if response.success else 130 if cancelled else 1
     except TimeoutError as error:
         print(f"plan_client: {error}", file=sys.stderr)
         return 2

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -143,11 +143,13 @@ class PlanOutputs:
             self._session.plans = plans
             self._session_pub.publish(self._session)
 
-    def progress(self, plan_id: str, received: Received, workers: int) -> None:
+    def progress(self, plan_id: str, received: Received, workers: int) -> PlanProgress:
+        """Publish a plan's progress after an accepted result; returns the message."""
         msg = PlanProgress(plan_id=plan_id, done=received.done, total=received.total, workers=workers,
                            elapsed_s=received.elapsed_s)
         msg.header.stamp = self._node.get_clock().now().to_msg()
         self._progress.publish(msg)
+        return msg
 
     def finish(self, result: PlanResult) -> None:
         """Publish the plan's result. A recorded plan's recorder closes its bag once it has written the plan's
@@ -223,9 +225,15 @@ def _fill_result(result: PlanResult, scores: PlanScores, frame_id: str, logger: 
 def copy_result(result: PlanResult, response: ResponseT) -> ResponseT:
     """The service response from the plan's result: every response field is the result's field of that name
     (PlanResult has the response's fields and a header)."""
-    for name in response.get_fields_and_field_types():  # type: ignore[attr-defined]
-        setattr(response, name, getattr(result, name))
-    return response
+    return copy_fields(result, response)
+
+
+def copy_fields(source: Any, target: ResponseT, names: Iterable[str] | None = None) -> ResponseT:
+    """``target`` with its fields (or ``names``) set to ``source``'s fields of the same names (messages, or a
+    service's request / response and an action's goal / result / feedback)."""
+    for name in target.get_fields_and_field_types() if names is None else names:  # type: ignore[attr-defined]
+        setattr(target, name, getattr(source, name))
+    return target
 
 
 def write_plan_report(result: PlanResult, scene: Scene, chain: ToolChain, trajectory: Trajectory | None,

@@ -9,7 +9,8 @@ process of its own) closes the plan's bag and writes its report after the answer
 The node declares its parameters, feeds what it hears to the plan session (:mod:`..planning.session`: slots,
 jobs, results, the failure policy) and publishes what the session hands back. The service callback is a
 coroutine awaiting a future the session completes, so it never blocks an executor thread; several calls can
-be in flight at once and share the workers.
+be in flight at once and share the workers. The PlanIncision action (:mod:`.plan_action`) runs the same call
+with feedback, and stops it when its client cancels the goal or leaves.
 """
 
 from __future__ import annotations
@@ -37,12 +38,14 @@ from ..core.rollout import Outcome, SimulationSettings
 from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, apply_overrides, load_scene
 from ..core.validation import SceneInputError
 from ..planning.bounds import RequestBounds, check_count, check_sizes
+from ..planning.goals import Cancellation
 from ..planning.recording import resolve_bag_dir
 from ..planning.session import Intake, PlanVerdict, Ranking, Session, SessionConfig, Verdict
 from . import topics
 from .convert import ReceivedScene, SceneCache, msgs_to_points, scene_from_msgs
 from .messages import grid_from_msg, make_job, result_problem, weights_from_msg
 from .params import declare_parameters
+from .plan_action import PlanAction
 from .plan_outputs import PlanCall, PlanOutputs, copy_result, plan_result
 from .runtime import spin_node
 
@@ -185,9 +188,10 @@ class PlannerNode(Node):
                            durability=qos_profile_services_default.durability)
         self.create_service(PlanIncision, topics.SERVICE, self._on_plan, qos_profile=calls,
                             callback_group=ReentrantCallbackGroup())
+        self.plan_action = PlanAction(self, self._plan)
         self.get_logger().info(
             f"planner ready: {len(self.default_candidates)} default candidates, {self.settings.steps} steps of "
-            f"{self.settings.dt} s, robot {self.settings.chain.robot.model}; service {topics.SERVICE}"
+            f"{self.settings.dt} s, robot {self.settings.chain.robot.model}; service and action {topics.SERVICE}"
         )
 
     def _defaults(self, scene: Any) -> tuple[SimulationSettings, CostWeights, Candidates, float]:
@@ -226,7 +230,8 @@ class PlannerNode(Node):
         elif got.intake is Intake.OPTIMUM:
             log.info(f"plan {msg.plan_id}: the optimum's trajectory from {msg.worker}")
         elif got.intake is Intake.ACCEPTED:
-            self.outputs.progress(msg.plan_id, got, len(self.session.live_workers(time.monotonic())))
+            progress = self.outputs.progress(msg.plan_id, got, len(self.session.live_workers(time.monotonic())))
+            self.plan_action.feedback(progress)
             log.info(f"plan {msg.plan_id}: {got.done}/{got.total} candidates ({Outcome(msg.reason).label} from "
                      f"{msg.worker})")
         if got.intake in (Intake.MALFORMED, Intake.ACCEPTED, Intake.OPTIMUM):
@@ -310,6 +315,11 @@ class PlannerNode(Node):
         return received, candidates, weights, request.override_weights, list(received.notes)
 
     async def _on_plan(self, request: PlanIncision.Request, response: PlanIncision.Response) -> Any:
+        return await self._plan(request, response)
+
+    async def _plan(self, request: PlanIncision.Request, response: PlanIncision.Response,
+                    cancellation: Cancellation | None = None) -> Any:
+        """THE plan call, of the service and of the action (whose goals may be cancelled: ``cancellation``)."""
         called_at = time.monotonic()
         try:
             received, _, _, override, notes = self._prepare(request)
@@ -329,9 +339,15 @@ class PlannerNode(Node):
             scene=replace(received.scene, name=f"plan {plan_id}"), dropped_points=received.dropped_points,
             bag=bag_dir / plan_id if request.record or self.config.always_record else None,
         )
-        await self._acquire_slot(plan_id)
+        if cancellation is not None:
+            cancellation.plan_id = plan_id
+        if not await self._acquire_slot(plan_id, cancellation):
+            response.success, response.plan_id = False, plan_id
+            response.message = f"cancelled ({cancellation.reason if cancellation else ''}) while waiting for a " \
+                               f"slot: 0 rollouts ran"
+            return response
         try:
-            return copy_result(await self._run_plan(call), response)
+            return copy_result(await self._run_plan(call, cancellation), response)
         except Exception as error:  # a bug must not take the planner down: the caller gets the error
             self.get_logger().error(f"plan {plan_id}: internal error: {error!r}")
             await self.outputs.abandon(plan_id)
@@ -343,27 +359,45 @@ class PlannerNode(Node):
             self.outputs.ended(plan_id)
             self.session.slots.release()
 
-    async def _acquire_slot(self, plan_id: str) -> None:
-        """Wait for one of the ``max_plans`` slots (FIFO)."""
+    async def _acquire_slot(self, plan_id: str, cancellation: Cancellation | None = None) -> bool:
+        """Wait for one of the ``max_plans`` slots (FIFO). False when the call was cancelled while in line."""
         granted = Future()
-        queued = self.session.slots.acquire(lambda: granted.set_result(True))
+
+        def grant() -> None:
+            granted.set_result(True)
+
+        def leave(_why: str) -> bool:
+            left = self.session.slots.withdraw(grant)
+            if left:
+                granted.set_result(False)
+            return left
+
+        queued = self.session.slots.acquire(grant)
         if queued:
             self.get_logger().info(f"plan {plan_id}: waiting for a slot ({self.config.max_plans} plans running, "
                                    f"{queued} in line)")
-            await granted  # the plan that finished handed its slot over
+            if cancellation is not None:
+                cancellation.waiting(queued, leave)
+            return bool(await granted)  # the plan that finished handed its slot over
+        return True
 
-    async def _run_plan(self, call: PlanCall) -> PlanResult:
+    async def _run_plan(self, call: PlanCall, cancellation: Cancellation | None = None) -> PlanResult:
         plan_id, scene, log = call.plan_id, call.scene, self.get_logger()
         bag_path, notes = await self.outputs.start(call)
         finished = Future()
         self.session.start(plan_id, scene.candidates, self.settings.steps, self.settings.record_every,
                            time.monotonic(), finished.set_result, tuple(notes))
+        if cancellation is not None:
+            cancellation.bind(lambda why: self.session.cancel(plan_id, why))
         self._dispatch(time.monotonic())
         workers = self.session.live_workers(time.monotonic()) or "none yet"
         log.info(f"plan {plan_id}: {len(scene.candidates)} candidates, {len(scene.forbidden)} forbidden points, "
                  f"{len(scene.path_poses)} path poses; workers: {workers}")
         verdict: Verdict = await finished
-        if verdict.kind is PlanVerdict.OPTIMUM_LOST:
+        if verdict.kind is PlanVerdict.CANCELLED:
+            log.warning(f"plan {plan_id}: {verdict.reason}")
+            await self.outputs.abandon(plan_id)  # its bag closes now, marked incomplete
+        elif verdict.kind is PlanVerdict.OPTIMUM_LOST:
             log.warning(f"plan {plan_id}: {verdict.reason}")
             self.session.note(plan_id, verdict.reason)
         elif not verdict.kind.ranked:

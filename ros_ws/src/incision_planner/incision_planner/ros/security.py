@@ -1,9 +1,9 @@
 """SROS2 (DDS-Security) access control of the graph, generated from the topic table.
 
 Each process of the graph runs in an enclave (its identity: key, certificate, permissions). The permissions of
-an enclave allow exactly the topics and services its roles use, as the ``publishers`` / ``subscribers``
-columns of :data:`topics.TOPICS` and the rows of :data:`topics.SERVICES` say; the recorder (the planner's
-recorder process, or ``ros2 bag record``, both in the recorder enclave) subscribes to every recorded row.
+an enclave allow exactly the topics, services and actions its roles use, as the ``publishers`` /
+``subscribers`` columns of :data:`topics.TOPICS` and the rows of :data:`topics.SERVICES` say; the recorder (the
+planner's recorder process, or ``ros2 bag record``, both in the recorder enclave) subscribes to every recorded row.
 Beside them each node may use what every rclpy node creates (``/rosout``, ``/parameter_events``, ``/clock``,
 its parameter and type-description services). Everything else is denied.
 
@@ -74,12 +74,15 @@ def enclaves(workers: int) -> tuple[Enclave, ...]:
 
 
 class Access(NamedTuple):
-    """Names a set of roles may use: topics published / subscribed, services served / called."""
+    """Names a set of roles may use: topics published / subscribed, services served / called, actions executed
+    (served) / called."""
 
     publish: tuple[str, ...]
     subscribe: tuple[str, ...]
     reply: tuple[str, ...]
     request: tuple[str, ...]
+    execute: tuple[str, ...] = ()
+    call: tuple[str, ...] = ()
 
 
 def access(roles: Iterable[str]) -> Access:
@@ -92,13 +95,16 @@ def access(roles: Iterable[str]) -> Access:
         publish=tuple(t.name for t in topics.TOPICS if wanted & set(t.publishers)),
         subscribe=tuple(t.name for t in topics.TOPICS
                         if (RECORDER in wanted and t.recorded) or wanted & set(t.subscribers)),
-        reply=tuple(s.name for s in topics.SERVICES if wanted & set(s.servers)),
-        request=tuple(s.name for s in topics.SERVICES if wanted & set(s.clients)),
+        reply=tuple(s.name for s in topics.SERVICES if not s.action and wanted & set(s.servers)),
+        request=tuple(s.name for s in topics.SERVICES if not s.action and wanted & set(s.clients)),
+        execute=tuple(s.name for s in topics.SERVICES if s.action and wanted & set(s.servers)),
+        call=tuple(s.name for s in topics.SERVICES if s.action and wanted & set(s.clients)),
     )
 
 
 def _allow(profile: ET.Element, kind: str, names: tuple[str, ...], *permissions: str) -> None:
-    """A ``<topics|services publish|subscribe|reply|request="ALLOW">`` group of ``names`` (none if empty)."""
+    """A ``<topics|services|actions publish|subscribe|reply|request|execute|call="ALLOW">`` group of ``names``
+    (none if empty)."""
     if names:
         group = ET.SubElement(profile, kind, dict.fromkeys(permissions, "ALLOW"))
         for name in names:
@@ -121,6 +127,8 @@ def policy(workers: int) -> ET.ElementTree:
             _allow(profile, "topics", granted.subscribe, "subscribe")
             _allow(profile, "services", granted.reply, "reply")
             _allow(profile, "services", granted.request, "request")
+            _allow(profile, "actions", granted.execute, "execute")
+            _allow(profile, "actions", granted.call, "call")
     tree = ET.ElementTree(root)
     ET.indent(tree)
     return tree

@@ -185,6 +185,10 @@ class SimulatorNode(Node):
             job = self._jobs.get()
             if job is None:
                 return
+            with self._scene_ready:
+                ended = not self._runnable(job)
+            if ended:  # its plan ended (answered, or cancelled) while the job waited here: nobody wants it
+                continue
             self._busy = True
             entry = self._scene_for(job)
             if entry is None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from geometry_msgs.msg import PoseArray
+from incision_msgs_py.action import PlanIncision as PlanIncisionAction
 from incision_msgs_py.msg import (
     PlannerSession,
     PlanProgress,
@@ -49,6 +50,9 @@ OPTIMAL_JOINT_STATES = "/incision_planner/optimal_joint_states"  # sensor_msgs/J
 PLANNER_SESSION = "/incision_planner/planner_session"  # incision_msgs_py/PlannerSession (latched)
 
 SERVICE = "/incision_planner/plan_incision"  # incision_msgs_py/srv/PlanIncision
+# The same call as an action (feedback, cancel), under the service's name: an action's own services and topics
+# live under ``<name>/_action/``, so the two never meet on the graph.
+ACTION = SERVICE  # incision_msgs_py/action/PlanIncision
 # The recorder's own: when a plan's bag and report are closed (latched, PLAN_SCENE_QOS); not in a bag (a control
 # row of TOPICS), which is closed by then. Its service (incision_msgs_py/srv/RecordPlan) is ``/<recorder node>/record``.
 RECORDING = "/incision_planner/recording"  # incision_msgs_py/RecordingStatus
@@ -113,12 +117,14 @@ class Topic(NamedTuple):
 
 
 class Service(NamedTuple):
-    """One service of the graph: name, type, the roles that serve it and those that call it."""
+    """One service (or action: ``action``) of the graph: name, type, the roles that serve it and those that call
+    it."""
 
     name: str
     type: type
     servers: tuple[str, ...]
     clients: tuple[str, ...]
+    action: bool = False
 
 
 # Every topic of the graph, in the order a plan's bag lists them.
@@ -159,4 +165,5 @@ VIEW_TOPICS: tuple[str, ...] = tuple(t.name for t in TOPICS if t.view)
 SERVICES: tuple[Service, ...] = (
     Service(SERVICE, PlanIncision, servers=(PLANNER,), clients=(CLIENT,)),
     Service(RECORD_SERVICE, RecordPlan, servers=(RECORDER,), clients=(PLANNER,)),
+    Service(ACTION, PlanIncisionAction, servers=(PLANNER,), clients=(CLIENT,), action=True),
 )
