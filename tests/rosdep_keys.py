@@ -20,6 +20,7 @@ PROJECT_ROSDEP = ROOT / "rosdep" / "incision_planner.yaml"
 IMPORTS: dict[str, str] = {
     # ROS 2 Jazzy packages (ros/rosdistro jazzy/distribution.yaml).
     "rclpy": "rclpy",
+    "action_msgs": "action_msgs",
     "builtin_interfaces": "builtin_interfaces",
     "rcl_interfaces": "rcl_interfaces",
     "geometry_msgs": "geometry_msgs",

@@ -11,6 +11,7 @@
        tests/test_package_xml.py holds the two in step). Keys marked "project" are not in ros/rosdistro: they are
        defined in rosdep/incision_planner.yaml at the repository root (README: "Dependencies with rosdep"). -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
