@@ -71,6 +71,7 @@ __all__ = [
     "desired_table",
     "fast_rollout",
     "fast_rollout_batch",
+    "isotropy_sequence",
     "kinematics_arrays",
     "last_stats",
     "repulsion_sequence",
@@ -502,6 +503,27 @@ def step_arrays(
     return {"qddot": out, "J_e": W[5].copy(), "J_e_dot": W[6].copy(), "A": W[7].copy(), "A_dot": W[8].copy(),
             "Z": W[16].copy(), "Z_dot": W[17].copy(), "J_l": W[20].copy(), "rcm": rcm, "tip": tip,
             "orient": orient}
+
+
+def isotropy_sequence(jacobians: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``kappa`` (eq 24) of each matrix of ``jacobians`` (T, 6, nj) in turn, with one warm-started state as
+    the rollout keeps it (for tests).
+
+    Returns
+    -------
+    kappa : (T,) ``sigma_max / sigma_min`` (``inf`` when rank-deficient).
+    refined : (T,) bool, True where the extreme eigenvalues were refined from the previous matrix's
+        eigenvectors instead of a full decomposition.
+    """
+    jacobians = np.asarray(jacobians, dtype=np.float64)
+    JJ, V6, B6, T6 = np.zeros((6, 6)), np.eye(6), np.zeros((6, 6)), np.zeros((6, 6))
+    ext = np.full((3, 6), np.nan)
+    piv = np.zeros(6, dtype=np.int64)
+    kappa = np.zeros(len(jacobians))
+    refined = np.zeros(len(jacobians), dtype=bool)
+    for i, jac in enumerate(jacobians):
+        kappa[i], refined[i] = fk.isotropy_warm(np.ascontiguousarray(jac), JJ, V6, B6, T6, ext, piv)
+    return kappa, refined
 
 
 def repulsion_sequence(

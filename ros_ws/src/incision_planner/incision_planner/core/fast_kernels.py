@@ -59,18 +59,18 @@ def _orthonormalize_columns(V):
 
 
 @njit(cache=True)
-def sym_eig_warm(K, V, B):
+def sym_eig_warm(K, V, B, T):
     """Eigen-decomposition of the symmetric ``K`` (k, k) by cyclic Jacobi, warm-started from the basis ``V``.
 
     ``V`` (k, k, orthonormal columns) is the previous step's eigenbasis on entry and this one's on exit;
-    ``B`` (k, k) is scratch and holds ``V^T K V`` (diagonal to working precision) on exit. The stopping rule
+    ``B`` (k, k) is scratch and holds ``V^T K V`` (diagonal to working precision) on exit; ``T`` (>= k, >= k)
+    is scratch (the caller's, so that a step allocates nothing). The stopping rule
     ``|b_pq| <= eps sqrt(|b_pp b_qq|)`` gives every eigenvalue of a positive definite ``K`` to high relative
     accuracy (so ``kappa`` and ``(M M^T)^{-1/2}`` match the reference's SVD to ~1e-15).
     """
     k = K.shape[0]
     _orthonormalize_columns(V)
-    # B = V^T (K V), with T = K V held in B's transpose slots row by row (k <= 8: a local buffer)
-    T = np.empty((8, 8))
+    # B = V^T (K V), T = K V
     for r in range(k):
         for j in range(k):
             t = 0.0
@@ -304,7 +304,7 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
     axis ``x_w`` is left in the last three entries of ``W[33]``.
     Returns (RCM error, tip error norm, orientation error norm).
     """
-    (o, z, Rb, pts, R_e, Je, Jed, A, Ad, G, Ap, P, M, K, Wv, Bk, Zm, Zd, X, Om, Jl, S6, rhs, u, od, w,
+    (o, z, Rb, pts, R_e, Je, Jed, A, Ad, G, Ap, ZAp, M, K, Wv, Bk, Zm, Zd, X, Om, Jl, S6, rhs, u, od, w,
      zd, vec, Rt, eq, h1, h2, nu1, tmp) = W
     a_g, k1, k2, d1, d2 = gains[0], gains[1], gains[2], gains[3], gains[4]
     nj = q.shape[0]
@@ -395,7 +395,7 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
         az -= bz
         Ad[0, i] = yd0 * cx + yd1 * cy + yd2 * cz + y0 * ax + y1 * ay + y2 * az
         Ad[1, i] = zd0 * cx + zd1 * cy + zd2 * cz + z0 * ax + z1 * ay + z2 * az
-    # G = (A A^T)^-1, A^+ = A^T G (n, 2), P = I - A^+ A
+    # G = (A A^T)^-1, A^+ = A^T G (n, 2)
     g00 = 0.0
     g01 = 0.0
     g11 = 0.0
@@ -411,17 +411,18 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
     for i in range(n):
         Ap[i, 0] = A[0, i] * G[0, 0] + A[1, i] * G[1, 0]
         Ap[i, 1] = A[0, i] * G[0, 1] + A[1, i] * G[1, 1]
-    for i in range(n):
-        for j in range(n):
-            P[i, j] = -(Ap[i, 0] * A[0, j] + Ap[i, 1] * A[1, j])
-        P[i, i] += 1.0
-    # M = Z0 P (r, n); K = M M^T; eigenbasis (warm) -> H^{-1/2} and Z
+    # M = Z0 (I - A^+ A) = Z0 - (Z0 A^+) A (r, n), without forming the (n, n) projector; K = M M^T;
+    # eigenbasis (warm) -> H^{-1/2} and Z
     for i in range(r):
+        zap0 = 0.0
+        zap1 = 0.0
+        for c in range(n):
+            zap0 += Z0[i, c] * Ap[c, 0]
+            zap1 += Z0[i, c] * Ap[c, 1]
+        ZAp[i, 0] = zap0
+        ZAp[i, 1] = zap1
         for j in range(n):
-            s = 0.0
-            for c in range(n):
-                s += Z0[i, c] * P[c, j]
-            M[i, j] = s
+            M[i, j] = Z0[i, j] - zap0 * A[0, j] - zap1 * A[1, j]
     for i in range(r):
         for j in range(i, r):
             s = 0.0
@@ -429,7 +430,7 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
                 s += M[i, c] * M[j, c]
             K[i, j] = s
             K[j, i] = s
-    sym_eig_warm(K, Wv, Bk)
+    sym_eig_warm(K, Wv, Bk, X)  # X is free until below
     sv = tmp[:r]  # singular values of M
     for a in range(r):
         sv[a] = math.sqrt(Bk[a, a])
@@ -455,13 +456,8 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
                 s += Ad[l_, c] * Zm[a, c]
             t00[l_ * r + a] = s
     for i in range(r):
-        zap0 = 0.0
-        zap1 = 0.0
-        for c in range(n):
-            zap0 += Z0[i, c] * Ap[c, 0]
-            zap1 += Z0[i, c] * Ap[c, 1]
         for a in range(r):
-            X[i, a] = zap0 * t00[a] + zap1 * t00[r + a]
+            X[i, a] = ZAp[i, 0] * t00[a] + ZAp[i, 1] * t00[r + a]
     # Omega in the eigenbasis: Om' = W^T (X^T - X) W / (s_a + s_b), then Om = W Om' W^T
     for i in range(r):  # Om <- (X^T - X) W
         for b in range(r):
@@ -487,14 +483,20 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
             for a in range(r):
                 s += Wv[i, a] * X[a, j]
             Om[i, j] = s
-    # Z_dot = Om Z - Z A_dot^T A^{+T}; (A_dot^T A^{+T})[c, j] = sum_l Ad[l, c] Ap[j, l]
+    # Z_dot = Om Z - (Z A_dot^T) A^{+T}, with Z A_dot^T (r, 2) formed once (ZAp is free now)
+    for i in range(r):
+        s0 = 0.0
+        s1 = 0.0
+        for c in range(n):
+            s0 += Zm[i, c] * Ad[0, c]
+            s1 += Zm[i, c] * Ad[1, c]
+        ZAp[i, 0] = s0
+        ZAp[i, 1] = s1
     for i in range(r):
         for j in range(n):
-            s = 0.0
+            s = -(ZAp[i, 0] * Ap[j, 0] + ZAp[i, 1] * Ap[j, 1])
             for a in range(r):
                 s += Om[i, a] * Zm[a, j]
-            for c in range(n):
-                s -= Zm[i, c] * (Ad[0, c] * Ap[j, 0] + Ad[1, c] * Ap[j, 1])
             Zd[i, j] = s
 
     # h1 = A_dot qd_k + 2 a xdot_c + a^2 x_c ; h2 = Z_dot qd_k ; nu1 = Z qd_k
@@ -612,7 +614,7 @@ def make_workspace(n: int, m: int) -> tuple[np.ndarray, ...]:
     return (
         f((nj, 3)), f((nj, 3)), f((nj, 3, 3)), f((m + 2, 3)), f((3, 3)),  # o z Rb pts R_e
         f((6, nj)), f((6, nj)),  # Je Jed
-        f((2, n)), f((2, n)), f((2, 2)), f((n, 2)), f((n, n)),  # A Ad G Ap P
+        f((2, n)), f((2, n)), f((2, 2)), f((n, 2)), f((r, 2)),  # A Ad G Ap ZAp
         f((r, n)), f((r, r)), np.eye(r), f((r, r)),  # M K Wv Bk
         f((r, n)), f((r, n)), f((r, max(r, n))), f((r, r)),  # Zm Zd X Om
         f((6, r + m)), f((6, 6)), f(6), f(max(nj, r + m)),  # Jl S6 rhs u
@@ -621,10 +623,143 @@ def make_workspace(n: int, m: int) -> tuple[np.ndarray, ...]:
     )
 
 
+# Acceptance bounds of the refined extreme eigenvalues of J_e J_e^T (relative): the residual bound gives an
+# eigenvalue within 1e-11 of each, the definiteness checks that none lies 1e-10 beyond them, so kappa is within
+# ~1e-10 of the exact one (the bench's equivalence bound on k_kappa is 1e-9). Beyond kappa ~ 100 the rounding of
+# J_e J_e^T itself exceeds the residual bound and every step takes the full decomposition (same result, slower).
+_ISO_RESIDUAL = 1e-11
+_ISO_MARGIN = 1e-10
+
+
 @njit(cache=True)
-def isotropy_warm(Je, JJ, V6, B6):
+def _rayleigh(K, v, y):
+    """Rayleigh quotient ``rho = v^T K v`` of the unit ``v`` (k,) and the residual norm ``|K v - rho v|``
+    (``y`` (k,) scratch)."""
+    k = K.shape[0]
+    rho = 0.0
+    for a in range(k):
+        s = 0.0
+        for b in range(k):
+            s += K[a, b] * v[b]
+        y[a] = s
+        rho += v[a] * s
+    res = 0.0
+    for a in range(k):
+        d = y[a] - rho * v[a]
+        res += d * d
+    return rho, math.sqrt(res)
+
+
+@njit(cache=True)
+def _inverse_iteration(K, v, S, piv, y):
+    """Refine the unit ``v`` (k,) towards the eigenvector of the symmetric ``K`` nearest its Rayleigh quotient
+    ``rho0``: two solves with ``K - rho0 I`` (one LU with partial pivoting in ``S`` (>= k, >= k), row swaps
+    in ``piv``). From the previous step's eigenvector (angle ``theta``) each solve multiplies the angle by
+    ``~theta^2``, so the result is the eigenvector to rounding. Returns ``(rho, residual)`` of the refined
+    ``v`` (:func:`_rayleigh`)."""
+    k = K.shape[0]
+    rho, _ = _rayleigh(K, v, y)
+    scale = 0.0
+    for a in range(k):
+        scale = max(scale, abs(K[a, a]))
+        for b in range(k):
+            S[a, b] = K[a, b]
+        S[a, a] -= rho
+    for c in range(k):
+        p = c
+        big = abs(S[c, c])
+        for r in range(c + 1, k):
+            if abs(S[r, c]) > big:
+                big = abs(S[r, c])
+                p = r
+        piv[c] = p
+        if p != c:
+            for b in range(k):
+                t = S[c, b]
+                S[c, b] = S[p, b]
+                S[p, b] = t
+        if S[c, c] == 0.0:  # rho is an eigenvalue to working precision: the usual tiny pivot
+            S[c, c] = _EPS * scale
+        for r in range(c + 1, k):
+            f = S[r, c] / S[c, c]
+            S[r, c] = f
+            for b in range(c + 1, k):
+                S[r, b] -= f * S[c, b]
+    for _solve in range(2):
+        for c in range(k):
+            p = piv[c]
+            if p != c:
+                t = v[c]
+                v[c] = v[p]
+                v[p] = t
+        for r in range(k):
+            for c in range(r):
+                v[r] -= S[r, c] * v[c]
+        for r in range(k - 1, -1, -1):
+            for c in range(r + 1, k):
+                v[r] -= S[r, c] * v[c]
+            v[r] /= S[r, r]
+        nrm = 0.0
+        for a in range(k):
+            nrm += v[a] * v[a]
+        nrm = math.sqrt(nrm)
+        for a in range(k):
+            v[a] /= nrm
+    return _rayleigh(K, v, y)
+
+
+@njit(cache=True)
+def _shift_is_definite(K, shift, sign, S):
+    """True when ``sign (K - shift I)`` is positive definite (its Cholesky factorisation in ``S`` succeeds)."""
+    k = K.shape[0]
+    for a in range(k):
+        for b in range(k):
+            S[a, b] = sign * K[a, b]
+        S[a, a] -= sign * shift
+    for j in range(k):
+        d = S[j, j]
+        for r in range(j):
+            d -= S[j, r] * S[j, r]
+        if not d > 0.0:
+            return False
+        d = math.sqrt(d)
+        S[j, j] = d
+        for i in range(j + 1, k):
+            t = S[i, j]
+            for r in range(j):
+                t -= S[i, r] * S[j, r]
+            S[i, j] = t / d
+    return True
+
+
+@njit(cache=True)
+def _kappa(lmin, lmax, cols):
+    """``sigma_max / sigma_min`` from the extreme eigenvalues of ``J J^T``; ``inf`` below numpy's rank
+    tolerance (``sigma_min <= sigma_max max(rows, cols) eps``), as ``metrics.isotropy``."""
+    smax = math.sqrt(max(lmax, 0.0))
+    smin = math.sqrt(max(lmin, 0.0))
+    if smin <= smax * max(6, cols) * _EPS:
+        return np.inf
+    return smax / smin
+
+
+@njit(cache=True)
+def isotropy_warm(Je, JJ, V6, B6, T6, ext, piv):
     """``kappa = sigma_max / sigma_min`` of ``J_e`` (6, nj) (eq 24) from the eigenvalues of ``J_e J_e^T``;
-    ``inf`` below numpy's rank tolerance, as ``metrics.isotropy``. ``V6`` is the warm-started eigenbasis."""
+    ``inf`` below numpy's rank tolerance, as ``metrics.isotropy``.
+
+    ``sigma_i^2`` are the eigenvalues of the symmetric ``J_e J_e^T`` (6, 6) (``J = U S V^T`` gives
+    ``J J^T = U S^2 U^T``), so ``kappa = sqrt(lambda_max / lambda_min)``: only the two extreme eigenvalues are
+    needed. They are refined from the previous step's extreme eigenvectors (``ext[0]``, ``ext[1]`` (6,);
+    NaN before the first call) by :func:`_inverse_iteration` and accepted when (a) each residual is below
+    ``_ISO_RESIDUAL`` relative (an eigenvalue that close exists) and (b) ``J J^T - lambda_min (1 - m) I`` and
+    ``lambda_max (1 + m) I - J J^T`` are positive definite (``m = _ISO_MARGIN``: no eigenvalue beyond them).
+    Otherwise (first step, an eigenvalue crossing, near-singular ``J_e``) the full warm-started Jacobi
+    decomposition (``V6`` (6, 6) its basis, ``B6``, ``T6`` scratch) gives them and the new extreme vectors.
+    ``ext[2]`` (6,) and ``piv`` (6,) int are scratch.
+
+    Returns ``(kappa, refined)``: ``refined`` is True when the refinement was accepted (no decomposition).
+    """
     nj = Je.shape[1]
     for a in range(6):
         for b in range(a, 6):
@@ -633,19 +768,25 @@ def isotropy_warm(Je, JJ, V6, B6):
                 s += Je[a, c] * Je[b, c]
             JJ[a, b] = s
             JJ[b, a] = s
-    sym_eig_warm(JJ, V6, B6)
-    lmax = B6[0, 0]
-    lmin = B6[0, 0]
+    if not math.isnan(ext[0, 0]):
+        lmin, rmin = _inverse_iteration(JJ, ext[0], T6, piv, ext[2])
+        lmax, rmax = _inverse_iteration(JJ, ext[1], T6, piv, ext[2])
+        if (lmin > 0.0 and rmin <= _ISO_RESIDUAL * lmin and rmax <= _ISO_RESIDUAL * lmax
+                and _shift_is_definite(JJ, lmin * (1.0 - _ISO_MARGIN), 1.0, T6)
+                and _shift_is_definite(JJ, lmax * (1.0 + _ISO_MARGIN), -1.0, T6)):
+            return _kappa(lmin, lmax, nj), True
+    sym_eig_warm(JJ, V6, B6, T6)
+    imin = 0
+    imax = 0
     for a in range(1, 6):
-        if B6[a, a] > lmax:
-            lmax = B6[a, a]
-        if B6[a, a] < lmin:
-            lmin = B6[a, a]
-    smax = math.sqrt(max(lmax, 0.0))
-    smin = math.sqrt(max(lmin, 0.0))
-    if smin <= smax * max(6, nj) * _EPS:
-        return np.inf
-    return smax / smin
+        if B6[a, a] > B6[imax, imax]:
+            imax = a
+        if B6[a, a] < B6[imin, imin]:
+            imin = a
+    for a in range(6):
+        ext[0, a] = V6[a, imin]
+        ext[1, a] = V6[a, imax]
+    return _kappa(B6[imin, imin], B6[imax, imax], nj), False
 
 
 # ------------------------------------------------------------------------------------- cloud hierarchy
@@ -1048,6 +1189,9 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     JJ = np.zeros((6, 6))
     V6 = np.eye(6)
     B6 = np.zeros((6, 6))
+    T6 = np.zeros((6, 6))
+    ext = np.full((3, 6), np.nan)
+    piv = np.zeros(6, np.int64)
     have_cloud = cloud.shape[0] > 0
     max_rcm = 0.0
     max_tip = 0.0
@@ -1116,7 +1260,7 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
             for i in range(4 + m):
                 forces[phi, i] = fout[i]
         k_delta[phi] = pressure_sum(seg_pts, center, rho)
-        k_kappa[phi] = isotropy_warm(W[5], JJ, V6, B6)
+        k_kappa[phi] = isotropy_warm(W[5], JJ, V6, B6, T6, ext, piv)[0]
         if not math.isfinite(k_kappa[phi]):  # J_e singular: excluded, as in the reference
             status = ST_SINGULAR
             done = phi
