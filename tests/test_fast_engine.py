@@ -281,6 +281,44 @@ def test_random_scenes_match_reference(scene, kuka, seed, min_gap) -> None:
         assert outcomes[0] is Outcome.FEASIBLE
 
 
+# -------------------------------------------------------------------------------------------- isotropy
+def _cayley(skew: np.ndarray) -> np.ndarray:
+    """The orthogonal ``(I - S)^{-1} (I + S)`` of a skew-symmetric ``S``."""
+    eye = np.eye(len(skew))
+    return np.linalg.solve(eye - skew, eye + skew)
+
+
+def test_isotropy_from_eigenvalues_equals_svd() -> None:
+    """kappa = sqrt(lambda_max / lambda_min) of J J^T (J = U S V^T gives J J^T = U S^2 U^T) equals
+    sigma_max / sigma_min of numpy's SVD: independent random matrices (full decompositions), and a smooth
+    sequence J(t) = U(t) diag(s(t)) V(t)^T whose singular values are known and cross (the smallest two at
+    t = 1/2, the largest two at t = 8/15), where most steps refine the previous step's eigenvectors."""
+    rng = np.random.default_rng(7)
+    for cols in (7, 9):  # the Panda's and the KUKA's tool chains
+        jacobians = rng.normal(size=(100, 6, cols)) * rng.uniform(0.01, 10.0, (100, 6, 1))
+        kappa, _ = fast.isotropy_sequence(jacobians)
+        sv = np.linalg.svd(jacobians, compute_uv=False)
+        # forming J J^T costs ~eps kappa^2 relative (kappa up to ~1e3 here); 1e-9 is the bench's k_kappa bound
+        np.testing.assert_allclose(kappa, sv[:, 0] / sv[:, -1], rtol=1e-9)
+
+    t = np.linspace(0.0, 1.0, 2000)
+    s = np.stack([3.0 - t, 2.2 + 0.5 * t, 2.0 + 0 * t, 1.5 + 0 * t, 0.3 + 0.2 * t, 0.5 - 0.2 * t], axis=1)
+    skew_u, skew_v = rng.normal(size=(6, 6)), rng.normal(size=(9, 9))
+    skew_u, skew_v = 0.3 * (skew_u - skew_u.T), 0.3 * (skew_v - skew_v.T)
+    jacobians = np.array([_cayley(ti * skew_u) @ np.diag(si) @ _cayley(ti * skew_v)[:, :6].T
+                          for ti, si in zip(t, s, strict=True)])
+    kappa, refined = fast.isotropy_sequence(jacobians)
+    np.testing.assert_allclose(kappa, s.max(axis=1) / s.min(axis=1), rtol=1e-10)
+    assert not refined[0]  # nothing to refine from at the first matrix
+    assert refined.mean() > 0.9  # the refinement is what runs
+
+    # rank-deficient (two equal rows) after a regular matrix: inf, as metrics.isotropy
+    singular = jacobians[-1].copy()
+    singular[5] = singular[4]
+    kappa, _ = fast.isotropy_sequence(np.stack([jacobians[-1], singular]))
+    assert kappa[1] == np.inf
+
+
 # --------------------------------------------------------------------------------------------- culling
 @pytest.mark.parametrize("size", [1_000, 10_000, 100_000])
 def test_culled_repulsion_equals_brute_force(kuka, size) -> None:
