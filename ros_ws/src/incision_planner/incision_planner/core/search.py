@@ -19,7 +19,7 @@ import numpy as np
 from .engines import RolloutFunction, reference_rollout
 from .metrics import CostTerms, CostWeights, StepSets, cost_terms
 from .plan import plan_settings
-from .rollout import Outcome, RolloutResult, SimulationSettings
+from .rollout import Outcome, RolloutResult
 from .scene import Scene
 
 
@@ -110,9 +110,22 @@ def rescore(plan: PlanResult, weights: CostWeights) -> PlanResult:
     return replace(plan, candidates=records, optimal_id=rank(records), weights=weights)
 
 
-def _run_one(args: tuple[RolloutFunction, Scene, np.ndarray, SimulationSettings]) -> RolloutResult:
-    rollout, scene, point, settings = args
-    return rollout(scene, point, settings)
+# The engine and the distinct scenes of a run_rollouts call, set once in each worker process by the pool's
+# initializer: a job is then (scene index, point), not a pickled scene (~200 kB for the built-in one) per job.
+_WORKER_JOBS: tuple[RolloutFunction, Sequence[Scene]] | None = None
+
+
+def _init_worker(rollout: RolloutFunction, scenes: Sequence[Scene]) -> None:
+    global _WORKER_JOBS
+    _WORKER_JOBS = (rollout, scenes)
+
+
+def _run_indexed(job: tuple[int, np.ndarray]) -> RolloutResult:
+    if _WORKER_JOBS is None:
+        raise RuntimeError("run_rollouts: a worker process started without its scenes")
+    rollout, scenes = _WORKER_JOBS
+    scene = scenes[job[0]]
+    return rollout(scene, job[1], scene.settings)
 
 
 def run_rollouts(
@@ -123,19 +136,26 @@ def run_rollouts(
     jobs alike), in this process or on ``processes`` worker processes; ``progress(done, total, elapsed_s)``."""
     started = time.perf_counter()
     total = len(jobs)
-    args = [(rollout, scene, point, scene.settings) for scene, point in jobs]
     results: list[RolloutResult] = []
     if processes <= 1:
-        for job in args:
-            results.append(_run_one(job))
+        for scene, point in jobs:
+            results.append(rollout(scene, point, scene.settings))
             if progress:
                 progress(len(results), total, time.perf_counter() - started)
-    else:
-        with ProcessPoolExecutor(max_workers=processes) as pool:
-            for result in pool.map(_run_one, args):
-                results.append(result)
-                if progress:
-                    progress(len(results), total, time.perf_counter() - started)
+        return results
+    scenes: list[Scene] = []
+    positions: dict[int, int] = {}  # id(scene) -> its index in scenes (the jobs share scene objects)
+    indexed = []
+    for scene, point in jobs:
+        if id(scene) not in positions:
+            positions[id(scene)] = len(scenes)
+            scenes.append(scene)
+        indexed.append((positions[id(scene)], np.asarray(point, dtype=float)))
+    with ProcessPoolExecutor(max_workers=processes, initializer=_init_worker, initargs=(rollout, scenes)) as pool:
+        for result in pool.map(_run_indexed, indexed):
+            results.append(result)
+            if progress:
+                progress(len(results), total, time.perf_counter() - started)
     return results
 
 
