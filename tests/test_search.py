@@ -16,7 +16,7 @@ from incision_planner.core.metrics import CostWeights, cost_terms
 from incision_planner.core.plan import plan_to_json
 from incision_planner.core.rollout import Outcome
 from incision_planner.core.scene import CandidateGrid, Candidates, builtin_scene, settings_from_json, settings_to_json
-from incision_planner.core.search import plan_scene, rank, rescore
+from incision_planner.core.search import plan_scene, rank, rescore, run_rollouts
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -30,6 +30,26 @@ def small_plan():
     scene = replace(scene.with_candidates(Candidates.from_points(points)),
                     settings=replace(scene.settings, steps=200))
     return scene, plan_scene(scene)
+
+
+def test_worker_processes_run_each_job_on_its_own_scene(small_plan) -> None:
+    """Jobs over two scenes (two step counts) on 2 worker processes: each result is its job's (same point,
+    same steps as that scene's settings say, same outcome) and in job order, as in this process."""
+    scene, _ = small_plan
+    short = replace(scene, settings=replace(scene.settings, steps=7))
+    points = scene.candidates.points
+    jobs = [(scene if k % 2 else short, points[k]) for k in range(len(points))]
+    jobs.append((short, points[1]))
+    here = run_rollouts(jobs, processes=1)
+    there = run_rollouts(jobs, processes=2)
+    assert len(there) == len(jobs)
+    for (job_scene, point), a, b in zip(jobs, here, there, strict=True):
+        np.testing.assert_array_equal(b.point, point)
+        assert b.outcome is a.outcome
+        assert b.steps_done == a.steps_done
+        if b.feasible:
+            assert b.steps_done == job_scene.settings.steps
+        np.testing.assert_array_equal(b.joint_positions, a.joint_positions)
 
 
 def test_every_candidate_is_reported_with_its_outcome(small_plan) -> None:
