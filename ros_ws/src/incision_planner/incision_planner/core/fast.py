@@ -18,8 +18,13 @@ Method
   ``zdot_i = w_{i-1} x z_i`` and ``odot_i`` by the usual recursion give the Jacobian rates, and for
   ``Z = polar(Z0 (I - A^+ A)) = (M M^T)^{-1/2} M``: ``Z_dot = Omega Z - Z A_dot^T A^{+T}`` with the skew
   ``Omega`` from the Sylvester equation ``H Omega + Omega H = X^T - X`` (``H = (M M^T)^{1/2}``,
-  ``X = Z0 A^+ A_dot Z^T``), solved in the eigenbasis of ``H``. Small symmetric eigenproblems (``M M^T`` for
-  ``Z``, ``J_e J_e^T`` for ``kappa``) use a Jacobi solver warm-started from the previous step's basis.
+  ``X = Z0 A^+ A_dot Z^T``), solved in the eigenbasis of ``H``. The eigenbasis of ``M M^T`` comes from a
+  Jacobi solver warm-started from the previous step's basis.
+* **Isotropy from two eigenvalues.** ``kappa = sigma_max / sigma_min = sqrt(lambda_max / lambda_min)`` of the
+  symmetric ``J_e J_e^T`` (6, 6). The two extreme eigenvectors of the previous step are refined by one
+  shifted inverse-iteration solve each; the result is accepted when the residuals and two Cholesky
+  definiteness checks certify the extreme eigenvalues to ~1e-10, else (first step, a crossing) the full
+  warm-started Jacobi decomposition gives them (:func:`.fast_kernels.isotropy_warm`).
 * **Exact culling of the forbidden cloud.** A bounding-box hierarchy over the cloud is built once per cloud.
   Each link keeps the cloud points within ``d_c + d_0 + 2 margin`` of its pose at its last refresh, sorted by
   that distance; it is refreshed when one of its end points has moved more than ``margin``. A point of a rigid

@@ -465,24 +465,29 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
             for j in range(r):
                 s += (X[j, i] - X[i, j]) * Wv[j, b]
             Om[i, b] = s
-    for a in range(r):
-        for b in range(r):
+    for a in range(r):  # Om' is skew: its upper triangle
+        Bk[a, a] = 0.0
+        for b in range(a + 1, r):
             s = 0.0
             for i in range(r):
                 s += Wv[i, a] * Om[i, b]
-            Bk[a, b] = s / (sv[a] + sv[b])
+            s /= sv[a] + sv[b]
+            Bk[a, b] = s
+            Bk[b, a] = -s
     for a in range(r):  # X[:, :r] <- Om' W^T (X is free now)
         for j in range(r):
             s = 0.0
             for b in range(r):
                 s += Bk[a, b] * Wv[j, b]
             X[a, j] = s
-    for i in range(r):
-        for j in range(r):
+    for i in range(r):  # Om = W Om' W^T is skew: its upper triangle
+        Om[i, i] = 0.0
+        for j in range(i + 1, r):
             s = 0.0
             for a in range(r):
                 s += Wv[i, a] * X[a, j]
             Om[i, j] = s
+            Om[j, i] = -s
     # Z_dot = Om Z - (Z A_dot^T) A^{+T}, with Z A_dot^T (r, 2) formed once (ZAp is free now)
     for i in range(r):
         s0 = 0.0
@@ -655,7 +660,9 @@ def _inverse_iteration(K, v, S, piv, y):
     """Refine the unit ``v`` (k,) towards the eigenvector of the symmetric ``K`` nearest its Rayleigh quotient
     ``rho0``: two solves with ``K - rho0 I`` (one LU with partial pivoting in ``S`` (>= k, >= k), row swaps
     in ``piv``). From the previous step's eigenvector (angle ``theta``) each solve multiplies the angle by
-    ``~theta^2``, so the result is the eigenvector to rounding. Returns ``(rho, residual)`` of the refined
+    ``~theta^2`` (``|lambda - rho0| / gap``), so from ``theta ~ 1e-4`` the result is the eigenvector to
+    rounding (one solve leaves a residual ~``theta^3 gap``, above the caller's bound: measured, it never
+    passes). Returns ``(rho, residual)`` of the refined
     ``v`` (:func:`_rayleigh`)."""
     k = K.shape[0]
     rho, _ = _rayleigh(K, v, y)
