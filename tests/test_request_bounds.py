@@ -145,3 +145,23 @@ def test_a_bag_is_not_created_below_the_free_space_floor(tmp_path: Path) -> None
     with pytest.raises(BagLimitError, match=r"below the floor of .* bytes \(min_free_bytes\)"):
         BagWriter(tmp_path / "a" / "bag", limits=BagLimits(min_free_bytes=2**62))
     assert not (tmp_path / "a").exists()
+
+
+def test_max_study_draws_refuses_one_more_study_rollout_than_it_allows_naming_the_field() -> None:
+    from incision_planner.core.studies import BasePose, PerturbationModel
+    from incision_planner.planning.studies import StudySpec, check_study
+
+    bounds = RequestBounds(max_study_draws=100)
+    check_study(StudySpec(model=PerturbationModel(draws=20), limit=5), 60, bounds)  # 20 x 5 = 100: allowed
+    check_study(StudySpec(model=PerturbationModel(draws=25), limit=5), 4, bounds)  # 4 candidates only: 25 x 4
+    with pytest.raises(RequestError, match=r"^request\.uncertainty_draws: 101 study rollouts, more than "
+                                           r"max_study_draws = 100$"):
+        check_study(StudySpec(model=PerturbationModel(draws=101), limit=1), 60, bounds)
+    with pytest.raises(RequestError, match=r"^request\.uncertainty_draws: 120 study rollouts"):
+        check_study(StudySpec(model=PerturbationModel(draws=2), limit=0), 60, bounds)  # 0: every candidate
+    with pytest.raises(RequestError, match=r"^request\.bases: 120 study rollouts, more than max_study_draws"):
+        check_study(StudySpec(bases=(BasePose(), BasePose())), 60, bounds)
+    with pytest.raises(ValueError, match="max_study_draws: must be >= 1"):
+        RequestBounds(max_study_draws=0)
+    params = yaml.safe_load(CONFIG.read_text())["planner"]["ros__parameters"]
+    assert params["max_study_draws"] == RequestBounds().max_study_draws

@@ -424,3 +424,81 @@ def test_a_late_result_of_the_worker_a_job_was_taken_from_still_counts() -> None
     assert again.worker == "v"
     assert s.on_result(reply(first), 4.0).intake is Intake.ACCEPTED  # handed to slow too: its result counts
     assert s.on_result(reply(again), 4.1).intake is Intake.DUPLICATE
+
+
+# ---------------------------------------------------------------------------------------------- studies
+def _ranked_and_done(plan: Plan, now: float) -> None:
+    """Every candidate run, ranked with no feasible candidate: the plan is DONE, its study may start."""
+    plan.run_candidates(now)
+    plan.session.on_scores(plan.plan_id, "ranking", plan.ranking(optimal=-1), now)
+    assert plan.verdicts == [Verdict(PlanVerdict.DONE)]
+
+
+def test_study_jobs_are_ordinary_jobs_after_the_ranking_and_counted_in_the_progress() -> None:
+    plan = Plan(k=3)
+    s = plan.session
+    s.expect_study("p", 4)
+    s.heartbeat("w", 0.0, idle=True)
+    first, second = s.dispatch(0.0)
+    assert s.on_result(reply(first), 0.5).total == 3 + 4  # the study's jobs counted from the start
+    for order in (second, *s.dispatch(0.5)):
+        s.on_result(reply(order), 0.6)
+    s.on_scores("p", "ranking", plan.ranking(optimal=-1), 0.7)
+    assert plan.verdicts == [Verdict(PlanVerdict.DONE)]
+    ended: list[Verdict] = []
+    points = np.array([[0.0, 0.1 * i, 0.0] for i in range(3)])  # in the jobs' own base frames
+    s.start_study("p", [2, 0, 2], np.array([[0, 2], [0, 0], [0, 2]]), points, 1.0, ended.append)
+    orders = s.dispatch(1.0)  # max_outstanding = 2
+    # job ids past the optimum's (K = 3): 4, 5, ...; the study job's number in its study to fill in its draw
+    assert [(o.plan_id, o.job_id, o.candidate_id, o.study_job) for o in orders] == [("p", 4, 2, 0), ("p", 5, 0, 1)]
+    np.testing.assert_array_equal(orders[1].point, points[1])
+    got = s.on_result(reply(orders[0]), 1.5)
+    assert (got.intake, got.done, got.total) == (Intake.STUDY, 4, 6)  # 3 candidates + 3 study jobs
+    assert s.on_result(reply(orders[0]), 1.6).intake is Intake.DUPLICATE
+    assert s.on_result(replace(reply(orders[1]), candidate_id=1), 1.6).intake is Intake.UNKNOWN_JOB
+    assert s.on_result(reply(orders[1], worker="x"), 1.6).intake is Intake.NOT_GIVEN
+    assert s.on_result(reply(orders[1], ok=False), 1.7).intake is Intake.MALFORMED
+    rest = s.dispatch(1.8)
+    assert sorted(o.study_job for o in rest) == [1, 2]  # the malformed one again, and the last
+    for order in rest:
+        s.on_result(reply(order), 2.0)
+    assert ended == [Verdict(PlanVerdict.DONE)] and plan.verdicts == [Verdict(PlanVerdict.DONE)]
+    assert [r.job_id for r in s.study_results("p")] == [4, 5, 6]
+    assert s.dispatch(2.1) == [] and s.tick(2.2) == [] and ended == [Verdict(PlanVerdict.DONE)]
+
+
+def test_a_study_without_jobs_is_done_at_once() -> None:
+    plan = Plan(k=2)
+    _ranked_and_done(plan, 1.0)
+    ended: list[Verdict] = []
+    plan.session.start_study("p", [], np.zeros((0, 2)), np.zeros((0, 3)), 1.0, ended.append)
+    assert ended == [Verdict(PlanVerdict.DONE)] and plan.session.study_results("p") == []
+
+
+@pytest.mark.parametrize("failure", ["no_worker", "attempts", "timeout"])
+def test_a_study_fails_by_the_plans_rules_and_the_ranking_stands(failure: str) -> None:
+    plan = Plan(k=2)
+    s = plan.session
+    _ranked_and_done(plan, 1.0)
+    ended: list[Verdict] = []
+    s.start_study("p", [0], np.zeros((1, 2)), np.zeros((1, 3)), 1.0, ended.append)
+    if failure == "attempts":  # max_attempts = 3 malformed results
+        for t in (1.0, 1.1, 1.2):
+            s.heartbeat("w", t, idle=False)
+            (order,) = s.dispatch(t)
+            s.on_result(reply(order, ok=False), t)
+        s.tick(1.3)
+        assert ended[0].kind is PlanVerdict.FAILED_ATTEMPTS and "study job 3 (candidate 0)" in ended[0].reason
+    elif failure == "no_worker":  # the last heartbeat at 1.0, no_worker_timeout_s = 10
+        s.tick(10.5)
+        assert ended == []
+        s.tick(11.5)
+        assert ended[0].kind is PlanVerdict.NO_WORKER
+    else:  # a worker holds the job, plan_timeout_s = 100 from the plan's start
+        for t in np.arange(1.0, 101.0, 0.5):
+            s.heartbeat("w", t, idle=False)
+            s.dispatch(t)
+            s.tick(t)
+        assert ended[0].kind is PlanVerdict.TIMED_OUT
+    assert len(ended) == 1 and plan.verdicts == [Verdict(PlanVerdict.DONE)] and s.scores("p") == "ranking"
+    assert s.dispatch(200.0) == []

@@ -4,3 +4,5 @@ uint32 done
 uint32 total
 uint32 workers
 float64 elapsed_s
+float64 eta_s                          # estimated s left (elapsed / done x jobs left); total counts the
+                                       # nominal candidates and every study job of the call

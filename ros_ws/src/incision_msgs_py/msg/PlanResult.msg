@@ -19,3 +19,9 @@ string bag_path
 float64 planning_time_s
 string settings_json                   # every setting the plan ran with (scene.json layout + summary)
 bool bag_complete                      # see PlanIncision.srv
+string studies_json                    # see PlanIncision.srv (the studies' answers)
+int32 robust_candidate_id
+int32[2] robust_index
+geometry_msgs/Point robust_point
+float64 robust_p_feasible
+float64 nominal_p_feasible

@@ -21,3 +21,9 @@ geometry_msgs/Point centre
 geometry_msgs/Vector3 forbidden_shift
 geometry_msgs/Vector3 tumour_shift
 string session_id                      # the planner session that handed it out (PlannerSession)
+# A (base, candidate) job of a base-placement study: the worker runs the plan scene seen from a robot standing
+# at base_origin (planning frame, m) turned by base_yaw (rad) about z (core/studies.py scene_in_base); `point`
+# is the candidate in that base's frame.
+bool at_base                           # false: the robot at the plan's own base (every other job)
+geometry_msgs/Point base_origin
+float64 base_yaw

@@ -26,4 +26,5 @@ planner:
     max_candidates: 10000     # candidates per call (paper grid: 60; a 2 mm grid: 1196); a grid is counted first
     max_path_poses: 100000    # poses of the path topic (built-in scene: 361)
     max_cloud_points: 1000000 # points per scene cloud (built-in forbidden region: ~4000)
+    max_study_draws: 10000    # study rollouts per call: draws x studied candidates; bases x candidates (each)
     call_queue_depth: 1000    # calls the service holds before the planner takes them (rclpy default: 10)

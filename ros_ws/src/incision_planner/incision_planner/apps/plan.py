@@ -24,10 +24,7 @@ from ..core.robots import ROBOTS
 from ..core.scene import BUILTIN_SCENE_DIR, CandidateGrid, Candidates, Scene, apply_overrides, load_scene
 from ..core.search import default_processes, plan_scene, run_rollouts
 from ..core.studies import (
-    BaseStudy,
     PerturbationModel,
-    UncertaintyStudy,
-    WeightInterval,
     base_grid,
     check_factor_range,
     run_bases,
@@ -71,6 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--report", type=Path, metavar="DIR",
                         help="write a report (heat maps, 3-D tool trace, report.md) into DIR")
+    add_study_arguments(parser)
+    return parser
+
+
+def add_study_arguments(parser: argparse.ArgumentParser) -> None:
+    """The studies' flags, the same for the offline plan and plan_client (the graph's PlanIncision)."""
     study = parser.add_argument_group("studies (core/studies.py)")
     study.add_argument("--uncertainty", type=int, default=0, metavar="N",
                        help="uncertainty study: N perturbed scenes (registration error, organ shift) per candidate")
@@ -90,7 +93,6 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--bases", metavar="FILE|GRID",
                        help="base placement: X0:X1:NX,Y0:Y1:NY[,Z[,YAW_DEG]], x,y,z[,yaw_deg];... or a file of "
                        "such lines (planning frame, m, deg)")
-    return parser
 
 
 # The uncertainty study's default bound: the best few nominal candidates are the ones a shift can reorder (on
@@ -198,33 +200,38 @@ def format_summary(plan: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def format_uncertainty(study: UncertaintyStudy, plan: dict[str, Any]) -> str:
-    """The uncertainty study's answer: the robust and the nominal optimum with their P(feasible)."""
+def format_uncertainty(study: dict[str, Any], plan: dict[str, Any]) -> str:
+    """The uncertainty study's answer (its plan.json section) with the robust and the nominal optimum and their
+    P(feasible); ``plan`` gives the candidates' indices (the plan.json schema)."""
     rows = {r["candidate_id"]: r for r in plan["candidates"]}
-    m = study.model
-    lines = [f"uncertainty: {m.draws} draws (rotation sigma {m.rot_sigma_deg:g} deg, translation sigma "
-             f"{m.trans_sigma_mm:g} mm, forbidden shift {m.forbidden_shift_sigma_mm:g} mm, tumour shift "
-             f"{m.tumour_shift_sigma_mm:g} mm, seed {m.seed}) for candidates {list(study.studied)}",
+    by_id = {r["candidate_id"]: r for r in study["candidates"]}
+    m = study["model"]
+    lines = [f"uncertainty: {m['draws']} draws (rotation sigma {m['rot_sigma_deg']:g} deg, translation sigma "
+             f"{m['trans_sigma_mm']:g} mm, forbidden shift {m['forbidden_shift_sigma_mm']:g} mm, tumour shift "
+             f"{m['tumour_shift_sigma_mm']:g} mm, seed {m['seed']}) for candidates {list(study['studied'])}",
              f"  {'':1} {'index':>8} {'P(feasible)':>11} {'F nominal':>10} {'F mean':>10} {'F p90':>10} "
              f"{'F worst':>10} {'worst d[mm]':>11}"]
-    for cid in study.studied:
-        r = study.of(cid)
-        assert r is not None
-        mark = "R" if cid == study.robust_id else ("N" if cid == study.nominal_id else " ")
-        lines.append(f"  {mark} {rows[cid]['index']!s:>8} {r.p_feasible:>11.3f} {_fmt(r.nominal_f)} "
-                     f"{_fmt(r.f_mean)} {_fmt(r.f_p90)} {_fmt(r.f_worst)} {_fmt(r.worst_min_distance_m * 1e3, 11)}")
-    for label, cid in (("robust", study.robust_id), ("nominal", study.nominal_id)):
-        r = study.of(cid)
+    for cid in study["studied"]:
+        r = by_id[cid]
+        mark = "R" if cid == study["robust_candidate_id"] else ("N" if cid == study["nominal_candidate_id"] else " ")
+        worst = r["worst_min_distance_m"]
+        lines.append(f"  {mark} {rows[cid]['index']!s:>8} {r['p_feasible']:>11.3f} {_fmt(r['F_nominal'])} "
+                     f"{_fmt(r['F_mean'])} {_fmt(r['F_p90'])} {_fmt(r['F_worst'])} "
+                     f"{_fmt(None if worst is None else worst * 1e3, 11)}")
+    for label, cid in (("robust", study["robust_candidate_id"]), ("nominal", study["nominal_candidate_id"])):
+        r = by_id.get(cid)
         if cid is None or r is None:
             lines.append(f"{label} optimum: none")
             continue
         lines.append(f"{label} optimum: index {rows[cid]['index']} (candidate {cid}), P(feasible) = "
-                     f"{r.p_feasible:.3f}, F p90 = {_fmt(r.f_p90).strip()}, F nominal = {_fmt(r.nominal_f).strip()}")
-    lines.append(f"rule: {study.rule}")
+                     f"{r['p_feasible']:.3f}, F p90 = {_fmt(r['F_p90']).strip()}, F nominal = "
+                     f"{_fmt(r['F_nominal']).strip()}")
+    lines.append(f"rule: {study['rule']}")
     return "\n".join(lines)
 
 
-def format_weight_intervals(intervals: tuple[WeightInterval, ...], plan: dict[str, Any]) -> str:
+def format_weight_intervals(intervals: list[dict[str, Any]], plan: dict[str, Any]) -> str:
+    """The weight-sensitivity study's answer (its plan.json section)."""
     rows = {r["candidate_id"]: r for r in plan["candidates"]}
 
     def who(cid: int | None) -> str:
@@ -232,28 +239,44 @@ def format_weight_intervals(intervals: tuple[WeightInterval, ...], plan: dict[st
 
     lines = ["weight sensitivity (factor of each weight over which the optimum holds):"]
     for i in intervals:
-        lines.append(f"  {i.weight} = {i.value:g}: x{i.low:.4g} ({who(i.low_runner_up)}) .. x{i.high:.4g} "
-                     f"({who(i.high_runner_up)})")
+        lines.append(f"  {i['weight']} = {i['value']:g}: x{i['low_factor']:.4g} ({who(i['low_runner_up'])}) .. "
+                     f"x{i['high_factor']:.4g} ({who(i['high_runner_up'])})")
     return "\n".join(lines)
 
 
-def format_bases(study: BaseStudy) -> str:
+def format_bases(study: dict[str, Any], plan: dict[str, Any]) -> str:
+    """The base study's answer (its plan.json section); candidate k of each base is ``plan``'s k-th row."""
+    rows = plan["candidates"]
     lines = ["base placement (base origin [m], yaw [deg]: feasible candidates, best F):"]
-    for b, (base, records) in enumerate(zip(study.bases, study.table, strict=True)):
-        feasible = [r for r in records if r.cost is not None]
-        best = min(feasible, key=lambda r: r.cost.f, default=None)  # type: ignore[union-attr]
-        where = ", ".join(f"{x:+.3f}" for x in base.origin)
-        text = ("unreachable from here for every candidate" if b in study.unreachable
-                else f"{len(feasible)} feasible" + (f", best {best.index} F {best.cost.f:.6g}"  # type: ignore[union-attr]
-                                                    if best else ""))
-        lines.append(f"  [{b}] ({where}) {math.degrees(base.yaw):+.1f}: {text}")
-    if study.best is None:
+    for b, row in enumerate(study["bases"]):
+        feasible = [(f, k) for k, f in enumerate(row["F"]) if f is not None]
+        where = ", ".join(f"{x:+.3f}" for x in row["base"]["origin"])
+        if row["unreachable"]:
+            text = "unreachable from here for every candidate"
+        else:
+            text = f"{len(feasible)} feasible"
+            if feasible:
+                f, k = min(feasible)
+                text += f", best {rows[k]['index']} F {f:.6g}"
+        lines.append(f"  [{b}] ({where}) {math.degrees(row['base']['yaw']):+.1f}: {text}")
+    best = study["best"]
+    if best is None:
         lines.append("best (base, incision): none feasible")
     else:
-        b, k = study.best
-        lines.append(f"best (base, incision): base [{b}], index {study.table[b][k].index} "
-                     f"F {study.table[b][k].cost.f:.6g}")  # type: ignore[union-attr]
+        lines.append(f"best (base, incision): base [{best['base_index']}], index "
+                     f"{rows[best['candidate_id']]['index']} F {best['F']:.6g}")
     return "\n".join(lines)
+
+
+def print_studies(studies: dict[str, Any], plan: dict[str, Any]) -> None:
+    """The studies' lines (the plan.json sections ``uncertainty``, ``weight_sensitivity``, ``bases``), as the
+    offline plan and plan_client print them."""
+    if "uncertainty" in studies:
+        print(format_uncertainty(studies["uncertainty"], plan))
+    if "weight_sensitivity" in studies:
+        print(format_weight_intervals(studies["weight_sensitivity"], plan))
+    if "bases" in studies:
+        print(format_bases(studies["bases"], plan))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -296,26 +319,18 @@ def main(argv: list[str] | None = None) -> int:
                             progress=progress)
 
     studies: dict[str, Any] = {}
-    uncertainty = intervals = base_study = None
     if model is not None:
-        uncertainty = run_uncertainty(scene, plan, model, run=run, limit=args.study_candidates)
-        studies["uncertainty"] = uncertainty.to_json()
+        studies["uncertainty"] = run_uncertainty(scene, plan, model, run=run, limit=args.study_candidates).to_json()
     if factors is not None and plan.optimal_id is not None:
-        intervals = weight_sensitivity(plan.candidates, plan.weights, factors)
-        studies["weight_sensitivity"] = [i.to_json() for i in intervals]
+        studies["weight_sensitivity"] = [i.to_json() for i in weight_sensitivity(plan.candidates, plan.weights,
+                                                                                  factors)]
     if bases is not None:
-        base_study = run_bases(scene, bases, run=run)
-        studies["bases"] = base_study.to_json()
+        studies["bases"] = run_bases(scene, bases, run=run).to_json()
     if studies:
         plan_json = with_studies(plan_json, **studies)
     print(format_table(plan_json))
     print(format_summary(plan_json))
-    if uncertainty is not None:
-        print(format_uncertainty(uncertainty, plan_json))
-    if intervals is not None:
-        print(format_weight_intervals(intervals, plan_json))
-    if base_study is not None:
-        print(format_bases(base_study))
+    print_studies(studies, plan_json)
     if studies:
         print(f"wall time with the studies: {time.perf_counter() - started:.1f} s")
     if refinement is not None:

@@ -2,6 +2,9 @@
 
     plan_client [--json PATH] [--record] [--bag-dir DIR] [--grid X,Y,Z:STEP:I0-I1:J0-J1] [--weight w_x=5]
                 [--wait-service S] [--timeout S] [--wait-bag]
+                [--uncertainty N --reg-rot-deg D --reg-trans-mm MM ... --weight-sensitivity --bases GRID]
+
+The studies' flags are the offline plan's (``incision-plan --help``); their lines are printed the same way.
 """
 
 from __future__ import annotations
@@ -21,9 +24,19 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from ..core.metrics import CostWeights, parse_weight_overrides
+from ..core.plan import STUDY_KEYS, with_studies
 from ..ros import topics
 from ..ros.messages import plan_json_from_scores, weights_to_msg
-from .plan import format_summary, format_table, parse_grid
+from .plan import (
+    add_study_arguments,
+    factor_range,
+    format_summary,
+    format_table,
+    parse_grid,
+    perturbation_model,
+    print_studies,
+    read_bases,
+)
 
 
 def build_request(args: argparse.Namespace) -> PlanIncision.Request:
@@ -40,18 +53,41 @@ def build_request(args: argparse.Namespace) -> PlanIncision.Request:
     if args.weight:
         request.override_weights = True
         request.weights = weights_to_msg(parse_weight_overrides(args.weight, CostWeights()))
+    set_study_request(request, args)
     return request
+
+
+def set_study_request(request: PlanIncision.Request, args: argparse.Namespace) -> None:
+    """The studies' fields of a request from the offline plan's flags (ValueError naming a bad flag)."""
+    if args.uncertainty:
+        model = perturbation_model(args)
+        request.uncertainty_draws = model.draws
+        request.reg_rot_sigma_deg, request.reg_trans_sigma_mm = model.rot_sigma_deg, model.trans_sigma_mm
+        request.reg_centre_given = model.centre is not None
+        if model.centre is not None:
+            request.reg_centre.x, request.reg_centre.y, request.reg_centre.z = model.centre
+        request.forbidden_shift_sigma_mm = model.forbidden_shift_sigma_mm
+        request.tumour_shift_sigma_mm = model.tumour_shift_sigma_mm
+        request.study_seed = model.seed
+        request.study_candidates = args.study_candidates
+    if args.weight_sensitivity:
+        request.weight_sensitivity = True
+        request.weight_factor_low, request.weight_factor_high = factor_range(args.weight_sensitivity)
+    if args.bases:
+        request.bases = read_bases(args.bases)
 
 
 def response_to_plan_json(response: PlanIncision.Response) -> dict[str, Any]:
     """The response in the offline plan's plan.json schema (plus the service's own fields)."""
     settings = json.loads(response.settings_json) if response.settings_json else {}
     optimal = response.optimal_candidate_id if response.success else None
-    return plan_json_from_scores(
+    plan = plan_json_from_scores(
         response.candidates, optimal, settings, response.planning_time_s,
         extra={"plan_id": response.plan_id, "success": response.success, "message": response.message,
                "bag_path": response.bag_path, "dropped_points": response.dropped_points},
     )
+    studies = json.loads(response.studies_json) if response.studies_json else {}
+    return with_studies(plan, **studies) if studies else plan
 
 
 def call(node: Node, request: PlanIncision.Request, wait_service_s: float, timeout_s: float
@@ -109,16 +145,23 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the answer")
     parser.add_argument("--wait-bag", action="store_true",
                         help="after a recorded plan's answer, wait until its bag and report are closed")
+    add_study_arguments(parser)
     options = parser.parse_args(argv)
+    try:
+        request = build_request(options)
+    except ValueError as error:
+        print(f"plan_client: {error}", file=sys.stderr)
+        return 2
     rclpy.init(args=args)
     node = Node("plan_client")
     try:
-        response, sent = call(node, build_request(options), options.wait_service, options.timeout)
+        response, sent = call(node, request, options.wait_service, options.timeout)
         call_s = time.monotonic() - sent
         plan = response_to_plan_json(response)
         if response.candidates:
             print(format_table(plan))
             print(format_summary(plan))
+            print_studies({k: plan[k] for k in STUDY_KEYS if k in plan}, plan)
         print(f"success: {response.success}; {response.message or 'ok'}; planning {response.planning_time_s:.2f} s, "
               f"call {call_s:.2f} s")
         plan["call_s"] = call_s

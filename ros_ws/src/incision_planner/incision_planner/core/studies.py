@@ -1,7 +1,7 @@
 """Studies of a plan a surgeon can trust: registration error and organ shift, the weights, the robot's base.
 
 Three studies, all ROS-free, all built from ordinary rollouts (``search.run_rollouts`` offline; a simulator
-worker runs a draw that a RolloutJob carries, though the planner does not hand out study jobs yet) or from
+worker runs a draw or a base that a RolloutJob carries: the planner hands them out, planning/studies.py) or from
 stored sets (no rollout at all):
 
 * **Uncertainty** (:class:`PerturbationModel`, :func:`apply_perturbation`, :func:`summarize_uncertainty`).
@@ -52,6 +52,8 @@ __all__ = [
     "WeightInterval",
     "apply_perturbation",
     "base_grid",
+    "base_jobs",
+    "bases_from_rollouts",
     "check_factor_range",
     "contenders",
     "draw_result",
@@ -61,6 +63,7 @@ __all__ = [
     "scene_in_base",
     "summarize_bases",
     "summarize_uncertainty",
+    "uncertainty_from_rollouts",
     "uncertainty_jobs",
     "weight_sensitivity",
 ]
@@ -396,8 +399,18 @@ def run_uncertainty(
     studied = contenders(plan, limit)
     jobs = uncertainty_jobs(scene, perturbations, studied)
     outcomes = run([(job_scene, point) for _, _, job_scene, point in jobs])
-    results = {(cid, d): draw_result(cid, d, result, scene.weights)
-               for (cid, d, _, _), result in zip(jobs, outcomes, strict=True)}
+    return uncertainty_from_rollouts(plan, model, perturbations, studied,
+                                     [(cid, d) for cid, d, _, _ in jobs], outcomes)
+
+
+def uncertainty_from_rollouts(
+    plan: PlanResult, model: PerturbationModel, perturbations: Sequence[Perturbation], studied: Sequence[int],
+    keys: Sequence[tuple[int, int]], outcomes: Sequence[RolloutResult],
+) -> UncertaintyStudy:
+    """The study from the rollouts of its jobs, ``keys[i]`` = (candidate id, draw) of ``outcomes[i]``, scored
+    with the plan's weights; whoever ran them (this process, worker processes, the graph's workers)."""
+    results = {(cid, d): draw_result(cid, d, result, plan.weights)
+               for (cid, d), result in zip(keys, outcomes, strict=True)}
     return summarize_uncertainty(plan, model, perturbations, results, studied)
 
 
@@ -630,10 +643,24 @@ def run_bases(
     run: Callable[[list[tuple[Scene, np.ndarray]]], list[RolloutResult]],
 ) -> BaseStudy:
     """Every candidate from every base (``len(bases) x K`` rollouts through ``run``), summarised."""
-    scenes = [scene_in_base(scene, base) for base in bases]
-    jobs = [(s, s.candidates.points[k]) for s in scenes for k in range(len(scene.candidates))]
-    results = run(jobs)
+    return bases_from_rollouts(scene, bases, run([(s, point) for _, _, s, point in base_jobs(scene, bases)]))
+
+
+def base_jobs(scene: Scene, bases: Sequence[BasePose]) -> list[tuple[int, int, Scene, np.ndarray]]:
+    """Every rollout of a base study: ``(base number, candidate id, scene in that base's frame, incision point
+    (3,) in that frame)``, base-major."""
+    jobs: list[tuple[int, int, Scene, np.ndarray]] = []
+    for b, base in enumerate(bases):
+        moved = scene_in_base(scene, base)
+        jobs.extend((b, k, moved, moved.candidates.points[k]) for k in range(len(scene.candidates)))
+    return jobs
+
+
+def bases_from_rollouts(scene: Scene, bases: Sequence[BasePose], outcomes: Sequence[RolloutResult]) -> BaseStudy:
+    """The base study from the rollouts of :func:`base_jobs` (in its order), scored with the scene's weights."""
     k_count = len(scene.candidates)
-    table = [[record_from_rollout(k, scene.candidates.indices[k], results[b * k_count + k], scene.weights)
+    if len(outcomes) != len(bases) * k_count:
+        raise ValueError(f"bases: {len(outcomes)} rollouts for {len(bases)} bases x {k_count} candidates")
+    table = [[record_from_rollout(k, scene.candidates.indices[k], outcomes[b * k_count + k], scene.weights)
               for k in range(k_count)] for b in range(len(bases))]
     return summarize_bases(bases, table)

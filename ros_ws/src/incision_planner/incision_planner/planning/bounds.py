@@ -34,14 +34,17 @@ class RequestBounds:
     max_candidates : candidates per call (a request's list or grid, or the region topic's points).
     max_path_poses : poses of the planned path topic.
     max_cloud_points : points of each scene cloud (forbidden region, tumour).
+    max_study_draws : study rollouts per call: uncertainty draws x studied candidates, and bases x candidates
+        (each bounded on its own; :func:`..planning.studies.check_study`).
     """
 
     max_candidates: int = 10_000
     max_path_poses: int = 100_000
     max_cloud_points: int = 1_000_000
+    max_study_draws: int = 10_000
 
     def __post_init__(self) -> None:
-        for name in ("max_candidates", "max_path_poses", "max_cloud_points"):
+        for name in ("max_candidates", "max_path_poses", "max_cloud_points", "max_study_draws"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: must be >= 1, got {getattr(self, name)}")
 

@@ -13,7 +13,10 @@ hand-made clocks (tests/test_session.py). A plan goes through:
    worker, which publishes its joint trajectory (the planner never simulates). That job carries the optimal
    candidate's ``candidate_id``, so the scorer, which keeps the first result per candidate, ignores its
    result, and ``job_id`` = K (one past the candidates' job ids), so the session tells it apart;
-4. a verdict (:meth:`Session.verdict`, the one failure policy): done, or why not.
+4. a verdict (:meth:`Session.verdict`, the one failure policy): done, or why not;
+5. when the call asks for studies (:mod:`.studies`), their jobs after the ranking (:meth:`Session.start_study`):
+   ordinary jobs through the same dispatcher, job ids from K + 1 on (past the optimum's), judged by the same
+   failure rules (:meth:`Session.tick`); a study that fails leaves the plan's ranking standing.
 """
 
 from __future__ import annotations
@@ -143,6 +146,7 @@ class JobOrder:
     index: tuple[int, int]
     point: np.ndarray
     optimum: bool = False
+    study_job: int = -1  # the job's number in its plan's study (see Session.start_study); -1: not a study job
 
 
 class Intake(Enum):
@@ -155,12 +159,13 @@ class Intake(Enum):
     DUPLICATE = "duplicate"  # the job was done already (a slow worker finishing a re-assigned job)
     ACCEPTED = "accepted"  # a candidate's first valid result
     OPTIMUM = "optimum"  # the optimum's re-run
+    STUDY = "study"  # a study job's first valid result
 
 
 @dataclass(frozen=True)
 class Received:
-    """The intake of one result; ``problem`` for MALFORMED; the plan's (done, total) candidates and its age (s)
-    for ACCEPTED and OPTIMUM."""
+    """The intake of one result; ``problem`` for MALFORMED; the plan's (done, total) jobs (candidates, and the
+    study jobs the call asks for) and its age (s) for ACCEPTED, OPTIMUM and STUDY."""
 
     intake: Intake
     problem: str = ""
@@ -257,6 +262,21 @@ class _PlanState(Generic[ResultT, ScoresT]):
     ranking: Ranking | None = None
     optimum: _Optimum[ResultT] | None = None
     verdict: Verdict | None = None  # set once, when the plan ends
+    study_expected: int = 0  # study jobs the call will run (an upper bound until the study starts)
+    study: _Study[ResultT] | None = None
+
+
+@dataclass
+class _Study(Generic[ResultT]):
+    """A plan's study jobs: a dispatcher entry of their own (``key``), job ``i`` of which is the plan's job
+    ``first_job_id + i`` at candidate ``candidate_ids[i]``; results by ``i``; a verdict once, when it ends."""
+
+    key: str
+    first_job_id: int
+    candidate_ids: list[int]
+    on_finish: Callable[[Verdict], None]
+    results: dict[int, ResultT] = field(default_factory=dict)
+    verdict: Verdict | None = None
 
 
 class Session(Generic[ResultT, ScoresT]):
@@ -355,10 +375,16 @@ class Session(Generic[ResultT, ScoresT]):
         with self._lock:
             self._clock(now, tick=False)
             optimum_of = {p.optimum.key: p for p in self._plans.values() if p.optimum is not None}
+            study_of = {p.study.key: p.study for p in self._plans.values() if p.study is not None}
             orders = []
             for job in self.dispatcher.assign(now):
                 plan = optimum_of.get(job.plan_id)
-                if plan is None or plan.optimum is None:
+                study = study_of.get(job.plan_id)
+                if study is not None:
+                    orders.append(JobOrder(job.plan_id.rpartition("/")[0], study.first_job_id + job.job_id,
+                                           job.worker or "", job.attempt, study.candidate_ids[job.job_id],
+                                           job.index, job.point, study_job=job.job_id))
+                elif plan is None or plan.optimum is None:
                     orders.append(JobOrder(job.plan_id, job.job_id, job.worker or "", job.attempt, job.candidate_id,
                                            job.index, job.point))
                 else:
@@ -369,6 +395,9 @@ class Session(Generic[ResultT, ScoresT]):
     def on_result(self, result: ResultT, now: float) -> Received:
         """A worker's result: accepted (the first valid one per job), a duplicate, or malformed (re-run); only
         from a worker the job was handed to (any other is NOT_GIVEN, whatever it holds)."""
+        study = self._study_intake(result, now)
+        if study is not None:
+            return study
         with self._lock:
             plan = self._plans.get(result.plan_id)
             if plan is None:
@@ -392,7 +421,7 @@ class Session(Generic[ResultT, ScoresT]):
                 plan.results[result.candidate_id] = result
             else:
                 optimum.result, optimum.result_at = result, now
-            done, total = self.dispatcher.progress(plan.plan_id)
+            done, total = self._progress(plan)
             received = Received(Intake.ACCEPTED if optimum is None else Intake.OPTIMUM, "", done, total,
                                 now - plan.started)
             _, finished = self._settle(plan, now, tick=False)
@@ -423,6 +452,104 @@ class Session(Generic[ResultT, ScoresT]):
             plan.optimum.states[stamp_ns] = np.asarray(positions, dtype=float)
             _, finished = self._settle(plan, now, tick=False)
         self._announce(finished)
+
+    # ------------------------------------------------------------------ studies
+    def expect_study(self, plan_id: str, jobs: int) -> None:
+        """The call will run up to ``jobs`` study jobs after its ranking: progress counts them from the start."""
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is not None:
+                plan.study_expected = jobs
+
+    def start_study(self, plan_id: str, candidate_ids: list[int], indices: np.ndarray, points: np.ndarray,
+                    now: float, on_finish: Callable[[Verdict], None]) -> None:
+        """Queue a ranked plan's study jobs: job ``i`` at candidate ``candidate_ids[i]``, index ``indices[i]``
+        (J, 2), incision ``points[i]`` (J, 3) in its job's base frame, m. ``on_finish`` is called once: DONE when
+        every job has its result, else the failure (:meth:`tick`). With no job, DONE at once."""
+        finished = None
+        with self._lock:
+            plan = self._plans.get(plan_id)
+            if plan is None:
+                raise KeyError(f"plan {plan_id!r}: not in flight")
+            if plan.study is not None:
+                raise ValueError(f"plan {plan_id!r}: its study started already")
+            plan.study = _Study(key=f"{plan_id}/study", first_job_id=len(plan.candidates) + 1,
+                                candidate_ids=list(candidate_ids), on_finish=on_finish)
+            plan.study_expected = len(candidate_ids)
+            if candidate_ids:
+                self.dispatcher.add_plan(plan.study.key, np.asarray(points, dtype=float).reshape(-1, 3),
+                                         np.asarray(indices).reshape(-1, 2), now)
+            else:
+                plan.study.verdict = Verdict(PlanVerdict.DONE)
+                finished = (on_finish, plan.study.verdict)
+        self._announce(finished)
+
+    def study_results(self, plan_id: str) -> list[ResultT]:
+        """The accepted result of every study job, in job order (call once the study is DONE)."""
+        with self._lock:
+            study = self._plans[plan_id].study
+            if study is None or len(study.results) != len(study.candidate_ids):
+                raise ValueError(f"plan {plan_id!r}: its study is not complete")
+            return [study.results[i] for i in range(len(study.candidate_ids))]
+
+    def nominal_results(self, plan_id: str) -> dict[int, ResultT]:
+        """The accepted result of each candidate, by candidate id."""
+        with self._lock:
+            return dict(self._plans[plan_id].results)
+
+    def _study_intake(self, result: ResultT, now: float) -> Received | None:
+        """A result for a study job (None: not one: the plan has no study, or the job id is below its range)."""
+        finished = None
+        with self._lock:
+            plan = self._plans.get(result.plan_id)
+            study = None if plan is None else plan.study
+            if plan is None or study is None or result.job_id < study.first_job_id:
+                return None
+            i = result.job_id - study.first_job_id
+            job = self.dispatcher.job(study.key, i)
+            if job is None or result.candidate_id != study.candidate_ids[i]:
+                return Received(Intake.UNKNOWN_JOB)
+            if result.worker not in job.handed_to:
+                return Received(Intake.NOT_GIVEN)
+            problem = self._check(result, plan.steps, job.point)
+            if problem:
+                self.dispatcher.reject(study.key, i, result.worker, f"{result.worker}: {problem}")
+                return Received(Intake.MALFORMED, problem)
+            if not self.dispatcher.complete(study.key, i):
+                return Received(Intake.DUPLICATE)
+            study.results[i] = result
+            done, total = self._progress(plan)
+            received = Received(Intake.STUDY, "", done, total, now - plan.started)
+            if study.verdict is None and len(study.results) == len(study.candidate_ids):
+                study.verdict = Verdict(PlanVerdict.DONE)
+                self.dispatcher.remove_plan(study.key)
+                finished = (study.on_finish, study.verdict)
+        self._announce(finished)
+        return received
+
+    def _study_verdict(self, plan: _PlanState[ResultT, ScoresT], study: _Study[ResultT], now: float) -> Verdict:
+        """A running study's failure, by the plan's rules (max_attempts, no worker, plan_timeout_s), or RUNNING."""
+        c = self.config
+        exhausted = self.dispatcher.exhausted(study.key)
+        if exhausted:
+            job = exhausted[0]
+            return Verdict(PlanVerdict.FAILED_ATTEMPTS, f"study job {study.first_job_id + job.job_id} (candidate "
+                                                        f"{study.candidate_ids[job.job_id]}) failed {job.attempt} "
+                                                        f"times (max_attempts); last: {job.problem}")
+        silent = now - max(plan.started, self._last_worker_seen, self._resumed_at) > c.no_worker_timeout_s
+        if silent and not self.dispatcher.live_workers(now):
+            return Verdict(PlanVerdict.NO_WORKER, f"no simulator worker available for {c.no_worker_timeout_s:g} s")
+        if now - plan.started > c.plan_timeout_s:
+            return Verdict(PlanVerdict.TIMED_OUT, f"plan timed out after {c.plan_timeout_s:g} s")
+        return Verdict(PlanVerdict.RUNNING)
+
+    def _progress(self, plan: _PlanState[ResultT, ScoresT]) -> tuple[int, int]:
+        """(done, total) jobs of a plan: its candidates, and its study jobs (expected until they start)."""
+        if plan.study is None:
+            done, total = self.dispatcher.progress(plan.plan_id)
+            return done, total + plan.study_expected
+        # the ranked plan's own jobs are out of the dispatcher: each candidate has its accepted result
+        return len(plan.results) + len(plan.study.results), len(plan.candidates) + len(plan.study.candidate_ids)
 
     # ------------------------------------------------------------------ the policy
     def verdict(self, plan_id: str, now: float) -> Verdict:
@@ -492,6 +619,13 @@ class Session(Generic[ResultT, ScoresT]):
         with self._lock:
             self._clock(now, tick=True)
             for plan in list(self._plans.values()):
+                study = plan.study
+                if study is not None and study.verdict is None:
+                    verdict = self._study_verdict(plan, study, now)
+                    if verdict.kind.final:
+                        study.verdict = verdict
+                        self.dispatcher.remove_plan(study.key)
+                        finished.append((study.on_finish, verdict))
                 if plan.verdict is not None:
                     continue
                 verdict, done = self._settle(plan, now, tick=True)
@@ -550,6 +684,8 @@ class Session(Generic[ResultT, ScoresT]):
 
     def _drop_jobs(self, plan: _PlanState[ResultT, ScoresT]) -> None:
         self.dispatcher.remove_plan(plan.plan_id)
+        if plan.study is not None:
+            self.dispatcher.remove_plan(plan.study.key)
         if plan.optimum is not None:
             self.dispatcher.remove_plan(plan.optimum.key)
 

@@ -24,8 +24,9 @@ from ..core.plan import plan_document
 from ..core.rollout import Outcome, RolloutResult, SimulationSettings
 from ..core.scene import CandidateGrid, Candidates, Scene
 from ..core.search import CandidateRecord, record_from_rollout
-from ..core.studies import Perturbation
+from ..core.studies import BasePose, Perturbation, PerturbationModel, base_grid, check_factor_range
 from ..core.validation import check_body_mesh
+from ..planning.studies import StudySpec
 from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array
 
 
@@ -198,6 +199,59 @@ def job_perturbation(job: RolloutJob) -> Perturbation | None:
     return Perturbation(**values)
 
 
+def set_job_base(job: RolloutJob, base: BasePose) -> RolloutJob:
+    """Mark ``job`` as a base-placement job: the robot stands at ``base`` (its point is in that base's frame)."""
+    job.at_base = True
+    job.base_origin = point_msg(base.origin)
+    job.base_yaw = float(base.yaw)
+    return job
+
+
+def job_base(job: RolloutJob) -> BasePose | None:
+    """The robot base a job asks for (None: the plan's own); ValueError names a bad field."""
+    if not getattr(job, "at_base", False):  # absent from jobs recorded before the base study
+        return None
+    return BasePose(origin=(job.base_origin.x, job.base_origin.y, job.base_origin.z), yaw=job.base_yaw)
+
+
+# request field -> the name core's study errors give it
+_STUDY_FIELDS = {"uncertainty.draws": "request.uncertainty_draws",
+                 "uncertainty.rot_sigma_deg": "request.reg_rot_sigma_deg",
+                 "uncertainty.trans_sigma_mm": "request.reg_trans_sigma_mm",
+                 "uncertainty.centre": "request.reg_centre",
+                 "uncertainty.forbidden_shift_sigma_mm": "request.forbidden_shift_sigma_mm",
+                 "uncertainty.tumour_shift_sigma_mm": "request.tumour_shift_sigma_mm",
+                 "weight_sensitivity.factor_range": "request.weight_factor_low/high",
+                 "--bases": "request.bases"}
+
+
+def study_from_request(request: Any) -> StudySpec:
+    """The studies a PlanIncision request asks for (all off by default); ValueError naming the request field.
+
+    A zero factor of ``weight_factor_low`` / ``weight_factor_high`` is the CLI's default (0.1, 10).
+    """
+    try:
+        model = None
+        if request.uncertainty_draws:
+            c = request.reg_centre
+            model = PerturbationModel(
+                draws=int(request.uncertainty_draws), rot_sigma_deg=request.reg_rot_sigma_deg,
+                trans_sigma_mm=request.reg_trans_sigma_mm,
+                centre=(c.x, c.y, c.z) if request.reg_centre_given else None,
+                forbidden_shift_sigma_mm=request.forbidden_shift_sigma_mm,
+                tumour_shift_sigma_mm=request.tumour_shift_sigma_mm, seed=int(request.study_seed))
+        factors = None
+        if request.weight_sensitivity:
+            factors = check_factor_range((request.weight_factor_low or 0.1, request.weight_factor_high or 10.0))
+        bases = base_grid(request.bases) if request.bases.strip() else ()
+    except ValueError as error:
+        text = str(error)
+        for core_name, field in _STUDY_FIELDS.items():
+            text = text.replace(core_name, field)
+        raise ValueError(text) from error
+    return StudySpec(model=model, limit=int(request.study_candidates), factor_range=factors, bases=bases)
+
+
 def _result_for(job: RolloutJob, worker: str) -> RolloutResultMsg:
     """A result addressed like its job (plan, job, candidate, index, point), from ``worker``."""
     msg = RolloutResultMsg(plan_id=job.plan_id, job_id=job.job_id, worker=worker, candidate_id=job.candidate_id,
@@ -281,8 +335,13 @@ def result_problem(msg: RolloutResultMsg, expected_steps: int, expected_point: n
 
 def record_from_result_msg(msg: RolloutResultMsg, weights: CostWeights) -> CandidateRecord:
     """Score a (validated) worker result into a core CandidateRecord."""
+    return record_from_rollout(msg.candidate_id, msg.index, rollout_from_result_msg(msg), weights)
+
+
+def rollout_from_result_msg(msg: RolloutResultMsg) -> RolloutResult:
+    """A (validated) worker result as core's RolloutResult (no trajectory: results carry none)."""
     sets = StepSets(**sets_of(msg))
-    rollout = RolloutResult(
+    return RolloutResult(
         point=point_array(msg.point), outcome=Outcome(msg.reason), reason_text=msg.reason_text,
         steps_done=msg.steps_done, sets=sets, max_rcm_error_m=msg.max_rcm_error_m,
         max_tip_error_m=msg.max_tip_error_m, max_orientation_error_rad=math.nan,
@@ -292,7 +351,6 @@ def record_from_result_msg(msg: RolloutResultMsg, weights: CostWeights) -> Candi
         joint_limit_margin_rad=getattr(msg, "joint_limit_margin_rad", math.nan),
         joint_velocity_margin_rad_s=getattr(msg, "joint_velocity_margin_rad_s", math.nan),
     )
-    return record_from_rollout(msg.candidate_id, msg.index, rollout, weights)
 
 
 def record_to_score(record: CandidateRecord) -> CandidateScore:

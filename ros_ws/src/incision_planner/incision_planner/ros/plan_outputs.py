@@ -11,7 +11,7 @@ import json
 import math
 import threading
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -32,6 +32,7 @@ from ..core.rollout import Outcome
 from ..core.scene import Scene
 from ..core.urdf import chain_urdf
 from ..planning.session import Received, Trajectory
+from ..planning.studies import StudyAnswer, StudySpec
 from . import topics
 from .messages import make_plan_scene, plan_json_from_scores, point_msg
 from .recorder import RecorderProcess, recorder_service
@@ -52,6 +53,7 @@ class PlanCall:
     notes : non-fatal findings for the answer.
     called_at : ``time.monotonic()`` when the call arrived, s (the answer's planning time counts from it).
     bag : the plan's bag directory; None when the plan is not recorded.
+    study : the studies the call asks for (none by default), run after the ranking.
     """
 
     plan_id: str
@@ -61,6 +63,7 @@ class PlanCall:
     notes: tuple[str, ...]
     called_at: float
     bag: Path | None
+    study: StudySpec = field(default_factory=StudySpec)
 
 
 class PlanOutputs:
@@ -146,6 +149,9 @@ class PlanOutputs:
     def progress(self, plan_id: str, received: Received, workers: int) -> None:
         msg = PlanProgress(plan_id=plan_id, done=received.done, total=received.total, workers=workers,
                            elapsed_s=received.elapsed_s)
+        # the jobs left at the pace so far (candidates and study jobs alike are one rollout each)
+        msg.eta_s = received.elapsed_s / received.done * (received.total - received.done) if received.done \
+            else math.nan
         msg.header.stamp = self._node.get_clock().now().to_msg()
         self._progress.publish(msg)
 
@@ -178,7 +184,8 @@ def plan_result(call: PlanCall, scores: PlanScores | None, error: str, notes: Se
     """The plan's answer: from the scorer's complete ranking ``scores``, or (None) failed with ``error``; the
     ``notes`` join its message."""
     s = call.scene
-    result = PlanResult(plan_id=call.plan_id, planning_time_s=elapsed_s, dropped_points=call.dropped_points)
+    result = PlanResult(plan_id=call.plan_id, planning_time_s=elapsed_s, dropped_points=call.dropped_points,
+                        robust_candidate_id=-1, robust_p_feasible=math.nan, nominal_p_feasible=math.nan)
     result.settings_json = json.dumps(plan_settings(s))
     result.header.stamp = stamp
     result.header.frame_id = s.frame_id
@@ -190,6 +197,22 @@ def plan_result(call: PlanCall, scores: PlanScores | None, error: str, notes: Se
     if notes:
         result.message = "; ".join([result.message, *notes]) if result.message else "; ".join(notes)
     return result
+
+
+def set_studies(result: PlanResult, answer: StudyAnswer, scene: Scene) -> None:
+    """The studies' answer into the plan's result: ``studies_json`` (the plan.json sections) and the uncertainty
+    study's robust and nominal optimum (-1 / NaN when there is none)."""
+    result.studies_json = json.dumps(answer.studies)
+    study = answer.uncertainty
+    robust = study.of(study.robust_id) if study is not None else None
+    nominal = study.of(study.nominal_id) if study is not None else None
+    if study is not None and study.robust_id is not None:
+        k = study.robust_id
+        result.robust_candidate_id = k
+        result.robust_index = [int(v) for v in scene.candidates.indices[k]]
+        result.robust_point = point_msg(scene.candidates.points[k])
+    result.robust_p_feasible = robust.p_feasible if robust is not None else math.nan
+    result.nominal_p_feasible = nominal.p_feasible if nominal is not None else math.nan
 
 
 def _fill_result(result: PlanResult, scores: PlanScores, frame_id: str, logger: RcutilsLogger) -> None:

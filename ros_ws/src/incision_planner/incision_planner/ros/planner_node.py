@@ -35,15 +35,27 @@ from ..core.metrics import CostWeights
 from ..core.robots import robot_entry
 from ..core.rollout import Outcome, SimulationSettings
 from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, apply_overrides, load_scene
+from ..core.search import PlanResult as CorePlan
 from ..core.validation import SceneInputError
 from ..planning.bounds import RequestBounds, check_count, check_sizes
 from ..planning.recording import resolve_bag_dir
-from ..planning.session import Intake, PlanVerdict, Ranking, Session, SessionConfig, Verdict
+from ..planning.session import Intake, JobOrder, PlanVerdict, Ranking, Session, SessionConfig, Verdict
+from ..planning.studies import StudyAnswer, StudyRun, check_study, study_answer, study_jobs
 from . import topics
 from .convert import ReceivedScene, SceneCache, msgs_to_points, scene_from_msgs
-from .messages import grid_from_msg, make_job, result_problem, weights_from_msg
+from .messages import (
+    grid_from_msg,
+    make_job,
+    record_from_result_msg,
+    result_problem,
+    rollout_from_result_msg,
+    set_job_base,
+    set_job_perturbation,
+    study_from_request,
+    weights_from_msg,
+)
 from .params import declare_parameters
-from .plan_outputs import PlanCall, PlanOutputs, copy_result, plan_result
+from .plan_outputs import PlanCall, PlanOutputs, copy_result, plan_result, set_studies
 from .runtime import spin_node
 
 
@@ -71,7 +83,7 @@ class PlannerConfig:
         plan fails naming it (0 = never give up).
     max_plans : plans run at once; further calls wait in line (each with the scene of its call). At most the
         workers' cache_plans and the plan-scene history (16), so every worker has every running plan's scene.
-    max_candidates, max_path_poses, max_cloud_points : the request bounds
+    max_candidates, max_path_poses, max_cloud_points, max_study_draws : the request bounds
         (:class:`..planning.bounds.RequestBounds`).
     call_queue_depth : calls the service's DDS reader holds before the planner takes them (a burst beyond
         it would be dropped unanswered; rclpy's default is 10).
@@ -101,6 +113,7 @@ class PlannerConfig:
     max_candidates: int = RequestBounds.max_candidates
     max_path_poses: int = RequestBounds.max_path_poses
     max_cloud_points: int = RequestBounds.max_cloud_points
+    max_study_draws: int = RequestBounds.max_study_draws
     call_queue_depth: int = 1000
 
     def __post_init__(self) -> None:
@@ -154,6 +167,7 @@ class PlannerNode(Node):
         self._scene_msgs: dict[str, Any] = {}
         self._scene_cache = SceneCache()  # an unchanged scene: one copy of its clouds for every plan
         self._plan_counter = itertools.count(1)
+        self._study_runs: dict[str, StudyRun] = {}  # the running studies' jobs, by plan id
 
         inputs, graph = MutuallyExclusiveCallbackGroup(), ReentrantCallbackGroup()
         for topic in topics.SCENE_INPUTS:
@@ -225,11 +239,15 @@ class PlannerNode(Node):
                         f"{msg.candidate_id} ({got.problem}): re-run")
         elif got.intake is Intake.OPTIMUM:
             log.info(f"plan {msg.plan_id}: the optimum's trajectory from {msg.worker}")
+        elif got.intake is Intake.STUDY:
+            self.outputs.progress(msg.plan_id, got, len(self.session.live_workers(time.monotonic())))
+            log.info(f"plan {msg.plan_id}: {got.done}/{got.total} jobs (study job {msg.job_id}, candidate "
+                     f"{msg.candidate_id}: {Outcome(msg.reason).label} from {msg.worker})")
         elif got.intake is Intake.ACCEPTED:
             self.outputs.progress(msg.plan_id, got, len(self.session.live_workers(time.monotonic())))
             log.info(f"plan {msg.plan_id}: {got.done}/{got.total} candidates ({Outcome(msg.reason).label} from "
                      f"{msg.worker})")
-        if got.intake in (Intake.MALFORMED, Intake.ACCEPTED, Intake.OPTIMUM):
+        if got.intake in (Intake.MALFORMED, Intake.ACCEPTED, Intake.OPTIMUM, Intake.STUDY):
             self._dispatch(time.monotonic())  # the worker has room again: don't leave it idle until the tick
 
     def _on_scores(self, msg: PlanScores) -> None:
@@ -256,6 +274,8 @@ class PlannerNode(Node):
             job = make_job(order.plan_id, order.job_id, order.worker, order.attempt, order.candidate_id,
                            order.index, order.point)
             job.publish_optimum, job.session_id = order.optimum, self.session_id
+            if order.study_job >= 0 and not self._study_job(job, order):
+                continue  # its study ended while the order was made
             self._jobs_pub.publish(job)
 
     def _tick(self) -> None:
@@ -312,7 +332,9 @@ class PlannerNode(Node):
     async def _on_plan(self, request: PlanIncision.Request, response: PlanIncision.Response) -> Any:
         called_at = time.monotonic()
         try:
-            received, _, _, override, notes = self._prepare(request)
+            received, candidates, _, override, notes = self._prepare(request)
+            study = study_from_request(request)
+            check_study(study, len(candidates), self.config.bounds())
             bag_dir = resolve_bag_dir(self.config.bag_dir, request.bag_dir, self.config.allow_client_bag_dirs)
         except Exception as error:  # a check that fails in any way refuses the call, never kills the planner
             response.success = False
@@ -327,7 +349,7 @@ class PlannerNode(Node):
         call = PlanCall(
             plan_id=plan_id, override_weights=override, notes=tuple(notes), called_at=called_at,
             scene=replace(received.scene, name=f"plan {plan_id}"), dropped_points=received.dropped_points,
-            bag=bag_dir / plan_id if request.record or self.config.always_record else None,
+            bag=bag_dir / plan_id if request.record or self.config.always_record else None, study=study,
         )
         await self._acquire_slot(plan_id)
         try:
@@ -358,6 +380,7 @@ class PlannerNode(Node):
         finished = Future()
         self.session.start(plan_id, scene.candidates, self.settings.steps, self.settings.record_every,
                            time.monotonic(), finished.set_result, tuple(notes))
+        self.session.expect_study(plan_id, call.study.rollouts(len(scene.candidates)))
         self._dispatch(time.monotonic())
         workers = self.session.live_workers(time.monotonic()) or "none yet"
         log.info(f"plan {plan_id}: {len(scene.candidates)} candidates, {len(scene.forbidden)} forbidden points, "
@@ -368,12 +391,63 @@ class PlannerNode(Node):
             self.session.note(plan_id, verdict.reason)
         elif not verdict.kind.ranked:
             log.error(f"plan {plan_id} failed: {verdict.reason}")
+        answer = await self._run_studies(call) if verdict.kind.ranked and call.study.asked else None
         result = plan_result(call, self.session.scores(plan_id) if verdict.kind.ranked else None, verdict.reason,
                              self.session.notes(plan_id), time.monotonic() - call.called_at,
                              self.get_clock().now().to_msg(), log)
+        if answer is not None:
+            set_studies(result, answer, scene)
         result.bag_path = bag_path
         self.outputs.finish(result)  # answered now: the recorder closes the bag and writes the report
         return result
+
+    # ------------------------------------------------------------------ the studies (planning/studies.py)
+    def _nominal_plan(self, call: PlanCall) -> CorePlan:
+        """The ranked plan as core's PlanResult: every candidate's result scored with the ranking's weights."""
+        scores = self.session.scores(call.plan_id)
+        assert scores is not None
+        weights = weights_from_msg(scores.weights, "scores.weights")
+        results = self.session.nominal_results(call.plan_id)
+        records = tuple(record_from_result_msg(results[k], weights) for k in range(len(call.scene.candidates)))
+        best = scores.optimal_candidate_id
+        return CorePlan(candidates=records, optimal_id=best if best >= 0 else None, weights=weights, settings={},
+                        wall_time_s=0.0)
+
+    async def _run_studies(self, call: PlanCall) -> StudyAnswer | None:
+        """Hand out the call's study jobs as ordinary jobs, wait for every result, summarise them (core's
+        functions, as offline). None, with a note in the answer, when the study failed: the ranking stands."""
+        plan_id, log = call.plan_id, self.get_logger()
+        run = study_jobs(call.study, call.scene, self._nominal_plan(call))
+        finished = Future()
+        self._study_runs[plan_id] = run
+        try:
+            self.session.start_study(plan_id, [j.candidate_id for j in run.jobs],
+                                     np.array([j.index for j in run.jobs], dtype=int).reshape(-1, 2),
+                                     np.array([j.point for j in run.jobs], dtype=float).reshape(-1, 3),
+                                     time.monotonic(), finished.set_result)
+            log.info(f"plan {plan_id}: {len(run.jobs)} study jobs")
+            self._dispatch(time.monotonic())
+            verdict: Verdict = await finished
+        finally:
+            del self._study_runs[plan_id]
+        if verdict.kind is not PlanVerdict.DONE:
+            log.error(f"plan {plan_id}: the studies failed: {verdict.reason}")
+            self.session.note(plan_id, f"studies not done: {verdict.reason}")
+            return None
+        outcomes = [rollout_from_result_msg(m) for m in self.session.study_results(plan_id)]
+        return study_answer(run, call.scene, outcomes)
+
+    def _study_job(self, job: RolloutJob, order: JobOrder) -> bool:
+        """Fill a study job's draw or base into its message; False when its study is over."""
+        run = self._study_runs.get(order.plan_id)
+        if run is None:
+            return False
+        spec = run.jobs[order.study_job]
+        if spec.perturbation is not None:
+            set_job_perturbation(job, spec.draw, spec.perturbation)
+        if spec.base is not None:
+            set_job_base(job, spec.base)
+        return True
 
 
 def main(args: list[str] | None = None) -> None:

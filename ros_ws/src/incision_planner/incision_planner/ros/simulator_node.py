@@ -31,9 +31,16 @@ from ..core.chain import ToolChain
 from ..core.engines import ENGINES, rollout_engine
 from ..core.rollout import SimulationSettings
 from ..core.scene import Scene, share_clouds
-from ..core.studies import apply_perturbation
+from ..core.studies import apply_perturbation, scene_in_base
 from . import topics
-from .messages import failed_result_msg, job_perturbation, plan_scene_to_core, point_array, rollout_result_to_msg
+from .messages import (
+    failed_result_msg,
+    job_base,
+    job_perturbation,
+    plan_scene_to_core,
+    point_array,
+    rollout_result_to_msg,
+)
 from .params import declare_parameters
 from .runtime import spin_node
 from .visualization import trace_markers
@@ -197,6 +204,8 @@ class SimulatorNode(Node):
             try:
                 perturbation = job_perturbation(job)  # a study's draw: the anatomy moved, the plan kept
                 scene = entry.scene if perturbation is None else apply_perturbation(entry.scene, perturbation)
+                base = job_base(job)  # a base study's job: the scene seen from that base (the point is in it)
+                scene = scene if base is None else scene_in_base(scene, base)
                 result = self._rollout(scene, point, entry.settings)
             except Exception as error:  # a bug must not kill the worker: report it (the planner re-runs the
                 # job elsewhere, then gives up after max_attempts) and carry on
@@ -211,7 +220,9 @@ class SimulatorNode(Node):
                 if len(result.joint_positions):
                     self._trace_markers.publish(trace_markers(entry.frame_id, entry.chain, result.joint_positions,
                                                               point))
-            elif self.config.publish_joint_states:
+            elif self.config.publish_joint_states and not (job.perturbed or job.at_base):
+                # Not a study job's: a draw moves the anatomy, never the robot, so its joint states are the
+                # nominal candidate's again; a study's bag holds every job's result, not B x K trajectories.
                 self._publish_trajectory(self._joints, f"{job.plan_id}/candidate_{job.candidate_id}", names,
                                          result.times, result.joint_positions)
             msg = rollout_result_to_msg(job, self.worker, result)

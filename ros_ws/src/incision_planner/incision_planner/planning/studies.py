@@ -1,0 +1,163 @@
+"""A call's studies through the graph, without ROS: the study jobs to hand out once the nominal plan is
+ranked, and the answer from their results.
+
+Every rollout of a study is an ordinary job for the simulator workers (so more workers make it faster, with
+no code change): a (candidate, draw) job of the uncertainty study carries the draw's anatomy displacement, a
+(base, candidate) job of the base study carries the base pose and the candidate in that base's frame. The
+jobs, the scoring and the summaries are those of the offline plan (:mod:`..core.studies`: the same draws of
+the same seed, the same functions), so the graph's answer is the offline answer.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ..core.rollout import RolloutResult
+from ..core.scene import Scene
+from ..core.search import PlanResult
+from ..core.studies import (
+    BasePose,
+    Perturbation,
+    PerturbationModel,
+    UncertaintyStudy,
+    base_jobs,
+    bases_from_rollouts,
+    contenders,
+    uncertainty_from_rollouts,
+    uncertainty_jobs,
+    weight_sensitivity,
+)
+from .bounds import RequestBounds, check_count
+
+__all__ = ["StudyAnswer", "StudyJob", "StudyRun", "StudySpec", "check_study", "study_answer", "study_jobs"]
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """What one call asks to study (all off by default).
+
+    model : the uncertainty study's model, None for none.   limit : draw for the ``limit`` best nominal
+    candidates only (0: every candidate the anatomy can change; :func:`..core.studies.contenders`).
+    factor_range : (low, high) factors of the weight-sensitivity study, None for none.
+    bases : the base poses of the base-placement study (planning frame), empty for none.
+    """
+
+    model: PerturbationModel | None = None
+    limit: int = 0
+    factor_range: tuple[float, float] | None = None
+    bases: tuple[BasePose, ...] = ()
+
+    @property
+    def asked(self) -> bool:
+        return self.model is not None or self.factor_range is not None or bool(self.bases)
+
+    def draw_rollouts(self, candidates: int) -> int:
+        """The most (candidate, draw) rollouts the uncertainty study may run for ``candidates`` candidates."""
+        if self.model is None:
+            return 0
+        return self.model.draws * (min(self.limit, candidates) if self.limit > 0 else candidates)
+
+    def rollouts(self, candidates: int) -> int:
+        """The most study rollouts of the call: its draws and its (base, candidate) pairs."""
+        return self.draw_rollouts(candidates) + len(self.bases) * candidates
+
+
+def check_study(spec: StudySpec, candidates: int, bounds: RequestBounds) -> None:
+    """Refuse a study beyond ``max_study_draws`` rollouts, naming the request field (before anything runs).
+
+    Raises
+    ------
+    RequestError
+        e.g. ``"request.uncertainty_draws: 1920 study rollouts, more than max_study_draws = 1000"``.
+    """
+    check_count("request.uncertainty_draws", spec.draw_rollouts(candidates), "study rollouts",
+                bounds.max_study_draws, "max_study_draws")
+    check_count("request.bases", len(spec.bases) * candidates, "study rollouts", bounds.max_study_draws,
+                "max_study_draws")
+
+
+@dataclass(frozen=True)
+class StudyJob:
+    """One study rollout. point : (3,) the incision in the frame of the job's robot base, m.
+
+    draw, perturbation : the uncertainty draw (-1 and None for a base job).
+    base_number, base : the base study's base (-1 and None for a draw).
+    """
+
+    candidate_id: int
+    index: tuple[int, int]
+    point: np.ndarray
+    draw: int = -1
+    perturbation: Perturbation | None = None
+    base_number: int = -1
+    base: BasePose | None = None
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """A call's study jobs, uncertainty draws first (draw-major, as offline) then (base, candidate) pairs."""
+
+    spec: StudySpec
+    plan: PlanResult
+    perturbations: tuple[Perturbation, ...]
+    studied: tuple[int, ...]
+    jobs: tuple[StudyJob, ...]
+
+
+@dataclass(frozen=True)
+class StudyAnswer:
+    """``studies``: the plan.json sections (``uncertainty``, ``weight_sensitivity``, ``bases``: the ``to_json``
+    of core's answers); ``uncertainty``: the uncertainty study itself (None when not asked)."""
+
+    studies: dict[str, Any]
+    uncertainty: UncertaintyStudy | None
+
+
+def study_jobs(spec: StudySpec, scene: Scene, plan: PlanResult) -> StudyRun:
+    """The study jobs of a call whose nominal ``plan`` of ``scene`` is ranked (weight sensitivity needs none)."""
+    jobs: list[StudyJob] = []
+    perturbations: tuple[Perturbation, ...] = ()
+    studied: tuple[int, ...] = ()
+    indices = scene.candidates.indices
+    if spec.model is not None:
+        perturbations = spec.model.sample(scene)
+        studied = tuple(contenders(plan, spec.limit))
+        for (cid, d, _, point), p in zip(uncertainty_jobs(scene, perturbations, studied),
+                                         (p for p in perturbations for _ in studied), strict=True):
+            jobs.append(StudyJob(cid, (int(indices[cid][0]), int(indices[cid][1])), np.asarray(point, float),
+                                 draw=d, perturbation=p))
+    for b, k, _, point in base_jobs(scene, spec.bases):
+        jobs.append(StudyJob(k, (int(indices[k][0]), int(indices[k][1])), np.asarray(point, float),
+                             base_number=b, base=spec.bases[b]))
+    return StudyRun(spec=spec, plan=plan, perturbations=perturbations, studied=studied, jobs=tuple(jobs))
+
+
+def study_answer(run: StudyRun, scene: Scene, outcomes: Sequence[RolloutResult]) -> StudyAnswer:
+    """The studies' answer from the rollouts of ``run.jobs`` (in its order), by core's summaries.
+
+    ``scene`` is the call's scene; draws and bases are scored with the weights the nominal plan was ranked with
+    (``run.plan.weights``).
+    """
+    if len(outcomes) != len(run.jobs):
+        raise ValueError(f"studies: {len(outcomes)} rollouts for {len(run.jobs)} jobs")
+    spec, plan = run.spec, run.plan
+    studies: dict[str, Any] = {}
+    uncertainty = None
+    draws = [i for i, job in enumerate(run.jobs) if job.perturbation is not None]
+    if spec.model is not None:
+        uncertainty = uncertainty_from_rollouts(
+            plan, spec.model, run.perturbations, run.studied,
+            [(run.jobs[i].candidate_id, run.jobs[i].draw) for i in draws], [outcomes[i] for i in draws])
+        studies["uncertainty"] = uncertainty.to_json()
+    if spec.factor_range is not None and plan.optimal_id is not None:
+        studies["weight_sensitivity"] = [i.to_json() for i in
+                                         weight_sensitivity(plan.candidates, plan.weights, spec.factor_range)]
+    if spec.bases:
+        at_bases = [outcomes[i] for i, job in enumerate(run.jobs) if job.base is not None]
+        studies["bases"] = bases_from_rollouts(replace(scene, weights=plan.weights), spec.bases,
+                                               at_bases).to_json()
+    return StudyAnswer(studies=studies, uncertainty=uncertainty)
