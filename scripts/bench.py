@@ -216,11 +216,7 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
         "plan_s_fast_batch_2_threads_runs": runs_threads,
         "plan_steps": steps,
     }
-    try:
-        spec = importlib.util.find_spec("incision_planner.apps.bench_graph")
-    except ModuleNotFoundError:
-        spec = None
-    bench_graph = importlib.import_module(spec.name) if spec else None
+    bench_graph = _bench_graph()
     if bench_graph is None or not hasattr(bench_graph, "plan_times"):
         notes["plan_s_ros_note"] = ("incision_planner.apps.bench_graph.plan_times(workers) does not exist "
                                     "yet: the ROS graph timings are left null")
@@ -238,9 +234,20 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
     return {"plan_s": result, **notes}
 
 
+def _bench_graph() -> Any:
+    """``incision_planner.apps.bench_graph`` (the ROS graph's timings), None where it does not exist."""
+    try:
+        spec = importlib.util.find_spec("incision_planner.apps.bench_graph")
+    except ModuleNotFoundError:
+        spec = None
+    return importlib.import_module(spec.name) if spec else None
+
+
 def bench_study(scene: Scene, repeats: int) -> dict[str, Any]:
     """The uncertainty study of ``make plan PLAN_ARGS="--uncertainty 32 --reg-rot-deg 1 --reg-trans-mm 2"``
-    (its default bound of candidates), offline on 1 and 2 processes: nominal plan + draws, seconds."""
+    (its default bound of candidates), offline on 1 and 2 processes and through the ROS graph with 1 and 2
+    workers (the planning time the planner reports, the median of ``repeats`` calls after a warm-up call):
+    nominal plan + draws, seconds."""
     from functools import partial
 
     from incision_planner.apps.plan import STUDY_CANDIDATES
@@ -256,11 +263,21 @@ def bench_study(scene: Scene, repeats: int) -> dict[str, Any]:
             run_uncertainty(scene, plan, model, limit=STUDY_CANDIDATES,
                             run=partial(run_rollouts, rollout=fast.fast_rollout, processes=processes))
             runs[processes].append(time.perf_counter() - started)
-    return {"study_s": {"offline_1_process": _median(runs[1]), "offline_2_processes": _median(runs[2]),
-                        "ros_1_worker": None, "ros_2_workers": None},
-            "study_s_note": (f"32 draws (1 deg, 2 mm) for the {STUDY_CANDIDATES} best nominal candidates plus the "
-                             "nominal plan; the study does not run through the ROS graph yet (null)"),
-            "study_s_runs": runs}
+    result: dict[str, Any] = {"offline_1_process": _median(runs[1]), "offline_2_processes": _median(runs[2]),
+                              "ros_1_worker": None, "ros_2_workers": None}
+    note = (f"32 draws (1 deg, 2 mm) for the {STUDY_CANDIDATES} best nominal candidates plus the nominal plan; "
+            "ROS: the planner's planning time of the same study through PlanIncision")
+    ros_runs: dict[str, list[float]] = {}
+    bench_graph = _bench_graph()
+    if bench_graph is None or not hasattr(bench_graph, "plan_times"):
+        note += "; incision_planner.apps.bench_graph.plan_times does not exist here (ROS figures null)"
+    else:
+        fields = {"uncertainty_draws": model.draws, "reg_rot_sigma_deg": model.rot_sigma_deg,
+                  "reg_trans_sigma_mm": model.trans_sigma_mm, "study_candidates": STUDY_CANDIDATES}
+        for key, workers in (("ros_1_worker", 1), ("ros_2_workers", 2)):
+            ros_runs[key] = bench_graph.plan_times(workers, repeats=repeats, fields=fields)["planning_s"]
+            result[key] = _median(ros_runs[key])
+    return {"study_s": result, "study_s_note": note, "study_s_runs": {**runs, **ros_runs}}
 
 
 def bench_clouds(scene: Scene, repeats: int, sizes: tuple[int, ...]) -> list[dict[str, Any]]:

@@ -12,6 +12,7 @@ import os
 import statistics
 import tempfile
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -92,10 +93,12 @@ class _Watch:
 
 
 def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
-               record: bool = False) -> dict[str, list[float]]:
+               record: bool = False, fields: Mapping[str, Any] | None = None) -> dict[str, list[float]]:
     """``{"planning_s": [...], "call_s": [...], <stage>: [...]}`` of ``repeats`` plans of the 60-candidate
     built-in scene (stages: :meth:`_Watch.stages`); recorded (``record``), also ``bag_closed_s`` and
-    ``report_closed_s``: from the call to the recorder's statuses."""
+    ``report_closed_s``: from the call to the recorder's statuses. ``fields``: more PlanIncision request
+    fields by name (e.g. a study's: its jobs then count in ``rollouts_s``, which ends with the last study
+    result, and ``scoring_s`` is negative: the ranking came before the study)."""
     domain = domain or (os.getpid() + 17 * workers + 7 * record) % 100 + 1
     env = {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     scene = builtin_scene()
@@ -122,7 +125,10 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
         time.sleep(1.0)
         for attempt in range(repeats + 1):
             started = time.monotonic()
-            future = client.call_async(PlanIncision.Request(record=record, bag_dir=str(bags)))
+            request = PlanIncision.Request(record=record, bag_dir=str(bags))
+            for name, value in (fields or {}).items():
+                setattr(request, name, value)
+            future = client.call_async(request)
             spin_until(future.done, "an answer")
             answered = time.monotonic()
             response = future.result()

@@ -1,0 +1,163 @@
+"""The studies through the ROS graph (planning/studies.py): the same uncertainty study as offline, with one
+worker and with two; its draws recorded in the bag without their joint states; a study beyond
+``max_study_draws`` or with a bad sigma refused naming the field. One graph for the module (a graph start costs
+~10 s): it starts with one worker, the second joins for the last call.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import pytest
+from graph_helpers import RECORDING_ROOT, Client, graph_env, private_domain
+from rosbags.highlevel import AnyReader
+
+from incision_planner.apps.local_graph import LocalGraph
+from incision_planner.core.engines import rollout_engine
+from incision_planner.core.plan import plan_to_json, with_studies
+from incision_planner.core.scene import Candidates, builtin_scene
+from incision_planner.core.search import plan_scene, run_rollouts
+from incision_planner.core.studies import PerturbationModel, run_uncertainty, weight_sensitivity
+from incision_planner.planning.session import recorded_states
+from incision_planner.ros import topics
+from incision_planner.ros.messages import point_msg
+
+STEPS, DT = 1000, 0.01  # the whole 10 s path, as tests/test_graph.py
+PLANNER = [f"steps:={STEPS}", f"dt:={DT}", RECORDING_ROOT, "max_study_draws:=100"]
+# Four candidates of the paper's grid around its optimum (the built-in scene's [2, 3] and [2, 4]), 6 draws each
+INDICES = [(2, 3), (2, 4), (1, 4), (3, 3)]
+MODEL = PerturbationModel(draws=6, rot_sigma_deg=1.0, trans_sigma_mm=2.0, tumour_shift_sigma_mm=1.0, seed=7)
+
+
+def _scene():
+    scene = builtin_scene()
+    ids = [next(k for k, ij in enumerate(scene.candidates.indices) if tuple(ij) == index) for index in INDICES]
+    scene = scene.with_candidates(Candidates(points=scene.candidates.points[ids],
+                                             indices=scene.candidates.indices[ids]))
+    return replace(scene, settings=replace(scene.settings, steps=STEPS, dt=DT))
+
+
+def _request(**fields):
+    from incision_msgs_py.srv import PlanIncision
+
+    scene = _scene()
+    request = PlanIncision.Request(candidates=[point_msg(p) for p in scene.candidates.points])
+    request.uncertainty_draws = MODEL.draws
+    request.reg_rot_sigma_deg, request.reg_trans_sigma_mm = MODEL.rot_sigma_deg, MODEL.trans_sigma_mm
+    request.tumour_shift_sigma_mm, request.study_seed = MODEL.tumour_shift_sigma_mm, MODEL.seed
+    request.study_candidates = 0  # every candidate the anatomy can change
+    request.weight_sensitivity = True
+    for name, value in fields.items():
+        setattr(request, name, value)
+    return request
+
+
+@pytest.fixture(scope="module")
+def offline():
+    """The offline plan and studies of the same scene (the workers' engine), the oracle of the graph."""
+    scene = _scene()
+    fast = rollout_engine("fast")
+    plan = plan_scene(scene, rollout=fast, processes=1)
+    study = run_uncertainty(scene, plan, MODEL, run=lambda jobs: run_rollouts(jobs, rollout=fast, processes=2))
+    intervals = [i.to_json() for i in weight_sensitivity(plan.candidates, plan.weights, (0.1, 10.0))]
+    return plan, with_studies(plan_to_json(plan), uncertainty=study.to_json(), weight_sensitivity=intervals)
+
+
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory):
+    domain = private_domain()
+    logs = tmp_path_factory.mktemp("study_graph_logs")
+    graph = LocalGraph(workers=1, log_dir=logs, planner_params=PLANNER, simulator_params=["engine:=fast"],
+                       env=graph_env(domain))
+    graph.start()
+    client = Client(domain)
+    try:
+        client.publish_scene(_scene())
+        client.wait_for_planner_scene()
+        client.wait_for_workers({"/simulator_1"})
+        yield graph, client, logs
+    finally:
+        client.close()
+        codes = graph.stop()
+        assert all(code == 0 for code in codes.values()), f"unclean stop {codes}; logs in {logs}"
+
+
+def _assert_same_study(response, offline) -> None:
+    plan, document = offline
+    assert response.success, response.message
+    assert response.optimal_candidate_id == plan.optimal_id
+    studies = json.loads(response.studies_json)
+    want = document["uncertainty"]
+    got = studies["uncertainty"]
+    # The same draws of the same seed, run by the same engine on the same scene: the same numbers, exactly.
+    assert got["perturbations"] == want["perturbations"]
+    assert got["draws"] == want["draws"]
+    assert got["candidates"] == want["candidates"]
+    assert (got["robust_candidate_id"], got["nominal_candidate_id"]) == (want["robust_candidate_id"],
+                                                                          want["nominal_candidate_id"])
+    assert studies["weight_sensitivity"] == document["weight_sensitivity"]
+    # the typed fields are the JSON's
+    robust = want["robust_candidate_id"]
+    assert response.robust_candidate_id == (-1 if robust is None else robust)
+    if robust is not None:
+        assert list(response.robust_index) == list(INDICES[robust])
+        assert response.robust_p_feasible == want["robust_p_feasible"]
+    assert response.nominal_p_feasible == want["nominal_p_feasible"]
+    n = MODEL.draws
+    for row in got["candidates"]:  # a share of the draws
+        assert row["p_feasible"] * n == pytest.approx(round(row["p_feasible"] * n), abs=1e-12)
+
+
+def test_a_study_through_one_worker_equals_the_offline_study_and_its_bag_holds_every_draw(graph, offline,
+                                                                                            tmp_path) -> None:
+    _, client, _ = graph
+    response = client.call(_request(record=True, bag_dir=str(tmp_path)), timeout_s=600)
+    _assert_same_study(response, offline)
+    k = len(INDICES)
+    studied = json.loads(response.studies_json)["uncertainty"]["studied"]
+    jobs = k + len(studied) * MODEL.draws
+    progress = [p for p in client.progress if p.plan_id == response.plan_id]
+    assert progress and all(p.total == jobs for p in progress)  # the whole count from the first result on
+    assert max(p.done for p in progress) == jobs and min(p.eta_s for p in progress if p.done == jobs) == 0.0
+    client.wait_for_recording(response.plan_id)
+    draws, frames, states = set(), set(), 0
+    with AnyReader([tmp_path / response.plan_id]) as reader:
+        for connection, _, raw in reader.messages():
+            if connection.topic == topics.RESULTS:
+                msg = reader.deserialize(raw, connection.msgtype)
+                if msg.job_id > k:  # past the candidates' 0..K-1 and the optimum's K
+                    draws.add((msg.job_id, msg.candidate_id))
+            elif connection.topic == topics.ROLLOUT_JOINT_STATES:
+                frames.add(reader.deserialize(raw, connection.msgtype).header.frame_id)
+                states += 1
+        answer = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                  if c.topic == topics.PLAN_RESULT]
+    assert len(draws) == len(studied) * MODEL.draws  # every draw's result, once per job
+    assert {cid for _, cid in draws} == set(studied)
+    # only the nominal candidates' joint states: a draw moves the anatomy, not the robot
+    assert frames == {f"{response.plan_id}/candidate_{c}" for c in range(k)}
+    assert 0 < states <= k * recorded_states(STEPS, _scene().settings.record_every)
+    assert answer and json.loads(answer[-1].studies_json) == json.loads(response.studies_json)
+
+
+def test_refusals_name_the_request_field(graph) -> None:
+    _, client, _ = graph
+    big = client.call(_request(uncertainty_draws=26), timeout_s=120)  # 26 x 4 = 104 > max_study_draws = 100
+    assert not big.success
+    assert big.message == "request.uncertainty_draws: 104 study rollouts, more than max_study_draws = 100"
+    bad = client.call(_request(reg_rot_sigma_deg=-1.0), timeout_s=120)
+    assert not bad.success and bad.message.startswith("request.reg_rot_sigma_deg: must be finite and >= 0")
+    bases = client.call(_request(bases="1,2"), timeout_s=120)
+    assert not bases.success and bases.message.startswith("request.bases: expected")
+
+
+def test_a_study_through_two_workers_gives_the_same_answer(graph, offline) -> None:
+    graph_, client, _ = graph
+    graph_.start_worker("simulator_2")
+    client.wait_for_workers({"/simulator_2"})
+    response = client.call(_request(), timeout_s=600)
+    _assert_same_study(response, offline)
+    assert not math.isnan(response.nominal_p_feasible)
+    graph_.check_alive()
