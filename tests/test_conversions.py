@@ -966,6 +966,43 @@ def test_a_study_draw_travels_in_its_rollout_job_bit_for_bit() -> None:
     assert job.draw == 1 and job_perturbation(job) == draws[1]
 
 
+def test_a_base_travels_in_its_rollout_job_and_a_request_names_its_bad_study_field() -> None:
+    """A base study's job carries its base pose (RolloutJob's appended fields); a PlanIncision request's study
+    fields become the offline CLI's model, or a ValueError naming the request field."""
+    import math
+
+    from incision_msgs_py.srv import PlanIncision
+
+    from incision_planner.core.studies import BasePose, PerturbationModel
+    from incision_planner.ros.messages import job_base, make_job, set_job_base, study_from_request
+
+    job = make_job("plan_x", 3, "/worker", 0, 7, (1, 2), np.array([0.1, 0.2, 0.3]))
+    assert job_base(job) is None
+    base = BasePose(origin=(0.25, -0.5, 0.125), yaw=0.375)  # exact in binary: the message holds it bit for bit
+    assert job_base(set_job_base(job, base)) == base
+    request = PlanIncision.Request()
+    assert not study_from_request(request).asked  # today's call: no study
+    request.uncertainty_draws, request.reg_rot_sigma_deg, request.reg_trans_sigma_mm = 8, 1.0, 2.0
+    request.tumour_shift_sigma_mm, request.study_seed, request.study_candidates = 0.5, 3, 4
+    request.weight_sensitivity = True
+    request.bases = "0,0,0;0.1,0,0,90"
+    spec = study_from_request(request)
+    assert spec.model == PerturbationModel(draws=8, rot_sigma_deg=1.0, trans_sigma_mm=2.0, tumour_shift_sigma_mm=0.5,
+                                           seed=3)  # centre None: core's default, the tumour centre
+    assert spec.limit == 4 and spec.factor_range == (0.1, 10.0)
+    assert spec.bases == (BasePose(), BasePose(origin=(0.1, 0.0, 0.0), yaw=math.pi / 2))
+    request.reg_centre_given = True
+    request.reg_centre.x = 0.5
+    assert study_from_request(request).model.centre == (0.5, 0.0, 0.0)
+    for name, value, message in (("reg_trans_sigma_mm", math.nan, r"^request\.reg_trans_sigma_mm: must be finite"),
+                                 ("weight_factor_low", 2.0, r"^request\.weight_factor_low/high: need 0 < low"),
+                                 ("bases", "0,0", r"^request\.bases: expected")):
+        bad = PlanIncision.Request(uncertainty_draws=2, weight_sensitivity=True)
+        setattr(bad, name, value)
+        with pytest.raises(ValueError, match=message):
+            study_from_request(bad)
+
+
 def test_defect8_an_unchanged_scene_is_one_copy_for_every_plan():
     """Issue 13 defect 8: the plans of an unchanged scene share its clouds, in the planner (the same scene
     messages are converted once) and in a worker (an equal cloud of the next plan scene is the one it holds)."""

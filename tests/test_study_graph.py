@@ -11,39 +11,45 @@ import math
 from dataclasses import replace
 
 import pytest
+from geometry_msgs.msg import Point, Vector3
 from graph_helpers import RECORDING_ROOT, Client, graph_env, private_domain
 from rosbags.highlevel import AnyReader
 
 from incision_planner.apps.local_graph import LocalGraph
 from incision_planner.core.engines import rollout_engine
 from incision_planner.core.plan import plan_to_json, with_studies
-from incision_planner.core.scene import Candidates, builtin_scene
+from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
 from incision_planner.core.studies import PerturbationModel, run_uncertainty, weight_sensitivity
 from incision_planner.planning.session import recorded_states
 from incision_planner.ros import topics
-from incision_planner.ros.messages import point_msg
+from incision_planner.ros.convert import scene_from_msgs
 
 STEPS, DT = 1000, 0.01  # the whole 10 s path, as tests/test_graph.py
 PLANNER = [f"steps:={STEPS}", f"dt:={DT}", RECORDING_ROOT, "max_study_draws:=100"]
 # Four candidates of the paper's grid around its optimum (the built-in scene's [2, 3] and [2, 4]), 6 draws each
-INDICES = [(2, 3), (2, 4), (1, 4), (3, 3)]
-MODEL = PerturbationModel(draws=6, rot_sigma_deg=1.0, trans_sigma_mm=2.0, tumour_shift_sigma_mm=1.0, seed=7)
+I_RANGE, J_RANGE = (2, 3), (3, 4)
+# 4 mm: some draws of the candidates nearest the forbidden region are infeasible (the robust rule has a choice)
+MODEL = PerturbationModel(draws=6, rot_sigma_deg=1.0, trans_sigma_mm=4.0, tumour_shift_sigma_mm=1.0, seed=7)
 
 
 def _scene():
     scene = builtin_scene()
-    ids = [next(k for k, ij in enumerate(scene.candidates.indices) if tuple(ij) == index) for index in INDICES]
-    scene = scene.with_candidates(Candidates(points=scene.candidates.points[ids],
-                                             indices=scene.candidates.indices[ids]))
-    return replace(scene, settings=replace(scene.settings, steps=STEPS, dt=DT))
+    grid = replace(scene.grid, i_range=I_RANGE, j_range=J_RANGE)
+    return replace(scene.with_candidates(grid.candidates(), grid),
+                   settings=replace(scene.settings, steps=STEPS, dt=DT))
 
 
 def _request(**fields):
     from incision_msgs_py.srv import PlanIncision
 
-    scene = _scene()
-    request = PlanIncision.Request(candidates=[point_msg(p) for p in scene.candidates.points])
+    grid = _scene().grid
+    request = PlanIncision.Request(use_grid=True)
+    for name in ("origin", "axis_1", "axis_2"):
+        x, y, z = getattr(grid, name)
+        setattr(request.grid, name, Vector3(x=x, y=y, z=z) if name != "origin" else Point(x=x, y=y, z=z))
+    request.grid.step = grid.step
+    (request.grid.i_min, request.grid.i_max), (request.grid.j_min, request.grid.j_max) = I_RANGE, J_RANGE
     request.uncertainty_draws = MODEL.draws
     request.reg_rot_sigma_deg, request.reg_trans_sigma_mm = MODEL.rot_sigma_deg, MODEL.trans_sigma_mm
     request.tumour_shift_sigma_mm, request.study_seed = MODEL.tumour_shift_sigma_mm, MODEL.seed
@@ -55,9 +61,14 @@ def _request(**fields):
 
 
 @pytest.fixture(scope="module")
-def offline():
-    """The offline plan and studies of the same scene (the workers' engine), the oracle of the graph."""
-    scene = _scene()
+def offline(graph):
+    """The offline plan and studies of the same scene (the workers' engine), the oracle of the graph: the scene
+    as the planner makes it of the published messages (its tumour centre, the default rotation centre, is the
+    sphere enclosing the tumour cloud, as scene.json's own centre is only to the last bits)."""
+    _, _, published = graph
+    received = scene_from_msgs(_scene(), published[topics.SCENE_FORBIDDEN], published[topics.SCENE_TUMOUR],
+                               published[topics.SCENE_PATH])
+    scene = received.scene
     fast = rollout_engine("fast")
     plan = plan_scene(scene, rollout=fast, processes=1)
     study = run_uncertainty(scene, plan, MODEL, run=lambda jobs: run_rollouts(jobs, rollout=fast, processes=2))
@@ -74,40 +85,59 @@ def graph(tmp_path_factory):
     graph.start()
     client = Client(domain)
     try:
-        client.publish_scene(_scene())
+        published = client.publish_scene(_scene())
         client.wait_for_planner_scene()
         client.wait_for_workers({"/simulator_1"})
-        yield graph, client, logs
+        yield graph, client, published
     finally:
         client.close()
         codes = graph.stop()
         assert all(code == 0 for code in codes.values()), f"unclean stop {codes}; logs in {logs}"
 
 
+ANSWERS: dict[int, str] = {}  # workers -> the graph's studies_json
+n = MODEL.draws
+
+
 def _assert_same_study(response, offline) -> None:
+    """The graph's study is the offline study: the same draws (exactly), the same outcome of every (candidate,
+    draw), the same P(feasible) and robust optimum; F and distances to the last bits (rel 1e-9), as the nominal
+    plan through the graph (tests/test_graph.py: the workers' rollouts of the plan scene message differ from
+    the offline rollouts in the last bits)."""
     plan, document = offline
     assert response.success, response.message
     assert response.optimal_candidate_id == plan.optimal_id
     studies = json.loads(response.studies_json)
     want = document["uncertainty"]
     got = studies["uncertainty"]
-    # The same draws of the same seed, run by the same engine on the same scene: the same numbers, exactly.
-    assert got["perturbations"] == want["perturbations"]
-    assert got["draws"] == want["draws"]
-    assert got["candidates"] == want["candidates"]
-    assert (got["robust_candidate_id"], got["nominal_candidate_id"]) == (want["robust_candidate_id"],
-                                                                          want["nominal_candidate_id"])
-    assert studies["weight_sensitivity"] == document["weight_sensitivity"]
+    assert got["perturbations"] == want["perturbations"] and got["model"] == want["model"]
+    assert got["studied"] == want["studied"] and len(got["draws"]) == len(want["draws"]) == len(got["studied"]) * n
+    for g, w in zip(got["draws"], want["draws"], strict=True):
+        assert (g["candidate_id"], g["draw"], g["reason"]) == (w["candidate_id"], w["draw"], w["reason"])
+        for key in ("F", "min_forbidden_distance_m"):
+            assert (g[key] is None) == (w[key] is None) and g[key] == pytest.approx(w[key], rel=1e-9, abs=0)
+    for g, w in zip(got["candidates"], want["candidates"], strict=True):
+        assert (g["candidate_id"], g["draws"], g["p_feasible"]) == (w["candidate_id"], w["draws"], w["p_feasible"])
+        assert g["p_feasible"] * n == round(g["p_feasible"] * n)  # a share of the draws
+        for key in ("F_mean", "F_p90", "F_worst", "F_nominal", "worst_min_distance_m"):
+            assert (g[key] is None) == (w[key] is None) and g[key] == pytest.approx(w[key], rel=1e-9, abs=0)
+    for key in ("robust_candidate_id", "nominal_candidate_id", "robust_p_feasible", "nominal_p_feasible", "rule"):
+        assert got[key] == want[key], key
+    intervals = studies["weight_sensitivity"]
+    assert [(i["weight"], i["low_runner_up"], i["high_runner_up"]) for i in intervals] == [
+        (i["weight"], i["low_runner_up"], i["high_runner_up"]) for i in document["weight_sensitivity"]]
+    for g, w in zip(intervals, document["weight_sensitivity"], strict=True):
+        assert (g["low_factor"], g["high_factor"]) == pytest.approx((w["low_factor"], w["high_factor"]), rel=1e-9)
     # the typed fields are the JSON's
     robust = want["robust_candidate_id"]
     assert response.robust_candidate_id == (-1 if robust is None else robust)
     if robust is not None:
-        assert list(response.robust_index) == list(INDICES[robust])
+        assert list(response.robust_index) == list(_scene().candidates.indices[robust])
         assert response.robust_p_feasible == want["robust_p_feasible"]
     assert response.nominal_p_feasible == want["nominal_p_feasible"]
-    n = MODEL.draws
-    for row in got["candidates"]:  # a share of the draws
-        assert row["p_feasible"] * n == pytest.approx(round(row["p_feasible"] * n), abs=1e-12)
+
+
+
 
 
 def test_a_study_through_one_worker_equals_the_offline_study_and_its_bag_holds_every_draw(graph, offline,
@@ -115,7 +145,8 @@ def test_a_study_through_one_worker_equals_the_offline_study_and_its_bag_holds_e
     _, client, _ = graph
     response = client.call(_request(record=True, bag_dir=str(tmp_path)), timeout_s=600)
     _assert_same_study(response, offline)
-    k = len(INDICES)
+    ANSWERS[1] = response.studies_json
+    k = len(_scene().candidates)
     studied = json.loads(response.studies_json)["uncertainty"]["studied"]
     jobs = k + len(studied) * MODEL.draws
     progress = [p for p in client.progress if p.plan_id == response.plan_id]
@@ -159,5 +190,7 @@ def test_a_study_through_two_workers_gives_the_same_answer(graph, offline) -> No
     client.wait_for_workers({"/simulator_2"})
     response = client.call(_request(), timeout_s=600)
     _assert_same_study(response, offline)
+    if 1 in ANSWERS:  # the same workers' code on the same jobs: bit for bit, however they were shared out
+        assert response.studies_json == ANSWERS[1]
     assert not math.isnan(response.nominal_p_feasible)
     graph_.check_alive()

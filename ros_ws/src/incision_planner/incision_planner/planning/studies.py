@@ -126,10 +126,9 @@ def study_jobs(spec: StudySpec, scene: Scene, plan: PlanResult) -> StudyRun:
     if spec.model is not None:
         perturbations = spec.model.sample(scene)
         studied = tuple(contenders(plan, spec.limit))
-        for (cid, d, _, point), p in zip(uncertainty_jobs(scene, perturbations, studied),
-                                         (p for p in perturbations for _ in studied), strict=True):
+        for cid, d, _, point in uncertainty_jobs(scene, perturbations, studied):
             jobs.append(StudyJob(cid, (int(indices[cid][0]), int(indices[cid][1])), np.asarray(point, float),
-                                 draw=d, perturbation=p))
+                                 draw=d, perturbation=perturbations[d]))
     for b, k, _, point in base_jobs(scene, spec.bases):
         jobs.append(StudyJob(k, (int(indices[k][0]), int(indices[k][1])), np.asarray(point, float),
                              base_number=b, base=spec.bases[b]))
