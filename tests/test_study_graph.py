@@ -99,6 +99,13 @@ ANSWERS: dict[int, str] = {}  # workers -> the graph's studies_json
 n = MODEL.draws
 
 
+def _assert_close(got: float | None, want: float | None) -> None:
+    """Equal to the last bits; None (JSON's NaN: no feasible draw, an excluded draw's F) only for None."""
+    assert (got is None) == (want is None)
+    if want is not None:
+        assert got == pytest.approx(want, rel=1e-9, abs=0)
+
+
 def _assert_same_study(response, offline) -> None:
     """The graph's study is the offline study: the same draws (exactly), the same outcome of every (candidate,
     draw), the same P(feasible) and robust optimum; F and distances to the last bits (rel 1e-9), as the nominal
@@ -115,12 +122,12 @@ def _assert_same_study(response, offline) -> None:
     for g, w in zip(got["draws"], want["draws"], strict=True):
         assert (g["candidate_id"], g["draw"], g["reason"]) == (w["candidate_id"], w["draw"], w["reason"])
         for key in ("F", "min_forbidden_distance_m"):
-            assert (g[key] is None) == (w[key] is None) and g[key] == pytest.approx(w[key], rel=1e-9, abs=0)
+            _assert_close(g[key], w[key])
     for g, w in zip(got["candidates"], want["candidates"], strict=True):
         assert (g["candidate_id"], g["draws"], g["p_feasible"]) == (w["candidate_id"], w["draws"], w["p_feasible"])
         assert g["p_feasible"] * n == round(g["p_feasible"] * n)  # a share of the draws
         for key in ("F_mean", "F_p90", "F_worst", "F_nominal", "worst_min_distance_m"):
-            assert (g[key] is None) == (w[key] is None) and g[key] == pytest.approx(w[key], rel=1e-9, abs=0)
+            _assert_close(g[key], w[key])
     for key in ("robust_candidate_id", "nominal_candidate_id", "robust_p_feasible", "nominal_p_feasible", "rule"):
         assert got[key] == want[key], key
     intervals = studies["weight_sensitivity"]
