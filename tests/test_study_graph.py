@@ -20,7 +20,13 @@ from incision_planner.core.engines import rollout_engine
 from incision_planner.core.plan import plan_to_json, with_studies
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
-from incision_planner.core.studies import PerturbationModel, run_uncertainty, weight_sensitivity
+from incision_planner.core.studies import (
+    PerturbationModel,
+    base_grid,
+    run_bases,
+    run_uncertainty,
+    weight_sensitivity,
+)
 from incision_planner.planning.session import recorded_states
 from incision_planner.ros import topics
 from incision_planner.ros.convert import scene_from_msgs
@@ -30,6 +36,7 @@ PLANNER = [f"steps:={STEPS}", f"dt:={DT}", RECORDING_ROOT, "max_study_draws:=100
 # Four candidates of the paper's grid around its optimum (the built-in scene's [2, 3] and [2, 4]), 6 draws each
 I_RANGE, J_RANGE = (2, 3), (3, 4)
 # 4 mm: some draws of the candidates nearest the forbidden region are infeasible (the robust rule has a choice)
+BASES = "0,0,0;0.02,0,0;3,0,0"  # the plan's own base, 2 cm along x, and one out of reach
 MODEL = PerturbationModel(draws=6, rot_sigma_deg=1.0, trans_sigma_mm=4.0, tumour_shift_sigma_mm=1.0, seed=7)
 
 
@@ -55,6 +62,7 @@ def _request(**fields):
     request.tumour_shift_sigma_mm, request.study_seed = MODEL.tumour_shift_sigma_mm, MODEL.seed
     request.study_candidates = 0  # every candidate the anatomy can change
     request.weight_sensitivity = True
+    request.bases = BASES
     for name, value in fields.items():
         setattr(request, name, value)
     return request
@@ -73,7 +81,9 @@ def offline(graph):
     plan = plan_scene(scene, rollout=fast, processes=1)
     study = run_uncertainty(scene, plan, MODEL, run=lambda jobs: run_rollouts(jobs, rollout=fast, processes=2))
     intervals = [i.to_json() for i in weight_sensitivity(plan.candidates, plan.weights, (0.1, 10.0))]
-    return plan, with_studies(plan_to_json(plan), uncertainty=study.to_json(), weight_sensitivity=intervals)
+    bases = run_bases(scene, base_grid(BASES), run=lambda jobs: run_rollouts(jobs, rollout=fast, processes=2))
+    return plan, with_studies(plan_to_json(plan), uncertainty=study.to_json(), weight_sensitivity=intervals,
+                              bases=bases.to_json())
 
 
 @pytest.fixture(scope="module")
@@ -135,6 +145,15 @@ def _assert_same_study(response, offline) -> None:
         (i["weight"], i["low_runner_up"], i["high_runner_up"]) for i in document["weight_sensitivity"]]
     for g, w in zip(intervals, document["weight_sensitivity"], strict=True):
         assert (g["low_factor"], g["high_factor"]) == pytest.approx((w["low_factor"], w["high_factor"]), rel=1e-9)
+    got_b, want_b = studies["bases"], document["bases"]
+    assert got_b["unreachable_bases"] == want_b["unreachable_bases"] == [2]  # 3 m away: out of reach
+    assert (got_b["best"]["base_index"], got_b["best"]["candidate_id"]) == (want_b["best"]["base_index"],
+                                                                            want_b["best"]["candidate_id"])
+    for g, w in zip(got_b["bases"], want_b["bases"], strict=True):
+        assert (g["base"], g["reason"]) == (w["base"], w["reason"])
+        assert g["optimal_candidate_id"] == w["optimal_candidate_id"]
+        for f_got, f_want in zip(g["F"], w["F"], strict=True):
+            _assert_close(f_got, f_want)
     # the typed fields are the JSON's
     robust = want["robust_candidate_id"]
     assert response.robust_candidate_id == (-1 if robust is None else robust)
@@ -155,7 +174,7 @@ def test_a_study_through_one_worker_equals_the_offline_study_and_its_bag_holds_e
     ANSWERS[1] = response.studies_json
     k = len(_scene().candidates)
     studied = json.loads(response.studies_json)["uncertainty"]["studied"]
-    jobs = k + len(studied) * MODEL.draws
+    jobs = k + len(studied) * MODEL.draws + len(base_grid(BASES)) * k
     progress = [p for p in client.progress if p.plan_id == response.plan_id]
     assert progress and all(p.total == jobs for p in progress)  # the whole count from the first result on
     assert max(p.done for p in progress) == jobs and min(p.eta_s for p in progress if p.done == jobs) == 0.0
@@ -172,8 +191,9 @@ def test_a_study_through_one_worker_equals_the_offline_study_and_its_bag_holds_e
                 states += 1
         answer = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
                   if c.topic == topics.PLAN_RESULT]
-    assert len(draws) == len(studied) * MODEL.draws  # every draw's result, once per job
-    assert {cid for _, cid in draws} == set(studied)
+    bases = len(base_grid(BASES))
+    assert len(draws) == len(studied) * MODEL.draws + bases * k  # every study job's result, once per job
+    assert {cid for _, cid in draws} == set(range(k))
     # only the nominal candidates' joint states: a draw moves the anatomy, not the robot
     assert frames == {f"{response.plan_id}/candidate_{c}" for c in range(k)}
     assert 0 < states <= k * recorded_states(STEPS, _scene().settings.record_every)

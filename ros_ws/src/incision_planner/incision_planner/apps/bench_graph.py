@@ -103,8 +103,10 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
     env = {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     scene = builtin_scene()
     logs = Path(tempfile.mkdtemp(prefix=f"bench_graph_{workers}_"))
-    bags = logs / "bags"
-    graph = LocalGraph(workers=workers, log_dir=logs, simulator_params=["engine:=fast"], env=env)
+    # The planner's recording root is the run's own directory; the request names a folder inside it (bag_dir
+    # policy: a request may not write outside the root).
+    graph = LocalGraph(workers=workers, log_dir=logs, planner_params=[f"bag_dir:={logs}"],
+                       simulator_params=["engine:=fast"], env=env)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
     node = Node("bench_client", context=context)
@@ -125,7 +127,7 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
         time.sleep(1.0)
         for attempt in range(repeats + 1):
             started = time.monotonic()
-            request = PlanIncision.Request(record=record, bag_dir=str(bags))
+            request = PlanIncision.Request(record=record, bag_dir="bags")
             for name, value in (fields or {}).items():
                 setattr(request, name, value)
             future = client.call_async(request)
