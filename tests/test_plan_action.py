@@ -46,7 +46,7 @@ def test_the_goal_is_the_request_and_the_result_the_response() -> None:
     progress = PlanProgress.get_fields_and_field_types()
     feedback = PlanIncisionAction.Feedback.get_fields_and_field_types()
     assert dict(list(feedback.items())[:len(progress)]) == progress  # the progress topic's fields first
-    assert set(feedback) - set(progress) == {"eta_s", "waiting"}
+    assert set(feedback) - set(progress) == {"waiting"}
 
 
 def test_conversion_goes_by_field_names() -> None:

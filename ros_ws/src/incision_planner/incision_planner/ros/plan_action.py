@@ -27,7 +27,7 @@ from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 
-from ..planning.goals import Cancellation, client_left, eta_s
+from ..planning.goals import Cancellation, client_left
 from . import topics
 from .plan_outputs import copy_fields
 
@@ -91,7 +91,6 @@ class PlanAction:
                           None)
         if handle is not None:
             feedback = copy_fields(progress, PlanIncisionAction.Feedback(), names=progress.get_fields_and_field_types())
-            feedback.eta_s = eta_s(progress.done, progress.total, progress.elapsed_s)
             handle.publish_feedback(feedback)
 
     def _waiting(self, handle: ServerGoalHandle, place: int) -> None:
