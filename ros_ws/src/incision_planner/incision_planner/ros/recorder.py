@@ -136,7 +136,7 @@ class RecorderNode(Node):
             exact, frame_id = exact_joint_state(data)
             owner = frame_id.split("/", 1)[0]
         elif scene is not None:  # a bag's plan scene holds its cloud, whichever plan scene carried it
-            msg, frame_id = scene, ""
+            msg, frame_id, owner = scene, "", scene.plan_id
             exact = exact_cdr(scene, data) if whole is scene else serialize_exact(whole)
         else:
             msg, frame_id = deserialize_message(bytes(data), self._types[topic]), ""
