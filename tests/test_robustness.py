@@ -705,6 +705,10 @@ def read_bag_independently(bag: Path) -> dict[str, list[Any]]:
     return by_topic
 
 
+# The scene inputs as a plan's bag names them (under /incision_planner/input: playing a bag hands no planner a scene).
+SCENE_IN_BAG = tuple(topics.bag_topic(t) for t in (topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH))
+
+
 def plan_until_some_results(graph: LocalGraph, client: Client, bag_dir: Path, done: int) -> tuple[Any, int, Path]:
     """Start a recorded 60-candidate plan on one worker, return once ``done`` candidates are answered (and the
     recorder has had a moment to catch up): (the call's future, candidates done then, the bag)."""
@@ -726,8 +730,7 @@ def test_sigint_of_the_planner_mid_plan_leaves_a_complete_bag(tmp_path: Path) ->
         assert planner.popen.wait(timeout=60) == 0, log_text(graph)[-2000:]
         assert not future.done()  # stopped mid-plan
         topics_ = read_bag_independently(bag)  # rosbags and mcap open it; counts agree with metadata.yaml
-        for topic in (topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.ROBOT_DESCRIPTION,
-                      topics.PLAN_SCENE):
+        for topic in (*SCENE_IN_BAG, topics.ROBOT_DESCRIPTION, topics.PLAN_SCENE):
             assert len(topics_[topic]) == 1, topic
         results = {m.candidate_id for m in topics_[topics.RESULTS]}
         assert len(results) >= seen and results <= set(range(60))
@@ -737,7 +740,7 @@ def test_sigint_of_the_planner_mid_plan_leaves_a_complete_bag(tmp_path: Path) ->
         plan_id = topics_[topics.PLAN_SCENE][0].plan_id
         assert {f"{plan_id}/candidate_{k}" for k in results} <= frames
         np.testing.assert_array_equal(
-            np.array([[p.position.x, p.position.y, p.position.z] for p in topics_[topics.SCENE_PATH][0].poses]),
+            np.array([[p.position.x, p.position.y, p.position.z] for p in topics_[SCENE_IN_BAG[2]][0].poses]),
             SCENE.path_poses[:, :3])
     finally:
         stop_graph(graph, client)
@@ -760,7 +763,7 @@ def test_sigkill_of_the_planner_mid_plan_leaves_a_recoverable_bag(tmp_path: Path
         assert recovered.returncode == 0, recovered.stderr
         assert "torn bytes dropped" in recovered.stdout or "was complete" in recovered.stdout
         topics_ = read_bag_independently(out)
-        for topic in (topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.PLAN_SCENE):
+        for topic in (*SCENE_IN_BAG, topics.PLAN_SCENE):
             assert len(topics_[topic]) == 1, topic
         results = {m.candidate_id for m in topics_[topics.RESULTS]}
         assert len(results) >= seen, (sorted(results), seen)
@@ -827,4 +830,4 @@ def test_a_full_disk_is_reported_and_the_plan_still_answers(bad: BadSceneGraph, 
 
     report = recover(answer.bag_path, small_disk.parent / "recovered_full")
     assert report.message_count > 0
-    assert len(read_bag_independently(report.output)[topics.SCENE_FORBIDDEN]) == 1
+    assert len(read_bag_independently(report.output)[topics.bag_topic(topics.SCENE_FORBIDDEN)]) == 1
