@@ -250,6 +250,22 @@ def test_a_base_turned_with_the_scene_is_the_identity() -> None:
     assert np.allclose(inside.grid.candidates().points, inside.candidates.points, atol=1e-12)
 
 
+def test_the_body_mesh_moves_with_the_anatomy_and_into_the_base_frame() -> None:
+    """The skin is anatomy: a registration error moves its vertices as it moves the forbidden cloud (no organ
+    shift), and a base pose puts them in the base frame as every other point (found: both left it behind)."""
+    body = np.array([[0.1, 0.0, 0.5], [0.0, 0.2, 0.6], [-0.1, 0.1, 0.7]])
+    scene = replace(builtin_scene(), body_vertices=body, body_faces=np.array([[0, 1, 2]]))
+    turn = Perturbation(rotation_vector=(0.0, 0.0, math.pi / 2), centre=(0.0, 0.0, 0.5), translation=(0.0, 0.0, 0.01),
+                        forbidden_shift=(0.02, 0.0, 0.0))
+    moved = apply_perturbation(scene, turn)
+    # about the z axis through (0, 0, 0.5) by 90 deg, then up 1 cm: (x, y, z) -> (-y, x, z + 0.01)
+    np.testing.assert_allclose(moved.body_vertices, np.c_[-body[:, 1], body[:, 0], body[:, 2] + 0.01], atol=1e-15)
+    np.testing.assert_array_equal(moved.body_faces, scene.body_faces)
+    inside = scene_in_base(scene, BasePose(origin=(0.1, 0.2, 0.0), yaw=math.pi / 2))
+    np.testing.assert_allclose(inside.body_vertices, np.c_[body[:, 1] - 0.2, -(body[:, 0] - 0.1), body[:, 2]],
+                               atol=1e-15)
+
+
 def test_base_grid_and_list() -> None:
     grid = base_grid("0:0.2:3,-0.1:0.1:2,0.0,90")
     assert len(grid) == 6 and grid[0].origin == (0.0, -0.1, 0.0) and grid[0].yaw == pytest.approx(math.pi / 2)

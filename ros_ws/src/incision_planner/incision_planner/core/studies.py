@@ -102,8 +102,8 @@ class Perturbation:
 
     A point ``p`` (base frame, m) of the anatomy goes to ``R (p - c) + c + t`` (``R`` of ``rotation_vector``,
     rad, about ``centre`` c, m; ``translation`` t, m), then the forbidden cloud moves by ``forbidden_shift``
-    and the tumour (centre and cloud) by ``tumour_shift`` (m). The kidney cloud (display only) follows the
-    registration error.
+    and the tumour (centre and cloud) by ``tumour_shift`` (m). The body mesh and the kidney cloud (display only)
+    follow the registration error.
     """
 
     rotation_vector: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -140,8 +140,9 @@ def apply_perturbation(scene: Scene, perturbation: Perturbation) -> Scene:
     Returns
     -------
     Scene
-        The same scene with ``forbidden`` (M, 3), ``tumour_center`` (3,), ``tumour_cloud`` and ``kidney_cloud``
-        moved; everything else (path, candidates, settings, weights) is the same object.
+        The same scene with ``forbidden`` (M, 3), ``tumour_center`` (3,), ``tumour_cloud``, ``kidney_cloud`` and
+        the body mesh's ``body_vertices`` (V, 3; the patient's skin moves with the registration error, not with
+        an organ's shift) moved; everything else (path, candidates, settings, weights) is the same object.
     """
     R, offset = perturbation.rigid()
 
@@ -154,7 +155,7 @@ def apply_perturbation(scene: Scene, perturbation: Perturbation) -> Scene:
         scene, forbidden=moved(scene.forbidden, perturbation.forbidden_shift),
         tumour_center=moved(scene.tumour_center, perturbation.tumour_shift)[0],
         tumour_cloud=moved(scene.tumour_cloud, perturbation.tumour_shift),
-        kidney_cloud=moved(scene.kidney_cloud, zero),
+        kidney_cloud=moved(scene.kidney_cloud, zero), body_vertices=moved(scene.body_vertices, zero),
     )
 
 
@@ -526,7 +527,7 @@ class BasePose:
 
 
 def scene_in_base(scene: Scene, base: BasePose) -> Scene:
-    """The whole scene (clouds, tumour, path, candidates, grid) in the frame of a robot standing at ``base``.
+    """The whole scene (clouds, tumour, body mesh, path, candidates, grid) in the frame of a robot at ``base``.
 
     Every point ``p`` of the planning frame becomes ``R^T (p - o)`` (R the base's yaw, o its origin), every
     orientation ``R^T R_p``; the robot, its seed and the settings are the same, so the costs are those of the
@@ -551,7 +552,7 @@ def scene_in_base(scene: Scene, base: BasePose) -> Scene:
     return replace(
         scene, forbidden=points(scene.forbidden), tumour_center=points(scene.tumour_center)[0],
         tumour_cloud=points(scene.tumour_cloud), kidney_cloud=points(scene.kidney_cloud), path_poses=poses,
-        candidates=candidates, grid=grid,
+        candidates=candidates, grid=grid, body_vertices=points(scene.body_vertices),
     )
 
 
