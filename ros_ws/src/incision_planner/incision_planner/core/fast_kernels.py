@@ -124,25 +124,35 @@ def sym_eig_warm(K, V, B, T):
 
 
 @njit(cache=True)
-def chol_solve_inplace(S, b):
-    """Solve ``S x = b`` for a symmetric positive definite ``S`` (k, k) by Cholesky; ``S`` and ``b`` are
-    overwritten (``b`` with ``x``). A non-positive pivot gives NaN, which the caller reports as non-finite."""
+def cholesky_lower_inplace(S):
+    """The lower Cholesky factor L of a symmetric ``S`` (k, k), ``S = L L^T``, written over S's lower triangle
+    (the strict upper triangle is left as it was); False (S partly overwritten) when a pivot is not positive."""
     k = S.shape[0]
     for j in range(k):
         d = S[j, j]
         for r in range(j):
             d -= S[j, r] * S[j, r]
         if not d > 0.0:
-            for i in range(k):
-                b[i] = np.nan
-            return
+            return False
         d = math.sqrt(d)
         S[j, j] = d
         for i in range(j + 1, k):
-            s = S[i, j]
+            t = S[i, j]
             for r in range(j):
-                s -= S[i, r] * S[j, r]
-            S[i, j] = s / d
+                t -= S[i, r] * S[j, r]
+            S[i, j] = t / d
+    return True
+
+
+@njit(cache=True)
+def chol_solve_inplace(S, b):
+    """Solve ``S x = b`` for a symmetric positive definite ``S`` (k, k) by Cholesky; ``S`` and ``b`` are
+    overwritten (``b`` with ``x``). A non-positive pivot gives NaN, which the caller reports as non-finite."""
+    k = S.shape[0]
+    if not cholesky_lower_inplace(S):
+        for i in range(k):
+            b[i] = np.nan
+        return
     for i in range(k):
         s = b[i]
         for r in range(i):
@@ -723,20 +733,7 @@ def _shift_is_definite(K, shift, sign, S):
         for b in range(k):
             S[a, b] = sign * K[a, b]
         S[a, a] -= sign * shift
-    for j in range(k):
-        d = S[j, j]
-        for r in range(j):
-            d -= S[j, r] * S[j, r]
-        if not d > 0.0:
-            return False
-        d = math.sqrt(d)
-        S[j, j] = d
-        for i in range(j + 1, k):
-            t = S[i, j]
-            for r in range(j):
-                t -= S[i, r] * S[j, r]
-            S[i, j] = t / d
-    return True
+    return cholesky_lower_inplace(S)
 
 
 @njit(cache=True)
