@@ -33,7 +33,7 @@ from incision_msgs_py.msg import PlanResult, PlanScene, RecordingStatus
 from incision_msgs_py.srv import RecordPlan
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState, PointCloud2
 
 from ..bag.cdr import exact_cdr, exact_joint_state, serialize_exact, trim_cdr
@@ -125,10 +125,10 @@ class RecorderNode(Node):
         now = time.time_ns()
         if topic in _LATCHED_TOPICS:
             self._last_latched[topic] = (bytes(data), now)
-        scene = whole = None
+        scene, filled = None, False
         if topic == topics.PLAN_SCENE:  # read even when nothing is recorded: a later plan may name its cloud
             scene = deserialize_message(bytes(data), PlanScene)
-            whole = self._whole(scene)
+            filled = self._fill_cloud(scene)
         if not self._plans:
             return
         msg: Any = None
@@ -137,7 +137,7 @@ class RecorderNode(Node):
             owner = frame_id.split("/", 1)[0]
         elif scene is not None:  # a bag's plan scene holds its cloud, whichever plan scene carried it
             msg, frame_id, owner = scene, "", scene.plan_id
-            exact = exact_cdr(scene, data) if whole is scene else serialize_exact(whole)
+            exact = serialize_exact(scene) if filled else exact_cdr(scene, data)
         else:
             msg, frame_id = deserialize_message(bytes(data), self._types[topic]), ""
             exact = exact_cdr(msg, data)
@@ -151,29 +151,28 @@ class RecorderNode(Node):
         if topic == topics.PLAN_RESULT:
             recording.result, recording.answered_at = msg, recording.last_owned
         elif topic == topics.PLAN_SCENE:
-            recording.scene = whole
+            recording.scene = msg
         elif topic == topics.OPTIMAL_JOINT_STATES and frame_id.endswith("/optimum"):
             state = deserialize_message(exact, JointState)
             recording.optimum[state.header.stamp.sec * 1_000_000_000 + state.header.stamp.nanosec] = np.array(
                 state.position, dtype=float)
 
-    def _whole(self, scene: PlanScene) -> PlanScene:
-        """``scene`` with its forbidden cloud: as it came if it carries it (kept for the plan scenes that will name
-        it), else a copy with the cloud of the plan scene it names (``forbidden_from``), or as it came (with an
-        error logged) if that one was never heard."""
+    def _fill_cloud(self, scene: PlanScene) -> bool:
+        """Give ``scene`` (just received, this recorder's own copy) its forbidden cloud if it names the plan scene
+        that carries it (``forbidden_from``); True when it was filled in. A scene that carries its cloud is kept
+        for the plan scenes that will name it; one whose carrier was never heard stays as it came (logged)."""
         if not scene.forbidden_from:
             self._clouds[(scene.session_id, scene.plan_id)] = scene.forbidden
             while len(self._clouds) > topics.PLAN_SCENE_QOS.depth:
                 self._clouds.pop(next(iter(self._clouds)))
-            return scene
+            return False
         cloud = self._clouds.get((scene.session_id, scene.forbidden_from))
         if cloud is None:
             self.get_logger().error(f"plan {scene.plan_id}: its forbidden cloud is that of plan "
                                     f"{scene.forbidden_from}, which the recorder never heard: recorded without it")
-            return scene
-        whole = deserialize_message(serialize_message(scene), PlanScene)
-        whole.forbidden, whole.forbidden_from = cloud, ""
-        return whole
+            return False
+        scene.forbidden, scene.forbidden_from = cloud, ""
+        return True
 
     def _write(self, plan_id: str, topic: str, data: bytes, stamp_ns: int) -> None:
         try:
