@@ -23,7 +23,7 @@ from incision_planner.planning.session import (
 
 CONFIG = SessionConfig(max_plans=2, max_outstanding=2, max_attempts=3, worker_timeout_s=3.0, job_timeout_s=0.0,
                        no_worker_timeout_s=10.0, scorer_timeout_s=10.0, plan_timeout_s=100.0)
-STEPS, EVERY = 50, 10  # the optimum's stream: steps 0, 10, 20, 30, 40 -> 5 joint states
+STEPS = 50
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class Plan:
         self.plan_id = plan_id
         self.candidates = Candidates.from_points(np.array([[0.01 * i, 0.0, 0.0] for i in range(k)]))
         self.verdicts: list[Verdict] = []
-        self.session.start(plan_id, self.candidates, STEPS, EVERY, now, self.verdicts.append, notes=("a note",))
+        self.session.start(plan_id, self.candidates, STEPS, now, self.verdicts.append, notes=("a note",))
 
     def ranking(self, complete: bool = True, optimal: int = 1, scored: range | None = None) -> Ranking:
         ids = range(len(self.candidates)) if scored is None else scored
@@ -77,11 +77,6 @@ class Plan:
         (order,) = self.session.dispatch(now)
         assert order.optimum
         return order
-
-    def stream(self, now: float, count: int | None = None) -> None:
-        """The optimum's joint states (q = the step's time in each joint), the first ``count`` of them."""
-        for phi in list(range(0, STEPS, EVERY))[:count]:
-            self.session.on_optimum_state(self.plan_id, phi * 10_000_000, np.full(9, phi * 0.01), now)
 
 
 # ---------------------------------------------------------------------------------------------- slots
@@ -160,17 +155,13 @@ def test_running_then_done_once_the_optimum_is_in() -> None:
     # the optimal candidate's id (the scorer has its result: it ignores this one), a job id of its own
     assert (order.plan_id, order.candidate_id, order.job_id) == ("p", 2, 3)
     np.testing.assert_array_equal(order.point, plan.candidates.points[2])
-    plan.stream(1.6, count=4)
+    assert plan.verdicts == [] and s.verdict("p", 1.6).kind is PlanVerdict.RUNNING  # the re-run is out
     got = s.on_result(reply(order), 1.7)
     assert got.intake is Intake.OPTIMUM and (got.done, got.total) == (3, 3)
-    assert plan.verdicts == [] and s.trajectory("p") is None  # one joint state is still on its way
-    plan.stream(1.8)  # the whole stream, the first four again (a re-run's duplicates): five states
+    # Done with the re-run's result: its worker published the trajectory before it (the planner never takes the
+    # joint states: through rclpy's executor they would cost the answer seconds).
     assert plan.verdicts == [Verdict(PlanVerdict.DONE)]
     assert s.verdict("p", 99.0) == Verdict(PlanVerdict.DONE)
-    trajectory = s.trajectory("p")
-    assert trajectory is not None
-    np.testing.assert_allclose(trajectory.times, [0.0, 0.1, 0.2, 0.3, 0.4], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(trajectory.positions, np.repeat([[0.0], [0.1], [0.2], [0.3], [0.4]], 9, axis=1))
     assert s.scores("p") == "ranking" and s.notes("p") == ["a note"]
     s.on_scores("p", "re-scored", plan.ranking(optimal=0), 2.0)  # later rankings do not change the answer
     assert s.scores("p") == "ranking"
@@ -184,7 +175,7 @@ def test_done_at_once_when_no_candidate_is_feasible() -> None:
     plan.run_candidates(1.0)
     assert not plan.session.on_scores("p", "none feasible", plan.ranking(optimal=-1), 1.1)
     assert plan.verdicts == [Verdict(PlanVerdict.DONE)]
-    assert plan.session.dispatch(1.2) == [] and plan.session.trajectory("p") is None
+    assert plan.session.dispatch(1.2) == []
 
 
 def test_the_ranking_waits_for_the_planners_own_results() -> None:
@@ -272,24 +263,6 @@ def test_resend_then_scorer_silent() -> None:
     s.tick(11.5)
     assert plan.verdicts == [Verdict(PlanVerdict.SCORER_SILENT, "the scorer did not rank the plan within 10 s "
                                                                 "of the last result (is `scorer` running?)")]
-
-
-def test_an_incomplete_optimum_stream_loses_the_trajectory_not_the_ranking() -> None:
-    plan = Plan(k=2)
-    s = plan.session
-    plan.run_candidates(1.0)
-    s.on_scores("p", "ranking", plan.ranking(optimal=0), 1.0)
-    order = plan.optimum_order(1.0)
-    plan.stream(1.0, count=3)
-    s.on_result(reply(order), 2.0)
-    s.heartbeat("w", 12.0, idle=True)
-    s.tick(12.0)
-    assert plan.verdicts == []
-    s.heartbeat("w", 12.5, idle=True)
-    s.tick(12.5)
-    assert plan.verdicts == [Verdict(PlanVerdict.OPTIMUM_LOST, "the optimum's trajectory was not received: 3 of 5 "
-                                                               "joint states 10 s after its result")]
-    assert PlanVerdict.OPTIMUM_LOST.ranked and s.scores("p") == "ranking" and s.trajectory("p") is None
 
 
 @pytest.mark.parametrize("failure", ["attempts", "no_worker", "timeout"])
@@ -381,7 +354,6 @@ def test_defect5_a_planner_pause_neither_fails_nor_reassigns_its_running_jobs() 
     optimum = plan.optimum_order(15.2)
     assert (optimum.worker, optimum.attempt) == ("w", 0)
     s.on_result(reply(optimum), 15.3)
-    plan.stream(15.3)
     assert plan.verdicts == [Verdict(PlanVerdict.DONE)]
 
 

@@ -1,7 +1,7 @@
 """A plan's life cycle without ROS: its slot, its jobs, the results it accepts, and what became of it.
 
-The planner node feeds a :class:`Session` what it hears (heartbeats, rollout results, the scorer's rankings,
-the optimum's joint states) together with the time, and publishes what the session hands back (jobs, results
+The planner node feeds a :class:`Session` what it hears (heartbeats, rollout results, the scorer's rankings)
+together with the time, and publishes what the session hands back (jobs, results
 to send again); the session reads no clock and imports no ROS, so every turn of a plan can be tested with
 hand-made clocks (tests/test_session.py). A plan goes through:
 
@@ -10,7 +10,10 @@ hand-made clocks (tests/test_session.py). A plan goes through:
 2. one job per candidate, handed to live workers through the :class:`~.dispatch.Dispatcher`; the first valid
    result per candidate is accepted, later duplicates are ignored, malformed ones are re-run elsewhere;
 3. the scorer's complete ranking; then, when a candidate is feasible, one more job: the optimum re-run by a
-   worker, which publishes its joint trajectory (the planner never simulates). That job carries the optimal
+   worker, which publishes its joint trajectory (the planner never simulates) and then its result: the plan is
+   done when that result is in. The planner does not take the trajectory's joint states itself: through
+   rclpy's executor they cost it ~7 ms each here (3.2 s for a 500-state trajectory, measured), all of it on the
+   answer's path (the stream stays on its topic for late readers: transient local). That job carries the optimal
    candidate's ``candidate_id``, so the scorer, which keeps the first result per candidate, ignores its
    result, and ``job_id`` = K (one past the candidates' job ids), so the session tells it apart;
 4. a verdict (:meth:`Session.verdict`, the one failure policy): done, or why not; or, at any time before,
@@ -94,8 +97,8 @@ class PlanVerdict(Enum):
     """What became of a plan (:meth:`Session.verdict`)."""
 
     RUNNING = "running"  # nothing to do yet
-    DONE = "done"  # ranked, and the optimum's trajectory received (or no candidate is feasible)
-    OPTIMUM_LOST = "optimum_lost"  # ranked, but the optimum's trajectory did not come: the ranking stands
+    DONE = "done"  # ranked, and the optimum's re-run is in (or no candidate is feasible)
+    OPTIMUM_LOST = "optimum_lost"  # ranked, but the optimum's re-run failed: the ranking stands
     FAILED_ATTEMPTS = "failed_attempts"  # a job failed max_attempts times
     NO_WORKER = "no_worker"  # no simulator worker heard of for no_worker_timeout_s
     TIMED_OUT = "timed_out"  # the plan took longer than plan_timeout_s
@@ -249,14 +252,12 @@ class Slots:
 @dataclass
 class _Optimum(Generic[ResultT]):
     """The optimum's re-run: its dispatcher entry (a one-job plan of its own, ``key``), its job id in the plan,
-    its result, and its joint states by stamp (ns; duplicates of a re-run overwrite the same steps)."""
+    and its result."""
 
     key: str
     job_id: int
     candidate_id: int
     result: ResultT | None = None
-    result_at: float = 0.0
-    states: dict[int, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass
@@ -264,7 +265,6 @@ class _PlanState(Generic[ResultT, ScoresT]):
     plan_id: str
     candidates: Candidates
     steps: int
-    stream_length: int  # joint states of the optimum's (feasible, full-length) rollout
     started: float
     on_finish: Callable[[Verdict], None]
     notes: list[str]
@@ -304,8 +304,6 @@ class Session(Generic[ResultT, ScoresT]):
 
     #: s; every candidate answered this long ago but the ranking is incomplete: re-send (at most this often)
     RESEND_AFTER_S = 2.0
-    #: s; the optimum's result is in, its joint states are not all: wait this long for them
-    STREAM_WAIT_S = 10.0
     #: s; ticks further apart than this: the planner itself was not running (stopped, starved), and heartbeats
     #: that arrived meanwhile are still queued, so the workers' silence is counted from the resuming tick
     PAUSE_S = 1.0
@@ -332,7 +330,7 @@ class Session(Generic[ResultT, ScoresT]):
         return self.dispatcher.live_workers(now)
 
     # ------------------------------------------------------------------ plans
-    def start(self, plan_id: str, candidates: Candidates, steps: int, record_every: int, now: float,
+    def start(self, plan_id: str, candidates: Candidates, steps: int, now: float,
               on_finish: Callable[[Verdict], None], notes: tuple[str, ...] = ()) -> None:
         """A plan of ``steps``-step rollouts at ``candidates`` (base frame), its jobs queued; ``on_finish`` is
         called once, with its final verdict (from whichever thread makes it final)."""
@@ -340,8 +338,7 @@ class Session(Generic[ResultT, ScoresT]):
             if plan_id in self._plans:
                 raise ValueError(f"plan_id: {plan_id!r} already in flight")
             self._plans[plan_id] = _PlanState(
-                plan_id=plan_id, candidates=candidates, steps=steps,
-                stream_length=recorded_states(steps, record_every), started=now, on_finish=on_finish,
+                plan_id=plan_id, candidates=candidates, steps=steps, started=now, on_finish=on_finish,
                 notes=list(notes), last_result_at=now,
             )
             self.dispatcher.add_plan(plan_id, candidates.points, candidates.indices, now)
@@ -370,17 +367,6 @@ class Session(Generic[ResultT, ScoresT]):
         with self._lock:
             plan = self._plans.get(plan_id)
             return None if plan is None else plan.scores
-
-    def trajectory(self, plan_id: str) -> Trajectory | None:
-        """The optimum's joint trajectory, once its result and every joint state are in (else None)."""
-        with self._lock:
-            plan = self._plans.get(plan_id)
-            optimum = None if plan is None else plan.optimum
-            if plan is None or optimum is None or not self._received(plan):
-                return None
-            stamps = sorted(optimum.states)
-            return Trajectory(times=np.array(stamps, dtype=float) * 1e-9,
-                              positions=np.array([optimum.states[s] for s in stamps], dtype=float))
 
     # ------------------------------------------------------------------ jobs and results
     def dispatch(self, now: float) -> list[JobOrder]:
@@ -435,7 +421,7 @@ class Session(Generic[ResultT, ScoresT]):
                 plan.last_result_at = now
                 plan.results[result.candidate_id] = result
             else:
-                optimum.result, optimum.result_at = result, now
+                optimum.result = result
             done, total = self._progress(plan)
             received = Received(Intake.ACCEPTED if optimum is None else Intake.OPTIMUM, "", done, total,
                                 now - plan.started)
@@ -457,16 +443,6 @@ class Session(Generic[ResultT, ScoresT]):
             queued = not had_optimum and plan.optimum is not None
         self._announce(finished)
         return queued
-
-    def on_optimum_state(self, plan_id: str, stamp_ns: int, positions: np.ndarray, now: float) -> None:
-        """One joint state (n + m,) rad at ``stamp_ns`` of a plan's optimum, as its worker published it."""
-        with self._lock:
-            plan = self._plans.get(plan_id)
-            if plan is None or plan.optimum is None or plan.verdict is not None:
-                return
-            plan.optimum.states[stamp_ns] = np.asarray(positions, dtype=float)
-            _, finished = self._settle(plan, now, tick=False)
-        self._announce(finished)
 
     def cancel(self, plan_id: str, why: str) -> bool:
         """End a running plan now, CANCELLED (its caller cancelled it, or left: ``why``): no job of it is handed
@@ -597,12 +573,12 @@ class Session(Generic[ResultT, ScoresT]):
         """What became of a plan at ``now`` (s, the clock of every other call): THE failure policy.
 
         Once ranked (the scorer's complete ranking and every candidate's result), the plan is DONE when no
-        candidate is feasible; else when the optimum's re-run is in, result and joint states. Failing that,
+        candidate is feasible; else when the optimum's re-run is in. Failing that,
         in this order: a job failed ``max_attempts`` times (FAILED_ATTEMPTS); no worker alive, and none heard
         of for ``no_worker_timeout_s`` since the plan started or the planner resumed from a pause (ticks more
         than PAUSE_S apart) (NO_WORKER); older than ``plan_timeout_s`` (TIMED_OUT). Once the optimum's job is
-        out, each of these (and its joint states still missing STREAM_WAIT_S after its result) is OPTIMUM_LOST
-        instead: the ranking stands. Before the ranking, with every candidate answered: the last result older
+        out, each of these is OPTIMUM_LOST instead: the ranking stands. Before the ranking, with every candidate
+        answered: the last result older
         than RESEND_AFTER_S, and no re-send for as long, within ``scorer_timeout_s``: RESEND; beyond
         ``scorer_timeout_s``: SCORER_SILENT. Else RUNNING.
         """
@@ -633,10 +609,7 @@ class Session(Generic[ResultT, ScoresT]):
         elif now - plan.started > c.plan_timeout_s:
             verdict = Verdict(PlanVerdict.TIMED_OUT, f"plan timed out after {c.plan_timeout_s:g} s")
         elif optimum is not None:
-            if optimum.result is None or now - optimum.result_at <= self.STREAM_WAIT_S:
-                return Verdict(PlanVerdict.RUNNING)
-            verdict = Verdict(PlanVerdict.OPTIMUM_LOST, f"{len(optimum.states)} of {plan.stream_length} joint "
-                                                        f"states {self.STREAM_WAIT_S:g} s after its result")
+            return Verdict(PlanVerdict.RUNNING)
         elif self.dispatcher.is_complete(plan.plan_id):
             quiet = now - plan.last_result_at
             if quiet > c.scorer_timeout_s:
@@ -698,7 +671,7 @@ class Session(Generic[ResultT, ScoresT]):
 
     def _received(self, plan: _PlanState[ResultT, ScoresT]) -> bool:
         optimum = plan.optimum
-        return optimum is not None and optimum.result is not None and len(optimum.states) >= plan.stream_length
+        return optimum is not None and optimum.result is not None
 
     def _settle(self, plan: _PlanState[ResultT, ScoresT], now: float, tick: bool
                 ) -> tuple[Verdict, tuple[Callable[[Verdict], None], Verdict] | None]:

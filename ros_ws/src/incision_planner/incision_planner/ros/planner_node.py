@@ -29,7 +29,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_services_default
 from rclpy.task import Future
-from sensor_msgs.msg import JointState, PointCloud2
+from sensor_msgs.msg import PointCloud2
 
 from ..bag.writer import BagLimits
 from ..core.metrics import CostWeights
@@ -180,7 +180,6 @@ class PlannerNode(Node):
             (WorkerStatus, topics.WORKER_STATUS, self._on_worker_status, topics.HEARTBEAT),
             (RolloutResult, topics.RESULTS, self._on_result, topics.RESULTS_QOS),
             (PlanScores, topics.SCORES, self._on_scores, topics.PLAN_SCENE_QOS),
-            (JointState, topics.OPTIMAL_JOINT_STATES, self._on_optimum_state, topics.JOINT_STATES_QOS),
         ):
             self.create_subscription(msg_type, topic, callback, qos, callback_group=graph)
         self._jobs_pub = self.create_publisher(RolloutJob, topics.JOBS, topics.STREAM)
@@ -242,7 +241,8 @@ class PlannerNode(Node):
             log.warning(f"plan {msg.plan_id}: malformed result from {msg.worker} for candidate "
                         f"{msg.candidate_id} ({got.problem}): re-run")
         elif got.intake is Intake.OPTIMUM:
-            log.info(f"plan {msg.plan_id}: the optimum's trajectory from {msg.worker}")
+            log.info(f"plan {msg.plan_id}: the optimum re-run by {msg.worker} (its trajectory is on "
+                     f"{topics.OPTIMAL_JOINT_STATES})")
         elif got.intake is Intake.STUDY:
             progress = self.outputs.progress(msg.plan_id, got, len(self.session.live_workers(time.monotonic())))
             self.plan_action.feedback(progress)
@@ -259,12 +259,6 @@ class PlannerNode(Node):
     def _on_scores(self, msg: PlanScores) -> None:
         if self.session.on_scores(msg.plan_id, msg, ranking(msg), time.monotonic()):
             self._dispatch(time.monotonic())  # the optimum's job
-
-    def _on_optimum_state(self, msg: JointState) -> None:
-        plan_id, _, kind = msg.header.frame_id.partition("/")
-        if kind == "optimum" and len(msg.position) == self._chain.dof:
-            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            self.session.on_optimum_state(plan_id, stamp_ns, np.asarray(msg.position), time.monotonic())
 
     def _on_recording_error(self, plan_id: str, message: str) -> None:
         self.get_logger().error(f"plan {plan_id}: {message}")
@@ -408,8 +402,8 @@ class PlannerNode(Node):
         plan_id, scene, log = call.plan_id, call.scene, self.get_logger()
         bag_path, notes = await self.outputs.start(call)
         finished = Future()
-        self.session.start(plan_id, scene.candidates, self.settings.steps, self.settings.record_every,
-                           time.monotonic(), finished.set_result, tuple(notes))
+        self.session.start(plan_id, scene.candidates, self.settings.steps, time.monotonic(), finished.set_result,
+                           tuple(notes))
         if cancellation is not None:
             cancellation.bind(lambda why: self.session.cancel(plan_id, why))
         self.session.expect_study(plan_id, call.study.rollouts(len(scene.candidates)))

@@ -149,7 +149,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic(SCENE_MARKERS, MarkerArray, LATCHED, publishers=(PLANNER,), subscribers=(VIEWER,), view=True),
     Topic(TRACE_MARKERS, MarkerArray, LATCHED, publishers=(SIMULATOR,), subscribers=(VIEWER,), view=True),
     Topic(OPTIMAL_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True, publishers=(SIMULATOR,),
-          subscribers=(PLANNER, VIEWER), view=True),
+          subscribers=(VIEWER,), view=True),
     # Control topics, never recorded.
     Topic(PLANNER_SESSION, PlannerSession, LATCHED, publishers=(PLANNER,), subscribers=(SIMULATOR, SCORER),
           recorded=False),
