@@ -188,12 +188,7 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
         if msg.reason == Outcome.FEASIBLE:
             sets = StepSets(**sets_of(msg))
             assert cost_terms(sets, scene.weights).f == by_id[candidate_id].f
-            expected = STEPS // 10
-        elif msg.reason == Outcome.VIOLATES_FORBIDDEN_REGION:
-            expected = msg.steps_done // 10 + 1
-        else:
-            expected = 0
-        assert joint_frames.get(f"{response.plan_id}/candidate_{candidate_id}", 0) == expected
+        assert joint_frames.get(f"{response.plan_id}/candidate_{candidate_id}", 0) == recorded_joint_states(msg)
     # The same file through the mcap library: profile, encodings, and the counts of metadata.yaml.
     import yaml
 
@@ -211,6 +206,65 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
     for entry in metadata["topics_with_message_count"]:
         name = entry["topic_metadata"]["name"]
         assert per_topic.get(name, 0) == entry["message_count"] == counts.get(name, 0)
+
+
+def recorded_joint_states(result) -> int:
+    """The JointStates a rollout publishes (every 10th step): up to the end of the path when feasible, up to and
+    including the step of the penetration when the forbidden region stopped it, none without a rollout."""
+    if result.reason == Outcome.FEASIBLE:
+        return STEPS // 10
+    if result.reason == Outcome.VIOLATES_FORBIDDEN_REGION:
+        return result.steps_done // 10 + 1
+    return 0
+
+
+def test_a_later_recorded_plan_holds_every_state_and_exact_messages(first_graph, first_answer, tmp_path) -> None:
+    """A second recorded plan of the same graph: its bag holds every rollout's joint states too (a recorder that
+    subscribed to the streams only while a bag was open joined the workers' histories late and got none of
+    them), only its own. Every message is its type's CDR: the streams, the plan scene and result cut to their
+    exact length; the rest as they travelled, at most padded to a multiple of 4 bytes."""
+    from incision_msgs_py.srv import PlanIncision
+    from rclpy.serialization import deserialize_message
+
+    from incision_planner.bag.cdr import exact_cdr, serialize_exact
+    from incision_planner.ros.messages import point_msg
+
+    first, _ = first_answer
+    _, client = first_graph
+    feasible = [s for s in first.candidates if s.feasible][:2]
+    stopped = [s for s in first.candidates if s.reason == Outcome.VIOLATES_FORBIDDEN_REGION][:1]
+    chosen = feasible + stopped
+    assert len(chosen) == 3
+    request = PlanIncision.Request(candidates=[point_msg([s.point.x, s.point.y, s.point.z]) for s in chosen],
+                                   record=True, bag_dir=str(tmp_path))
+    response = client.call(request, timeout_s=600)
+    assert response.success, response.message
+    closed = client.wait_for_recording(response.plan_id)
+    assert closed.bag_complete, closed.message
+    types = {topics.bag_topic(t.name): t.type for t in topics.RECORDED}
+    trimmed = {topics.ROLLOUT_JOINT_STATES, topics.OPTIMAL_JOINT_STATES, topics.PLAN_SCENE, topics.PLAN_RESULT} | {
+        topics.bag_topic(t.name) for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIPTION}
+    frames: dict[str, int] = {}
+    results = {}
+    with AnyReader([Path(response.bag_path)]) as reader:
+        for connection, _, raw in reader.messages():
+            msg = deserialize_message(raw, types[connection.topic])
+            reader.deserialize(raw, connection.msgtype)  # rosbags' size check: at most 3 bytes past the message
+            # The bytes outside the padding are those of a fresh serialization of the same message.
+            exact = serialize_exact(msg)
+            assert exact_cdr(msg, raw) == exact, connection.topic
+            if connection.topic in trimmed:
+                assert raw == exact, connection.topic
+            else:
+                assert len(exact) <= len(raw) <= (len(exact) + 3) // 4 * 4, connection.topic
+            if connection.topic == topics.ROLLOUT_JOINT_STATES:
+                frames[msg.header.frame_id] = frames.get(msg.header.frame_id, 0) + 1
+            elif connection.topic == topics.RESULTS:
+                results[msg.candidate_id] = msg
+    assert sorted(results) == [0, 1, 2]
+    assert [Outcome(results[k].reason) for k in range(3)] == [Outcome(s.reason) for s in chosen]
+    assert frames == {f"{response.plan_id}/candidate_{k}": recorded_joint_states(results[k]) for k in range(3)}
+    assert frames[f"{response.plan_id}/candidate_0"] == STEPS // 10
 
 
 def _f_by_hand(msg, w) -> float:

@@ -45,3 +45,47 @@ def test_a_truncated_joint_state_is_refused() -> None:
         exact_joint_state(raw[: len(raw) // 2])
     with pytest.raises(CdrError, match="encapsulation"):
         exact_joint_state(b"\x00\x00" + raw[2:])
+
+
+# The recorder's owner of every other plan message: the plan_id right after the header, read from the bytes.
+def _plan_messages():
+    from incision_msgs_py.msg import PlanProgress, PlanScene, PlanScores, RecordingStatus, RolloutJob, RolloutResult
+
+    return [PlanProgress, PlanScene, PlanScores, RecordingStatus, RolloutJob, RolloutResult]
+
+
+@pytest.mark.parametrize("frame", ["", "a", "ab", "abc", "base_link", "ü/ß"])  # every padding after the frame
+@pytest.mark.parametrize("plan_id", ["", "plan_20261217_001619_2", "p"])
+def test_the_plan_id_after_the_header_equals_the_deserialized_field(frame: str, plan_id: str) -> None:
+    from incision_planner.bag.cdr import starts_with_header_and_string, string_after_header
+
+    for msg_type in _plan_messages():
+        assert starts_with_header_and_string(msg_type, "plan_id"), msg_type.__name__
+        msg = msg_type(plan_id=plan_id)
+        msg.header.frame_id = frame
+        msg.header.stamp.sec = 7
+        assert string_after_header(serialize_message(msg)) == plan_id
+
+
+def test_types_without_a_leading_header_and_plan_id_are_told_apart() -> None:
+    from incision_msgs_py.msg import PlannerSession, WorkerStatus
+    from visualization_msgs.msg import MarkerArray
+
+    from incision_planner.bag.cdr import starts_with_header_and_string
+
+    # WorkerStatus: header then `worker`; PlannerSession: header then `session_id`; no header at all
+    assert not starts_with_header_and_string(WorkerStatus, "plan_id")
+    assert not starts_with_header_and_string(PlannerSession, "plan_id")
+    assert not starts_with_header_and_string(MarkerArray, "plan_id")
+    assert not starts_with_header_and_string(JointState, "plan_id")
+
+
+def test_a_truncated_header_string_is_refused() -> None:
+    from incision_msgs_py.msg import RolloutJob
+
+    from incision_planner.bag.cdr import string_after_header
+
+    msg = RolloutJob(plan_id="plan_1")
+    raw = bytes(serialize_message(msg))
+    with pytest.raises(CdrError, match="no header and string"):
+        string_after_header(raw[:14])

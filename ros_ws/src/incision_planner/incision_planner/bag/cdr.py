@@ -33,7 +33,8 @@ from rosidl_parser.definition import (
 
 from .errors import CdrError
 
-__all__ = ["cdr_size", "exact_joint_state", "serialize_exact", "trim_cdr"]
+__all__ = ["cdr_size", "exact_joint_state", "serialize_exact", "starts_with_header_and_string",
+           "string_after_header", "trim_cdr"]
 
 _ENCAPSULATION_HEADER_SIZE = 4
 _CDR_LE = b"\x00\x01"
@@ -208,6 +209,39 @@ def trim_cdr(data: bytes, msg_type: type) -> bytes:
 _U32 = struct.Struct("<I")
 
 
+def _string_at(raw: bytes, pos: int) -> tuple[str, int]:
+    """The CDR string whose uint32 length (NUL included) is at payload offset ``pos`` (4-aligned) of ``raw``,
+    and the payload offset just past its NUL."""
+    base = _ENCAPSULATION_HEADER_SIZE
+    (length,) = _U32.unpack_from(raw, base + pos)
+    if length < 1 or base + pos + 4 + length > len(raw):
+        raise struct.error(f"a string of {length} bytes at offset {pos} overruns the buffer")
+    return raw[base + pos + 4: base + pos + 3 + length].decode("utf-8"), pos + 4 + length
+
+
+def starts_with_header_and_string(msg_type: type, name: str) -> bool:
+    """Whether the rosidl message type's first two fields are ``std_msgs/Header header`` and ``string <name>``
+    (then :func:`string_after_header` reads that string from its CDR)."""
+    leading = list(msg_type.get_fields_and_field_types().items())[:2]  # type: ignore[attr-defined]
+    return leading == [("header", "std_msgs/Header"), (name, "string")]
+
+
+def string_after_header(data: bytes) -> str:
+    """The string field right after the leading ``std_msgs/Header`` of a message's CDR ``data`` (a recorder's
+    ``plan_id``, see :func:`starts_with_header_and_string`), read from the bytes without deserializing.
+
+    The layout: stamp (int32, uint32), frame_id (string), then the string, 4-aligned. Raises CdrError when
+    ``data`` does not hold one.
+    """
+    raw = bytes(data)
+    _check_encapsulation(raw)
+    try:
+        _, end = _string_at(raw, 8)
+        return _string_at(raw, (end + 3) & ~3)[0]
+    except (struct.error, UnicodeDecodeError) as error:
+        raise CdrError(f"no header and string in this CDR ({len(raw)} bytes): {error}") from None
+
+
 def exact_joint_state(data: bytes) -> tuple[bytes, str]:
     """A sensor_msgs/JointState's CDR ``data`` cut to its exact length, padding zeroed (as :func:`exact_cdr`),
     and its ``header.frame_id``, read from the bytes without deserializing (a recorder's high-rate streams).
@@ -220,10 +254,7 @@ def exact_joint_state(data: bytes) -> tuple[bytes, str]:
     layout = _Layout()
     base = _ENCAPSULATION_HEADER_SIZE
     try:
-        layout.pos = 8  # stamp
-        (length,) = _U32.unpack_from(raw, base + layout.pos)
-        frame_id = raw[base + layout.pos + 4: base + layout.pos + 3 + length].decode("utf-8")
-        layout.pos += 4 + length
+        frame_id, layout.pos = _string_at(raw, 8)  # after the stamp
         layout.align(4)
         (names,) = _U32.unpack_from(raw, base + layout.pos)
         layout.pos += 4

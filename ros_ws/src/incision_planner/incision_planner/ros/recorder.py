@@ -7,13 +7,22 @@ arrived for ``quiet_s``, then draws the plan's report next to it. It says so on 
 (RecordingStatus, latched): when a bag fails (the recording of that plan stops, the plan goes on), when it is
 closed, and when the report is written.
 
-Raw subscriptions to every topic of the graph deliver the serialized messages as they travelled; they are written
-trimmed to their exact CDR length (which independent readers such as rosbags require). The latest message of
-each latched scene topic is kept, so a bag starts with the scene its plan used. The JointState streams are
-subscribed only while a bag is open (the workers keep a transient-local history, so nothing published just
-before is lost), and every message that names its plan (``plan_id``, or a JointState's ``<plan_id>/...`` frame)
-goes only to that plan's bag. A single-threaded executor: rclpy's multi-threaded one dispatches a stream about
-8x slower (measured here: 1.2k vs 10k messages/s).
+Raw subscriptions to every topic of the graph deliver the serialized messages as they travelled. The JointState
+streams (read from their bytes), the plan scene and the plan's result (deserialized: the recorder reads them) are
+written cut to their exact CDR length with zeroed padding (bag/cdr.py). Every other message is written as it
+came, as rosbag2's own recorder writes it: the writer's CDR payload padded to a multiple of 4 bytes (at most 3
+bytes after its last field, which readers such as rosbags accept; tests/test_graph.py reads every message of a
+recorded bag back against its exact CDR), its owner read from its bytes (the ``plan_id`` after its header).
+Deserializing and walking each of a plan's ~1000 markers, rankings, jobs and results in Python to trim those 3
+bytes took the recorder ~23 s of CPU per 60-candidate plan here, on the cores the workers needed.
+
+The latest message of each latched scene topic is kept, so a bag starts with the scene its plan used. The
+JointState streams are subscribed from the start, like every other topic: a reader created when a bag
+opens joins the workers' transient-local histories late, and Fast DDS then delivered only part of the earlier
+plans' history and none of the new plan's states (measured: the second and third recorded plans of one graph got
+0 of 3000 candidate states, their bags closed as complete). Every message that names its plan goes only to that
+plan's bag. A single-threaded executor: rclpy's multi-threaded one dispatches a stream about 8x slower (measured
+here: 1.2k vs 10k messages/s).
 """
 
 from __future__ import annotations
@@ -36,7 +45,14 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState, PointCloud2
 
-from ..bag.cdr import exact_cdr, exact_joint_state, serialize_exact, trim_cdr
+from ..bag.cdr import (
+    exact_cdr,
+    exact_joint_state,
+    serialize_exact,
+    starts_with_header_and_string,
+    string_after_header,
+    trim_cdr,
+)
 from ..bag.errors import BagError
 from ..bag.writer import UNBOUNDED, BagLimits, BagWriter, message_type_name
 from ..planning.session import Trajectory
@@ -48,11 +64,13 @@ from .runtime import spin_node
 
 # Everything a plan's bag holds: the topic table.
 RECORDED = topics.RECORDED
-# High-rate streams: subscribed only while a plan is being recorded.
+# High-rate streams: their owner is read from the bytes (no deserializing).
 _JOINT_STATE_STREAMS = {t.name for t in RECORDED if t.stream and t.type is JointState}
 # State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
 _LATCHED_TOPICS = {t.name for t in RECORDED if t.qos.durability == topics.LATCHED.durability and t.qos.depth <= 16}
 _SCENE_AND_ROBOT = {t.name for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIPTION}  # a bag starts with them
+# Topics whose messages name their plan in a ``plan_id`` right after the header (read from the bytes).
+_PLAN_ID_AFTER_HEADER = {t.name for t in RECORDED if starts_with_header_and_string(t.type, "plan_id")}
 
 
 @dataclass(frozen=True)
@@ -102,12 +120,10 @@ class RecorderNode(Node):
         self._clouds: dict[tuple[str, str], PointCloud2] = {}
         self._types = {t.name: t.type for t in RECORDED}
         self._qos = {t.name: t.qos for t in RECORDED}
-        self._stream_subscriptions: list[Any] = []
         self._reports: list[threading.Thread] = []
         self._ticks = 0
         for topic in RECORDED:
-            if not topic.stream:
-                self._subscribe(topic.name, topic.type)
+            self._subscribe(topic.name, topic.type)
         self._status = self.create_publisher(RecordingStatus, topics.RECORDING, topics.PLAN_SCENE_QOS)
         self.create_service(RecordPlan, "~/record", self._on_record)
         self.create_timer(0.05, self._close_finished)
@@ -132,16 +148,19 @@ class RecorderNode(Node):
         if not self._plans:
             return
         msg: Any = None
+        frame_id = ""
         if topic in _JOINT_STATE_STREAMS:  # the bulk of a plan: its owner and exact bytes without deserializing
             exact, frame_id = exact_joint_state(data)
-            owner = frame_id.split("/", 1)[0]
+            owner: str | None = frame_id.split("/", 1)[0]
         elif scene is not None:  # a bag's plan scene holds its cloud, whichever plan scene carried it
-            msg, frame_id, owner = scene, "", scene.plan_id
+            msg, owner = scene, scene.plan_id
             exact = serialize_exact(scene) if filled else exact_cdr(scene, data)
-        else:
-            msg, frame_id = deserialize_message(bytes(data), self._types[topic]), ""
-            exact = exact_cdr(msg, data)
-            owner = getattr(msg, "plan_id", None)
+        elif topic == topics.PLAN_RESULT:  # one per plan, and the report's: read
+            msg = deserialize_message(bytes(data), PlanResult)
+            exact, owner = exact_cdr(msg, data), msg.plan_id
+        else:  # as it travelled (see the module's docstring); its plan from its bytes, if it names one
+            exact = bytes(data)
+            owner = string_after_header(exact) if topic in _PLAN_ID_AFTER_HEADER else None
         for plan_id in [p for p in self._plans if not owner or owner == p]:
             self._write(plan_id, topic, exact, now)
         recording = self._plans.get(owner) if owner else None
@@ -206,8 +225,6 @@ class RecorderNode(Node):
             bag.close()
             raise
         self._plans[plan_id] = _Recording(bag=bag, last_owned=time.monotonic())
-        if not self._stream_subscriptions:
-            self._stream_subscriptions = [self._subscribe(t.name, t.type) for t in RECORDED if t.stream]
         for topic, (data, stamp) in sorted(self._last_latched.items(), key=lambda item: item[1][1]):
             if topic in _SCENE_AND_ROBOT and plan_id in self._plans:
                 self._write(plan_id, topic, trim_cdr(data, self._types[topic]), stamp)
@@ -232,10 +249,6 @@ class RecorderNode(Node):
     def _close(self, plan_id: str, complete: bool, message: str) -> None:
         """Close the plan's bag, say so, and draw its report (in the background) when the bag is complete."""
         recording = self._plans.pop(plan_id)
-        if not self._plans:  # nothing recorded any more: stop receiving the high-rate streams
-            for subscription in self._stream_subscriptions:
-                self.destroy_subscription(subscription)
-            self._stream_subscriptions = []
         try:
             recording.bag.close()
         except BagError as error:
