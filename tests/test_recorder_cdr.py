@@ -89,3 +89,23 @@ def test_a_truncated_header_string_is_refused() -> None:
     raw = bytes(serialize_message(msg))
     with pytest.raises(CdrError, match="no header and string"):
         string_after_header(raw[:14])
+
+
+# A worker's JointStates, serialized with numpy: the bytes of rclpy's serialization of the same messages.
+@pytest.mark.parametrize("shape", SHAPES, ids=[s[0] or "empty" for s in SHAPES])
+def test_joint_state_cdrs_equal_rclpys_serialization(shape) -> None:
+    import numpy as np
+
+    from incision_planner.bag.cdr import joint_state_cdrs, serialize_exact
+
+    frame, names = shape[0], shape[1]
+    stamps = np.array([0, 10_000_000, 2_500_000_000, 1_999_999_999_999])  # s and ns parts, past one second
+    positions = np.arange(len(stamps) * len(names), dtype=float).reshape(len(stamps), len(names)) * 0.25 - 1.0
+    got = joint_state_cdrs(frame, names, stamps, positions)
+    assert len(got) == len(stamps)
+    for data, stamp, q in zip(got, stamps, positions, strict=True):
+        msg = JointState(name=names, position=[float(x) for x in q])
+        msg.header.frame_id = frame
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(stamp // 10**9), int(stamp % 10**9)
+        assert data == serialize_exact(msg)
+        assert exact_joint_state(data) == (data, frame)

@@ -18,8 +18,10 @@ deterministic.
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from rosidl_parser.definition import (
     AbstractNestedType,
@@ -33,7 +35,7 @@ from rosidl_parser.definition import (
 
 from .errors import CdrError
 
-__all__ = ["cdr_size", "exact_joint_state", "serialize_exact", "starts_with_header_and_string",
+__all__ = ["cdr_size", "exact_joint_state", "joint_state_cdrs", "serialize_exact", "starts_with_header_and_string",
            "string_after_header", "trim_cdr"]
 
 _ENCAPSULATION_HEADER_SIZE = 4
@@ -272,3 +274,46 @@ def exact_joint_state(data: bytes) -> tuple[bytes, str]:
     except (struct.error, UnicodeDecodeError) as error:
         raise CdrError(f"not a JointState's CDR ({len(raw)} bytes): {error}") from None
     return _cut(raw, layout, "JointState"), frame_id
+
+
+def _cdr_string(text: str, pos: int) -> tuple[bytes, int]:
+    """A CDR string at payload offset ``pos``: its alignment padding (zeros), uint32 length (NUL included), the
+    UTF-8 bytes and the NUL; and the offset past it."""
+    pad = -pos % 4
+    data = text.encode("utf-8") + b"\x00"
+    return bytes(pad) + _U32.pack(len(data)) + data, pos + pad + 4 + len(data)
+
+
+def joint_state_cdrs(frame_id: str, names: Sequence[str], stamps_ns: np.ndarray, positions: np.ndarray
+                     ) -> list[bytes]:
+    """The exact CDR (as :func:`serialize_exact` gives it) of one ``sensor_msgs/JointState`` per row: the frame
+    ``frame_id``, the joint ``names``, the stamp ``stamps_ns`` (K,) int ns and the positions ``positions``
+    (K, len(names)) rad; no velocities or efforts. Built with numpy from one template, for a worker that
+    publishes a rollout's K states as serialized messages (rclpy's per-message conversion cost ~10x more).
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+    q = np.asarray(positions, dtype="<f8").reshape(len(stamps), len(names))
+    head = [bytes(8)]  # the stamp, filled per row
+    pos = 8
+    frame, pos = _cdr_string(frame_id, pos)
+    head.append(frame)
+    head.append(bytes(-pos % 4) + _U32.pack(len(names)))
+    pos += -pos % 4 + 4
+    for name in names:
+        block, pos = _cdr_string(name, pos)
+        head.append(block)
+    head.append(bytes(-pos % 4) + _U32.pack(len(names)))  # position count
+    pos += -pos % 4 + 4
+    if len(names):
+        head.append(bytes(-pos % 8))
+        pos += -pos % 8
+    values_at = pos
+    pos += 8 * len(names)
+    tail = bytes(-pos % 4) + bytes(8)  # velocity and effort: empty sequences
+    template = np.frombuffer(_CDR_LE + b"\x00\x00" + b"".join(head) + bytes(8 * len(names)) + tail, np.uint8)
+    rows = np.tile(template, (len(stamps), 1))
+    base = _ENCAPSULATION_HEADER_SIZE
+    rows[:, base:base + 4] = (stamps // 1_000_000_000).astype("<i4").view(np.uint8).reshape(-1, 4)
+    rows[:, base + 4:base + 8] = (stamps % 1_000_000_000).astype("<u4").view(np.uint8).reshape(-1, 4)
+    rows[:, base + values_at:base + values_at + 8 * len(names)] = q.view(np.uint8).reshape(len(stamps), -1)
+    return [row.tobytes() for row in rows]
