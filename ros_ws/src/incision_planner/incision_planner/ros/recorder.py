@@ -17,11 +17,14 @@ Deserializing and walking each of a plan's ~1000 markers, rankings, jobs and res
 bytes took the recorder ~23 s of CPU per 60-candidate plan here, on the cores the workers needed.
 
 The latest message of each latched scene topic is kept, so a bag starts with the scene its plan used. The
-JointState streams are subscribed from the start, like every other topic: a reader created when a bag
-opens joins the workers' transient-local histories late, and Fast DDS then delivered only part of the earlier
-plans' history and none of the new plan's states (measured: the second and third recorded plans of one graph got
-0 of 3000 candidate states, their bags closed as complete). Every message that names its plan goes only to that
-plan's bag. A single-threaded executor: rclpy's multi-threaded one dispatches a stream about 8x slower (measured
+JointState streams are subscribed only while a bag is open (receiving a 60-candidate plan's ~30k states costs
+the recorder seconds of CPU that an unrecorded plan's workers need; the workers publish their candidates' states
+only while someone subscribes), and volatile: a transient-local reader created when a bag opens joined the
+workers' histories late, and Fast DDS then delivered only part of the earlier plans' history and none of the new
+plan's states (measured: the second and third recorded plans of one graph got 0 of 3000 candidate states, their
+bags closed as complete). A bag's opening returns once the stream readers have matched every publisher the graph
+shows, so the plan's jobs, and its states, come after. Every message that names its plan goes only to that plan's
+bag. A single-threaded executor: rclpy's multi-threaded one dispatches a stream about 8x slower (measured
 here: 1.2k vs 10k messages/s).
 """
 
@@ -41,7 +44,7 @@ import numpy as np
 from incision_msgs_py.msg import PlanResult, PlanScene, RecordingStatus
 from incision_msgs_py.srv import RecordPlan
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState, PointCloud2
 
@@ -81,6 +84,7 @@ class RecorderConfig:
     quiet_s : a plan's bag closes once its PlanResult is in and no message of the plan has arrived for this long, s.
     max_wait_s : ... or, cut short (``bag_complete`` false), this long after its PlanResult while its messages
         still arrive, s (generous: on a loaded machine the recorder may trail a plan by minutes).
+    match_wait_s : at most this long, a bag's opening waits for its stream readers to match the workers, s.
     max_bag_bytes, min_free_bytes : every bag's disk bounds (:class:`..bag.writer.BagLimits`, 0 = none): reaching
         one stops that plan's recording, and its status says so (the planner's parameters of the same names).
     """
@@ -88,6 +92,7 @@ class RecorderConfig:
     write_report: bool = True
     quiet_s: float = 0.5
     max_wait_s: float = 900.0
+    match_wait_s: float = 2.0
     max_bag_bytes: int = 0
     min_free_bytes: int = 0
 
@@ -121,21 +126,35 @@ class RecorderNode(Node):
         self._types = {t.name: t.type for t in RECORDED}
         self._qos = {t.name: t.qos for t in RECORDED}
         self._reports: list[threading.Thread] = []
+        self._stream_subscriptions: list[tuple[str, Any]] = []
         self._ticks = 0
         for topic in RECORDED:
-            self._subscribe(topic.name, topic.type)
+            if not topic.stream:
+                self._subscribe(topic.name, topic.type)
         self._status = self.create_publisher(RecordingStatus, topics.RECORDING, topics.PLAN_SCENE_QOS)
         self.create_service(RecordPlan, "~/record", self._on_record)
         self.create_timer(0.05, self._close_finished)
 
     # ------------------------------------------------------------------ receiving
-    def _subscribe(self, name: str, msg_type: type) -> Any:
+    def _subscribe(self, name: str, msg_type: type, volatile: bool = False) -> Any:
         qos = self._qos[name]
         # A deep reader queue: the recorder must not lose messages while it is behind (latched topics have
         # writer depth 1, but a burst of markers must still be recorded one by one).
         deep = QoSProfile(history=qos.history, depth=max(qos.depth, 5000), reliability=qos.reliability,
-                          durability=qos.durability)
+                          durability=DurabilityPolicy.VOLATILE if volatile else qos.durability)
         return self.create_subscription(msg_type, name, lambda data: self._receive(name, data), deep, raw=True)
+
+    def _subscribe_streams(self) -> None:
+        """Subscribe to the JointState streams (volatile, see the module's docstring) and wait, at most
+        ``match_wait_s``, until each reader has matched every publisher of its stream that the graph shows."""
+        if self._stream_subscriptions:
+            return
+        self._stream_subscriptions = [(t.name, self._subscribe(t.name, t.type, volatile=True))
+                                      for t in RECORDED if t.stream]
+        deadline = time.monotonic() + self.config.match_wait_s
+        while time.monotonic() < deadline and any(
+                sub.get_publisher_count() < self.count_publishers(name) for name, sub in self._stream_subscriptions):
+            time.sleep(0.01)  # discovery runs in the middleware's threads
 
     def _receive(self, topic: str, data: bytes) -> None:
         now = time.time_ns()
@@ -225,6 +244,7 @@ class RecorderNode(Node):
             bag.close()
             raise
         self._plans[plan_id] = _Recording(bag=bag, last_owned=time.monotonic())
+        self._subscribe_streams()
         for topic, (data, stamp) in sorted(self._last_latched.items(), key=lambda item: item[1][1]):
             if topic in _SCENE_AND_ROBOT and plan_id in self._plans:
                 self._write(plan_id, topic, trim_cdr(data, self._types[topic]), stamp)
@@ -249,6 +269,10 @@ class RecorderNode(Node):
     def _close(self, plan_id: str, complete: bool, message: str) -> None:
         """Close the plan's bag, say so, and draw its report (in the background) when the bag is complete."""
         recording = self._plans.pop(plan_id)
+        if not self._plans:  # nothing recorded any more: stop receiving the high-rate streams
+            for _, subscription in self._stream_subscriptions:
+                self.destroy_subscription(subscription)
+            self._stream_subscriptions = []
         try:
             recording.bag.close()
         except BagError as error:

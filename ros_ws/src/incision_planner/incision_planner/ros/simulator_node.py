@@ -55,7 +55,8 @@ _HOLD_S = 10.0
 @dataclass(frozen=True)
 class SimulatorConfig:
     """engine : "fast" or "reference".  heartbeat_period_s : s.
-    publish_joint_states : publish each candidate's trajectory (the optimum's is always published).
+    publish_joint_states : publish each candidate's trajectory while a reader subscribes (the optimum's is
+        always published).
     scene_wait_s : how long a job waits for its plan scene to arrive.
     cache_plans : plan scenes kept, least recently used dropped first (>= the planner's max_plans)."""
 
@@ -234,9 +235,12 @@ class SimulatorNode(Node):
                 if len(result.joint_positions):
                     self._trace_markers.publish(trace_markers(entry.frame_id, entry.chain, result.joint_positions,
                                                               point))
-            elif self.config.publish_joint_states and not (job.perturbed or job.at_base):
+            elif self.config.publish_joint_states and not (job.perturbed or job.at_base) \
+                    and self._joints.get_subscription_count() > 0:
                 # Not a study job's: a draw moves the anatomy, never the robot, so its joint states are the
                 # nominal candidate's again; a study's bag holds every job's result, not B x K trajectories.
+                # Only to a reader (a recorder with a bag open, a viewer): ~30k states a plan cost CPU to publish
+                # and to take.
                 self._publish_trajectory(self._joints, f"{job.plan_id}/candidate_{job.candidate_id}", names,
                                          result.times, result.joint_positions)
             msg = rollout_result_to_msg(job, self.worker, result)
