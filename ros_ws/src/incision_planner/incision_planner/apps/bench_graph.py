@@ -86,7 +86,7 @@ class _Watch:
 
     def stages(self, plan_id: str, called: float, answered: float) -> dict[str, float]:
         """Where a plan's time went, s: call -> first job (dispatch), -> last result (rollouts, streams and
-        results through DDS), -> complete ranking (scorer), -> answer (the optimum's re-run and its trajectory)."""
+        results through DDS), -> complete ranking (scorer), -> answer (the optimum's re-run)."""
         job, results, ranked = self.first_job[plan_id], self.all_results[plan_id], self.ranked[plan_id]
         return {"dispatch_s": job - called, "rollouts_s": results - job, "scoring_s": ranked - results,
                 "optimum_and_answer_s": answered - ranked}
