@@ -229,7 +229,8 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
         notes["graph_stages_note"] = (
             "medians of the plans' stages as the bench client sees their messages: call -> first job "
             "(dispatch_s), -> last accepted result (rollouts_s), -> the scorer's complete ranking (scoring_s), "
-            "-> the answer (optimum_and_answer_s: the optimum's re-run, which publishes its trajectory, and its result)")
+            "-> the answer (optimum_and_answer_s: the optimum's re-run, which publishes its trajectory, then its "
+            "result)")
         notes["recorded"] = bench_graph.medians(bench_graph.plan_times(2, record=True))
     return {"plan_s": result, **notes}
 
