@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
@@ -294,7 +295,9 @@ def failed_result_msg(job: RolloutJob, worker: str, why: str) -> RolloutResultMs
 def set_sets(msg: RolloutResultMsg, sets: Mapping[str, Sequence[float] | np.ndarray]) -> None:
     """Put per-step sets into a result: names in order, values set after set (each of steps_done values)."""
     msg.set_names = list(sets)
-    msg.set_values = np.concatenate([np.asarray(v, dtype=float) for v in sets.values()]).tolist() if sets else []
+    # array('d'): rclpy takes it as it is, a list it checks element by element (25k values: 6 ms against 0.1 ms)
+    values = np.concatenate([np.asarray(v, dtype=float) for v in sets.values()]) if sets else np.zeros(0)
+    msg.set_values = array.array("d", values.tobytes())
 
 
 def sets_of(msg: RolloutResultMsg) -> dict[str, np.ndarray]:

@@ -2,8 +2,10 @@
 
 The planner asks it to open a plan's bag (service ``/<node>/record``, incision_msgs_py/srv/RecordPlan) before the
 plan starts, and answers its caller as soon as the plan is scored: the recorder, off the answer's path, drains the
-plan's traffic into the bag, closes it once the plan's PlanResult has arrived and no message of the plan has
-arrived for ``quiet_s``, then draws the plan's report next to it. It says so on :data:`topics.RECORDING`
+plan's traffic into the bag, closes it once the plan's PlanResult and the rollout result of each of its candidates
+have arrived and no message of the plan has arrived for ``quiet_s`` (complete; without a candidate's result
+``result_wait_s`` after the PlanResult, cut short: a worker the recorder discovered late delivers its latched
+results once matched), then draws the plan's report next to it. It says so on :data:`topics.RECORDING`
 (RecordingStatus, latched): when a bag fails (the recording of that plan stops, the plan goes on), when it is
 closed, and when the report is written.
 
@@ -41,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from incision_msgs_py.msg import PlanResult, PlanScene, RecordingStatus
+from incision_msgs_py.msg import PlanResult, PlanScene, RecordingStatus, RolloutResult
 from incision_msgs_py.srv import RecordPlan
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -85,6 +87,8 @@ class RecorderConfig:
     max_wait_s : ... or, cut short (``bag_complete`` false), this long after its PlanResult while its messages
         still arrive, s (generous: on a loaded machine the recorder may trail a plan by minutes).
     match_wait_s : at most this long, a bag's opening waits for its stream readers to match the workers, s.
+    result_wait_s : a drained bag that still lacks a candidate's rollout result is cut short this long after its
+        PlanResult, s.
     max_bag_bytes, min_free_bytes : every bag's disk bounds (:class:`..bag.writer.BagLimits`, 0 = none): reaching
         one stops that plan's recording, and its status says so (the planner's parameters of the same names).
     """
@@ -93,6 +97,7 @@ class RecorderConfig:
     quiet_s: float = 0.5
     max_wait_s: float = 900.0
     match_wait_s: float = 2.0
+    result_wait_s: float = 30.0
     max_bag_bytes: int = 0
     min_free_bytes: int = 0
 
@@ -111,6 +116,12 @@ class _Recording:
     scene: PlanScene | None = None
     result: PlanResult | None = None
     optimum: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns -> joint positions (n + m,) rad
+    candidates: set[int] = field(default_factory=set)  # the candidate ids of the rollout results written
+
+    def missing_results(self) -> list[int]:
+        """The candidates of the plan's result whose rollout result the bag does not hold (yet)."""
+        assert self.result is not None
+        return sorted({score.candidate_id for score in self.result.candidates} - self.candidates)
 
 
 class RecorderNode(Node):
@@ -190,6 +201,8 @@ class RecorderNode(Node):
             recording.result, recording.answered_at = msg, recording.last_owned
         elif topic == topics.PLAN_SCENE:
             recording.scene = msg
+        elif topic == topics.RESULTS:  # a bag is complete with every candidate's result (see _close_finished)
+            recording.candidates.add(deserialize_message(exact, RolloutResult).candidate_id)
         elif topic == topics.OPTIMAL_JOINT_STATES and frame_id.endswith("/optimum"):
             state = deserialize_message(exact, JointState)
             recording.optimum[state.header.stamp.sec * 1_000_000_000 + state.header.stamp.nanosec] = np.array(
@@ -259,8 +272,15 @@ class RecorderNode(Node):
         for plan_id, recording in list(self._plans.items()):
             if recording.answered_at is None:
                 continue
-            if now - recording.last_owned >= self.config.quiet_s and self._ticks - recording.last_owned_tick >= 3:
+            quiet = now - recording.last_owned >= self.config.quiet_s and self._ticks - recording.last_owned_tick >= 3
+            missing = recording.missing_results()
+            if quiet and not missing:
                 self._close(plan_id, complete=True, message="")
+            elif quiet and now - recording.answered_at >= self.config.result_wait_s:
+                # The worker's latched results come once the recorder has matched it (a worker discovered late)
+                self._close(plan_id, complete=False, message=(
+                    f"the bag lacks the rollout results of candidates {missing[:10]} "
+                    f"{self.config.result_wait_s:g} s after the plan's result"))
             elif now - recording.answered_at >= self.config.max_wait_s:  # still behind: say the bag is cut short
                 self._close(plan_id, complete=False, message=(
                     f"recording stopped {self.config.max_wait_s:g} s after the plan's result with its traffic still "
