@@ -317,6 +317,30 @@ def _trajectory_for(scene: Scene, dt: float, steps: int) -> tuple[DesiredTraject
     return _TRAJECTORIES.get(key, make)  # type: ignore[return-value]
 
 
+_WORK = threading.local()
+_WORK_SIZES = 4  # (chain, cloud) sizes whose work arrays a thread keeps
+
+
+def _work_for(n: int, m: int, cap: int) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...], np.ndarray,
+                                                  np.ndarray]:
+    """This thread's work arrays of the compiled rollout, ``(W, RW, buf_p, buf_d)``, made once per thread and
+    size and reset to their fresh state (:func:`.fast_kernels.reset_workspace`): the kernel allocates nothing,
+    and a candidate does not fault in the cull buffers' pages again (``buf_p`` (m + 1, 3, cap), ``buf_d``
+    (m + 1, cap): every entry the rollout reads it has written, so they are not reset)."""
+    cache: dict[tuple[int, int, int], tuple[tuple[np.ndarray, ...], ...]] = _WORK.__dict__.setdefault("sizes", {})
+    key = (n, m, cap)
+    if key not in cache:
+        if len(cache) >= _WORK_SIZES:
+            cache.clear()
+        fresh_w, fresh_rw = fk.make_workspace(n, m), fk.make_rollout_workspace(n, m)
+        cache[key] = (fresh_w, fresh_rw, tuple(a.copy() for a in fresh_w), tuple(a.copy() for a in fresh_rw),
+                      (np.zeros((m + 1, 3, cap)), np.zeros((m + 1, cap))))
+    fresh_w, fresh_rw, W, RW, (buf_p, buf_d) = cache[key]
+    fk.reset_workspace(W, fresh_w)
+    fk.reset_workspace(RW, fresh_rw)
+    return W, RW, buf_p, buf_d
+
+
 # ------------------------------------------------------------------------------------------- the engine
 def _excluded(p_c: np.ndarray, outcome: Outcome, text: str, dof: int, started: float) -> RolloutResult:
     return RolloutResult(
@@ -392,9 +416,7 @@ def fast_rollout(
     n_records = (steps - 1) // settings.record_every + 1
     rec_q = np.zeros((n_records, dof))
     seg_hist = np.zeros((steps, m + 2, 3))
-    cap = max(1, len(cloud))
-    buf_p = np.zeros((m + 1, 3, cap))
-    buf_d = np.zeros((m + 1, cap))
+    W, RW, buf_p, buf_d = _work_for(n, m, max(1, len(cloud)))
     info = np.zeros(fk.INFO_SIZE)
     transient_steps = math.ceil(settings.transient_s / settings.dt)
     kernel_started = time.perf_counter()
@@ -402,7 +424,7 @@ def fast_rollout(
         q0, p_c, Z0, gains_arr, table, float(settings.dt), transient_steps, int(settings.record_every),
         float(settings.tip_error_bound), float(settings.rcm_error_bound),
         arrays.jR, arrays.jt, arrays.jax, arrays.jtype, n, arrays.frame_R, arrays.frame_t,
-        fk.make_workspace(n, m),
+        W, RW,
         float(rep.d_c), float(rep.d_0), float(rep.k_rep), *cloud.arrays, float(margin), buf_p, buf_d,
         np.asarray(scene.tumour_center, dtype=float).reshape(3), float(scene.tumour_radius),
         forces, k_delta, k_kappa, rec_q, seg_hist, info,

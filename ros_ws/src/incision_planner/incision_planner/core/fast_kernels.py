@@ -638,6 +638,29 @@ def make_workspace(n: int, m: int) -> tuple[np.ndarray, ...]:
     )
 
 
+def make_rollout_workspace(n: int, m: int) -> tuple[np.ndarray, ...]:
+    """The per-candidate state and scratch of :func:`rollout` beyond :func:`make_workspace`: ``q, qd, qdd``
+    (nj,), the cull state ``ref`` (m + 1, 2, 3) and ``cnt`` (m + 1,) int, the traversal / sort ``stack``
+    (256,) int, ``rinfo`` (5,), ``fout`` (4 + m,), the isotropy state ``JJ, V6, B6, T6`` (6, 6), ``ext``
+    (3, 6), ``piv`` (6,) int, ``xw`` (3,) and the fallback's ``lb`` (m + 1,), ``last`` (m + 1, 2, 3).
+    Made once per thread and reused (:func:`reset_workspace` restores it before each rollout)."""
+    nj = n + m
+    f = np.zeros
+    return (
+        f(nj), f(nj), f(nj), np.full((m + 1, 2, 3), np.nan), f(m + 1, np.int64), f(256, np.int64),  # q .. stack
+        f(5), f(4 + m), f((6, 6)), np.eye(6), f((6, 6)), f((6, 6)),  # rinfo fout JJ V6 B6 T6
+        np.full((3, 6), np.nan), f(6, np.int64), f(3), f(m + 1), f((m + 1, 2, 3)),  # ext piv xw lb last
+    )
+
+
+def reset_workspace(work: tuple[np.ndarray, ...], fresh: tuple[np.ndarray, ...]) -> None:
+    """Copy the arrays of ``fresh`` (as :func:`make_workspace` / :func:`make_rollout_workspace` made them)
+    over the reused ``work``, so that a rollout on ``work`` gives the result of one on new arrays, bit for bit
+    (the warm-started bases start at the identity, the cull and eigenvector markers at NaN)."""
+    for a, b in zip(work, fresh, strict=True):
+        np.copyto(a, b)
+
+
 # Acceptance bounds of the refined extreme eigenvalues of J_e J_e^T (relative): the residual bound gives an
 # eigenvalue within 1e-11 of each, the definiteness checks that none lies 1e-10 beyond them, so kappa is within
 # ~1e-10 of the exact one (the bench's equivalence bound on k_kappa is 1e-9). Beyond kappa ~ 100 the rounding of
@@ -944,13 +967,88 @@ def bvh_range(cloud, lo, hi, start, end, left, right, a, b, radius, out_pts, out
                 out_pts[2, k] = cloud[i, 2]
                 out_d[k] = d
                 k += 1
-    if k > 1:
-        srt = np.argsort(out_d[:k])
-        tmp_d = out_d[:k][srt]
-        tmp_p = out_pts[:, :k][:, srt]
-        out_d[:k] = tmp_d
-        out_pts[:, :k] = tmp_p
+    _sort_by_distance(out_d, out_pts, k, stack)
     return k
+
+
+_SMALL_SORT = 15  # numba's quicksort: partitions below this size are insertion-sorted
+
+
+@njit(cache=True, inline="always")
+def _swap_entries(d, p, i, j):
+    t = d[i]
+    d[i] = d[j]
+    d[j] = t
+    for c in range(3):
+        t = p[c, i]
+        p[c, i] = p[c, j]
+        p[c, j] = t
+
+
+@njit(cache=True)
+def _sort_by_distance(d, p, k, stack):
+    """Sort ``d[:k]`` ascending in place, permuting the columns ``p[:, :k]`` (3, cap) alike, without
+    allocating. The comparisons and swaps are those of numba's ``np.argsort`` (quicksort: median of three,
+    insertion sort below 15 entries), so ties keep the order ``np.argsort`` gave them and the summation order
+    of the forces is unchanged. ``stack`` (>= 200,) int scratch holds the pending partitions."""
+    if k < 2:
+        return
+    n = 1
+    stack[0] = 0
+    stack[1] = k - 1
+    while n > 0:
+        n -= 1
+        low = stack[2 * n]
+        high = stack[2 * n + 1]
+        while high - low >= _SMALL_SORT:
+            mid = (low + high) >> 1
+            if d[mid] < d[low]:
+                _swap_entries(d, p, low, mid)
+            if d[high] < d[mid]:
+                _swap_entries(d, p, high, mid)
+            if d[mid] < d[low]:
+                _swap_entries(d, p, low, mid)
+            pivot = d[mid]
+            _swap_entries(d, p, high, mid)
+            i = low
+            j = high - 1
+            while True:
+                while i < high and d[i] < pivot:
+                    i += 1
+                while j >= low and pivot < d[j]:
+                    j -= 1
+                if i >= j:
+                    break
+                _swap_entries(d, p, i, j)
+                i += 1
+                j -= 1
+            _swap_entries(d, p, i, high)
+            if high - i > i - low:  # push the larger part, go on with the smaller
+                if high > i:
+                    stack[2 * n] = i + 1
+                    stack[2 * n + 1] = high
+                    n += 1
+                high = i - 1
+            else:
+                if i > low:
+                    stack[2 * n] = low
+                    stack[2 * n + 1] = i - 1
+                    n += 1
+                low = i + 1
+        for i in range(low + 1, high + 1):  # insertion sort of d[low:high + 1]
+            v = d[i]
+            p0, p1, p2 = p[0, i], p[1, i], p[2, i]
+            j = i
+            while j > low and v < d[j - 1]:
+                d[j] = d[j - 1]
+                p[0, j] = p[0, j - 1]
+                p[1, j] = p[1, j - 1]
+                p[2, j] = p[2, j - 1]
+                j -= 1
+            d[j] = v
+            p[0, j] = p0
+            p[1, j] = p1
+            p[2, j] = p2
 
 
 @njit(cache=True)
@@ -1134,14 +1232,15 @@ def pressure_sum(seg_pts, center, rho):
 
 
 @njit(cache=True)
-def exact_min_distance(seg_hist, steps, cloud, lo, hi, start, end, left, right, slack, stack):
+def exact_min_distance(seg_hist, steps, cloud, lo, hi, start, end, left, right, slack, stack, lb, last):
     """Minimum over steps ``0..steps-1`` and links of the exact link-to-cloud distance, by bounded nearest
     queries; a link is skipped while (a lower bound at its last query) - (end-point displacement since) can
-    not beat the minimum so far. ``seg_hist`` : (N, m + 2, 3) end points per step."""
+    not beat the minimum so far. ``seg_hist`` : (N, m + 2, 3) end points per step; ``lb`` (m + 1,) and
+    ``last`` (m + 1, 2, 3) are scratch (the caller's, so that nothing is allocated)."""
     n_links = seg_hist.shape[1] - 1
     best = np.inf
-    lb = np.full(n_links, -np.inf)
-    last = np.zeros((n_links, 2, 3))
+    for k in range(n_links):
+        lb[k] = -np.inf
     for s in range(steps):
         for k in range(n_links):
             if lb[k] > -np.inf:
@@ -1167,7 +1266,7 @@ def exact_min_distance(seg_hist, steps, cloud, lo, hi, start, end, left, right, 
 # ----------------------------------------------------------------------------------------- the rollout
 @njit(cache=True, nogil=True)
 def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_bound, rcm_bound,
-            jR, jt, jax, jtype, n, frame_R, frame_t, W,
+            jR, jt, jax, jtype, n, frame_R, frame_t, W, RW,
             d_c, d_0, k_rep, cloud, lo, hi, start, end, left, right, margin, buf_p, buf_d,
             center, rho, forces, k_delta, k_kappa, rec_q, seg_hist, info):
     """The per-step loop of ``rollout.simulate_candidate`` for one candidate (same order and rules).
@@ -1177,25 +1276,16 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     desired state of every step. Results go to ``forces`` (N, 4 + m), ``k_delta``, ``k_kappa`` (N,),
     ``rec_q`` (records, nj) and ``info`` (see ``I_*``). Runs without the GIL (threads may run candidates
     in parallel; every array argument is the caller's own except the shared read-only ones).
+    ``W`` and ``RW`` are the work arrays of :func:`make_workspace` and :func:`make_rollout_workspace` as
+    :func:`reset_workspace` leaves them: nothing is allocated here.
     """
     steps = des.shape[0]
     nj = q0.shape[0]
     m = nj - n
-    q = q0.copy()
-    qd = np.zeros(nj)
-    qdd = np.zeros(nj)
+    q, qd, qdd, ref, cnt, stack, rinfo, fout, JJ, V6, B6, T6, ext, piv, xw, lb, last = RW
+    for i in range(nj):
+        q[i] = q0[i]
     n_links = m + 1
-    ref = np.full((n_links, 2, 3), np.nan)
-    cnt = np.zeros(n_links, np.int64)
-    stack = np.empty(256, np.int64)
-    rinfo = np.zeros(5)
-    fout = np.zeros(4 + m)
-    JJ = np.zeros((6, 6))
-    V6 = np.eye(6)
-    B6 = np.zeros((6, 6))
-    T6 = np.zeros((6, 6))
-    ext = np.full((3, 6), np.nan)
-    piv = np.zeros(6, np.int64)
     have_cloud = cloud.shape[0] > 0
     max_rcm = 0.0
     max_tip = 0.0
@@ -1208,7 +1298,6 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     rep_steps = 0  # steps whose repulsion was evaluated (they enter min_forbidden_distance)
     refreshes = 0
     visits = 0
-    xw = np.zeros(3)
     tmp = W[33]
     seg_pts = W[3]
     n_rec = 0
@@ -1276,7 +1365,8 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     fallback = 0
     if have_cloud and rep_steps > 0 and not resolved:
         # the links never came within R - margin of the cloud: the minimum needs exact nearest queries
-        min_dist = exact_min_distance(seg_hist, rep_steps, cloud, lo, hi, start, end, left, right, 1e-3, stack)
+        min_dist = exact_min_distance(seg_hist, rep_steps, cloud, lo, hi, start, end, left, right, 1e-3, stack,
+                                      lb, last)
         fallback = 1
     info[I_STATUS] = status
     info[I_DONE] = done
