@@ -523,7 +523,8 @@ def step_arrays(
     W = fk.make_workspace(arrays.n, arrays.m)
     out = np.zeros(arrays.n + arrays.m)
     rcm, tip, orient = fk.eval_step(
-        np.asarray(q, float), np.asarray(qdot, float), np.asarray(desired_row, float), np.asarray(p_c, float),
+        np.asarray(q, float), np.asarray(qdot, float), np.asarray(desired_row, float).reshape(1, 24), 0,
+        np.asarray(p_c, float),
         np.ascontiguousarray(Z0), np.asarray(gains, float), arrays.jR, arrays.jt, arrays.jax, arrays.jtype,
         arrays.n, arrays.frame_R, arrays.frame_t, W, out,
     )

@@ -299,8 +299,8 @@ def kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e):
 
 # ------------------------------------------------------------------------------------- admittance (7-15)
 @njit(cache=True)
-def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_t, W, out):
-    """The admittance model at ``(q, qd)`` for the desired state ``des`` (24,): eqs 7-15.
+def eval_step(q, qd, des, phi, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_t, W, out):
+    """The admittance model at ``(q, qd)`` for the desired state ``des[phi]`` (``des`` (N, 24)): eqs 7-15.
 
     Same quantities as ``AdmittanceModel.step`` with ``A_dot``, ``Z_dot`` and ``J_l_dot`` analytic:
 
@@ -322,17 +322,16 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
     r = n - 2
     kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e)
     pe0, pe1, pe2 = pts[m + 1, 0], pts[m + 1, 1], pts[m + 1, 2]
-    # wrist orientation R_w = Rb[n-1] @ frame_R[0]; B = [y_w z_w]
-    Rw = Rt  # scratch, overwritten below
+    # wrist orientation R_w = Rb[n-1] @ frame_R[0] (in Rt, free until R~ below); B = [y_w z_w]
     for a in range(3):
         for b in range(3):
             s = 0.0
             for c in range(3):
                 s += Rb[n - 1, a, c] * frame_R[0, c, b]
-            Rw[a, b] = s
-    y0, y1, y2 = Rw[0, 1], Rw[1, 1], Rw[2, 1]
-    z0, z1, z2 = Rw[0, 2], Rw[1, 2], Rw[2, 2]
-    x0, x1, x2 = Rw[0, 0], Rw[1, 0], Rw[2, 0]
+            Rt[a, b] = s
+    y0, y1, y2 = Rt[0, 1], Rt[1, 1], Rt[2, 1]
+    z0, z1, z2 = Rt[0, 2], Rt[1, 2], Rt[2, 2]
+    x0, x1, x2 = Rt[0, 0], Rt[1, 0], Rt[2, 0]
 
     # velocities of the joint frames (recursive): w = angular velocity of body j, od = velocity of o_j
     for j in range(nj):
@@ -360,10 +359,9 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
             zd[j, 2] = cz
             for a in range(3):
                 w[j, a] = w[j - 1, a] + z[j, a] * qd[j]
-    # tip Jacobian J_e (6, nj) and V_e
-    ve = vec  # (6,) V_e
+    # tip Jacobian J_e (6, nj) and V_e (in vec)
     for a in range(6):
-        ve[a] = 0.0
+        vec[a] = 0.0
     for i in range(nj):
         cx, cy, cz = _cross_into(z[i, 0], z[i, 1], z[i, 2], pe0 - o[i, 0], pe1 - o[i, 1], pe2 - o[i, 2])
         Je[0, i] = cx
@@ -373,8 +371,8 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
         Je[4, i] = z[i, 1]
         Je[5, i] = z[i, 2]
         for a in range(6):
-            ve[a] += Je[a, i] * qd[i]
-    ped0, ped1, ped2 = ve[0], ve[1], ve[2]
+            vec[a] += Je[a, i] * qd[i]
+    ped0, ped1, ped2 = vec[0], vec[1], vec[2]
     for i in range(nj):
         ax, ay, az = _cross_into(zd[i, 0], zd[i, 1], zd[i, 2], pe0 - o[i, 0], pe1 - o[i, 1], pe2 - o[i, 2])
         bx, by, bz = _cross_into(z[i, 0], z[i, 1], z[i, 2], ped0 - od[i, 0], ped1 - od[i, 1], ped2 - od[i, 2])
@@ -441,33 +439,31 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
             K[i, j] = s
             K[j, i] = s
     sym_eig_warm(K, Wv, Bk, X)  # X is free until below
-    sv = tmp[:r]  # singular values of M
     for a in range(r):
-        sv[a] = math.sqrt(Bk[a, a])
+        tmp[a] = math.sqrt(Bk[a, a])  # tmp[:r]: the singular values of M
     # Zm = W diag(1/s) W^T M
     for a in range(r):
         for j in range(n):
             s = 0.0
             for c in range(r):
                 s += Wv[c, a] * M[c, j]
-            X[a, j] = s / sv[a]  # X used as scratch (r, n) here
+            X[a, j] = s / tmp[a]  # X used as scratch (r, n) here
     for i in range(r):
         for j in range(n):
             s = 0.0
             for a in range(r):
                 s += Wv[i, a] * X[a, j]
             Zm[i, j] = s
-    # X = Z0 A^+ A_dot Z^T (r, r):  first T = A_dot Z^T (2, r), then Z0 A^+ T
-    t00 = tmp[r:r + 2 * r]  # (2 r) scratch: T[l, a] at t00[l * r + a]
+    # X = Z0 A^+ A_dot Z^T (r, r):  first T = A_dot Z^T (2, r) (T[l, a] in tmp[r + l r + a]), then Z0 A^+ T
     for l_ in range(2):
         for a in range(r):
             s = 0.0
             for c in range(n):
                 s += Ad[l_, c] * Zm[a, c]
-            t00[l_ * r + a] = s
+            tmp[r + l_ * r + a] = s  # T[l, a]
     for i in range(r):
         for a in range(r):
-            X[i, a] = ZAp[i, 0] * t00[a] + ZAp[i, 1] * t00[r + a]
+            X[i, a] = ZAp[i, 0] * tmp[r + a] + ZAp[i, 1] * tmp[2 * r + a]
     # Omega in the eigenbasis: Om' = W^T (X^T - X) W / (s_a + s_b), then Om = W Om' W^T
     for i in range(r):  # Om <- (X^T - X) W
         for b in range(r):
@@ -481,7 +477,7 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
             s = 0.0
             for i in range(r):
                 s += Wv[i, a] * Om[i, b]
-            s /= sv[a] + sv[b]
+            s /= tmp[a] + tmp[b]
             Bk[a, b] = s
             Bk[b, a] = -s
     for a in range(r):  # X[:, :r] <- Om' W^T (X is free now)
@@ -536,25 +532,25 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
         for b in range(3):
             s = 0.0
             for c in range(3):
-                s += R_e[a, c] * des[9 + 3 * b + c]  # R_d^T[c, b] = R_d[b, c]
-            Rt[a, b] = s  # R~ = R_e R_d^T  (Rw no longer needed)
+                s += R_e[a, c] * des[phi, 9 + 3 * b + c]  # R_d^T[c, b] = R_d[b, c]
+            Rt[a, b] = s  # R~ = R_e R_d^T  (R_w no longer needed)
     orientation_error_into(Rt, eq)
-    od0 = Rt[0, 0] * des[18] + Rt[0, 1] * des[19] + Rt[0, 2] * des[20]
-    od1 = Rt[1, 0] * des[18] + Rt[1, 1] * des[19] + Rt[1, 2] * des[20]
-    od2 = Rt[2, 0] * des[18] + Rt[2, 1] * des[19] + Rt[2, 2] * des[20]
-    odd0 = Rt[0, 0] * des[21] + Rt[0, 1] * des[22] + Rt[0, 2] * des[23]
-    odd1 = Rt[1, 0] * des[21] + Rt[1, 1] * des[22] + Rt[1, 2] * des[23]
-    odd2 = Rt[2, 0] * des[21] + Rt[2, 1] * des[22] + Rt[2, 2] * des[23]
-    cx, cy, cz = _cross_into(ve[3], ve[4], ve[5], od0, od1, od2)
-    te0 = pe0 - des[0]
-    te1 = pe1 - des[1]
-    te2 = pe2 - des[2]
-    rhs[0] = des[6] - d1 * (ve[0] - des[3]) - k1 * te0
-    rhs[1] = des[7] - d1 * (ve[1] - des[4]) - k1 * te1
-    rhs[2] = des[8] - d1 * (ve[2] - des[5]) - k1 * te2
-    rhs[3] = cx + odd0 - d2 * (ve[3] - od0) - k2 * eq[0]
-    rhs[4] = cy + odd1 - d2 * (ve[4] - od1) - k2 * eq[1]
-    rhs[5] = cz + odd2 - d2 * (ve[5] - od2) - k2 * eq[2]
+    od0 = Rt[0, 0] * des[phi, 18] + Rt[0, 1] * des[phi, 19] + Rt[0, 2] * des[phi, 20]
+    od1 = Rt[1, 0] * des[phi, 18] + Rt[1, 1] * des[phi, 19] + Rt[1, 2] * des[phi, 20]
+    od2 = Rt[2, 0] * des[phi, 18] + Rt[2, 1] * des[phi, 19] + Rt[2, 2] * des[phi, 20]
+    odd0 = Rt[0, 0] * des[phi, 21] + Rt[0, 1] * des[phi, 22] + Rt[0, 2] * des[phi, 23]
+    odd1 = Rt[1, 0] * des[phi, 21] + Rt[1, 1] * des[phi, 22] + Rt[1, 2] * des[phi, 23]
+    odd2 = Rt[2, 0] * des[phi, 21] + Rt[2, 1] * des[phi, 22] + Rt[2, 2] * des[phi, 23]
+    cx, cy, cz = _cross_into(vec[3], vec[4], vec[5], od0, od1, od2)
+    te0 = pe0 - des[phi, 0]
+    te1 = pe1 - des[phi, 1]
+    te2 = pe2 - des[phi, 2]
+    rhs[0] = des[phi, 6] - d1 * (vec[0] - des[phi, 3]) - k1 * te0
+    rhs[1] = des[phi, 7] - d1 * (vec[1] - des[phi, 4]) - k1 * te1
+    rhs[2] = des[phi, 8] - d1 * (vec[2] - des[phi, 5]) - k1 * te2
+    rhs[3] = cx + odd0 - d2 * (vec[3] - od0) - k2 * eq[0]
+    rhs[4] = cy + odd1 - d2 * (vec[4] - od1) - k2 * eq[1]
+    rhs[5] = cz + odd2 - d2 * (vec[5] - od2) - k2 * eq[2]
     # J_l = J_e blockdiag(Z^T, I) (6, r + m); J_l_dot nu = Jed_k Z^T nu1 + Je_k Zd^T nu1 + Jed_a qd_a
     for a in range(6):
         for b in range(r):
@@ -614,7 +610,7 @@ def eval_step(q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_
     rcm = math.sqrt(ex * ex + ey * ey + ez * ez)
     tip = math.sqrt(te0 * te0 + te1 * te1 + te2 * te2)
     orient = math.sqrt(eq[0] * eq[0] + eq[1] * eq[1] + eq[2] * eq[2])
-    # the shaft axis for the repulsion (Rw's scratch was reused for R~)
+    # the shaft axis for the repulsion (R_w's scratch was reused for R~)
     tmp[tmp.shape[0] - 3] = x0
     tmp[tmp.shape[0] - 2] = x1
     tmp[tmp.shape[0] - 1] = x2
@@ -670,35 +666,35 @@ _ISO_MARGIN = 1e-10
 
 
 @njit(cache=True)
-def _rayleigh(K, v, y):
-    """Rayleigh quotient ``rho = v^T K v`` of the unit ``v`` (k,) and the residual norm ``|K v - rho v|``
-    (``y`` (k,) scratch)."""
+def _rayleigh(K, V, iv, iy):
+    """Rayleigh quotient ``rho = v^T K v`` of the unit ``v = V[iv]`` (k,) and the residual norm
+    ``|K v - rho v|`` (row ``V[iy]`` scratch; rows by index, so that no view is taken)."""
     k = K.shape[0]
     rho = 0.0
     for a in range(k):
         s = 0.0
         for b in range(k):
-            s += K[a, b] * v[b]
-        y[a] = s
-        rho += v[a] * s
+            s += K[a, b] * V[iv, b]
+        V[iy, a] = s
+        rho += V[iv, a] * s
     res = 0.0
     for a in range(k):
-        d = y[a] - rho * v[a]
+        d = V[iy, a] - rho * V[iv, a]
         res += d * d
     return rho, math.sqrt(res)
 
 
 @njit(cache=True)
-def _inverse_iteration(K, v, S, piv, y):
-    """Refine the unit ``v`` (k,) towards the eigenvector of the symmetric ``K`` nearest its Rayleigh quotient
-    ``rho0``: two solves with ``K - rho0 I`` (one LU with partial pivoting in ``S`` (>= k, >= k), row swaps
+def _inverse_iteration(K, V, iv, iy, S, piv):
+    """Refine the unit ``v = V[iv]`` (k,) towards the eigenvector of the symmetric ``K`` nearest its Rayleigh
+    quotient ``rho0``: two solves with ``K - rho0 I`` (one LU with partial pivoting in ``S`` (>= k, >= k), row swaps
     in ``piv``). From the previous step's eigenvector (angle ``theta``) each solve multiplies the angle by
     ``~theta^2`` (``|lambda - rho0| / gap``), so from ``theta ~ 1e-4`` the result is the eigenvector to
     rounding (one solve leaves a residual ~``theta^3 gap``, above the caller's bound: measured, it never
     passes). Returns ``(rho, residual)`` of the refined
-    ``v`` (:func:`_rayleigh`)."""
+    ``v`` (:func:`_rayleigh`, row ``V[iy]`` its scratch)."""
     k = K.shape[0]
-    rho, _ = _rayleigh(K, v, y)
+    rho, _ = _rayleigh(K, V, iv, iy)
     scale = 0.0
     for a in range(k):
         scale = max(scale, abs(K[a, a]))
@@ -729,23 +725,23 @@ def _inverse_iteration(K, v, S, piv, y):
         for c in range(k):
             p = piv[c]
             if p != c:
-                t = v[c]
-                v[c] = v[p]
-                v[p] = t
+                t = V[iv, c]
+                V[iv, c] = V[iv, p]
+                V[iv, p] = t
         for r in range(k):
             for c in range(r):
-                v[r] -= S[r, c] * v[c]
+                V[iv, r] -= S[r, c] * V[iv, c]
         for r in range(k - 1, -1, -1):
             for c in range(r + 1, k):
-                v[r] -= S[r, c] * v[c]
-            v[r] /= S[r, r]
+                V[iv, r] -= S[r, c] * V[iv, c]
+            V[iv, r] /= S[r, r]
         nrm = 0.0
         for a in range(k):
-            nrm += v[a] * v[a]
+            nrm += V[iv, a] * V[iv, a]
         nrm = math.sqrt(nrm)
         for a in range(k):
-            v[a] /= nrm
-    return _rayleigh(K, v, y)
+            V[iv, a] /= nrm
+    return _rayleigh(K, V, iv, iy)
 
 
 @njit(cache=True)
@@ -796,8 +792,8 @@ def isotropy_warm(Je, JJ, V6, B6, T6, ext, piv):
             JJ[a, b] = s
             JJ[b, a] = s
     if not math.isnan(ext[0, 0]):
-        lmin, rmin = _inverse_iteration(JJ, ext[0], T6, piv, ext[2])
-        lmax, rmax = _inverse_iteration(JJ, ext[1], T6, piv, ext[2])
+        lmin, rmin = _inverse_iteration(JJ, ext, 0, 2, T6, piv)
+        lmax, rmax = _inverse_iteration(JJ, ext, 1, 2, T6, piv)
         if (lmin > 0.0 and rmin <= _ISO_RESIDUAL * lmin and rmax <= _ISO_RESIDUAL * lmax
                 and _shift_is_definite(JJ, lmin * (1.0 - _ISO_MARGIN), 1.0, T6)
                 and _shift_is_definite(JJ, lmax * (1.0 + _ISO_MARGIN), -1.0, T6)):
@@ -934,14 +930,15 @@ def _point_seg_dist(px, py, pz, a0, a1, a2, ab0, ab1, ab2, inv_ab2):
 
 
 @njit(cache=True)
-def bvh_range(cloud, lo, hi, start, end, left, right, a, b, radius, out_pts, out_d, stack):
-    """Cloud points within ``radius`` of the segment [a, b], with their distances, sorted by distance.
+def bvh_range(cloud, lo, hi, start, end, left, right, seg_pts, link, radius, out_pts, out_d, stack):
+    """Cloud points within ``radius`` of the segment [a, b] = ``seg_pts[link], seg_pts[link + 1]``, with their
+    distances, sorted by distance.
 
-    ``cloud`` is the (M, 3) cloud in hierarchy order. Writes ``out_pts[:, :k]`` (3, cap), ``out_d[:k]``;
-    returns k.
+    ``cloud`` is the (M, 3) cloud in hierarchy order. Writes ``out_pts[link, :, :k]`` (links, 3, cap),
+    ``out_d[link, :k]`` (links, cap); returns k.
     """
-    a0, a1, a2 = a[0], a[1], a[2]
-    b0, b1, b2 = b[0], b[1], b[2]
+    a0, a1, a2 = seg_pts[link, 0], seg_pts[link, 1], seg_pts[link, 2]
+    b0, b1, b2 = seg_pts[link + 1, 0], seg_pts[link + 1, 1], seg_pts[link + 1, 2]
     ab0, ab1, ab2 = b0 - a0, b1 - a1, b2 - a2
     l2 = ab0 * ab0 + ab1 * ab1 + ab2 * ab2
     inv = 1.0 / l2 if l2 > 0.0 else 0.0
@@ -962,12 +959,12 @@ def bvh_range(cloud, lo, hi, start, end, left, right, a, b, radius, out_pts, out
         for i in range(start[node], end[node]):
             d = _point_seg_dist(cloud[i, 0], cloud[i, 1], cloud[i, 2], a0, a1, a2, ab0, ab1, ab2, inv)
             if d <= radius:
-                out_pts[0, k] = cloud[i, 0]
-                out_pts[1, k] = cloud[i, 1]
-                out_pts[2, k] = cloud[i, 2]
-                out_d[k] = d
+                out_pts[link, 0, k] = cloud[i, 0]
+                out_pts[link, 1, k] = cloud[i, 1]
+                out_pts[link, 2, k] = cloud[i, 2]
+                out_d[link, k] = d
                 k += 1
-    _sort_by_distance(out_d, out_pts, k, stack)
+    _sort_by_distance(out_d, out_pts, link, k, stack)
     return k
 
 
@@ -975,19 +972,19 @@ _SMALL_SORT = 15  # numba's quicksort: partitions below this size are insertion-
 
 
 @njit(cache=True, inline="always")
-def _swap_entries(d, p, i, j):
-    t = d[i]
-    d[i] = d[j]
-    d[j] = t
+def _swap_entries(d, p, link, i, j):
+    t = d[link, i]
+    d[link, i] = d[link, j]
+    d[link, j] = t
     for c in range(3):
-        t = p[c, i]
-        p[c, i] = p[c, j]
-        p[c, j] = t
+        t = p[link, c, i]
+        p[link, c, i] = p[link, c, j]
+        p[link, c, j] = t
 
 
 @njit(cache=True)
-def _sort_by_distance(d, p, k, stack):
-    """Sort ``d[:k]`` ascending in place, permuting the columns ``p[:, :k]`` (3, cap) alike, without
+def _sort_by_distance(d, p, link, k, stack):
+    """Sort ``d[link, :k]`` ascending in place, permuting the columns ``p[link, :, :k]`` alike, without
     allocating. The comparisons and swaps are those of numba's ``np.argsort`` (quicksort: median of three,
     insertion sort below 15 entries), so ties keep the order ``np.argsort`` gave them and the summation order
     of the forces is unchanged. ``stack`` (>= 200,) int scratch holds the pending partitions."""
@@ -1002,27 +999,27 @@ def _sort_by_distance(d, p, k, stack):
         high = stack[2 * n + 1]
         while high - low >= _SMALL_SORT:
             mid = (low + high) >> 1
-            if d[mid] < d[low]:
-                _swap_entries(d, p, low, mid)
-            if d[high] < d[mid]:
-                _swap_entries(d, p, high, mid)
-            if d[mid] < d[low]:
-                _swap_entries(d, p, low, mid)
-            pivot = d[mid]
-            _swap_entries(d, p, high, mid)
+            if d[link, mid] < d[link, low]:
+                _swap_entries(d, p, link, low, mid)
+            if d[link, high] < d[link, mid]:
+                _swap_entries(d, p, link, high, mid)
+            if d[link, mid] < d[link, low]:
+                _swap_entries(d, p, link, low, mid)
+            pivot = d[link, mid]
+            _swap_entries(d, p, link, high, mid)
             i = low
             j = high - 1
             while True:
-                while i < high and d[i] < pivot:
+                while i < high and d[link, i] < pivot:
                     i += 1
-                while j >= low and pivot < d[j]:
+                while j >= low and pivot < d[link, j]:
                     j -= 1
                 if i >= j:
                     break
-                _swap_entries(d, p, i, j)
+                _swap_entries(d, p, link, i, j)
                 i += 1
                 j -= 1
-            _swap_entries(d, p, i, high)
+            _swap_entries(d, p, link, i, high)
             if high - i > i - low:  # push the larger part, go on with the smaller
                 if high > i:
                     stack[2 * n] = i + 1
@@ -1035,20 +1032,20 @@ def _sort_by_distance(d, p, k, stack):
                     stack[2 * n + 1] = i - 1
                     n += 1
                 low = i + 1
-        for i in range(low + 1, high + 1):  # insertion sort of d[low:high + 1]
-            v = d[i]
-            p0, p1, p2 = p[0, i], p[1, i], p[2, i]
+        for i in range(low + 1, high + 1):  # insertion sort of d[link, low:high + 1]
+            v = d[link, i]
+            p0, p1, p2 = p[link, 0, i], p[link, 1, i], p[link, 2, i]
             j = i
-            while j > low and v < d[j - 1]:
-                d[j] = d[j - 1]
-                p[0, j] = p[0, j - 1]
-                p[1, j] = p[1, j - 1]
-                p[2, j] = p[2, j - 1]
+            while j > low and v < d[link, j - 1]:
+                d[link, j] = d[link, j - 1]
+                p[link, 0, j] = p[link, 0, j - 1]
+                p[link, 1, j] = p[link, 1, j - 1]
+                p[link, 2, j] = p[link, 2, j - 1]
                 j -= 1
-            d[j] = v
-            p[0, j] = p0
-            p[1, j] = p1
-            p[2, j] = p2
+            d[link, j] = v
+            p[link, 0, j] = p0
+            p[link, 1, j] = p1
+            p[link, 2, j] = p2
 
 
 @njit(cache=True)
@@ -1135,8 +1132,7 @@ def repulse(seg_pts, x_w, z, o, n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start, e
         db = math.sqrt((b0 - ref[k, 1, 0]) ** 2 + (b1 - ref[k, 1, 1]) ** 2 + (b2 - ref[k, 1, 2]) ** 2)
         delta = max(da, db)
         if not delta <= margin:  # also true for NaN (never refreshed)
-            cnt[k] = bvh_range(cloud, lo, hi, start, end, left, right, seg_pts[k], seg_pts[k + 1], radius,
-                               buf_p[k], buf_d[k], stack)
+            cnt[k] = bvh_range(cloud, lo, hi, start, end, left, right, seg_pts, k, radius, buf_p, buf_d, stack)
             for c in range(3):
                 ref[k, 0, c] = seg_pts[k, c]
                 ref[k, 1, c] = seg_pts[k + 1, c]
@@ -1151,13 +1147,11 @@ def repulse(seg_pts, x_w, z, o, n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start, e
         sx = 0.0
         sy = 0.0
         sz = 0.0
-        bp = buf_p[k]
-        bd = buf_d[k]
         for i in range(cnt[k]):
-            if bd[i] - delta > max(reach, best):
+            if buf_d[k, i] - delta > max(reach, best):
                 break
             visits += 1
-            px, py, pz = bp[0, i], bp[1, i], bp[2, i]
+            px, py, pz = buf_p[k, 0, i], buf_p[k, 1, i], buf_p[k, 2, i]
             t = ((px - a0) * ab0 + (py - a1) * ab1 + (pz - a2) * ab2) * inv
             t = min(max(t, 0.0), 1.0)
             qx = a0 + t * ab0
@@ -1298,11 +1292,11 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     rep_steps = 0  # steps whose repulsion was evaluated (they enter min_forbidden_distance)
     refreshes = 0
     visits = 0
-    tmp = W[33]
-    seg_pts = W[3]
+    # the work arrays read in the loop, taken out of W once (each tuple item taken is a reference count)
+    o_j, z_j, seg_pts, Je, tmp = W[0], W[1], W[3], W[5], W[33]
     n_rec = 0
     for phi in range(steps):
-        rcm, tip, orient = eval_step(q, qd, des[phi], p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_t,
+        rcm, tip, orient = eval_step(q, qd, des, phi, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_t,
                                      W, qdd)
         if phi % record_every == 0:
             for i in range(nj):
@@ -1336,7 +1330,7 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
                 seg_hist[phi, i, c] = seg_pts[i, c]
         rep_steps = phi + 1
         if have_cloud:
-            pen = repulse(seg_pts, xw, W[1], W[0], n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start, end, left,
+            pen = repulse(seg_pts, xw, z_j, o_j, n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start, end, left,
                           right, margin, ref, cnt, buf_p, buf_d, stack, fout, rinfo)
             refreshes += int(rinfo[3])
             visits += int(rinfo[4])
@@ -1353,7 +1347,7 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
             for i in range(4 + m):
                 forces[phi, i] = fout[i]
         k_delta[phi] = pressure_sum(seg_pts, center, rho)
-        k_kappa[phi] = isotropy_warm(W[5], JJ, V6, B6, T6, ext, piv)[0]
+        k_kappa[phi] = isotropy_warm(Je, JJ, V6, B6, T6, ext, piv)[0]
         if not math.isfinite(k_kappa[phi]):  # J_e singular: excluded, as in the reference
             status = ST_SINGULAR
             done = phi
