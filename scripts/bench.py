@@ -18,7 +18,10 @@ machine hits both engines alike), on one core:
 * ``candidate_scaling``: 60, 240 and 960 candidates on finer grids over the same region of eq 28;
 * ``steps_scaling``: 1000, 2500 and 5000 steps;
 * ``peak_rss_mb``: peak resident memory of worker-like subprocesses (resource.getrusage);
-* ``compile_s``: first-call numba compile time (empty cache) and the load time from the cache.
+* ``compile_s``: first-call numba compile time (empty cache) and the load time from the cache;
+* ``fast_us_per_step_issue_baseline`` / ``fast_us_per_step_ratio_to_issue_baseline``: the fast engine of the
+  commit the issue's figures were measured on (``ISSUE_BASELINE_COMMIT``, from ``git archive``), timed in a
+  subprocess on the side-by-side candidates, interleaved with today's engine: the machine's factor.
 
 Writes ``<out>/bench.json`` (``--out``, else ``$BENCH_OUT``, else ``out/bench/``) and prints a table.
 """
@@ -61,6 +64,9 @@ from incision_planner.core.search import plan_scene  # noqa: E402
 # fallback), two with strong repulsion, and two excluded for the forbidden region (stop at ~3000 steps).
 SIDE_BY_SIDE = (0, 17, 23, 40, 41, 29)
 SCALING_CANDIDATES = (0, 5, 11, 17, 23, 29, 34, 40, 46, 52)
+# The commit whose fast engine issue 12 measured at 6.5-7.7 us per candidate-step (on the issue's machine).
+ISSUE_BASELINE_COMMIT = "caf4c76"
+ISSUE_BASELINE_US_PER_STEP = "6.5-7.7"
 
 
 # --------------------------------------------------------------------------------------------- helpers
@@ -162,6 +168,88 @@ def bench_side_by_side(scene: Scene, repeats: int) -> dict[str, Any]:
     return {"candidates": list(SIDE_BY_SIDE), "steps": ref_steps, "reference_us_per_step_runs": ref_runs,
             "fast_us_per_step_runs": fast_runs, "reference_us_per_step": _median(ref_runs),
             "fast_us_per_step": _median(fast_runs)}
+
+
+# Runs in the baseline's subprocess: the fast engine of the archived tree times one pass over the candidates per
+# line read from stdin. Its Scene had ``rollout_scene()`` (today's engines take the Scene itself).
+_BASELINE_TIMER = """
+import os, sys, time
+from incision_planner.core import fast
+from incision_planner.core.scene import builtin_scene
+assert fast.__file__.startswith(sys.argv[1]), fast.__file__
+scene = builtin_scene()
+geometry = scene.rollout_scene() if hasattr(scene, "rollout_scene") else scene
+points = scene.candidates.points[[int(c) for c in sys.argv[2].split(",")]]
+fast.fast_rollout(geometry, points[0], scene.settings)
+print("ready", flush=True)
+for _ in sys.stdin:
+    started = time.perf_counter()
+    steps = sum(fast.fast_rollout(geometry, p, scene.settings).steps_done for p in points)
+    print(steps, (time.perf_counter() - started) / steps * 1e6, flush=True)
+"""
+
+
+def _archive_baseline(dest: Path) -> str:
+    """Extract the package of ``ISSUE_BASELINE_COMMIT`` into ``dest``; '' when done, else why not."""
+    try:
+        found = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{ISSUE_BASELINE_COMMIT}^{{commit}}"],
+                               capture_output=True, check=False)
+    except OSError as error:
+        return f"git is not available ({error})"
+    if found.returncode != 0:
+        return f"commit {ISSUE_BASELINE_COMMIT} is not in this clone (a shallow clone?)"
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", ISSUE_BASELINE_COMMIT, "ros_ws/src/incision_planner"],
+                             capture_output=True, check=False)
+    if archive.returncode != 0:
+        return f"git archive {ISSUE_BASELINE_COMMIT} failed: {archive.stderr.decode(errors='replace').strip()}"
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive.stdout, check=True)
+    return ""
+
+
+def bench_issue_baseline(scene: Scene, repeats: int) -> dict[str, Any]:
+    """Today's fast engine against the issue-era one (``ISSUE_BASELINE_COMMIT``), same candidates, interleaved.
+
+    The baseline runs in a subprocess on its own tree and numba cache (compiled there once, not timed);
+    each repeat times one pass of the baseline, then one of today's engine in this process. Returns the
+    bench.json keys ``fast_us_per_step_issue_baseline`` (median), ``fast_us_per_step_ratio_to_issue_baseline``
+    (today's median of the same interleaved runs / the baseline's) and ``issue_baseline`` (runs, steps,
+    note); both figures are None, with the reason in the note, when the commit cannot be had.
+    """
+    points = scene.candidates.points[list(SIDE_BY_SIDE)]
+    note = (f"fast engine of commit {ISSUE_BASELINE_COMMIT} (issue 12 measured {ISSUE_BASELINE_US_PER_STEP} us/step "
+            f"for it on its machine), same candidates {list(SIDE_BY_SIDE)}, interleaved with today's engine; "
+            f"the ratio is today / baseline on this machine")
+    with tempfile.TemporaryDirectory() as tmp:
+        why_not = _archive_baseline(Path(tmp))
+        if why_not:
+            return {"fast_us_per_step_issue_baseline": None, "fast_us_per_step_ratio_to_issue_baseline": None,
+                    "issue_baseline": {"commit": ISSUE_BASELINE_COMMIT, "note": f"skipped: {why_not}"}}
+        package = str(Path(tmp) / "ros_ws" / "src" / "incision_planner")
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba_cache"),
+                   PYTHONPATH=os.pathsep.join([package, os.environ.get("PYTHONPATH", "")]))
+        timer = subprocess.Popen(
+            [sys.executable, "-c", _BASELINE_TIMER, package, ",".join(map(str, SIDE_BY_SIDE))],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=tmp)
+        assert timer.stdin is not None and timer.stdout is not None
+        try:
+            if timer.stdout.readline().strip() != "ready":
+                raise RuntimeError(f"the {ISSUE_BASELINE_COMMIT} engine did not start (exit {timer.wait()})")
+            base_runs, today_runs = [], []
+            for _ in range(repeats):
+                timer.stdin.write("run\n")
+                timer.stdin.flush()
+                base_steps, base_us = timer.stdout.readline().split()
+                base_runs.append(float(base_us))
+                t_today, today_steps = time_rollouts(fast.fast_rollout, scene, points, scene.settings)
+                today_runs.append(t_today / today_steps * 1e6)
+        finally:
+            timer.stdin.close()
+            timer.wait(timeout=60)
+    baseline, today = _median(base_runs), _median(today_runs)
+    return {"fast_us_per_step_issue_baseline": baseline, "fast_us_per_step_ratio_to_issue_baseline": today / baseline,
+            "issue_baseline": {"commit": ISSUE_BASELINE_COMMIT, "note": note, "candidates": list(SIDE_BY_SIDE),
+                               "steps": int(base_steps), "today_steps": today_steps, "us_per_step_runs": base_runs,
+                               "today_us_per_step_runs": today_runs, "today_us_per_step": today}}
 
 
 def bench_equivalence(scene: Scene) -> dict[str, float]:
@@ -442,8 +530,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=os.environ.get("BENCH_OUT", "out/bench/"), help="output directory")
     parser.add_argument("--repeats", type=int, default=3, help="runs per measurement (median; >= 3)")
     parser.add_argument("--quick", action="store_true", help="smoke test: 1 run, small scalings")
+    parser.add_argument("--issue-baseline-only", action="store_true",
+                        help=f"only today's engine against commit {ISSUE_BASELINE_COMMIT}'s: print it, write nothing")
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else max(3, args.repeats)
+    if args.issue_baseline_only:
+        fast.warm_up()
+        print(json.dumps(bench_issue_baseline(builtin_scene(), repeats), indent=2))
+        return 0
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -461,6 +555,10 @@ def main(argv: list[str] | None = None) -> int:
     log(f"  reference {side['reference_us_per_step']:.0f} us/step, fast {side['fast_us_per_step']:.2f} us/step")
     equivalence = bench_equivalence(scene)
     log(f"  equivalence {equivalence}")
+    log(f"today's fast engine vs commit {ISSUE_BASELINE_COMMIT}'s, {repeats} interleaved runs ...")
+    issue_baseline = bench_issue_baseline(scene, repeats)
+    log(f"  baseline {issue_baseline['fast_us_per_step_issue_baseline']} us/step, "
+        f"ratio {issue_baseline['fast_us_per_step_ratio_to_issue_baseline']}")
     log("plans of the 60 candidates ...")
     plans = bench_plans(scene, repeats, side["reference_us_per_step"])
     log(f"  {plans['plan_s']}")
@@ -486,6 +584,7 @@ def main(argv: list[str] | None = None) -> int:
         "reference_us_per_step": ref_us,
         "fast_us_per_step": fast_us,
         "speedup": ref_us / fast_us,
+        **issue_baseline,
         **plans,
         **dense,
         **study,
@@ -520,6 +619,9 @@ def main(argv: list[str] | None = None) -> int:
         ("reference us/step (same candidates)", f"{ref_us:.0f}"),
         ("fast us/step", f"{fast_us:.2f}"),
         ("speedup", f"{ref_us / fast_us:.0f}x"),
+        (f"fast us/step, commit {ISSUE_BASELINE_COMMIT} (today / it)",
+         f"{issue_baseline['fast_us_per_step_issue_baseline'] or float('nan'):.2f} "
+         f"({issue_baseline['fast_us_per_step_ratio_to_issue_baseline'] or float('nan'):.2f})"),
         ("plan of 60: reference s (extrapolated)", f"{plans['plan_s']['reference']:.0f}"),
         ("plan of 60: fast s, 1 process", f"{plans['plan_s']['fast']:.2f}"),
         ("plan of 60: fast s, 2 processes", f"{plans['plan_s']['fast_2_processes']:.2f}"),
