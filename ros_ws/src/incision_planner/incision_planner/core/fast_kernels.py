@@ -31,6 +31,10 @@ I_STATUS, I_DONE, I_MAX_RCM, I_MAX_TIP, I_MAX_ORIENT, I_MIN_DIST, I_MIN_LINK, I_
 INFO_SIZE = 12
 
 _EPS = 2.220446049250313e-16
+# Rows of J_e: the size of the task-space matrices (J_l J_l^T, J_e J_e^T). Their kernels loop to this constant
+# rather than to ``shape[0]`` so that LLVM unrolls and vectorises the loops (the same operations in the same
+# order, so the same results): measured, isotropy_warm 4.1 -> 1.9 us per call.
+_TASK = 6
 
 
 # ------------------------------------------------------------------------------------------ small algebra
@@ -125,9 +129,10 @@ def sym_eig_warm(K, V, B, T):
 
 @njit(cache=True)
 def cholesky_lower_inplace(S):
-    """The lower Cholesky factor L of a symmetric ``S`` (k, k), ``S = L L^T``, written over S's lower triangle
-    (the strict upper triangle is left as it was); False (S partly overwritten) when a pivot is not positive."""
-    k = S.shape[0]
+    """The lower Cholesky factor L of a symmetric ``S`` (6, 6) (``_TASK``), ``S = L L^T``, written over S's
+    lower triangle (the strict upper triangle is left as it was); False (S partly overwritten) when a pivot is
+    not positive."""
+    k = _TASK
     for j in range(k):
         d = S[j, j]
         for r in range(j):
@@ -146,9 +151,9 @@ def cholesky_lower_inplace(S):
 
 @njit(cache=True)
 def chol_solve_inplace(S, b):
-    """Solve ``S x = b`` for a symmetric positive definite ``S`` (k, k) by Cholesky; ``S`` and ``b`` are
+    """Solve ``S x = b`` for a symmetric positive definite ``S`` (6, 6) by Cholesky; ``S`` and ``b`` (6,) are
     overwritten (``b`` with ``x``). A non-positive pivot gives NaN, which the caller reports as non-finite."""
-    k = S.shape[0]
+    k = _TASK
     if not cholesky_lower_inplace(S):
         for i in range(k):
             b[i] = np.nan
@@ -667,9 +672,9 @@ _ISO_MARGIN = 1e-10
 
 @njit(cache=True)
 def _rayleigh(K, V, iv, iy):
-    """Rayleigh quotient ``rho = v^T K v`` of the unit ``v = V[iv]`` (k,) and the residual norm
-    ``|K v - rho v|`` (row ``V[iy]`` scratch; rows by index, so that no view is taken)."""
-    k = K.shape[0]
+    """Rayleigh quotient ``rho = v^T K v`` of the unit ``v = V[iv]`` (6,) and the residual norm
+    ``|K v - rho v|`` for ``K`` (6, 6) (row ``V[iy]`` scratch; rows by index, so that no view is taken)."""
+    k = _TASK
     rho = 0.0
     for a in range(k):
         s = 0.0
@@ -686,14 +691,14 @@ def _rayleigh(K, V, iv, iy):
 
 @njit(cache=True)
 def _inverse_iteration(K, V, iv, iy, S, piv):
-    """Refine the unit ``v = V[iv]`` (k,) towards the eigenvector of the symmetric ``K`` nearest its Rayleigh
-    quotient ``rho0``: two solves with ``K - rho0 I`` (one LU with partial pivoting in ``S`` (>= k, >= k), row swaps
+    """Refine the unit ``v = V[iv]`` (6,) towards the eigenvector of the symmetric ``K`` (6, 6) nearest its
+    Rayleigh quotient ``rho0``: two solves with ``K - rho0 I`` (one LU with partial pivoting in ``S`` (6, 6), row swaps
     in ``piv``). From the previous step's eigenvector (angle ``theta``) each solve multiplies the angle by
     ``~theta^2`` (``|lambda - rho0| / gap``), so from ``theta ~ 1e-4`` the result is the eigenvector to
     rounding (one solve leaves a residual ~``theta^3 gap``, above the caller's bound: measured, it never
     passes). Returns ``(rho, residual)`` of the refined
     ``v`` (:func:`_rayleigh`, row ``V[iy]`` its scratch)."""
-    k = K.shape[0]
+    k = _TASK
     rho, _ = _rayleigh(K, V, iv, iy)
     scale = 0.0
     for a in range(k):
@@ -746,8 +751,9 @@ def _inverse_iteration(K, V, iv, iy, S, piv):
 
 @njit(cache=True)
 def _shift_is_definite(K, shift, sign, S):
-    """True when ``sign (K - shift I)`` is positive definite (its Cholesky factorisation in ``S`` succeeds)."""
-    k = K.shape[0]
+    """True when ``sign (K - shift I)`` (6, 6) is positive definite (its Cholesky factorisation in ``S``
+    succeeds)."""
+    k = _TASK
     for a in range(k):
         for b in range(k):
             S[a, b] = sign * K[a, b]
