@@ -3,7 +3,8 @@
 Method
 ------
 * **One compiled loop per candidate.** The per-step loop (model, metrics, exclusion rules, integration) runs in
-  one numba function (:func:`.fast_kernels.rollout`) on preallocated arrays, in the reference's order: the
+  one numba function (:func:`.fast_kernels.rollout`) on preallocated arrays (work arrays made once per thread
+  and reset before each candidate: the kernel allocates nothing), in the reference's order: the
   model at step ``phi`` is evaluated at the state ``t = phi dt``, the sets are recorded before the
   semi-implicit Euler update, and the same exclusions stop the run at the same step with the same reason.
   What runs once per candidate stays in Python and *is* the reference: the reachability bounds, the initial IK
