@@ -359,7 +359,7 @@ def test_without_workers_a_fresh_planner_errs_then_replay_reproduces_the_answer(
         assert topics.SCENE_FORBIDDEN in early.message and topics.SCENE_PATH in early.message
 
         replay = subprocess.run(
-            [str(executable("replay")), response.bag_path, "--scene", "--wait-subscribers", "1", "--hold", "1"],
+            [str(executable("replay")), response.bag_path, "--scene", "--wait-subscribers", "1", "--hold", "3"],
             env={**os.environ, **graph_env(domain)}, timeout=120, capture_output=True, text=True,
         )
         assert replay.returncode == 0, replay.stderr

@@ -109,3 +109,13 @@ def test_joint_state_cdrs_equal_rclpys_serialization(shape) -> None:
         msg.header.stamp.sec, msg.header.stamp.nanosec = int(stamp // 10**9), int(stamp % 10**9)
         assert data == serialize_exact(msg)
         assert exact_joint_state(data) == (data, frame)
+
+
+def test_joint_state_cdrs_of_a_rollout_without_states_is_empty() -> None:
+    """A candidate excluded before its rollout (unreachable, no IK) records no state: nothing to publish (this
+    once raised in the worker's rollout thread and stopped the worker)."""
+    import numpy as np
+
+    from incision_planner.bag.cdr import joint_state_cdrs
+
+    assert joint_state_cdrs("plan_1/candidate_3", SHAPES[0][1], np.zeros(0), np.zeros((0, 9))) == []

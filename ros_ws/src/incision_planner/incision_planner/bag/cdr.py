@@ -293,6 +293,8 @@ def joint_state_cdrs(frame_id: str, names: Sequence[str], stamps_ns: np.ndarray,
     """
     stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
     q = np.asarray(positions, dtype="<f8").reshape(len(stamps), len(names))
+    if not len(stamps):  # a candidate excluded before its rollout (unreachable, no IK) has no states
+        return []
     head = [bytes(8)]  # the stamp, filled per row
     pos = 8
     frame, pos = _cdr_string(frame_id, pos)
@@ -315,5 +317,5 @@ def joint_state_cdrs(frame_id: str, names: Sequence[str], stamps_ns: np.ndarray,
     base = _ENCAPSULATION_HEADER_SIZE
     rows[:, base:base + 4] = (stamps // 1_000_000_000).astype("<i4").view(np.uint8).reshape(-1, 4)
     rows[:, base + 4:base + 8] = (stamps % 1_000_000_000).astype("<u4").view(np.uint8).reshape(-1, 4)
-    rows[:, base + values_at:base + values_at + 8 * len(names)] = q.view(np.uint8).reshape(len(stamps), -1)
+    rows[:, base + values_at:base + values_at + 8 * len(names)] = q.view(np.uint8).reshape(len(stamps), 8 * len(names))
     return [row.tobytes() for row in rows]

@@ -28,6 +28,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from ..bag.cdr import joint_state_cdrs
+from ..core import rollout as core_rollout
 from ..core.chain import ToolChain
 from ..core.engines import ENGINES, rollout_engine
 from ..core.rollout import SimulationSettings
@@ -228,21 +229,12 @@ class SimulatorNode(Node):
                 self._results.publish(failed_result_msg(job, self.worker, f"rollout failed: {error!r}"))
                 self._busy = False
                 continue
-            names = entry.chain.joint_names
-            if job.publish_optimum:  # for RViz / Foxglove (with /robot_description) and the plan's report
-                self._publish_trajectory(self._optimal_joints, f"{job.plan_id}/optimum", names, result.times,
-                                         result.joint_positions)
-                if len(result.joint_positions):
-                    self._trace_markers.publish(trace_markers(entry.frame_id, entry.chain, result.joint_positions,
-                                                              point))
-            elif self.config.publish_joint_states and not (job.perturbed or job.at_base) \
-                    and self._joints.get_subscription_count() > 0:
-                # Not a study job's: a draw moves the anatomy, never the robot, so its joint states are the
-                # nominal candidate's again; a study's bag holds every job's result, not B x K trajectories.
-                # Only to a reader (a recorder with a bag open, a viewer): ~30k states a plan cost CPU to publish
-                # and to take.
-                self._publish_trajectory(self._joints, f"{job.plan_id}/candidate_{job.candidate_id}", names,
-                                         result.times, result.joint_positions)
+            try:
+                self._publish_outputs(job, entry, point, result)
+            except Exception as error:  # as for a rollout: a bug in the outputs must not stop the worker, and
+                # the result still goes out (the joint states are for viewing and the bag)
+                self.get_logger().error(f"plan {job.plan_id} job {job.job_id}: publishing the trajectory failed: "
+                                        f"{error!r}")
             msg = rollout_result_to_msg(job, self.worker, result)
             msg.header.stamp = self.get_clock().now().to_msg()
             self._results.publish(msg)
@@ -251,6 +243,25 @@ class SimulatorNode(Node):
                 f"plan {job.plan_id} candidate {job.candidate_id} {[int(v) for v in job.index]}: "
                 f"{result.outcome.label} in {result.elapsed_s:.2f} s"
             )
+
+    def _publish_outputs(self, job: RolloutJob, entry: _PlanEntry, point: np.ndarray,
+                         result: core_rollout.RolloutResult) -> None:
+        """The rollout's joint trajectory (the optimum's with its trace markers, a candidate's to its readers)."""
+        names = entry.chain.joint_names
+        if job.publish_optimum:  # for RViz / Foxglove (with /robot_description) and the plan's report
+            self._publish_trajectory(self._optimal_joints, f"{job.plan_id}/optimum", names, result.times,
+                                     result.joint_positions)
+            if len(result.joint_positions):
+                self._trace_markers.publish(trace_markers(entry.frame_id, entry.chain, result.joint_positions,
+                                                          point))
+        elif self.config.publish_joint_states and not (job.perturbed or job.at_base) \
+                and self._joints.get_subscription_count() > 0:
+            # Not a study job's: a draw moves the anatomy, never the robot, so its joint states are the
+            # nominal candidate's again; a study's bag holds every job's result, not B x K trajectories.
+            # Only to a reader (a recorder with a bag open, a viewer): ~30k states a plan cost CPU to publish
+            # and to take.
+            self._publish_trajectory(self._joints, f"{job.plan_id}/candidate_{job.candidate_id}", names,
+                                     result.times, result.joint_positions)
 
     @staticmethod
     def _publish_trajectory(publisher: Publisher, frame: str, names: list[str], times: np.ndarray,
