@@ -59,7 +59,7 @@ from .messages import (
 from .params import declare_parameters
 from .plan_action import PlanAction
 from .plan_outputs import PlanCall, PlanOutputs, copy_result, plan_result, set_studies
-from .runtime import spin_node
+from .runtime import ProgressLog, spin_node
 
 
 @dataclass(frozen=True)
@@ -192,6 +192,7 @@ class PlannerNode(Node):
         self.session_id = uuid.uuid4().hex
         planner_session = PlannerSession(session_id=self.session_id)
         planner_session.header.stamp = self.get_clock().now().to_msg()
+        self._progress_log = ProgressLog()  # per-result lines: at most one per plan every 2 s
         self.outputs = PlanOutputs(self, self._chain, self.config.write_report, self._on_recording_error,
                                    planner_session, self.config.bag_limits())
         self.create_timer(0.1, self._tick, callback_group=MutuallyExclusiveCallbackGroup())
@@ -243,16 +244,14 @@ class PlannerNode(Node):
         elif got.intake is Intake.OPTIMUM:
             log.info(f"plan {msg.plan_id}: the optimum re-run by {msg.worker} (its trajectory is on "
                      f"{topics.OPTIMAL_JOINT_STATES})")
-        elif got.intake is Intake.STUDY:
+        elif got.intake in (Intake.STUDY, Intake.ACCEPTED):
             progress = self.outputs.progress(msg.plan_id, got, len(self.session.live_workers(time.monotonic())))
             self.plan_action.feedback(progress)
-            log.info(f"plan {msg.plan_id}: {got.done}/{got.total} jobs (study job {msg.job_id}, candidate "
-                     f"{msg.candidate_id}: {Outcome(msg.reason).label} from {msg.worker})")
-        elif got.intake is Intake.ACCEPTED:
-            progress = self.outputs.progress(msg.plan_id, got, len(self.session.live_workers(time.monotonic())))
-            self.plan_action.feedback(progress)
-            log.info(f"plan {msg.plan_id}: {got.done}/{got.total} candidates ({Outcome(msg.reason).label} from "
-                     f"{msg.worker})")
+            # done/total count jobs: the candidates' rollouts and the study jobs the call asked for
+            what = f"study job {msg.job_id}, candidate" if got.intake is Intake.STUDY else "candidate"
+            self._progress_log.log(log, f"plan {msg.plan_id}: {got.done}/{got.total} jobs done ({what} "
+                                   f"{msg.candidate_id}: {Outcome(msg.reason).label} from {msg.worker})",
+                                   msg.plan_id, final=got.done >= got.total)
         if got.intake in (Intake.MALFORMED, Intake.ACCEPTED, Intake.OPTIMUM, Intake.STUDY):
             self._dispatch(time.monotonic())  # the worker has room again: don't leave it idle until the tick
 

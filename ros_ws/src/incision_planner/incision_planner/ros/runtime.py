@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import math
+import threading
+import time
+from collections import OrderedDict
 from collections.abc import Callable
 from typing import TypeVar
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 
 NodeT = TypeVar("NodeT", bound=Node)
@@ -38,3 +43,40 @@ def spin_node(args: list[str] | None, make_node: Callable[[], NodeT], threads: i
                 before_destroy(node)
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+class ProgressLog:
+    """Streams of progress lines (one per result or per job; a stream per plan) at INFO at most every
+    ``period_s`` per stream, and always a stream's final line; the others at DEBUG
+    (``--ros-args --log-level debug`` shows every one).
+
+    Why: rclpy's logger looks up the caller's source file for every line it writes, 5.5-7 ms of CPU per line
+    on this machine (measured), as much as a short rollout; a DEBUG line below the logger's level costs about
+    4 us. A line per candidate in the planner and in the workers cost a 60-candidate plan ~0.7 s of CPU.
+    """
+
+    _STREAMS = 64  # streams remembered (a cancelled plan's never sees its final line)
+
+    def __init__(self, period_s: float = 2.0) -> None:
+        self.period_s = period_s
+        self._streams: OrderedDict[str, tuple[float, int]] = OrderedDict()  # key -> (last INFO time, skipped)
+        self._lock = threading.Lock()  # callbacks of a multi-threaded executor may log at once
+
+    def log(self, logger: RcutilsLogger, text: str, key: str = "", final: bool = False,
+            now: float | None = None) -> bool:
+        """Write ``text`` of stream ``key`` at INFO if ``final`` or ``period_s`` (monotonic s) have passed since
+        the stream's last INFO line (returns True), else at DEBUG. An INFO line after skipped ones says how
+        many it stands for."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            last, skipped = self._streams.pop(key, (-math.inf, 0))
+            written = final or now - last >= self.period_s
+            if not final:
+                self._streams[key] = (now, 0) if written else (last, skipped + 1)
+            while len(self._streams) > self._STREAMS:
+                self._streams.popitem(last=False)
+        if written:
+            logger.info(text if not skipped else f"{text} (and {skipped} more since the last line)")
+        else:
+            logger.debug(text)
+        return written

@@ -44,7 +44,7 @@ from .messages import (
     rollout_result_to_msg,
 )
 from .params import declare_parameters
-from .runtime import spin_node
+from .runtime import ProgressLog, spin_node
 from .visualization import trace_markers
 
 #: Jobs held until their plan is announced in flight (a job may overtake the announcement: another topic), at
@@ -103,6 +103,7 @@ class SimulatorNode(Node):
         self._scene_ready = threading.Condition()
         self._jobs: queue.Queue[RolloutJob | None] = queue.Queue()
         self._busy = False
+        self._progress_log = ProgressLog()  # per-job lines: at most one every 2 s
 
         self._results = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
         self._joints = self.create_publisher(JointState, topics.ROLLOUT_JOINT_STATES, topics.JOINT_STATES_QOS)
@@ -239,10 +240,8 @@ class SimulatorNode(Node):
             msg.header.stamp = self.get_clock().now().to_msg()
             self._results.publish(msg)
             self._busy = False
-            self.get_logger().info(
-                f"plan {job.plan_id} candidate {job.candidate_id} {[int(v) for v in job.index]}: "
-                f"{result.outcome.label} in {result.elapsed_s:.2f} s"
-            )
+            self._progress_log.log(self.get_logger(), f"plan {job.plan_id} candidate {job.candidate_id} "
+                                   f"{[int(v) for v in job.index]}: {result.outcome.label} in {result.elapsed_s:.2f} s")
 
     def _publish_outputs(self, job: RolloutJob, entry: _PlanEntry, point: np.ndarray,
                          result: core_rollout.RolloutResult) -> None:
