@@ -11,6 +11,7 @@ from incision_planner.core.admittance import rcm_error
 from incision_planner.core.chain import ToolChain
 from incision_planner.core.rollout import (
     Outcome,
+    recorded_states,
     simulate_candidate,
     solve_initial_configuration,
 )
@@ -119,3 +120,8 @@ def test_divergent_tracking_is_excluded(scene, chain) -> None:
     result = simulate_candidate(chain, scene, scene.candidates.points[0],
                                 replace(scene.settings, steps=300, tip_error_bound=1e-12))
     assert result.outcome is Outcome.TRACKING_DIVERGED and "tip error" in result.reason_text
+
+
+def test_recorded_states_are_the_multiples_of_record_every_below_steps() -> None:
+    for steps, every in ((1, 10), (10, 10), (11, 10), (1000, 10), (5000, 10), (7, 3)):
+        assert recorded_states(steps, every) == len(range(0, steps, every))

@@ -18,7 +18,6 @@ from incision_planner.planning.session import (
     SessionConfig,
     Slots,
     Verdict,
-    recorded_states,
 )
 
 CONFIG = SessionConfig(max_plans=2, max_outstanding=2, max_attempts=3, worker_timeout_s=3.0, job_timeout_s=0.0,
@@ -106,11 +105,6 @@ def test_the_config_names_a_bad_setting() -> None:
         replace(CONFIG, job_timeout_s=-1.0)
     with pytest.raises(ValueError, match="max_attempts"):
         replace(CONFIG, max_attempts=-1)
-
-
-def test_recorded_states_are_the_multiples_of_record_every_below_steps() -> None:
-    for steps, every in ((1, 10), (10, 10), (11, 10), (1000, 10), (5000, 10), (7, 3)):
-        assert recorded_states(steps, every) == len(range(0, steps, every))
 
 
 # ---------------------------------------------------------------------------------------------- results

@@ -63,6 +63,7 @@ from .rollout import (
     SimulationSettings,
     model_A,
     reachability_problem,
+    recorded_states,
     solve_initial_configuration,
 )
 from .scene import Scene
@@ -414,7 +415,7 @@ def fast_rollout(
     forces = np.zeros((steps, 4 + m))
     k_delta = np.zeros(steps)
     k_kappa = np.zeros(steps)
-    n_records = (steps - 1) // settings.record_every + 1
+    n_records = recorded_states(steps, settings.record_every)
     rec_q = np.zeros((n_records, dof))
     seg_hist = np.zeros((steps, m + 2, 3))
     W, RW, buf_p, buf_d = _work_for(n, m, max(1, len(cloud)))

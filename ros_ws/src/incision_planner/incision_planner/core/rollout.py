@@ -106,6 +106,11 @@ class SimulationSettings:
                 raise ValueError(f"simulation.{name}: must be positive, got {value}")
 
 
+def recorded_states(steps: int, record_every: int) -> int:
+    """Joint states a rollout of ``steps`` steps keeps: steps 0, k, 2k, ... below ``steps`` (k = record_every)."""
+    return (steps - 1) // record_every + 1
+
+
 @dataclass
 class RolloutResult:
     """Outcome and per-step sets of one candidate.

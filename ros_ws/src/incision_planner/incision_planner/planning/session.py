@@ -189,18 +189,6 @@ class Resend(NamedTuple, Generic[ResultT]):
     results: list[ResultT]
 
 
-class Trajectory(NamedTuple):
-    """The optimum's joint trajectory as its worker published it: times (K,) s; positions (K, n + m) rad."""
-
-    times: np.ndarray
-    positions: np.ndarray
-
-
-def recorded_states(steps: int, record_every: int) -> int:
-    """Joint states a rollout of ``steps`` steps keeps: steps 0, k, 2k, ... below ``steps`` (k = record_every)."""
-    return (steps - 1) // record_every + 1
-
-
 class Slots:
     """At most ``size`` plans at once; further calls wait in line, first come, first served. Thread-safe."""
 
@@ -721,7 +709,5 @@ __all__ = [
     "Session",
     "SessionConfig",
     "Slots",
-    "Trajectory",
     "Verdict",
-    "recorded_states",
 ]

@@ -33,11 +33,11 @@ from ..core.scene import Scene
 from ..core.urdf import chain_urdf
 from ..planning.cloud_sharing import CloudSharing
 from ..planning.goals import eta_s
-from ..planning.session import Received, Trajectory
+from ..planning.session import Received
 from ..planning.studies import StudyAnswer, StudySpec
 from . import topics
 from .messages import make_plan_scene, plan_json_from_scores, point_msg
-from .recorder import RecorderProcess, recorder_service
+from .recorder import RecorderProcess, Trajectory, recorder_service
 from .visualization import scene_markers
 
 ResponseT = TypeVar("ResponseT")

@@ -40,7 +40,7 @@ import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from incision_msgs_py.msg import PlanResult, PlanScene, RecordingStatus, RolloutResult
@@ -60,7 +60,6 @@ from ..bag.cdr import (
 )
 from ..bag.errors import BagError
 from ..bag.writer import UNBOUNDED, BagLimits, BagWriter, message_type_name
-from ..planning.session import Trajectory
 from . import topics
 from .convert import cloud_to_array
 from .messages import plan_scene_to_core, weights_from_msg
@@ -77,6 +76,14 @@ _SCENE_AND_ROBOT = {t.name for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIP
 # Topics whose messages name their plan in a ``plan_id`` right after the header (read from the bytes).
 _PLAN_ID_AFTER_HEADER = {t.name for t in RECORDED if starts_with_header_and_string(t.type, "plan_id")}
 
+
+
+class Trajectory(NamedTuple):
+    """The optimum's joint trajectory as its worker published it (for the plan's report): times (K,) s from the
+    path's start; positions (K, n + m) rad."""
+
+    times: np.ndarray
+    positions: np.ndarray
 
 @dataclass(frozen=True)
 class RecorderConfig:
