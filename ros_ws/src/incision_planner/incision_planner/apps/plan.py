@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -33,15 +34,23 @@ from ..core.studies import (
 )
 from ..core.validation import validate_scene
 
+_INDEX_RANGE = re.compile(r"\s*(-?\d+)\s*-\s*(-?\d+)\s*")  # "I0-I1", either end may be negative: "-3--1"
+
+
+def _index_range(text: str, name: str) -> tuple[int, int]:
+    match = _INDEX_RANGE.fullmatch(text)
+    if match is None:
+        raise ValueError(f"{name}: expected two integers as LOW-HIGH (e.g. -3-3), got {text!r}")
+    return int(match.group(1)), int(match.group(2))
+
 
 def parse_grid(text: str) -> CandidateGrid:
-    """Parse ``x,y,z:step:i0-i1:j0-j1`` (axes y and z, as eq 28)."""
+    """Parse ``x,y,z:step:i0-i1:j0-j1`` (axes y and z, as eq 28); index ranges may be negative (``-3-3``)."""
     try:
         origin, step, i_range, j_range = text.split(":")
         return CandidateGrid(
             origin=tuple(float(v) for v in origin.split(",")), step=float(step),  # type: ignore[arg-type]
-            i_range=tuple(int(v) for v in i_range.split("-")),  # type: ignore[arg-type]
-            j_range=tuple(int(v) for v in j_range.split("-")),  # type: ignore[arg-type]
+            i_range=_index_range(i_range, "I0-I1"), j_range=_index_range(j_range, "J0-J1"),
         )
     except ValueError as error:
         raise SystemExit(f"--grid: expected X,Y,Z:STEP:I0-I1:J0-J1, got {text!r} ({error})") from error
