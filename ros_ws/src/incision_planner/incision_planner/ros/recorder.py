@@ -21,10 +21,13 @@ bytes took the recorder ~23 s of CPU per 60-candidate plan here, on the cores th
 The latest message of each latched scene topic is kept, so a bag starts with the scene its plan used. The
 JointState streams are subscribed only while a bag is open (receiving a 60-candidate plan's ~30k states costs
 the recorder seconds of CPU that an unrecorded plan's workers need; the workers publish their candidates' states
-only while someone subscribes), and volatile: a transient-local reader created when a bag opens joined the
+only while someone subscribes), and so are the volatile topics (jobs, progress, heartbeats: rclpy's executor
+spends about 1 ms of CPU per message it hands over, and an unrecorded plan's ~150 of them, which the recorder
+dropped, cost it with the rest of its traffic 0.6-0.9 s of CPU per 60-candidate plan). The streams' readers are
+volatile: a transient-local reader created when a bag opens joined the
 workers' histories late, and Fast DDS then delivered only part of the earlier plans' history and none of the new
 plan's states (measured: the second and third recorded plans of one graph got 0 of 3000 candidate states, their
-bags closed as complete). A bag's opening returns once the stream readers have matched every publisher the graph
+bags closed as complete). A bag's opening returns once these readers have matched every publisher the graph
 shows, so the plan's jobs, and its states, come after. Every message that names its plan goes only to that plan's
 bag. A single-threaded executor: rclpy's multi-threaded one dispatches a stream about 8x slower (measured
 here: 1.2k vs 10k messages/s).
@@ -70,6 +73,9 @@ from .runtime import spin_node
 RECORDED = topics.RECORDED
 # High-rate streams: their owner is read from the bytes (no deserializing).
 _JOINT_STATE_STREAMS = {t.name for t in RECORDED if t.stream and t.type is JointState}
+# Subscribed only while a bag is open (see the module's docstring): the JointState streams, and every volatile
+# topic (jobs, progress, heartbeats), whose messages before a bag opens no bag could hold anyway.
+_WHILE_RECORDING = {t.name for t in RECORDED if t.stream or t.qos.durability == DurabilityPolicy.VOLATILE}
 # State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
 _LATCHED_TOPICS = {t.name for t in RECORDED if t.qos.durability == topics.LATCHED.durability and t.qos.depth <= 16}
 _SCENE_AND_ROBOT = {t.name for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIPTION}  # a bag starts with them
@@ -147,7 +153,7 @@ class RecorderNode(Node):
         self._stream_subscriptions: list[tuple[str, Any]] = []
         self._ticks = 0
         for topic in RECORDED:
-            if not topic.stream:
+            if topic.name not in _WHILE_RECORDING:
                 self._subscribe(topic.name, topic.type)
         self._status = self.create_publisher(RecordingStatus, topics.RECORDING, topics.PLAN_SCENE_QOS)
         self.create_service(RecordPlan, "~/record", self._on_record)
@@ -162,13 +168,14 @@ class RecorderNode(Node):
                           durability=DurabilityPolicy.VOLATILE if volatile else qos.durability)
         return self.create_subscription(msg_type, name, lambda data: self._receive(name, data), deep, raw=True)
 
-    def _subscribe_streams(self) -> None:
-        """Subscribe to the JointState streams (volatile, see the module's docstring) and wait, at most
-        ``match_wait_s``, until each reader has matched every publisher of its stream that the graph shows."""
+    def _subscribe_while_recording(self) -> None:
+        """Subscribe to the topics of :data:`_WHILE_RECORDING` (volatile readers, see the module's docstring) and
+        wait, at most ``match_wait_s``, until each reader has matched every publisher of its topic that the graph
+        shows."""
         if self._stream_subscriptions:
             return
         self._stream_subscriptions = [(t.name, self._subscribe(t.name, t.type, volatile=True))
-                                      for t in RECORDED if t.stream]
+                                      for t in RECORDED if t.name in _WHILE_RECORDING]
         deadline = time.monotonic() + self.config.match_wait_s
         while time.monotonic() < deadline and any(
                 sub.get_publisher_count() < self.count_publishers(name) for name, sub in self._stream_subscriptions):
@@ -264,7 +271,7 @@ class RecorderNode(Node):
             bag.close()
             raise
         self._plans[plan_id] = _Recording(bag=bag, last_owned=time.monotonic())
-        self._subscribe_streams()
+        self._subscribe_while_recording()
         for topic, (data, stamp) in sorted(self._last_latched.items(), key=lambda item: item[1][1]):
             if topic in _SCENE_AND_ROBOT and plan_id in self._plans:
                 self._write(plan_id, topic, trim_cdr(data, self._types[topic]), stamp)
@@ -296,7 +303,7 @@ class RecorderNode(Node):
     def _close(self, plan_id: str, complete: bool, message: str) -> None:
         """Close the plan's bag, say so, and draw its report (in the background) when the bag is complete."""
         recording = self._plans.pop(plan_id)
-        if not self._plans:  # nothing recorded any more: stop receiving the high-rate streams
+        if not self._plans:  # nothing recorded any more: stop receiving the streams and volatile topics
             for _, subscription in self._stream_subscriptions:
                 self.destroy_subscription(subscription)
             self._stream_subscriptions = []
