@@ -157,7 +157,10 @@ class RecorderNode(Node):
                 self._subscribe(topic.name, topic.type)
         self._status = self.create_publisher(RecordingStatus, topics.RECORDING, topics.PLAN_SCENE_QOS)
         self.create_service(RecordPlan, "~/record", self._on_record)
-        self.create_timer(0.05, self._close_finished)
+        # The close check runs only while a bag is open: each tick of an idle 20 Hz timer cost a wake-up of the
+        # executor (about 1 ms of CPU) on the workers' cores.
+        self._close_timer = self.create_timer(0.05, self._close_finished)
+        self._close_timer.cancel()
 
     # ------------------------------------------------------------------ receiving
     def _subscribe(self, name: str, msg_type: type, volatile: bool = False) -> Any:
@@ -272,6 +275,7 @@ class RecorderNode(Node):
             raise
         self._plans[plan_id] = _Recording(bag=bag, last_owned=time.monotonic())
         self._subscribe_while_recording()
+        self._close_timer.reset()
         for topic, (data, stamp) in sorted(self._last_latched.items(), key=lambda item: item[1][1]):
             if topic in _SCENE_AND_ROBOT and plan_id in self._plans:
                 self._write(plan_id, topic, trim_cdr(data, self._types[topic]), stamp)
@@ -304,6 +308,7 @@ class RecorderNode(Node):
         """Close the plan's bag, say so, and draw its report (in the background) when the bag is complete."""
         recording = self._plans.pop(plan_id)
         if not self._plans:  # nothing recorded any more: stop receiving the streams and volatile topics
+            self._close_timer.cancel()
             for _, subscription in self._stream_subscriptions:
                 self.destroy_subscription(subscription)
             self._stream_subscriptions = []
