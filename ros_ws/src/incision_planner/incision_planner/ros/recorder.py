@@ -24,11 +24,11 @@ the recorder seconds of CPU that an unrecorded plan's workers need; the workers 
 only while someone subscribes), and so are the volatile topics (jobs, progress, heartbeats: rclpy's executor
 spends about 1 ms of CPU per message it hands over, and an unrecorded plan's ~150 of them, which the recorder
 dropped, cost it with the rest of its traffic 0.6-0.9 s of CPU per 60-candidate plan). The streams' readers are
-volatile: a transient-local reader created when a bag opens joined the
-workers' histories late, and Fast DDS then delivered only part of the earlier plans' history and none of the new
-plan's states (measured: the second and third recorded plans of one graph got 0 of 3000 candidate states, their
-bags closed as complete). A bag's opening returns once these readers have matched every publisher the graph
-shows, so the plan's jobs, and its states, come after. Every message that names its plan goes only to that plan's
+volatile: a transient-local reader created when a bag opens joined the workers' histories late, and Fast DDS then
+delivered only part of the earlier plans' history and none of the new plan's states (measured: the second and
+third recorded plans of one graph got 0 of 3000 candidate states, their bags closed as complete). A bag's opening
+returns once these readers have matched every publisher the graph shows, so the plan's jobs, and its states, come
+after. Every message that names its plan goes only to that plan's
 bag. A single-threaded executor: rclpy's multi-threaded one dispatches a stream about 8x slower (measured
 here: 1.2k vs 10k messages/s).
 """
@@ -83,13 +83,13 @@ _SCENE_AND_ROBOT = {t.name for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIP
 _PLAN_ID_AFTER_HEADER = {t.name for t in RECORDED if starts_with_header_and_string(t.type, "plan_id")}
 
 
-
 class Trajectory(NamedTuple):
     """The optimum's joint trajectory as its worker published it (for the plan's report): times (K,) s from the
     path's start; positions (K, n + m) rad."""
 
     times: np.ndarray
     positions: np.ndarray
+
 
 @dataclass(frozen=True)
 class RecorderConfig:
@@ -150,7 +150,7 @@ class RecorderNode(Node):
         self._types = {t.name: t.type for t in RECORDED}
         self._qos = {t.name: t.qos for t in RECORDED}
         self._reports: list[threading.Thread] = []
-        self._stream_subscriptions: list[tuple[str, Any]] = []
+        self._recording_subscriptions: list[tuple[str, Any]] = []
         self._ticks = 0
         for topic in RECORDED:
             if topic.name not in _WHILE_RECORDING:
@@ -175,13 +175,13 @@ class RecorderNode(Node):
         """Subscribe to the topics of :data:`_WHILE_RECORDING` (volatile readers, see the module's docstring) and
         wait, at most ``match_wait_s``, until each reader has matched every publisher of its topic that the graph
         shows."""
-        if self._stream_subscriptions:
+        if self._recording_subscriptions:
             return
-        self._stream_subscriptions = [(t.name, self._subscribe(t.name, t.type, volatile=True))
+        self._recording_subscriptions = [(t.name, self._subscribe(t.name, t.type, volatile=True))
                                       for t in RECORDED if t.name in _WHILE_RECORDING]
         deadline = time.monotonic() + self.config.match_wait_s
-        while time.monotonic() < deadline and any(
-                sub.get_publisher_count() < self.count_publishers(name) for name, sub in self._stream_subscriptions):
+        while time.monotonic() < deadline and any(sub.get_publisher_count() < self.count_publishers(name)
+                                                  for name, sub in self._recording_subscriptions):
             time.sleep(0.01)  # discovery runs in the middleware's threads
 
     def _receive(self, topic: str, data: bytes) -> None:
@@ -309,9 +309,9 @@ class RecorderNode(Node):
         recording = self._plans.pop(plan_id)
         if not self._plans:  # nothing recorded any more: stop receiving the streams and volatile topics
             self._close_timer.cancel()
-            for _, subscription in self._stream_subscriptions:
+            for _, subscription in self._recording_subscriptions:
                 self.destroy_subscription(subscription)
-            self._stream_subscriptions = []
+            self._recording_subscriptions = []
         try:
             recording.bag.close()
         except BagError as error:
