@@ -479,7 +479,11 @@ class PlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    spin_node(args, PlannerNode, threads=4, before_destroy=lambda node: node.outputs.recorder.close_all())
+    # One thread: every callback is short and the plan calls are coroutines (they await the session's futures),
+    # so nothing waits for a second thread. rclpy's multi-threaded executor rebuilt its wait set about twice per
+    # callback (once to hand it to its pool, once when the pool was done) and cost the planner ~0.5 s more CPU
+    # per 60-candidate plan (1.1-1.3 s against 0.6-0.7 s, measured), taken from the workers on 2 cores.
+    spin_node(args, PlannerNode, before_destroy=lambda node: node.outputs.recorder.close_all())
 
 if __name__ == "__main__":
     main()
