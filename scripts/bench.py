@@ -10,7 +10,9 @@ machine hits both engines alike), on one core:
   from the measured reference cost per step times the steps of the 60-candidate plan (labelled as such);
   the ROS graph times come from ``incision_planner.apps.bench_graph.plan_times`` when it exists, with the
   plan's stages through the graph (``graph_stages_s``) and a recorded plan (``recorded``: ``call_s``,
-  ``planning_s``, ``bag_closed_s``, ``report_closed_s``: the answer does not wait for the bag);
+  ``planning_s``, ``bag_closed_s``, ``report_closed_s``: the answer does not wait for the bag); the batch of
+  the 60 rollouts on 2 threads is timed again after each 2-worker plan, the graph up and idle, and
+  ``ros_2_workers_over_fast_batch_2_threads`` is the median of these side-by-side pairs' ratios;
 * ``dense_grid_s``: one offline plan of the 2 mm grid (1196 candidates) on 2 processes;
 * ``cloud_scaling``: forbidden clouds of 1k, 10k and 100k points made from the built-in liver cloud (random
   sub-sample, or densified on its own surface: random points in the triangles of each point and two of its
@@ -292,6 +294,8 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
         "fast_batch_2_threads": _median(runs_threads),
         "ros_1_worker": None,
         "ros_2_workers": None,
+        "fast_batch_2_threads_beside_graph": None,
+        "ros_2_workers_over_fast_batch_2_threads": None,
     }
     notes = {
         "plan_s_reference_extrapolated_from": (
@@ -309,10 +313,27 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
         notes["plan_s_ros_note"] = ("incision_planner.apps.bench_graph.plan_times(workers) does not exist "
                                     "yet: the ROS graph timings are left null")
     else:
-        stages = {name: bench_graph.medians(bench_graph.plan_times(workers))
-                  for name, workers in (("ros_1_worker", 1), ("ros_2_workers", 2))}
+        beside: list[float] = []  # the batch, run again after each 2-worker plan: side by side with it
+
+        def batch_beside() -> None:
+            started = time.perf_counter()
+            fast.fast_rollout_batch(geometry, scene.candidates.points, scene.settings, threads=2)
+            beside.append(time.perf_counter() - started)
+
+        runs_graph = {name: bench_graph.plan_times(workers, between=batch_beside if workers == 2 else None)
+                      for name, workers in (("ros_1_worker", 1), ("ros_2_workers", 2))}
+        stages = {name: bench_graph.medians(times) for name, times in runs_graph.items()}
         for name, times in stages.items():
             result[name] = times["planning_s"]
+        pairs = [plan / batch for plan, batch in zip(runs_graph["ros_2_workers"]["planning_s"], beside, strict=True)]
+        result["fast_batch_2_threads_beside_graph"] = _median(beside)
+        result["ros_2_workers_over_fast_batch_2_threads"] = _median(pairs)
+        notes["plan_s_ros_2_workers_over_batch_note"] = (
+            "the median over the 2-worker plans of (plan's planning_s / the batch of the 60 rollouts run right after "
+            "it, the graph up and idle): each pair side by side, because this VM's speed drifts by tens of "
+            "percent between the bench's stages (fast_batch_2_threads was timed minutes earlier)")
+        notes["plan_s_ros_2_workers_over_batch_pairs"] = pairs
+        notes["plan_s_fast_batch_2_threads_beside_graph_runs"] = beside
         notes["graph_stages_s"] = stages
         notes["graph_stages_note"] = (
             "medians of the plans' stages as the bench client sees their messages: call -> first job "
@@ -514,12 +535,11 @@ def _graph_targets(plan_s: dict[str, Any], rss: dict[str, Any]) -> dict[str, boo
 def _speed_targets(fast_us: float, plans: dict[str, Any], dense_grid_s: float) -> dict[str, bool | None]:
     """Issue 12's targets (None where the graph was not measured)."""
     recorded, plan_s = plans.get("recorded"), plans["plan_s"]
-    two = plan_s.get("ros_2_workers")
+    ratio = plan_s.get("ros_2_workers_over_fast_batch_2_threads")  # side by side (bench_plans)
     return {
         "recorded_call_over_planning_le_1.3": None if recorded is None else
         recorded["call_s"] / recorded["planning_s"] <= 1.3,
-        "ros_2_workers_over_fast_batch_2_threads_le_1.5": None if two is None else
-        two / plan_s["fast_batch_2_threads"] <= 1.5,
+        "ros_2_workers_over_fast_batch_2_threads_le_1.5": None if ratio is None else ratio <= 1.5,
         "fast_le_5_us_per_step": fast_us <= 5.0,
         "dense_grid_le_20_s": dense_grid_s <= 20.0,
     }
@@ -628,6 +648,9 @@ def main(argv: list[str] | None = None) -> int:
         ("plan of 60: fast s, 2 processes", f"{plans['plan_s']['fast_2_processes']:.2f}"),
         ("60 rollouts: fast batch s, 2 threads", f"{plans['plan_s']['fast_batch_2_threads']:.2f}"),
         ("plan of 60: ROS 1 / 2 workers s", f"{plans['plan_s']['ros_1_worker']} / {plans['plan_s']['ros_2_workers']}"),
+        ("ROS 2 workers / batch beside it (batch s)",
+         f"{plans['plan_s'].get('ros_2_workers_over_fast_batch_2_threads') or float('nan'):.2f} "
+         f"({plans['plan_s'].get('fast_batch_2_threads_beside_graph') or float('nan'):.2f})"),
         *[(f"recorded plan of 60: {k}", f"{v:.2f}") for k, v in plans.get("recorded", {}).items()],
         ("dense 2 mm grid offline s", f"{dense['dense_grid_s']:.1f}"),
         *[(f"cloud {r['size']:>7} pts: us/step", f"{r['us_per_step']:.2f}") for r in clouds],

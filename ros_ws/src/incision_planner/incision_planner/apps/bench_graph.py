@@ -12,7 +12,7 @@ import os
 import statistics
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -93,12 +93,15 @@ class _Watch:
 
 
 def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
-               record: bool = False, fields: Mapping[str, Any] | None = None) -> dict[str, list[float]]:
+               record: bool = False, fields: Mapping[str, Any] | None = None,
+               between: Callable[[], None] | None = None) -> dict[str, list[float]]:
     """``{"planning_s": [...], "call_s": [...], <stage>: [...]}`` of ``repeats`` plans of the 60-candidate
     built-in scene (stages: :meth:`_Watch.stages`); recorded (``record``), also ``bag_closed_s`` and
     ``report_closed_s``: from the call to the recorder's statuses. ``fields``: more PlanIncision request
     fields by name (e.g. a study's: its jobs then count in ``rollouts_s``, which ends with the last study
-    result, and ``scoring_s`` is negative: the ranking came before the study)."""
+    result, and ``scoring_s`` is negative: the ranking came before the study). ``between``: called after each
+    timed plan, once it is ranked (and recorded), while the graph is up and idle: what it times runs side by
+    side with the plans (this VM's speed drifts by tens of percent over minutes)."""
     domain = domain or (os.getpid() + 17 * workers + 7 * record) % 100 + 1
     env = {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     scene = builtin_scene()
@@ -153,6 +156,8 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
             if attempt:  # the first call is the warm-up
                 for key, value in measured.items():
                     times.setdefault(key, []).append(value)
+                if between is not None:
+                    between()
     finally:
         node.destroy_node()
         executor.shutdown()
