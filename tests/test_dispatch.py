@@ -179,3 +179,21 @@ def test_handouts_name_the_workers_a_candidates_job_went_to() -> None:
     assert book.given("p", 0, "w") is None and book.given("q", 0, "w")
     with pytest.raises(ValueError, match="keep_plans"):
         Handouts(0)
+
+
+def test_a_plan_that_prefers_a_worker_goes_to_it_while_it_is_live_with_room() -> None:
+    d = Dispatcher(max_outstanding=1, worker_timeout_s=1.0)
+    for w in ("a", "b"):
+        d.heartbeat(w, 0.0)
+    # "a" sorts first and would be the least-loaded choice: the preference must pick "b"
+    d.add_plan("opt", np.zeros((1, 3)), np.zeros((1, 2), dtype=int), now=0.0, prefer="b")
+    assert [(j.plan_id, j.worker) for j in d.assign(0.1)] == [("opt", "b")]
+    # the preferred worker is full: the job goes to the other one rather than wait
+    d.add_plan("busy", np.zeros((1, 3)), np.zeros((1, 2), dtype=int), now=0.2, prefer="b")
+    assert [(j.plan_id, j.worker) for j in d.assign(0.3)] == [("busy", "a")]
+    # the preferred worker is gone: the usual choice
+    d.heartbeat("a", 2.0)
+    d.complete("opt", 0)
+    d.complete("busy", 0)
+    d.add_plan("gone", np.zeros((1, 3)), np.zeros((1, 2), dtype=int), now=2.0, prefer="b")
+    assert [(j.plan_id, j.worker) for j in d.assign(2.1)] == [("gone", "a")]

@@ -133,7 +133,8 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
     by_id_for_trace = {s.candidate_id: s for s in response.candidates}
     urdf = ""
     joint_frames: dict[str, int] = {}
-    results = {}
+    results_by_job = {}
+    trajectories: dict[str, list[tuple[int, list[float]]]] = {}  # frame (or "optimum") -> (stamp, positions)
     with AnyReader([bag]) as reader:
         for connection, _, raw in reader.messages():
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
@@ -145,10 +146,13 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
                                    p.orientation.z, p.orientation.w] for p in msg.poses])
                 np.testing.assert_array_equal(poses, scene.path_poses)
             elif connection.topic == topics.RESULTS:
-                results[msg.candidate_id] = msg
+                results_by_job[msg.job_id] = msg
             elif connection.topic == topics.ROLLOUT_JOINT_STATES:
                 joint_frames[msg.header.frame_id] = joint_frames.get(msg.header.frame_id, 0) + 1
                 assert list(msg.name)[-2:] == ["tool_joint_1", "tool_joint_2"] and len(msg.position) == 9
+                trajectories.setdefault(msg.header.frame_id, []).append((stamp_ns(msg), list(msg.position)))
+            elif connection.topic == topics.OPTIMAL_JOINT_STATES:
+                trajectories.setdefault("optimum", []).append((stamp_ns(msg), list(msg.position)))
             elif connection.topic == topics.PLAN_RESULT:
                 assert msg.plan_id == response.plan_id and msg.f == response.f
             elif connection.topic == topics.ROBOT_DESCRIPTION:
@@ -180,7 +184,14 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
     text = (report / "report.md").read_text()
     assert f"grid index (i, j) = ({response.optimal_index[0]}, {response.optimal_index[1]})" in text
     assert (report / "heatmap_F.png").stat().st_size > 0 and (report / "scene_3d.png").stat().st_size > 0
-    assert sorted(results) == list(range(60))
+    # job ids 0-59: the candidates (job k is candidate k); 60: the optimum's, published by the worker that ran
+    # it from the rollout it kept: the same trajectory, and the same result (its wall time too: not a re-run)
+    assert sorted(results_by_job) == list(range(61))
+    results = {k: results_by_job[k] for k in range(60)}
+    optimum, best = results_by_job[60], results_by_job[response.optimal_candidate_id]
+    assert (optimum.candidate_id, optimum.worker) == (response.optimal_candidate_id, best.worker)
+    assert optimum.elapsed_s == best.elapsed_s and list(optimum.set_values) == list(best.set_values)
+    assert trajectories["optimum"] == trajectories[f"{response.plan_id}/candidate_{response.optimal_candidate_id}"]
     by_id = {s.candidate_id: s for s in response.candidates}
     for candidate_id, msg in results.items():
         # The recorded metric sets re-score to the service's answer (eq 22-26), and every rollout's
@@ -206,6 +217,10 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
     for entry in metadata["topics_with_message_count"]:
         name = entry["topic_metadata"]["name"]
         assert per_topic.get(name, 0) == entry["message_count"] == counts.get(name, 0)
+
+
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 def recorded_joint_states(result) -> int:

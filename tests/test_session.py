@@ -280,6 +280,25 @@ def test_the_optimums_failures_lose_the_trajectory_not_the_ranking(failure: str)
     assert plan.verdicts == [Verdict(PlanVerdict.OPTIMUM_LOST, f"the optimum's trajectory was not received: {why}")]
 
 
+def test_the_optimums_job_goes_to_the_worker_that_ran_the_candidate() -> None:
+    """It may keep the rollout (ros/simulator_node.py) and publish it instead of running it again."""
+    plan = Plan(k=4)
+    s = plan.session
+    for worker in ("a", "b"):
+        s.heartbeat(worker, 0.0, idle=True)
+    ran_by = {}
+    while len(ran_by) < 4:
+        for order in s.dispatch(0.5):
+            ran_by[order.candidate_id] = order.worker
+            assert s.on_result(reply(order), 0.5).intake is Intake.ACCEPTED
+    assert set(ran_by.values()) == {"a", "b"}  # both ran candidates: the choice is not by load or by name
+    for optimal in (k for k in ran_by if ran_by[k] == "b"):
+        assert s.on_scores("p", "ranking", plan.ranking(optimal=optimal), 1.0)
+        order = plan.optimum_order(1.0)
+        assert (order.candidate_id, order.worker) == (optimal, "b")
+        break
+
+
 def test_the_optimums_job_goes_before_other_plans_jobs() -> None:
     first = Plan(k=1, plan_id="first")
     second = Plan(k=4, plan_id="second", session=first.session)

@@ -49,6 +49,7 @@ class _Plan:
     pending: deque[int]
     done: set[int] = field(default_factory=set)
     created_at: float = 0.0
+    prefer: str | None = None  # the worker its jobs go to while it is live and has room
 
 
 class Dispatcher:
@@ -110,11 +111,13 @@ class Dispatcher:
 
     # ------------------------------------------------------------------ plans
     def add_plan(self, plan_id: str, points: np.ndarray, indices: np.ndarray, now: float,
-                 first: bool = False) -> None:
+                 first: bool = False, prefer: str | None = None) -> None:
         """Queue one job per candidate; points (K, 3), indices (K, 2).
 
         ``first``: its jobs go out before those of the plans already queued (the last job of a plan, such as
         the optimum's re-run, should not wait behind every job of the plans that came after it).
+        ``prefer``: a worker that should take its jobs when it is live and has room, else the usual choice
+        (the optimum's re-run goes to the worker that ran the candidate: it may still hold the trajectory).
         """
         with self._lock:
             if plan_id in self._plans:
@@ -123,7 +126,7 @@ class Dispatcher:
                 k: Job(plan_id, k, k, (int(indices[k][0]), int(indices[k][1])), np.asarray(points[k], dtype=float))
                 for k in range(len(points))
             }
-            self._plans[plan_id] = _Plan(jobs=jobs, pending=deque(jobs), created_at=now)
+            self._plans[plan_id] = _Plan(jobs=jobs, pending=deque(jobs), created_at=now, prefer=prefer)
             if first:  # assign() serves plans in the dict's order (and moves each served plan to its end)
                 self._plans = {plan_id: self._plans.pop(plan_id), **self._plans}
 
@@ -189,7 +192,7 @@ class Dispatcher:
             if not room:
                 waiting.append(job.job_id)
                 continue
-            job.worker = min(room, key=lambda w: (load[w], w))
+            job.worker = plan.prefer if plan.prefer in room else min(room, key=lambda w: (load[w], w))
             job.handed_to.add(job.worker)
             load[job.worker] += 1
             taken = job

@@ -672,8 +672,9 @@ class Session(Generic[ResultT, ScoresT]):
                 and 0 <= ranking.optimal_candidate_id < len(plan.candidates):
             k = ranking.optimal_candidate_id
             key = f"{plan.plan_id}/optimum"
+            ran_it = plan.results.get(k)  # the worker that ran the candidate: it may still hold its trajectory
             self.dispatcher.add_plan(key, plan.candidates.points[k:k + 1], plan.candidates.indices[k:k + 1], now,
-                                     first=True)
+                                     first=True, prefer=None if ran_it is None else ran_it.worker)
             plan.optimum = _Optimum(key=key, job_id=len(plan.candidates), candidate_id=k)
         verdict = self._verdict(plan, now)
         if verdict.kind.final and (tick or verdict.kind is PlanVerdict.DONE):

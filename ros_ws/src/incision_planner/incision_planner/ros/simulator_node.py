@@ -2,13 +2,14 @@
 
 Declares its parameters, keeps the plan scenes it has seen, and for each job: runs the rollout (fast engine
 by default), publishes the rollout's joint trajectory as ``sensor_msgs/JointState`` (decimated) and the
-candidate's metric sets as ``RolloutResult``. A job marked ``publish_optimum`` (the plan's optimum, run again
-once the plan is ranked) publishes its trajectory as the plan's optimum instead, with the tool's trace as
-markers: the planner itself never simulates. Heartbeats tell the planner it is alive, and which planner
-session it serves (the one announced on ``planner_session``); only the jobs of that session's plans in flight
-are run, so a replayed plan bag (another session's plan scenes and jobs, or this session's ended plans) makes no
-worker simulate. The rollouts run on a plain thread so that the executor keeps serving heartbeats and
-subscriptions while a rollout is computed.
+candidate's metric sets as ``RolloutResult``. A job marked ``publish_optimum`` (the plan's optimum, once the
+plan is ranked) publishes its trajectory as the plan's optimum instead, with the tool's trace as markers: the
+planner itself never simulates. The planner gives that job to the worker that ran the candidate, which
+publishes the rollout it kept (the last ``_KEPT_ROLLOUTS`` feasible ones) or, failing that, runs it again.
+Heartbeats tell the planner it is alive, and which planner session it serves (the one announced on
+``planner_session``); only the jobs of that session's plans in flight are run, so a replayed plan bag (another
+session's plan scenes and jobs, or this session's ended plans) makes no worker simulate. The rollouts run on a
+plain thread so that the executor keeps serving heartbeats and subscriptions while a rollout is computed.
 """
 
 from __future__ import annotations
@@ -51,6 +52,10 @@ from .visualization import trace_markers
 #: most this many for at most _HOLD_S s (a replayed bag's jobs of ended plans are never announced).
 _MAX_HELD_JOBS = 10000
 _HOLD_S = 10.0
+#: Feasible nominal rollouts kept (~250 KB each: the sets and the decimated trajectory) for the optimum's
+#: re-run: the planner hands it to the worker that ran the candidate, which publishes what it kept instead of
+#: simulating the same deterministic rollout again. An evicted one (a plan of many candidates) is re-run.
+_KEPT_ROLLOUTS = 128
 
 
 @dataclass(frozen=True)
@@ -104,6 +109,8 @@ class SimulatorNode(Node):
         self._jobs: queue.Queue[RolloutJob | None] = queue.Queue()
         self._busy = False
         self._progress_log = ProgressLog()  # per-job lines: at most one every 2 s
+        # by (session id, plan id, candidate id); only the rollouts thread uses it
+        self._kept: OrderedDict[tuple[str, str, int], core_rollout.RolloutResult] = OrderedDict()
 
         self._results = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
         self._joints = self.create_publisher(JointState, topics.ROLLOUT_JOINT_STATES, topics.JOINT_STATES_QOS)
@@ -223,7 +230,14 @@ class SimulatorNode(Node):
                 scene = entry.scene if perturbation is None else apply_perturbation(entry.scene, perturbation)
                 base = job_base(job)  # a base study's job: the scene seen from that base (the point is in it)
                 scene = scene if base is None else scene_in_base(scene, base)
-                result = self._rollout(scene, point, entry.settings)
+                key = (job.session_id, job.plan_id, job.candidate_id)
+                nominal = perturbation is None and base is None
+                kept = self._kept.pop(key, None) if job.publish_optimum and nominal else None
+                result = kept if kept is not None else self._rollout(scene, point, entry.settings)
+                if nominal and not job.publish_optimum and result.feasible:  # only a feasible one can be the optimum
+                    self._kept[key] = result
+                    while len(self._kept) > _KEPT_ROLLOUTS:
+                        self._kept.popitem(last=False)
             except Exception as error:  # a bug must not kill the worker: report it (the planner re-runs the
                 # job elsewhere, then gives up after max_attempts) and carry on
                 self.get_logger().error(f"plan {job.plan_id} job {job.job_id}: rollout failed: {error!r}")
@@ -240,8 +254,9 @@ class SimulatorNode(Node):
             msg.header.stamp = self.get_clock().now().to_msg()
             self._results.publish(msg)
             self._busy = False
+            how = "its rollout kept from its first run" if kept is not None else f"in {result.elapsed_s:.2f} s"
             self._progress_log.log(self.get_logger(), f"plan {job.plan_id} candidate {job.candidate_id} "
-                                   f"{[int(v) for v in job.index]}: {result.outcome.label} in {result.elapsed_s:.2f} s")
+                                   f"{[int(v) for v in job.index]}: {result.outcome.label} {how}")
 
     def _publish_outputs(self, job: RolloutJob, entry: _PlanEntry, point: np.ndarray,
                          result: core_rollout.RolloutResult) -> None:
