@@ -133,6 +133,7 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
     by_id_for_trace = {s.candidate_id: s for s in response.candidates}
     urdf = ""
     joint_frames: dict[str, int] = {}
+    last_markers = None
     results_by_job = {}
     trajectories: dict[str, list[tuple[int, list[float]]]] = {}  # frame (or "optimum") -> (stamp, positions)
     with AnyReader([bag]) as reader:
@@ -153,6 +154,8 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
                 trajectories.setdefault(msg.header.frame_id, []).append((stamp_ns(msg), list(msg.position)))
             elif connection.topic == topics.OPTIMAL_JOINT_STATES:
                 trajectories.setdefault("optimum", []).append((stamp_ns(msg), list(msg.position)))
+            elif connection.topic == topics.MARKERS:
+                last_markers = msg  # the scorer's interim ones are throttled; the complete plan's comes last
             elif connection.topic == topics.PLAN_RESULT:
                 assert msg.plan_id == response.plan_id and msg.f == response.f
             elif connection.topic == topics.ROBOT_DESCRIPTION:
@@ -192,6 +195,18 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
     assert (optimum.candidate_id, optimum.worker) == (response.optimal_candidate_id, best.worker)
     assert optimum.elapsed_s == best.elapsed_s and list(optimum.set_values) == list(best.set_values)
     assert trajectories["optimum"] == trajectories[f"{response.plan_id}/candidate_{response.optimal_candidate_id}"]
+    # the scorer's last markers: a sphere at every candidate, the optimum cyan, the excluded ones red
+    spheres = {m.id: m for m in last_markers.markers if m.ns == f"candidates/{response.plan_id}"}
+    assert sorted(spheres) == list(range(60))
+    for k, sphere in spheres.items():
+        score = by_id_for_trace[k]
+        assert (sphere.pose.position.x, sphere.pose.position.y, sphere.pose.position.z) == (
+            score.point.x, score.point.y, score.point.z)
+        colour = (sphere.color.r, sphere.color.g, sphere.color.b)
+        if k == response.optimal_candidate_id:
+            assert colour == (0.0, 1.0, 1.0)
+        elif not score.feasible:
+            assert colour == (1.0, 0.0, 0.0)
     by_id = {s.candidate_id: s for s in response.candidates}
     for candidate_id, msg in results.items():
         # The recorded metric sets re-score to the service's answer (eq 22-26), and every rollout's

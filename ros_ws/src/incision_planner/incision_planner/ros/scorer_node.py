@@ -85,6 +85,7 @@ class _PlanState:
     records: dict[int, CandidateRecord] = field(default_factory=dict)  # scored results, for `scored_with`
     scored_with: CostWeights | None = None
     published_at: float = -math.inf
+    markers_at: float = -math.inf
     # results whose job was not heard of yet, by (candidate id, worker): the latest and when the first came
     unconfirmed: dict[tuple[int, str], tuple[RolloutResult, float]] = field(default_factory=dict)
     session_id: str = ""  # the planner session that started the plan
@@ -232,16 +233,22 @@ class ScorerNode(Node):
         return records, rank(records), weights
 
     def _publish(self, plan_id: str, force: bool = False) -> None:
-        """Scores and markers of a plan: always when it completes (or ``force``), else at most every 0.25 s
-        (progress for viewers; building 60 scores and 120 markers per result would cost the workers CPU)."""
+        """Scores and markers of a plan: always when it completes (or ``force``), else the scores at most every
+        0.25 s and the markers at most every 1 s, to their readers only (progress for viewers; building 60
+        scores and 120 markers per result would cost the workers CPU: the markers take 10-15 ms to build and
+        serialize, the scores ~3 ms, measured)."""
         with self._lock:
             plan = self._plans.get(plan_id)
             if plan is None:
                 return
             now = time.monotonic()
-            if not (force or len(plan.results) == plan.total or now - plan.published_at >= 0.25):
+            final = force or len(plan.results) == plan.total
+            if not (final or now - plan.published_at >= 0.25):
                 return
             plan.published_at = now
+            markers = final or (now - plan.markers_at >= 1.0 and self._markers.get_subscription_count() > 0)
+            if markers:
+                plan.markers_at = now
         scored = self.score(plan_id)
         if scored is None:
             return
@@ -254,7 +261,8 @@ class ScorerNode(Node):
         msg.weights = weights_to_msg(weights)
         msg.candidates = [record_to_score(r) for r in records]
         self._scores.publish(msg)
-        self._markers.publish(candidate_markers(records, best, plan.frame_id, plan_id))
+        if markers:
+            self._markers.publish(candidate_markers(records, best, plan.frame_id, plan_id))
 
 
 def candidate_markers(records: list[CandidateRecord], best: int | None, frame_id: str, plan_id: str) -> MarkerArray:
