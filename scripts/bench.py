@@ -320,7 +320,9 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
             fast.fast_rollout_batch(geometry, scene.candidates.points, scene.settings, threads=2)
             beside.append(time.perf_counter() - started)
 
-        runs_graph = {name: bench_graph.plan_times(workers, between=batch_beside if workers == 2 else None)
+        # 5 pairs: one pair's ratio swings by +-20% on this VM (1.1-1.6 in one run, measured)
+        runs_graph = {name: bench_graph.plan_times(workers, **({"repeats": 5, "between": batch_beside}
+                                                               if workers == 2 else {}))
                       for name, workers in (("ros_1_worker", 1), ("ros_2_workers", 2))}
         stages = {name: bench_graph.medians(times) for name, times in runs_graph.items()}
         for name, times in stages.items():
