@@ -14,6 +14,7 @@ Joint vector layout as in the reference: ``q = [q_k (n arm joints), q_a (m tool 
 from __future__ import annotations
 
 import math
+from typing import Literal, TypedDict
 
 import numpy as np
 from numba import njit
@@ -36,14 +37,29 @@ _EPS = 2.220446049250313e-16
 # order, so the same results): measured, isotropy_warm 4.1 -> 1.9 us per call.
 _TASK = 6
 
+#: Compiler options of every kernel, measured on the built-in scene (interleaved runs of 6 candidates): 11.9-19.9
+#: against 12.8-23.1 us per step, 7-25% less in each pair.
+#: * fastmath without "nnan" and "ninf": fused multiply-adds, re-associated (so vectorised) sums, reciprocals,
+#:   no signed zeros. NaN and Inf keep their meaning: the exclusion rules test ``math.isfinite``. The results
+#:   move by rounding only (the engines' agreement is tested at 1e-6 relative; they differ by ~1e-10).
+#: * error_model "numpy": a division by zero gives inf or NaN, which those rules exclude, instead of a check
+#:   and a Python exception on every division.
+class _KernelOptions(TypedDict):
+    cache: bool
+    error_model: Literal["python", "numpy"]
+    fastmath: set[str]
+
+
+_KERNEL: _KernelOptions = {"cache": True, "error_model": "numpy", "fastmath": {"contract", "reassoc", "nsz", "arcp"}}
+
 
 # ------------------------------------------------------------------------------------------ small algebra
-@njit(cache=True, inline="always")
+@njit(**_KERNEL, inline="always")
 def _cross_into(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def _orthonormalize_columns(V):
     """Modified Gram-Schmidt on the columns of the square ``V`` (keeps a warm-started eigenbasis orthogonal)."""
     k = V.shape[0]
@@ -62,7 +78,7 @@ def _orthonormalize_columns(V):
             V[r, j] /= nrm
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def sym_eig_warm(K, V, B, T):
     """Eigen-decomposition of the symmetric ``K`` (k, k) by cyclic Jacobi, warm-started from the basis ``V``.
 
@@ -127,7 +143,7 @@ def sym_eig_warm(K, V, B, T):
             break
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def cholesky_lower_inplace(S):
     """The lower Cholesky factor L of a symmetric ``S`` (6, 6) (``_TASK``), ``S = L L^T``, written over S's
     lower triangle (the strict upper triangle is left as it was); False (S partly overwritten) when a pivot is
@@ -149,7 +165,7 @@ def cholesky_lower_inplace(S):
     return True
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def chol_solve_inplace(S, b):
     """Solve ``S x = b`` for a symmetric positive definite ``S`` (6, 6) by Cholesky; ``S`` and ``b`` (6,) are
     overwritten (``b`` with ``x``). A non-positive pivot gives NaN, which the caller reports as non-finite."""
@@ -170,7 +186,7 @@ def chol_solve_inplace(S, b):
         b[i] = s / S[i, i]
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def orientation_error_into(Rt, out):
     """``e_q = 2 n e`` of the unit quaternion of ``Rt`` (3, 3) (Shepperd's method, as linalg.matrix_to_quat)."""
     tr = Rt[0, 0] + Rt[1, 1] + Rt[2, 2]
@@ -209,7 +225,7 @@ def orientation_error_into(Rt, out):
 
 
 # --------------------------------------------------------------------------------------------- kinematics
-@njit(cache=True)
+@njit(**_KERNEL)
 def kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e):
     """Forward kinematics of the serial chain.
 
@@ -303,7 +319,7 @@ def kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e):
 
 
 # ------------------------------------------------------------------------------------- admittance (7-15)
-@njit(cache=True)
+@njit(**_KERNEL)
 def eval_step(q, qd, des, phi, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_t, W, out):
     """The admittance model at ``(q, qd)`` for the desired state ``des[phi]`` (``des`` (N, 24)): eqs 7-15.
 
@@ -670,7 +686,7 @@ _ISO_RESIDUAL = 1e-11
 _ISO_MARGIN = 1e-10
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def _rayleigh(K, V, iv, iy):
     """Rayleigh quotient ``rho = v^T K v`` of the unit ``v = V[iv]`` (6,) and the residual norm
     ``|K v - rho v|`` for ``K`` (6, 6) (row ``V[iy]`` scratch; rows by index, so that no view is taken)."""
@@ -689,7 +705,7 @@ def _rayleigh(K, V, iv, iy):
     return rho, math.sqrt(res)
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def _inverse_iteration(K, V, iv, iy, S, piv):
     """Refine the unit ``v = V[iv]`` (6,) towards the eigenvector of the symmetric ``K`` (6, 6) nearest its
     Rayleigh quotient ``rho0``: two solves with ``K - rho0 I`` (one LU with partial pivoting in ``S`` (6, 6), row swaps
@@ -749,7 +765,7 @@ def _inverse_iteration(K, V, iv, iy, S, piv):
     return _rayleigh(K, V, iv, iy)
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def _shift_is_definite(K, shift, sign, S):
     """True when ``sign (K - shift I)`` (6, 6) is positive definite (its Cholesky factorisation in ``S``
     succeeds)."""
@@ -761,7 +777,7 @@ def _shift_is_definite(K, shift, sign, S):
     return cholesky_lower_inplace(S)
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def _kappa(lmin, lmax, cols):
     """``sigma_max / sigma_min`` from the extreme eigenvalues of ``J J^T``; ``inf`` below numpy's rank
     tolerance (``sigma_min <= sigma_max max(rows, cols) eps``), as ``metrics.isotropy``."""
@@ -772,7 +788,7 @@ def _kappa(lmin, lmax, cols):
     return smax / smin
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def isotropy_warm(Je, JJ, V6, B6, T6, ext, piv):
     """``kappa = sigma_max / sigma_min`` of ``J_e`` (6, nj) (eq 24) from the eigenvalues of ``J_e J_e^T``;
     ``inf`` below numpy's rank tolerance, as ``metrics.isotropy``.
@@ -819,7 +835,7 @@ def isotropy_warm(Je, JJ, V6, B6, T6, ext, piv):
 
 
 # ------------------------------------------------------------------------------------- cloud hierarchy
-@njit(cache=True)
+@njit(**_KERNEL)
 def build_bvh(points, leaf_size):
     """Median-split bounding-box hierarchy over ``points`` (M, 3).
 
@@ -892,7 +908,7 @@ def build_bvh(points, leaf_size):
         left[:count].copy(), right[:count].copy()
 
 
-@njit(cache=True, inline="always")
+@njit(**_KERNEL, inline="always")
 def _seg_box_lower_bound(a0, a1, a2, b0, b1, b2, lo, hi, node):
     """A lower bound of the distance from the segment [a, b] to the box of ``node``: the larger of the gap
     between the two boxes and (distance from the box centre to the segment) - (half diagonal)."""
@@ -924,7 +940,7 @@ def _seg_box_lower_bound(a0, a1, a2, b0, b1, b2, lo, hi, node):
     return max(gap_bound, sphere_bound)
 
 
-@njit(cache=True, inline="always")
+@njit(**_KERNEL, inline="always")
 def _point_seg_dist(px, py, pz, a0, a1, a2, ab0, ab1, ab2, inv_ab2):
     """Distance from p to the segment a + t ab, exactly as proximity.generalized_repulsive_force."""
     t = ((px - a0) * ab0 + (py - a1) * ab1 + (pz - a2) * ab2) * inv_ab2
@@ -935,7 +951,7 @@ def _point_seg_dist(px, py, pz, a0, a1, a2, ab0, ab1, ab2, inv_ab2):
     return math.sqrt(rx * rx + ry * ry + rz * rz)
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def bvh_range(cloud, lo, hi, start, end, left, right, seg_pts, link, radius, out_pts, out_d, stack):
     """Cloud points within ``radius`` of the segment [a, b] = ``seg_pts[link], seg_pts[link + 1]``, with their
     distances, sorted by distance.
@@ -977,7 +993,7 @@ def bvh_range(cloud, lo, hi, start, end, left, right, seg_pts, link, radius, out
 _SMALL_SORT = 15  # numba's quicksort: partitions below this size are insertion-sorted
 
 
-@njit(cache=True, inline="always")
+@njit(**_KERNEL, inline="always")
 def _swap_entries(d, p, link, i, j):
     t = d[link, i]
     d[link, i] = d[link, j]
@@ -988,7 +1004,7 @@ def _swap_entries(d, p, link, i, j):
         p[link, c, j] = t
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def _sort_by_distance(d, p, link, k, stack):
     """Sort ``d[link, :k]`` ascending in place, permuting the columns ``p[link, :, :k]`` alike, without
     allocating. The comparisons and swaps are those of numba's ``np.argsort`` (quicksort: median of three,
@@ -1054,7 +1070,7 @@ def _sort_by_distance(d, p, link, k, stack):
             p[link, 2, j] = p2
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def bvh_nearest(cloud, lo, hi, start, end, left, right, a, b, bound, stack):
     """Distance from the segment [a, b] to the nearest cloud point if it is below ``bound``, else ``bound``."""
     a0, a1, a2 = a[0], a[1], a[2]
@@ -1093,7 +1109,7 @@ def bvh_nearest(cloud, lo, hi, start, end, left, right, a, b, bound, stack):
 
 
 # ---------------------------------------------------------------------------------- repulsion (18-21)
-@njit(cache=True)
+@njit(**_KERNEL)
 def repulse(seg_pts, x_w, z, o, n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start, end, left, right, margin,
             ref, cnt, buf_p, buf_d, stack, fout, info):
     """Eqs 18-21 at one step with exact culling; same result as ``generalized_repulsive_force``.
@@ -1208,7 +1224,7 @@ def repulse(seg_pts, x_w, z, o, n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start, e
     return 0
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def pressure_sum(seg_pts, center, rho):
     """``f_delta = sum_k max(rho - alpha_k, 0)`` of eq 27 (alpha_k: segment k to the sphere centre)."""
     if rho <= 0.0:
@@ -1231,7 +1247,7 @@ def pressure_sum(seg_pts, center, rho):
     return total
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def exact_min_distance(seg_hist, steps, cloud, lo, hi, start, end, left, right, slack, stack, lb, last):
     """Minimum over steps ``0..steps-1`` and links of the exact link-to-cloud distance, by bounded nearest
     queries; a link is skipped while (a lower bound at its last query) - (end-point displacement since) can
@@ -1264,7 +1280,7 @@ def exact_min_distance(seg_hist, steps, cloud, lo, hi, start, end, left, right, 
 
 
 # ----------------------------------------------------------------------------------------- the rollout
-@njit(cache=True, nogil=True)
+@njit(**_KERNEL, nogil=True)
 def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_bound, rcm_bound,
             jR, jt, jax, jtype, n, frame_R, frame_t, W, RW,
             d_c, d_0, k_rep, cloud, lo, hi, start, end, left, right, margin, buf_p, buf_d,
@@ -1381,7 +1397,7 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     return n_rec
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def repulse_sequence(seg_seq, xw_seq, z_seq, o_seq, n, p_c, d_c, d_0, k_rep, cloud, lo, hi, start, end, left,
                      right, margin, forces, out):
     """:func:`repulse` over a sequence of tool poses with one cull state (as the rollout uses it).
