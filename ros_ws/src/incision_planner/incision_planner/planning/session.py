@@ -9,9 +9,10 @@ hand-made clocks (tests/test_session.py). A plan goes through:
    (:class:`Slots`);
 2. one job per candidate, handed to live workers through the :class:`~.dispatch.Dispatcher`; the first valid
    result per candidate is accepted, later duplicates are ignored, malformed ones are re-run elsewhere;
-3. the scorer's complete ranking; then, when a candidate is feasible, one more job: the optimum re-run by a
-   worker, which publishes its joint trajectory (the planner never simulates) and then its result: the plan is
-   done when that result is in. The planner does not take the trajectory's joint states itself: through
+3. the scorer's complete ranking; then, when a candidate is feasible, one more job: the optimum's, for the
+   worker that ran the candidate while it is live (it publishes the rollout it kept, else runs it again; any
+   worker otherwise), which publishes its joint trajectory (the planner never simulates) and then its result:
+   the plan is done when that result is in. The planner does not take the trajectory's joint states itself: through
    rclpy's executor they cost it ~7 ms each here (3.2 s for a 500-state trajectory, measured), all of it on the
    answer's path (the stream stays on its topic for late readers: transient local). That job carries the optimal
    candidate's ``candidate_id``, so the scorer, which keeps the first result per candidate, ignores its
