@@ -281,12 +281,16 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
         runs_1.append(plan.wall_time_s)
         steps = sum(c.steps_done for c in plan.candidates)
     runs_threads: list[float] = []
-    geometry = scene
+
+    def time_batch(into: list[float]) -> None:
+        """The 60 rollouts as a batch on 2 threads, s, appended to ``into``."""
+        started = time.perf_counter()
+        fast.fast_rollout_batch(scene, scene.candidates.points, scene.settings, threads=2)
+        into.append(time.perf_counter() - started)
+
     for _ in range(repeats):
         runs_2.append(plan_scene(scene, rollout=fast.fast_rollout, processes=2).wall_time_s)
-        started = time.perf_counter()
-        fast.fast_rollout_batch(geometry, scene.candidates.points, scene.settings, threads=2)
-        runs_threads.append(time.perf_counter() - started)
+        time_batch(runs_threads)
     result: dict[str, Any] = {
         "reference": reference_us_per_step * 1e-6 * steps,
         "fast": _median(runs_1),
@@ -314,14 +318,8 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
                                     "yet: the ROS graph timings are left null")
     else:
         beside: list[float] = []  # the batch, run again after each 2-worker plan: side by side with it
-
-        def batch_beside() -> None:
-            started = time.perf_counter()
-            fast.fast_rollout_batch(geometry, scene.candidates.points, scene.settings, threads=2)
-            beside.append(time.perf_counter() - started)
-
         # 5 pairs: one pair's ratio swings by +-20% on this VM (1.1-1.6 in one run, measured)
-        runs_graph = {name: bench_graph.plan_times(workers, **({"repeats": 5, "between": batch_beside}
+        runs_graph = {name: bench_graph.plan_times(workers, **({"repeats": 5, "between": lambda: time_batch(beside)}
                                                                if workers == 2 else {}))
                       for name, workers in (("ros_1_worker", 1), ("ros_2_workers", 2))}
         stages = {name: bench_graph.medians(times) for name, times in runs_graph.items()}
