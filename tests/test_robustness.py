@@ -729,6 +729,8 @@ def test_sigint_of_the_planner_mid_plan_leaves_a_complete_bag(tmp_path: Path) ->
         planner.popen.send_signal(signal.SIGINT)
         assert planner.popen.wait(timeout=60) == 0, log_text(graph)[-2000:]
         assert not future.done()  # stopped mid-plan
+        # the call dropped with the node says nothing on its way out (its plan's end published nothing)
+        assert "Traceback" not in planner.log_path.read_text(), planner.log_path.read_text()[-3000:]
         topics_ = read_bag_independently(bag)  # rosbags and mcap open it; counts agree with metadata.yaml
         for topic in (*SCENE_IN_BAG, topics.ROBOT_DESCRIPTION, topics.PLAN_SCENE):
             assert len(topics_[topic]) == 1, topic

@@ -102,6 +102,7 @@ class PlanOutputs:
         group = ReentrantCallbackGroup()
         self._record = node.create_client(RecordPlan, recorder_service(node.get_name()), callback_group=group)
         self._recorded: set[str] = set()  # plans whose bag is open, until their result is published
+        self._closed = False  # the node is going away (close): nothing more is published
 
         def on_status(msg: RecordingStatus) -> None:
             if msg.message:
@@ -150,7 +151,15 @@ class PlanOutputs:
         with self._session_lock:
             plans = [p for p in self._session.plans if p != plan_id] + ([plan_id] if running else [])
             self._session.plans = plans
-            self._session_pub.publish(self._session)
+            if not self._closed:
+                self._session_pub.publish(self._session)
+
+    def close(self) -> None:
+        """The node is going away: stop the recorder's process (it closes its bags) and publish nothing more.
+        The plans still in flight end when their calls' coroutines are dropped, after the node is destroyed:
+        their ``ended`` must not publish on a destroyed publisher (an InvalidHandle traceback)."""
+        self._closed = True
+        self.recorder.close_all()
 
     def progress(self, plan_id: str, received: Received, workers: int) -> PlanProgress:
         """Publish a plan's progress after an accepted result; returns the message."""

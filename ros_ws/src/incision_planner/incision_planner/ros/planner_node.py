@@ -483,7 +483,7 @@ def main(args: list[str] | None = None) -> None:
     # so nothing waits for a second thread. rclpy's multi-threaded executor rebuilt its wait set about twice per
     # callback (once to hand it to its pool, once when the pool was done) and cost the planner ~0.5 s more CPU
     # per 60-candidate plan (1.1-1.3 s against 0.6-0.7 s, measured), taken from the workers on 2 cores.
-    spin_node(args, PlannerNode, before_destroy=lambda node: node.outputs.recorder.close_all())
+    spin_node(args, PlannerNode, before_destroy=lambda node: node.outputs.close())
 
 if __name__ == "__main__":
     main()
