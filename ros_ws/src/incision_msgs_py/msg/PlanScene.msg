@@ -20,3 +20,5 @@ string forbidden_from                  # "": `forbidden` is this plan's forbidde
                                        # the cloud is, unchanged, that of the plan scene of this plan id (same
                                        # session), published at most depth - 1 messages earlier on this topic, so
                                        # a late subscriber's history holds it (planning/cloud_sharing.py)
+bool recorded                          # the plan's bag is open: every worker publishes each candidate's joint
+                                       # states (latched) even before it has matched the recorder's reader

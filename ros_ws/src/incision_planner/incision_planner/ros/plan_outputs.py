@@ -130,6 +130,7 @@ class PlanOutputs:
             carrier = self._cloud_sharing.source_for(call.plan_id, s.forbidden)
             scene_msg = plan_scene_msg(call, self._node.get_clock().now().to_msg(), forbidden_from=carrier)
             scene_msg.session_id, scene_msg.session_started = self._session.session_id, self._session.header.stamp
+            scene_msg.recorded = bool(bag_path)
             self._plan_scene.publish(scene_msg)
         self._scene_markers.publish(scene_markers(s.frame_id, s.forbidden, s.tumour_center, s.tumour_radius,
                                                   s.path_poses))

@@ -61,8 +61,8 @@ _KEPT_ROLLOUTS = 128
 @dataclass(frozen=True)
 class SimulatorConfig:
     """engine : "fast" or "reference".  heartbeat_period_s : s.
-    publish_joint_states : publish each candidate's trajectory while a reader subscribes (the optimum's is
-        always published).
+    publish_joint_states : publish each candidate's trajectory while a reader subscribes or its plan is
+        recorded (the optimum's is always published).
     scene_wait_s : how long a job waits for its plan scene to arrive.
     cache_plans : plan scenes kept, least recently used dropped first (>= the planner's max_plans)."""
 
@@ -84,12 +84,13 @@ class SimulatorConfig:
 @dataclass(frozen=True)
 class _PlanEntry:
     """A plan scene as a worker keeps it: the rollout's geometry and settings, the robot + tool built once,
-    and the scene's frame (the trace markers' frame)."""
+    the scene's frame (the trace markers' frame), and whether the plan is recorded."""
 
     scene: Scene
     settings: SimulationSettings
     chain: ToolChain
     frame_id: str
+    recorded: bool = False
 
 
 class SimulatorNode(Node):
@@ -138,7 +139,8 @@ class SimulatorNode(Node):
             return
         with self._scene_ready:  # the latest plan of the session: its clouds, if unchanged, are shared
             latest = next((e.scene for key, e in reversed(self._scenes.items()) if key[0] == msg.session_id), None)
-        entry = _PlanEntry(share_clouds(scene, latest), settings, settings.chain.build(), msg.header.frame_id)
+        entry = _PlanEntry(share_clouds(scene, latest), settings, settings.chain.build(), msg.header.frame_id,
+                           bool(getattr(msg, "recorded", False)))  # absent from older bags' plan scenes
         with self._scene_ready:
             if not msg.forbidden_from:
                 self._clouds[(msg.session_id, msg.plan_id)] = entry.scene.forbidden
@@ -269,11 +271,12 @@ class SimulatorNode(Node):
                 self._trace_markers.publish(trace_markers(entry.frame_id, entry.chain, result.joint_positions,
                                                           point))
         elif self.config.publish_joint_states and not (job.perturbed or job.at_base) \
-                and self._joints.get_subscription_count() > 0:
+                and (entry.recorded or self._joints.get_subscription_count() > 0):
             # Not a study job's: a draw moves the anatomy, never the robot, so its joint states are the
             # nominal candidate's again; a study's bag holds every job's result, not B x K trajectories.
-            # Only to a reader (a recorder with a bag open, a viewer): ~30k states a plan cost CPU to publish
-            # and to take.
+            # Only to a reader (a viewer) or for a recorded plan: ~30k states a plan cost CPU to publish and
+            # to take. A recorded plan's always: this writer may match the recorder's reader only after its
+            # first rollouts (discovery is not symmetric), and the latched history hands them over then.
             self._publish_trajectory(self._joints, f"{job.plan_id}/candidate_{job.candidate_id}", names,
                                      result.times, result.joint_positions)
 
