@@ -123,9 +123,14 @@ class Client:
         self._service_ready = True
 
     def wait_for_workers(self, names: set[str], timeout_s: float = 60.0) -> None:
-        """Until every named worker has sent a heartbeat (they take seconds to import and warm up)."""
-        if not self.spin_until(lambda: names <= {s.worker for s in self.statuses}, timeout_s):
-            raise TimeoutError(f"workers {names - {s.worker for s in self.statuses}} not alive after {timeout_s} s")
+        """Until every named worker has sent a heartbeat that names a planner session (they take seconds to import
+        and warm up). A worker's first heartbeat may come before it has heard of the planner's session, and the
+        planner hands jobs only to workers that serve it: a call made then may run without the new worker."""
+        def serving() -> set[str]:
+            return {s.worker for s in self.statuses if s.session_id}
+
+        if not self.spin_until(lambda: names <= serving(), timeout_s):
+            raise TimeoutError(f"workers {names - serving()} not serving a planner session after {timeout_s} s")
 
     def wait_for_planner_scene(self, timeout_s: float = 30.0) -> None:
         """Until every latched scene publisher has matched the planner's subscriptions."""
