@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 from graph_helpers import Client
 from incision_msgs_py.srv import PlanIncision
-from rclpy.qos import QoSProfile, qos_profile_services_default
 from test_robustness import SCENE, Feeder, request, start_graph, stop_graph
 
 from incision_planner.apps.local_graph import LocalGraph
@@ -117,9 +116,7 @@ def test_defect3_burst_of_30_calls_all_answered(planner: RequestsGraph) -> None:
     # The caller's side must hold the burst's answers too: rclpy's default client queue keeps 10, and the planner
     # answers these refusals faster than a spinning client takes them (reliable, keep-last: the 11th overwrites
     # an answer not yet taken; 16 of 30 arrived once).
-    client = planner.client.node.create_client(PlanIncision, topics.SERVICE, qos_profile=QoSProfile(
-        history=qos_profile_services_default.history, depth=100,
-        reliability=qos_profile_services_default.reliability, durability=qos_profile_services_default.durability))
+    client = planner.client.node.create_client(PlanIncision, topics.SERVICE, qos_profile=topics.service_qos(100))
     assert planner.client.spin_until(client.service_is_ready, 30)
     futures = [client.call_async(request((), extra=[(math.nan, 0.0, 0.0)])) for _ in range(30)]
     planner.client.spin_until(lambda: all(f.done() for f in futures), 60)

@@ -27,7 +27,6 @@ from incision_msgs_py.msg import PlannerSession, PlanResult, PlanScores, Rollout
 from incision_msgs_py.srv import PlanIncision
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_services_default
 from rclpy.task import Future
 from sensor_msgs.msg import PointCloud2
 
@@ -197,9 +196,7 @@ class PlannerNode(Node):
                                    planner_session, self.config.bag_limits())
         self.create_timer(0.1, self._tick, callback_group=MutuallyExclusiveCallbackGroup())
         # A deep request queue: a burst of calls waits in line instead of overwriting calls not yet taken.
-        calls = QoSProfile(history=qos_profile_services_default.history, depth=self.config.call_queue_depth,
-                           reliability=qos_profile_services_default.reliability,
-                           durability=qos_profile_services_default.durability)
+        calls = topics.service_qos(self.config.call_queue_depth)
         self.create_service(PlanIncision, topics.SERVICE, self._on_plan, qos_profile=calls,
                             callback_group=ReentrantCallbackGroup())
         self.plan_action = PlanAction(self, self._plan)

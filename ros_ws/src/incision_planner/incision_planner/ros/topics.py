@@ -20,7 +20,7 @@ from incision_msgs_py.msg import (
     WorkerStatus,
 )
 from incision_msgs_py.srv import PlanIncision, RecordPlan
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_services_default
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
@@ -57,6 +57,14 @@ ACTION = SERVICE  # incision_msgs_py/action/PlanIncision
 # row of TOPICS), which is closed by then. Its service (incision_msgs_py/srv/RecordPlan) is ``/<recorder node>/record``.
 RECORDING = "/incision_planner/recording"  # incision_msgs_py/RecordingStatus
 RECORD_SERVICE = "/planner_recorder/record"  # incision_msgs_py/srv/RecordPlan of the default planner's recorder
+
+
+def service_qos(depth: int) -> QoSProfile:
+    """rclpy's service profile with a deeper queue: a service's requests, or a client's answers, that a burst of
+    ``depth`` calls may leave waiting to be taken (rclpy's default keeps 10 and overwrites the rest)."""
+    default = qos_profile_services_default
+    return QoSProfile(history=default.history, depth=depth, reliability=default.reliability,
+                      durability=default.durability)
 
 
 def _reliable(depth: int, latched: bool) -> QoSProfile:
