@@ -58,8 +58,8 @@ if str(PACKAGE_DIR) not in sys.path:
 
 from incision_planner.core import fast  # noqa: E402
 from incision_planner.core.engines import reference_rollout  # noqa: E402
-from incision_planner.core.rollout import SimulationSettings  # noqa: E402
-from incision_planner.core.scene import Candidates, Scene, builtin_scene  # noqa: E402
+from incision_planner.core.model import Candidates, Scene, SimulationSettings  # noqa: E402
+from incision_planner.core.scene import builtin_scene  # noqa: E402
 from incision_planner.core.search import plan_scene  # noqa: E402
 
 # Candidates timed side by side with the reference: a feasible one far from the liver (exact-nearest

@@ -19,7 +19,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
-from incision_planner.core.scene import Scene
+from incision_planner.core.model import Scene
 from incision_planner.ros import topics
 from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 

@@ -22,6 +22,7 @@ from incision_planner.core.chain import ToolChain
 from incision_planner.core.collision import DH_LINK_RADIUS_M, ArmCollision
 from incision_planner.core.engines import check_arm, reference_rollout
 from incision_planner.core.limits import limit_report
+from incision_planner.core.model import Candidates, Outcome, Scene
 from incision_planner.core.robots import (
     KUKA_LWR4_LIMITS_DEG,
     KUKA_LWR4_VELOCITY_LIMITS_DEG_S,
@@ -29,15 +30,7 @@ from incision_planner.core.robots import (
     RobotSpec,
     resolve_urdf,
 )
-from incision_planner.core.rollout import Outcome
-from incision_planner.core.scene import (
-    BUILTIN_SCENE_DIR,
-    Candidates,
-    Scene,
-    apply_overrides,
-    builtin_scene,
-    load_scene,
-)
+from incision_planner.core.scene import BUILTIN_SCENE_DIR, apply_overrides, builtin_scene, load_scene
 from incision_planner.core.search import plan_scene
 from incision_planner.core.validation import SceneInputError, check_body_mesh
 

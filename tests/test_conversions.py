@@ -22,9 +22,10 @@ from hypothesis.extra import numpy as hnp
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
-from incision_planner.core.admittance import AdmittanceGains
+from incision_planner.core.model import AdmittanceGains
 from incision_planner.core.scene import builtin_scene, load_scene, share_clouds
-from incision_planner.core.validation import SceneInputError, check_frames, check_path_spacing
+from incision_planner.core.scene_checks import check_path_spacing
+from incision_planner.core.validation import SceneInputError, check_frames
 from incision_planner.ros.convert import (
     CloudArray,
     PathArray,

@@ -19,19 +19,10 @@ from incision_planner.core.admittance import (
 )
 from incision_planner.core.chain import RobotSpec, ToolChain
 from incision_planner.core.metrics import cost_terms
-from incision_planner.core.proximity import (
-    RepulsionParams,
-    ToolLinks,
-    closest_points_on_segment,
-    generalized_repulsive_force,
-)
-from incision_planner.core.rollout import (
-    Outcome,
-    RolloutResult,
-    model_A,
-    simulate_candidate,
-)
-from incision_planner.core.scene import Scene, builtin_scene
+from incision_planner.core.model import Outcome, RepulsionParams, RolloutResult, Scene
+from incision_planner.core.proximity import ToolLinks, closest_points_on_segment, generalized_repulsive_force
+from incision_planner.core.rollout import model_A, simulate_candidate
+from incision_planner.core.scene import builtin_scene
 from incision_planner.core.trajectory import DesiredTrajectory
 
 F_RTOL = 1e-6  # the equivalence bound on F, F_f, F_delta, F_kappa

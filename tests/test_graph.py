@@ -27,7 +27,7 @@ from rosbags.highlevel import AnyReader
 from incision_planner.apps.local_graph import LocalGraph, executable
 from incision_planner.core.engines import reference_rollout
 from incision_planner.core.metrics import StepSets, cost_terms
-from incision_planner.core.rollout import Outcome
+from incision_planner.core.model import Outcome
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene
 from incision_planner.ros import topics

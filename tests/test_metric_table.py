@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from incision_planner.core import metrics
-from incision_planner.core.rollout import SimulationSettings
+from incision_planner.core.model import SimulationSettings
 
 ROOT = Path(__file__).resolve().parent.parent
 W_ONE = 4.0

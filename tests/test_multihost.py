@@ -23,7 +23,7 @@ from graph_helpers import private_domain
 
 from incision_planner.apps.local_graph import LocalGraph
 from incision_planner.core.fast import fast_rollout
-from incision_planner.core.rollout import Outcome
+from incision_planner.core.model import Outcome
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene
 

@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from incision_planner.core.model import RepulsionParams
 from incision_planner.core.proximity import (
     PreparedCloud,
-    RepulsionParams,
     ToolLinks,
     closest_points_on_segment,
     generalized_repulsive_force,

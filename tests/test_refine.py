@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from incision_planner.core.metrics import StepSets
+from incision_planner.core.model import CandidateGrid, Outcome, RolloutResult
 from incision_planner.core.refine import dense_grid, refine
-from incision_planner.core.rollout import Outcome, RolloutResult
-from incision_planner.core.scene import CandidateGrid, builtin_scene
+from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene
 
 PAPER = CandidateGrid()

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from incision_planner.bag import BagLimitError, BagLimits, BagWriter, read_bag
-from incision_planner.core.scene import CandidateGrid
+from incision_planner.core.model import CandidateGrid
 from incision_planner.core.validation import SceneInputError
 from incision_planner.planning.bounds import RequestBounds, RequestError, check_sizes
 from incision_planner.planning.recording import BagDirError, resolve_bag_dir

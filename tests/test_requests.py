@@ -19,7 +19,7 @@ from incision_msgs_py.srv import PlanIncision
 from test_robustness import SCENE, Feeder, request, start_graph, stop_graph
 
 from incision_planner.apps.local_graph import LocalGraph
-from incision_planner.core.scene import CandidateGrid
+from incision_planner.core.model import CandidateGrid
 from incision_planner.ros import topics
 from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 

@@ -36,7 +36,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 
 from incision_planner.apps.local_graph import LocalGraph
 from incision_planner.apps.rescore import rescore_bag
-from incision_planner.core.rollout import Outcome
+from incision_planner.core.model import Outcome
 from incision_planner.core.scene import builtin_scene
 from incision_planner.ros import topics
 from incision_planner.ros.convert import array_to_cloud, array_to_pose_array

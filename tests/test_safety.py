@@ -23,7 +23,7 @@ from incision_msgs_py.srv import PlanIncision
 from test_robustness import PLANNER, SCENE, SIMULATOR, STEPS, Feeder, assert_same_answer, log_count, request
 
 from incision_planner.apps.local_graph import LocalGraph, executable
-from incision_planner.core.rollout import Outcome
+from incision_planner.core.model import Outcome
 from incision_planner.ros import topics
 from incision_planner.ros.convert import array_to_cloud, cloud_to_array
 from incision_planner.ros.messages import set_sets

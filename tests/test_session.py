@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from incision_planner.core.scene import Candidates
+from incision_planner.core.model import Candidates
 from incision_planner.planning.session import (
     Intake,
     JobOrder,

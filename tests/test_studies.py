@@ -14,9 +14,9 @@ import pytest
 
 from incision_planner.core.engines import rollout_engine
 from incision_planner.core.metrics import CostWeights, StepSets, cost_terms
-from incision_planner.core.rollout import Outcome
-from incision_planner.core.scene import Candidates, builtin_scene
-from incision_planner.core.search import CandidateRecord, plan_scene, rescore, run_rollouts
+from incision_planner.core.model import CandidateRecord, Candidates, Outcome
+from incision_planner.core.scene import builtin_scene
+from incision_planner.core.search import plan_scene, rescore, run_rollouts
 from incision_planner.core.studies import (
     BasePose,
     Perturbation,
@@ -170,11 +170,12 @@ def _constant_sets(k_c: float = 0.0, k_delta: float = 0.0, kappa: float = 1.0, n
 
 def _plan_of(pairs):
     """A plan of constant-set candidates (k_c, kappa) with the default weights."""
-    from incision_planner.core.search import PlanResult, rank
+    from incision_planner.core.model import PlanRanking
+    from incision_planner.core.search import rank
 
     weights = CostWeights()
     records = tuple(_record(k, _constant_sets(k_c=a, kappa=kappa), weights) for k, (a, kappa) in enumerate(pairs))
-    return PlanResult(candidates=records, optimal_id=rank(records), weights=weights, settings={}, wall_time_s=0.0)
+    return PlanRanking(candidates=records, optimal_id=rank(records), weights=weights, settings={}, wall_time_s=0.0)
 
 
 def test_divide_weight_switching_point_is_the_hand_formula() -> None:

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from incision_planner.core.engines import rollout_engine
-from incision_planner.core.scene import Candidates, builtin_scene
+from incision_planner.core.model import Candidates
+from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
 from incision_planner.core.studies import (
     BasePose,

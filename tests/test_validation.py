@@ -22,26 +22,17 @@ from incision_msgs_py.srv import PlanIncision
 
 from incision_planner import cli
 from incision_planner.apps.local_graph import LocalGraph
-from incision_planner.core.admittance import AdmittanceGains
-from incision_planner.core.rollout import SimulationSettings
-from incision_planner.core.scene import (
-    BUILTIN_SCENE_DIR,
-    CandidateGrid,
-    Candidates,
-    builtin_scene,
-    enclosing_sphere,
-    load_scene,
-)
+from incision_planner.core.model import AdmittanceGains, CandidateGrid, Candidates, SimulationSettings
+from incision_planner.core.scene import BUILTIN_SCENE_DIR, builtin_scene, enclosing_sphere, load_scene
+from incision_planner.core.scene_checks import check_path_spacing, validate_scene
 from incision_planner.core.trajectory import minimum_jerk
 from incision_planner.core.validation import (
     MIN_TUMOUR_RADIUS,
     SceneInputError,
-    check_path_spacing,
     check_points,
     check_poses,
     check_same_frame,
     check_tumour,
-    validate_scene,
 )
 from incision_planner.ros import topics
 from incision_planner.ros.convert import array_to_cloud, array_to_pose_array, pose_array_to_array

@@ -19,10 +19,12 @@ import numpy as np
 
 from ..core.engines import ENGINES, rollout_engine
 from ..core.metrics import parse_weight_overrides
+from ..core.model import CandidateGrid, Candidates, Scene
 from ..core.plan import plan_to_json, with_studies
 from ..core.refine import dense_grid, refine
 from ..core.robots import ROBOTS
-from ..core.scene import BUILTIN_SCENE_DIR, CandidateGrid, Candidates, Scene, apply_overrides, load_scene
+from ..core.scene import BUILTIN_SCENE_DIR, apply_overrides, load_scene
+from ..core.scene_checks import validate_scene
 from ..core.search import default_processes, plan_scene, run_rollouts
 from ..core.studies import (
     PerturbationModel,
@@ -32,7 +34,6 @@ from ..core.studies import (
     run_uncertainty,
     weight_sensitivity,
 )
-from ..core.validation import validate_scene
 
 _INDEX_RANGE = re.compile(r"\s*(-?\d+)\s*-\s*(-?\d+)\s*")  # "I0-I1", either end may be negative: "-3--1"
 

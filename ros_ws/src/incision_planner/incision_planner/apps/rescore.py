@@ -16,9 +16,10 @@ from typing import Any
 
 from ..bag.reader import read_messages
 from ..core.metrics import CostWeights, parse_weight_overrides
+from ..core.model import CandidateRecord
 from ..core.plan import plan_document
 from ..core.scene import settings_to_json
-from ..core.search import CandidateRecord, rank
+from ..core.search import rank
 from ..ros import topics
 from ..ros.messages import point_array, record_from_result_msg, result_problem, settings_from_msg, weights_from_msg
 from .plan import format_summary, format_table

@@ -18,24 +18,8 @@ import numpy as np
 
 from .chain import ChainState, ToolChain
 from .linalg import orientation_error, right_pinv, skew
+from .model import AdmittanceGains
 from .trajectory import DesiredState
-
-
-@dataclass(frozen=True)
-class AdmittanceGains:
-    """Gains of eqs 8 and 15 (paper section VI): fast, critically damped constraint and free-space dynamics."""
-
-    a: float = 50.0
-    k1: float = 1000.0
-    k2: float = 500.0
-    d1: float = 63.2
-    d2: float = 44.7
-
-    def __post_init__(self) -> None:
-        for name in ("a", "k1", "k2", "d1", "d2"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"gains.{name}: must be positive and finite, got {value}")
 
 
 def constraint_coordinates(state: ChainState, p_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

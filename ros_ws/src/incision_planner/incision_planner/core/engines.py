@@ -19,8 +19,8 @@ import numpy as np
 from .chain import ChainSpec, ToolChain
 from .collision import collision_report
 from .limits import limit_report
-from .rollout import Outcome, RolloutResult, SimulationSettings, simulate_candidate
-from .scene import Scene
+from .model import Outcome, RolloutResult, Scene, SimulationSettings
+from .rollout import simulate_candidate
 
 __all__ = ["ENGINES", "RolloutFunction", "check_arm", "fast_checked_rollout", "reference_rollout", "rollout_engine"]
 

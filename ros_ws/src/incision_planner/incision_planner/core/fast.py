@@ -57,16 +57,8 @@ from . import fast_kernels as fk
 from .admittance import null_space_reference
 from .chain import ChainSpec, ToolChain
 from .metrics import StepSets, StepTrace
-from .rollout import (
-    Outcome,
-    RolloutResult,
-    SimulationSettings,
-    model_A,
-    reachability_problem,
-    recorded_states,
-    solve_initial_configuration,
-)
-from .scene import Scene
+from .model import Outcome, RolloutResult, Scene, SimulationSettings, recorded_states
+from .rollout import model_A, reachability_problem, solve_initial_configuration
 from .trajectory import DesiredTrajectory, NaturalCubicSpline
 
 __all__ = [
@@ -484,7 +476,7 @@ def fast_rollout_batch(
 def warm_up() -> float:
     """Compile (or load from numba's cache) every kernel: a 3-step rollout of the built-in scene's first
     candidate. Returns the seconds it took (the first call in a fresh environment is the compile time)."""
-    from .scene import builtin_scene  # scene imports rollout: keep this import lazy
+    from .scene import builtin_scene  # only the warm-up loads a scene
 
     started = time.perf_counter()
     scene = builtin_scene()

@@ -25,13 +25,11 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from .metrics import term_names
-
-if TYPE_CHECKING:
-    from .scene import Scene
-    from .search import CandidateRecord, PlanResult
+from .model import CandidateRecord, PlanRanking, Scene
+from .scene import settings_to_json
 
 __all__ = [
     "load_plan",
@@ -101,7 +99,7 @@ def plan_document(
             "wall_time_s": wall_time_s, **sections}
 
 
-def plan_to_json(plan: PlanResult) -> dict[str, Any]:
+def plan_to_json(plan: PlanRanking) -> dict[str, Any]:
     """The offline plan as a plan.json document."""
     return plan_document(plan.candidates, plan.optimal_id, plan.settings, plan.wall_time_s)
 
@@ -133,8 +131,6 @@ def with_studies(document: Mapping[str, Any], **studies: Any) -> dict[str, Any]:
 def plan_settings(scene: Scene) -> dict[str, Any]:
     """Everything that determined a plan, JSON-serialisable: the scene.json layout of the settings (so
     ``scene.settings_from_json`` loads them back) and a summary of the scene the plan saw."""
-    from .scene import settings_to_json  # scene imports search, which imports this module
-
     s = scene.settings
     layout = settings_to_json(s, scene.weights)
     layout["robot"] = {**asdict(s.chain.robot), **layout["robot"]}

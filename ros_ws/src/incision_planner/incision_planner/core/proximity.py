@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .model import RepulsionParams
+
 __all__ = [
     "PreparedCloud",
     "RepulsionParams",
@@ -113,34 +115,6 @@ _SCRATCH = _Scratch()
 
 
 # --------------------------------------------------------------------------------------------- parameters
-@dataclass(frozen=True)
-class RepulsionParams:
-    """Parameters of the barrier force of eq 18.
-
-    Attributes
-    ----------
-    d_c : float
-        Radius of the spheres centred at the cloud points [m]; reaching it is a violation.
-    d_0 : float
-        Activation distance beyond ``d_c`` [m]: the force is zero at distances of ``d_c + d_0`` and more.
-    k_rep : float
-        Gain ``k`` of eq 18.
-    """
-
-    d_c: float = 0.002
-    d_0: float = 0.00425
-    k_rep: float = 1.0
-
-    def __post_init__(self) -> None:
-        for name in ("d_c", "d_0", "k_rep"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0.0:
-                raise ValueError(f"RepulsionParams.{name} must be finite and > 0, got {value!r}")
-
-    @property
-    def reach(self) -> float:
-        """Distance ``d_c + d_0`` [m] from a cloud point at and beyond which no force acts."""
-        return self.d_c + self.d_0
 
 
 # ------------------------------------------------------------------------------------------ closest points

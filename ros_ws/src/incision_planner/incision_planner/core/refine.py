@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from .engines import RolloutFunction, reference_rollout
-from .scene import CandidateGrid, Candidates, Scene
-from .search import PlanResult, plan_scene, rank
+from .model import CandidateGrid, Candidates, PlanRanking, Scene
+from .search import plan_scene, rank
 
 
 @dataclass(frozen=True)
@@ -58,9 +58,9 @@ def _plane(grid: CandidateGrid) -> tuple[np.ndarray, np.ndarray, tuple[float, fl
 
 
 def refine(
-    scene: Scene, plan: PlanResult, grid: CandidateGrid, *, rollout: RolloutFunction = reference_rollout,
+    scene: Scene, plan: PlanRanking, grid: CandidateGrid, *, rollout: RolloutFunction = reference_rollout,
     rounds: int = 3, top_k: int = 3, processes: int = 1,
-) -> tuple[PlanResult, RefinementSummary]:
+) -> tuple[PlanRanking, RefinementSummary]:
     """Coarse-to-fine search around ``plan``'s best feasible candidates (``plan`` is the plan of ``grid``).
 
     Returns the plan with the refinement's candidates appended (grid index [-1, -1]) and its summary.

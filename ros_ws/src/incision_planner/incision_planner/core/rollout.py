@@ -12,140 +12,20 @@ error beyond their bounds, or a non-finite state).
 
 from __future__ import annotations
 
-import enum
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
-from .admittance import AdmittanceGains, AdmittanceModel, constraint_coordinates, null_space_reference, rcm_error
-from .chain import ChainSpec, ToolChain
+from .admittance import AdmittanceModel, constraint_coordinates, null_space_reference, rcm_error
+from .chain import ToolChain
 from .linalg import quat_to_matrix
 from .metrics import StepSets, StepTrace, isotropy
-from .proximity import PreparedCloud, RepulsionParams, ToolLinks, generalized_repulsive_force, pressure_distances
-from .robots import KUKA_LWR4_SEED_Q
+from .model import Outcome, RolloutResult, Scene, SimulationSettings
+from .proximity import PreparedCloud, ToolLinks, generalized_repulsive_force, pressure_distances
 from .trajectory import DesiredTrajectory
-
-if TYPE_CHECKING:
-    from .scene import Scene  # scene imports this module
-
-
-class Outcome(enum.IntEnum):
-    """What happened to a candidate; the values are those of ``incision_msgs_py/CandidateScore.REASON_*``."""
-
-    FEASIBLE = 0
-    VIOLATES_FORBIDDEN_REGION = 1
-    IK_FAILED = 2
-    TRACKING_DIVERGED = 3
-    UNREACHABLE = 4
-    NOT_EVALUATED = 5
-    # The checks of the arm itself, on the recorded trajectory after the rollout (core/limits.py, collision.py).
-    JOINT_LIMIT = 6
-    JOINT_VELOCITY_LIMIT = 7
-    ARM_BODY_COLLISION = 8
-    SELF_COLLISION = 9
-
-    @property
-    def label(self) -> str:
-        return self.name.lower()
-
-
-@dataclass(frozen=True)
-class SimulationSettings:
-    """Everything a rollout needs besides the scene geometry (defaults: the paper and ``scene.json``).
-
-    Attributes
-    ----------
-    chain : ChainSpec  robot and tool.
-    gains : AdmittanceGains  eqs 8, 15.
-    repulsion : RepulsionParams  eqs 18-19 (d_c, d_0, k).
-    dt : float  integration step, s.            steps : int  N.
-    seed_q : (n + m,) tuple  IK seed [q_k, q_a], radians.
-    ik_tolerance : float  residual norm (m, rad) for a converged IK.    ik_max_iterations : int
-    tip_error_bound : float  m; beyond it at any step the tracking diverged.
-    rcm_error_bound : float  m; likewise for the RCM error.
-    transient_s : float  s; the reported max tip error is taken after it (5 time constants of eq 16-17's
-        slowest pole: 1/22.35 s for d2 = 44.7, k2 = 500, rounded up).
-    record_every : int  keep every k-th joint state of the trajectory (for publishing/recording); the arm's
-        checks below run at this rate.
-    check_joint_limits : bool  exclude a candidate whose arm leaves its joint position limits (JOINT_LIMIT).
-    check_velocity_limits : bool  likewise for the joint velocity limits (JOINT_VELOCITY_LIMIT).
-    self_collision : bool  exclude a candidate whose non-adjacent arm links touch (SELF_COLLISION).
-    """
-
-    chain: ChainSpec = field(default_factory=ChainSpec)
-    gains: AdmittanceGains = field(default_factory=AdmittanceGains)
-    repulsion: RepulsionParams = field(default_factory=RepulsionParams)
-    dt: float = 0.002
-    steps: int = 5000
-    seed_q: tuple[float, ...] = (*KUKA_LWR4_SEED_Q, -0.08, 1.0)  # the default robot's arm seed, then q_a
-    ik_tolerance: float = 1e-10
-    ik_max_iterations: int = 200
-    tip_error_bound: float = 0.005
-    rcm_error_bound: float = 0.001
-    transient_s: float = 0.25
-    record_every: int = 10
-    check_joint_limits: bool = True
-    check_velocity_limits: bool = True
-    self_collision: bool = False
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"simulation.dt: must be positive, got {self.dt}")
-        if int(self.steps) != self.steps or self.steps < 1:
-            raise ValueError(f"simulation.steps: must be a positive integer, got {self.steps}")
-        if self.record_every < 1:
-            raise ValueError(f"simulation.record_every: must be >= 1, got {self.record_every}")
-        for name in ("ik_tolerance", "tip_error_bound", "rcm_error_bound"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"simulation.{name}: must be positive, got {value}")
-
-
-def recorded_states(steps: int, record_every: int) -> int:
-    """Joint states a rollout of ``steps`` steps keeps: steps 0, k, 2k, ... below ``steps`` (k = record_every)."""
-    return (steps - 1) // record_every + 1
-
-
-@dataclass
-class RolloutResult:
-    """Outcome and per-step sets of one candidate.
-
-    point : (3,) the candidate.  outcome, reason_text.  steps_done : steps integrated before the stop.
-    sets : StepSets of the steps done (the full N steps for a feasible candidate).
-    max_rcm_error_m, max_tip_error_m (after the transient), max_orientation_error_rad,
-    min_forbidden_distance_m : summaries.
-    q0 : (n + m,) initial configuration (None when the IK failed).
-    times : (K,) s and joint_positions : (K, n + m) the trajectory, every ``record_every``-th step.
-    elapsed_s : wall time of the rollout.
-    joint_limit_margin_rad : least distance of an arm joint to its position limit over the trajectory, rad
-        (negative: beyond it; NaN: no trajectory).
-    joint_velocity_margin_rad_s : least ``v_max - |qdot|`` of the arm joints over the trajectory, rad/s.
-    """
-
-    point: np.ndarray
-    outcome: Outcome
-    reason_text: str
-    steps_done: int
-    sets: StepSets
-    max_rcm_error_m: float
-    max_tip_error_m: float
-    max_orientation_error_rad: float
-    min_forbidden_distance_m: float
-    q0: np.ndarray | None
-    times: np.ndarray
-    joint_positions: np.ndarray
-    elapsed_s: float = 0.0
-    joint_limit_margin_rad: float = math.nan
-    joint_velocity_margin_rad_s: float = math.nan
-
-    @property
-    def feasible(self) -> bool:
-        return self.outcome is Outcome.FEASIBLE
 
 
 def solve_initial_configuration(

@@ -11,117 +11,20 @@ import json
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .admittance import AdmittanceGains
 from .chain import ChainSpec, ToolSpec
 from .metrics import CostWeights, weight_names
-from .proximity import RepulsionParams
+from .model import AdmittanceGains, CandidateGrid, Candidates, RepulsionParams, Scene, SimulationSettings
 from .readers import read_array
 from .robots import RobotSpec, robot_entry
-from .rollout import SimulationSettings
-from .validation import (
-    MIN_TUMOUR_RADIUS,
-    SceneInputError,
-    check_body_mesh,
-    check_candidate_points,
-    check_grid,
-    check_tumour_points,
-)
+from .validation import MIN_TUMOUR_RADIUS, SceneInputError, check_body_mesh, check_tumour_points
 
 BUILTIN_SCENE_DIR = Path(__file__).resolve().parent / "data" / "nephrectomy"
-
-
-@dataclass(frozen=True)
-class CandidateGrid:
-    """``p(i, j) = origin + step * (i * axis_1 + j * axis_2)``, i in [i_min, i_max], j in [j_min, j_max].
-
-    The paper's grid (eq 28): origin p_u = [-0.29, -0.0944, 0.75] m, step 1 cm, axis_1 = y, axis_2 = z,
-    i = y_r in [1, 10], j = z_r in [1, 6]. Points are ordered with i outer, j inner.
-    """
-
-    origin: tuple[float, float, float] = (-0.29, -0.0944, 0.75)
-    axis_1: tuple[float, float, float] = (0.0, 1.0, 0.0)
-    axis_2: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    step: float = 0.01
-    i_range: tuple[int, int] = (1, 10)
-    j_range: tuple[int, int] = (1, 6)
-
-    def __post_init__(self) -> None:
-        check_grid(self)
-
-    @property
-    def count(self) -> int:
-        """How many candidates :meth:`candidates` makes: exact (Python integers), nothing allocated."""
-        return (int(self.i_range[1]) - int(self.i_range[0]) + 1) * (int(self.j_range[1]) - int(self.j_range[0]) + 1)
-
-    def candidates(self) -> Candidates:
-        i = np.arange(self.i_range[0], self.i_range[1] + 1)
-        j = np.arange(self.j_range[0], self.j_range[1] + 1)
-        ii, jj = np.meshgrid(i, j, indexing="ij")
-        index = np.stack([ii.ravel(), jj.ravel()], axis=1)
-        points = (
-            np.asarray(self.origin)
-            + self.step * index[:, :1] * np.asarray(self.axis_1)
-            + self.step * index[:, 1:] * np.asarray(self.axis_2)
-        )
-        return Candidates(points=points, indices=index.astype(np.int64))
-
-
-@dataclass(frozen=True)
-class Candidates:
-    """Candidate incision points: points (K, 3) base frame, metres; indices (K, 2) grid index or -1."""
-
-    points: np.ndarray
-    indices: np.ndarray
-
-    def __post_init__(self) -> None:
-        check_candidate_points(self.points, self.indices)
-
-    @staticmethod
-    def from_points(points: np.ndarray) -> Candidates:
-        points = np.asarray(points, dtype=float).reshape(-1, 3)
-        return Candidates(points=points, indices=np.full((len(points), 2), -1, dtype=np.int64))
-
-    def __len__(self) -> int:
-        return len(self.points)
-
-
-@dataclass(frozen=True, kw_only=True)
-class Scene:
-    """Everything a plan needs, and all that a rollout sees: THE scene type of the offline plan, the service
-    (built from the scene topics) and the workers (built from the plan scene). Arrays in the base frame
-    ``frame_id``, metres.
-
-    forbidden : (M, 3).  tumour_center : (3,).  tumour_radius : rho (<= 0 disables F_delta).
-    path_poses : (P, 7) tip poses x, y, z, qx, qy, qz, qw.  duration : t_o, seconds.
-    tumour_cloud, kidney_cloud : (T, 3) for display only (may be empty).
-    body_vertices : (V, 3) and body_faces : (F, 3) vertex indices: the patient's body (skin / abdominal wall)
-        as a triangle mesh, which no arm link may enter (V = 0: no body; scene.json's ``body_mesh``).
-    """
-
-    forbidden: np.ndarray
-    tumour_center: np.ndarray
-    tumour_radius: float
-    path_poses: np.ndarray
-    duration: float
-    name: str = "scene"
-    frame_id: str = "base_link"
-    candidates: Candidates = field(default_factory=lambda: CandidateGrid().candidates())
-    settings: SimulationSettings = field(default_factory=SimulationSettings)
-    weights: CostWeights = field(default_factory=CostWeights)
-    tumour_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    kidney_cloud: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    grid: CandidateGrid | None = None  # the grid the candidates come from, if they do (for a finer search)
-    body_vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    body_faces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
-
-    def with_candidates(self, candidates: Candidates, grid: CandidateGrid | None = None) -> Scene:
-        return replace(self, candidates=candidates, grid=grid)
 
 
 def _angle(value: float | str) -> float:

@@ -11,69 +11,14 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import replace
 
 import numpy as np
 
 from .engines import RolloutFunction, reference_rollout
-from .metrics import CostTerms, CostWeights, StepSets, cost_terms
+from .metrics import CostWeights, cost_terms
+from .model import CandidateRecord, PlanRanking, RolloutResult, Scene
 from .plan import plan_settings
-from .rollout import Outcome, RolloutResult
-from .scene import Scene
-
-
-@dataclass(frozen=True)
-class CandidateRecord:
-    """One candidate's evaluation.
-
-    candidate_id : position in the plan's candidate list.  index : (i, j) grid index or (-1, -1).
-    point : (3,) base frame, metres.  outcome / reason_text : feasibility and why.
-    cost : CostTerms, or None when excluded.  sets : the rollout's per-step sets (for re-scoring).
-    max_rcm_error_m, max_tip_error_m, min_forbidden_distance_m, steps_done, elapsed_s : rollout summaries.
-    joint_limit_margin_rad, joint_velocity_margin_rad_s : the arm's margins to its joint limits (rad, rad/s).
-    """
-
-    candidate_id: int
-    index: tuple[int, int]
-    point: np.ndarray
-    outcome: Outcome
-    reason_text: str
-    cost: CostTerms | None
-    sets: StepSets
-    max_rcm_error_m: float
-    max_tip_error_m: float
-    min_forbidden_distance_m: float
-    steps_done: int
-    elapsed_s: float
-    joint_limit_margin_rad: float = math.nan
-    joint_velocity_margin_rad_s: float = math.nan
-
-    @property
-    def feasible(self) -> bool:
-        return self.outcome is Outcome.FEASIBLE
-
-
-@dataclass(frozen=True)
-class PlanResult:
-    """All candidates of a plan and the optimum (``optimal_id`` is None when no candidate is feasible)."""
-
-    candidates: tuple[CandidateRecord, ...]
-    optimal_id: int | None
-    weights: CostWeights
-    settings: dict[str, Any]
-    wall_time_s: float
-
-    @property
-    def optimal(self) -> CandidateRecord | None:
-        return None if self.optimal_id is None else self.candidates[self.optimal_id]
-
-    def exclusion_counts(self) -> dict[str, int]:
-        counts: dict[str, int] = {}
-        for record in self.candidates:
-            if not record.feasible:
-                counts[record.outcome.label] = counts.get(record.outcome.label, 0) + 1
-        return counts
 
 
 def record_from_rollout(
@@ -102,7 +47,7 @@ def rank(records: Sequence[CandidateRecord]) -> int | None:
     return best
 
 
-def rescore(plan: PlanResult, weights: CostWeights) -> PlanResult:
+def rescore(plan: PlanRanking, weights: CostWeights) -> PlanRanking:
     """The same plan scored with other weights, from the stored per-step sets (no simulation)."""
     records = tuple(
         replace(r, cost=cost_terms(r.sets, weights) if r.feasible else None) for r in plan.candidates
@@ -162,7 +107,7 @@ def run_rollouts(
 def plan_scene(
     scene: Scene, *, rollout: RolloutFunction = reference_rollout, processes: int = 1,
     progress: Callable[[int, int, float], None] | None = None,
-) -> PlanResult:
+) -> PlanRanking:
     """Simulate every candidate of ``scene``, score and rank them.
 
     Parameters
@@ -179,7 +124,7 @@ def plan_scene(
     records = tuple(
         record_from_rollout(k, scene.candidates.indices[k], results[k], scene.weights) for k in range(total)
     )
-    return PlanResult(
+    return PlanRanking(
         candidates=records, optimal_id=rank(records), weights=scene.weights,
         settings=plan_settings(scene), wall_time_s=time.perf_counter() - started,
     )
@@ -192,7 +137,7 @@ def default_processes() -> int:
 
 __all__ = [
     "CandidateRecord",
-    "PlanResult",
+    "PlanRanking",
     "default_processes",
     "plan_scene",
     "rank",

@@ -35,9 +35,8 @@ from numpy.typing import ArrayLike
 
 from .linalg import matrix_to_quat, quat_to_matrix
 from .metrics import CostWeights, Weighting, cost_terms, weight_contributions
-from .rollout import Outcome, RolloutResult
-from .scene import Candidates, Scene
-from .search import CandidateRecord, PlanResult, record_from_rollout
+from .model import CandidateRecord, Candidates, Outcome, PlanRanking, RolloutResult, Scene
+from .search import record_from_rollout
 
 __all__ = [
     "ROBUST_MIN_PROBABILITY",
@@ -252,7 +251,7 @@ def draw_result(candidate_id: int, draw: int, result: RolloutResult, weights: Co
 _MOTION_OUTCOMES = (Outcome.IK_FAILED, Outcome.UNREACHABLE, Outcome.TRACKING_DIVERGED)
 
 
-def contenders(plan: PlanResult, limit: int = 0) -> list[int]:
+def contenders(plan: PlanRanking, limit: int = 0) -> list[int]:
     """The candidates an uncertainty study draws for, best nominal F first.
 
     A candidate excluded by its own motion (IK failed, unreachable, tracking diverged) is excluded in every
@@ -339,14 +338,14 @@ def _robustness(candidate_id: int, draws: Sequence[DrawResult], nominal_f: float
 
 
 def summarize_uncertainty(
-    plan: PlanResult, model: PerturbationModel, perturbations: Sequence[Perturbation],
+    plan: PlanRanking, model: PerturbationModel, perturbations: Sequence[Perturbation],
     results: Mapping[tuple[int, int], DrawResult], studied: Sequence[int],
 ) -> UncertaintyStudy:
     """The study from its draws (whoever ran them: this process, worker processes or the graph's workers).
 
     Parameters
     ----------
-    plan : PlanResult
+    plan : PlanRanking
         The nominal plan (its optimum is the nominal optimum).
     model, perturbations : the model and its N draws (``model.sample``).
     results : mapping (candidate_id, draw) -> DrawResult, one for every studied candidate and draw.
@@ -391,7 +390,7 @@ def uncertainty_jobs(scene: Scene, perturbations: Sequence[Perturbation],
 
 
 def run_uncertainty(
-    scene: Scene, plan: PlanResult, model: PerturbationModel, *,
+    scene: Scene, plan: PlanRanking, model: PerturbationModel, *,
     run: Callable[[list[tuple[Scene, np.ndarray]]], list[RolloutResult]], limit: int = 0,
 ) -> UncertaintyStudy:
     """Draw, run every (candidate, draw) rollout with ``run`` (e.g. ``search.run_rollouts`` with an engine and
@@ -405,7 +404,7 @@ def run_uncertainty(
 
 
 def uncertainty_from_rollouts(
-    plan: PlanResult, model: PerturbationModel, perturbations: Sequence[Perturbation], studied: Sequence[int],
+    plan: PlanRanking, model: PerturbationModel, perturbations: Sequence[Perturbation], studied: Sequence[int],
     keys: Sequence[tuple[int, int]], outcomes: Sequence[RolloutResult],
 ) -> UncertaintyStudy:
     """The study from the rollouts of its jobs, ``keys[i]`` = (candidate id, draw) of ``outcomes[i]``, scored

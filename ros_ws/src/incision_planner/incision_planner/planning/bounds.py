@@ -5,7 +5,7 @@ Every bound is a planner parameter (config/planner.yaml); a request beyond one i
 
     request.grid: 18446744073709551616 candidates, more than max_candidates = 10000
 
-A grid's count comes from its index ranges in Python integers (:attr:`~..core.scene.CandidateGrid.count`: no
+A grid's count comes from its index ranges in Python integers (:attr:`~..core.model.CandidateGrid.count`: no
 overflow, nothing allocated), so a GridSpec spanning the int32 range is refused at once instead of allocating
 32 GiB.
 """

@@ -37,7 +37,7 @@ from typing import Generic, NamedTuple, Protocol, TypeVar
 
 import numpy as np
 
-from ..core.scene import Candidates
+from ..core.model import Candidates
 from .dispatch import Dispatcher
 
 

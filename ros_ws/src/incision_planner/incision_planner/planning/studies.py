@@ -16,9 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.rollout import RolloutResult
-from ..core.scene import Scene
-from ..core.search import PlanResult
+from ..core.model import PlanRanking, RolloutResult, Scene
 from ..core.studies import (
     BasePose,
     Perturbation,
@@ -102,7 +100,7 @@ class StudyRun:
     """A call's study jobs, uncertainty draws first (draw-major, as offline) then (base, candidate) pairs."""
 
     spec: StudySpec
-    plan: PlanResult
+    plan: PlanRanking
     perturbations: tuple[Perturbation, ...]
     studied: tuple[int, ...]
     jobs: tuple[StudyJob, ...]
@@ -117,7 +115,7 @@ class StudyAnswer:
     uncertainty: UncertaintyStudy | None
 
 
-def study_jobs(spec: StudySpec, scene: Scene, plan: PlanResult) -> StudyRun:
+def study_jobs(spec: StudySpec, scene: Scene, plan: PlanRanking) -> StudyRun:
     """The study jobs of a call whose nominal ``plan`` of ``scene`` is ranked (weight sensitivity needs none)."""
     jobs: list[StudyJob] = []
     perturbations: tuple[Perturbation, ...] = ()

@@ -28,7 +28,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
 from ..core.metrics import term_labels
-from ..core.scene import Scene
+from ..core.model import Scene
 from .trace import Trace
 
 __all__ = [

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from ..core.engines import RolloutFunction
+from ..core.model import Scene
 from ..core.plan import load_plan, plan_terms
-from ..core.scene import Scene
 from .figures import (
     LOG_FLOOR,
     METRICS,

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.chain import ToolChain
 from ..core.engines import RolloutFunction, reference_rollout
-from ..core.scene import Scene
+from ..core.model import Scene
 
 __all__ = ["Trace", "default_rollout", "optimal_trace", "trace_from_joint_positions"]
 

@@ -21,10 +21,9 @@ from incision_msgs_py.msg import RolloutResult as RolloutResultMsg
 from incision_msgs_py.msg import SimulationSettings as SimulationSettingsMsg
 
 from ..core.metrics import CostTerms, CostWeights, StepSets, metric_table, set_names, term_names
+from ..core.model import CandidateGrid, CandidateRecord, Candidates, Outcome, RolloutResult, Scene, SimulationSettings
 from ..core.plan import plan_document
-from ..core.rollout import Outcome, RolloutResult, SimulationSettings
-from ..core.scene import CandidateGrid, Candidates, Scene
-from ..core.search import CandidateRecord, record_from_rollout
+from ..core.search import record_from_rollout
 from ..core.studies import BasePose, Perturbation, PerturbationModel, base_grid, check_factor_range
 from ..core.validation import check_body_mesh
 from ..planning.studies import StudySpec

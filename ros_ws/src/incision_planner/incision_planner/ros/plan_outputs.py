@@ -27,9 +27,8 @@ from visualization_msgs.msg import MarkerArray
 
 from ..bag.writer import UNBOUNDED, BagLimits
 from ..core.chain import ToolChain
+from ..core.model import Outcome, Scene
 from ..core.plan import plan_settings
-from ..core.rollout import Outcome
-from ..core.scene import Scene
 from ..core.urdf import chain_urdf
 from ..planning.cloud_sharing import CloudSharing
 from ..planning.goals import eta_s

@@ -32,10 +32,9 @@ from sensor_msgs.msg import PointCloud2
 
 from ..bag.writer import BagLimits
 from ..core.metrics import CostWeights
+from ..core.model import Candidates, Outcome, PlanRanking, Scene, SimulationSettings
 from ..core.robots import robot_entry
-from ..core.rollout import Outcome, SimulationSettings
-from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, apply_overrides, load_scene
-from ..core.search import PlanResult as CorePlan
+from ..core.scene import BUILTIN_SCENE_DIR, apply_overrides, load_scene
 from ..core.validation import SceneInputError
 from ..planning.bounds import RequestBounds, check_count, check_sizes
 from ..planning.goals import Cancellation
@@ -427,7 +426,7 @@ class PlannerNode(Node):
         return result
 
     # ------------------------------------------------------------------ the studies (planning/studies.py)
-    def _nominal_plan(self, call: PlanCall) -> CorePlan:
+    def _nominal_plan(self, call: PlanCall) -> PlanRanking:
         """The ranked plan as core's PlanResult: every candidate's result scored with the ranking's weights."""
         scores = self.session.scores(call.plan_id)
         assert scores is not None
@@ -435,7 +434,7 @@ class PlannerNode(Node):
         results = self.session.nominal_results(call.plan_id)
         records = tuple(record_from_result_msg(results[k], weights) for k in range(len(call.scene.candidates)))
         best = scores.optimal_candidate_id
-        return CorePlan(candidates=records, optimal_id=best if best >= 0 else None, weights=weights, settings={},
+        return PlanRanking(candidates=records, optimal_id=best if best >= 0 else None, weights=weights, settings={},
                         wall_time_s=0.0)
 
     async def _run_studies(self, call: PlanCall) -> StudyAnswer | None:

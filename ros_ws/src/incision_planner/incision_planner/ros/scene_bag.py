@@ -10,7 +10,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 
 from ..bag.writer import BagWriter
-from ..core.scene import Scene
+from ..core.model import Scene
 from . import topics
 from .convert import array_to_cloud, array_to_pose_array
 

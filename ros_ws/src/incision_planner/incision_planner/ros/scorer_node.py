@@ -30,7 +30,8 @@ from rclpy.parameter import Parameter
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.metrics import CostWeights, weight_defaults
-from ..core.search import CandidateRecord, rank
+from ..core.model import CandidateRecord
+from ..core.search import rank
 from ..planning.handouts import Handouts
 from . import topics
 from .messages import (

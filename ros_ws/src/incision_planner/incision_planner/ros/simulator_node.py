@@ -29,11 +29,11 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from ..bag.cdr import joint_state_cdrs
-from ..core import rollout as core_rollout
+from ..core import model
 from ..core.chain import ToolChain
 from ..core.engines import ENGINES, rollout_engine
-from ..core.rollout import SimulationSettings
-from ..core.scene import Scene, share_clouds
+from ..core.model import Scene, SimulationSettings
+from ..core.scene import share_clouds
 from ..core.studies import apply_perturbation, scene_in_base
 from . import topics
 from .messages import (
@@ -111,7 +111,7 @@ class SimulatorNode(Node):
         self._busy = False
         self._progress_log = ProgressLog()  # per-job lines: at most one every 2 s
         # by (session id, plan id, candidate id); only the rollouts thread uses it
-        self._kept: OrderedDict[tuple[str, str, int], core_rollout.RolloutResult] = OrderedDict()
+        self._kept: OrderedDict[tuple[str, str, int], model.RolloutResult] = OrderedDict()
 
         self._results = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
         self._joints = self.create_publisher(JointState, topics.ROLLOUT_JOINT_STATES, topics.JOINT_STATES_QOS)
@@ -261,7 +261,7 @@ class SimulatorNode(Node):
                                    f"{[int(v) for v in job.index]}: {result.outcome.label} {how}")
 
     def _publish_outputs(self, job: RolloutJob, entry: _PlanEntry, point: np.ndarray,
-                         result: core_rollout.RolloutResult) -> None:
+                         result: model.RolloutResult) -> None:
         """The rollout's joint trajectory (the optimum's with its trace markers, a candidate's to its readers)."""
         names = entry.chain.joint_names
         if job.publish_optimum:  # for RViz / Foxglove (with /robot_description) and the plan's report

@@ -3,5 +3,5 @@
 ROS-free. Every reader returns values in the *patient frame*: RAS, millimetres (NIfTI's world frame, Slicer's
 RAS); LPS files (NRRD, DICOM-derived, markups with ``coordinateSystem: LPS``) are converted explicitly by
 :data:`~.frames.LPS_TO_RAS`. A :class:`~.frames.Registration` then maps the patient frame to the robot base
-frame, metres. :mod:`.build` assembles a :class:`~..scene.Scene` and the provenance record of scene.json.
+frame, metres. :mod:`.build` assembles a :class:`~..model.Scene` and the provenance record of scene.json.
 """

@@ -1,8 +1,8 @@
-"""Assemble a :class:`~..scene.Scene` from clinical files, and the provenance record scene.json keeps of them.
+"""Assemble a :class:`~..model.Scene` from clinical files, and the provenance record scene.json keeps of them.
 
 Every input is read in the patient frame (RAS, mm) by :mod:`.surfaces` / :mod:`.markups`, mapped to the robot
 base frame (metres) by one :class:`~.frames.Registration`, and sampled (:mod:`.sampling`). The result is checked
-by :func:`~..validation.validate_scene`, as every scene is, plus the checks only clinical files need (unit
+by :func:`~..scene_checks.validate_scene`, as every scene is, plus the checks only clinical files need (unit
 mix-ups, open meshes where a normal or an inside is needed).
 """
 
@@ -16,9 +16,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..model import CandidateGrid, Candidates, Scene
 from ..readers import read_array
-from ..scene import CandidateGrid, Candidates, Scene, enclosing_sphere, load_scene
-from ..validation import SceneInputError, validate_scene
+from ..scene import enclosing_sphere, load_scene
+from ..scene_checks import validate_scene
+from ..validation import SceneInputError
 from .frames import Registration, read_registration
 from .markups import read_markups
 from .path import circle_path, poses_from_frames

@@ -1,8 +1,8 @@
-"""The scene topics -> one core :class:`~...core.scene.Scene`.
+"""The scene topics -> one core :class:`~...core.model.Scene`.
 
 The planner's defaults (settings, weights, default candidates, path duration: the scene file with the
 parameter overrides) come as a base Scene; the messages replace its geometry. The result is checked by
-:func:`~...core.validation.validate_scene`, the same rules the offline plan runs, so the same bad scene gives the
+:func:`~...core.scene_checks.validate_scene`, the same rules the offline plan runs, so the same bad scene gives the
 same error text from both.
 """
 
@@ -16,8 +16,10 @@ import numpy as np
 from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import PointCloud2
 
-from ...core.scene import Candidates, Scene, enclosing_sphere
-from ...core.validation import check_frames, check_same_frame, validate_scene
+from ...core.model import Candidates, Scene
+from ...core.scene import enclosing_sphere
+from ...core.scene_checks import validate_scene
+from ...core.validation import check_frames, check_same_frame
 from .clouds import cloud_to_array
 from .poses import pose_array_to_array
 
