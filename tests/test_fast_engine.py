@@ -21,7 +21,7 @@ from incision_planner.core.chain import RobotSpec, ToolChain
 from incision_planner.core.metrics import cost_terms
 from incision_planner.core.model import Outcome, RepulsionParams, RolloutResult, Scene
 from incision_planner.core.proximity import ToolLinks, closest_points_on_segment, generalized_repulsive_force
-from incision_planner.core.rollout import model_A, simulate_candidate
+from incision_planner.core.reference_engine import model_A, simulate_candidate
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.trajectory import DesiredTrajectory
 

@@ -10,7 +10,7 @@ import pytest
 from incision_planner.core.admittance import rcm_error
 from incision_planner.core.chain import ToolChain
 from incision_planner.core.model import CandidateGrid, Outcome, Scene, recorded_states
-from incision_planner.core.rollout import simulate_candidate, solve_initial_configuration
+from incision_planner.core.reference_engine import simulate_candidate, solve_initial_configuration
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.trajectory import DesiredTrajectory
 

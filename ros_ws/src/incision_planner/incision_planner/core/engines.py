@@ -20,7 +20,7 @@ from .chain import ChainSpec, ToolChain
 from .collision import collision_report
 from .limits import limit_report
 from .model import Outcome, RolloutResult, Scene, SimulationSettings
-from .rollout import simulate_candidate
+from .reference_engine import simulate_candidate
 
 __all__ = ["ENGINES", "RolloutFunction", "check_arm", "fast_checked_rollout", "reference_rollout", "rollout_engine"]
 

@@ -58,7 +58,7 @@ from .admittance import null_space_reference
 from .chain import ChainSpec, ToolChain
 from .metrics import StepSets, StepTrace
 from .model import Outcome, RolloutResult, Scene, SimulationSettings, recorded_states
-from .rollout import model_A, reachability_problem, solve_initial_configuration
+from .reference_engine import model_A, reachability_problem, solve_initial_configuration
 from .trajectory import DesiredTrajectory, NaturalCubicSpline
 
 __all__ = [

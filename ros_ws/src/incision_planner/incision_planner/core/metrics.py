@@ -7,10 +7,10 @@ plan can be re-weighted without simulating again. Every "mean" below is the arit
 The table drives everything downstream: the sets a worker sends, the F terms and weights the scorer computes,
 the plan.json columns, the report and the ROS messages (named parallel arrays). Adding a metric is one
 :class:`Metric` row plus its per-step value: either computed inside the rollout step (the reference step in
-``rollout.py`` and the compiled step in ``fast/``), or from the rollout's :class:`StepTrace` (``from_trace``),
-which both engines evaluate for every row that has one — no engine change. A site can add rows without editing
-this file by naming modules in ``INCISION_PLANNER_METRIC_PLUGINS`` (comma-separated, imported when this module
-is first imported; each calls :func:`register_metric`).
+``reference_engine.py``, the compiled one in ``fast_kernels.py``), or from the rollout's :class:`StepTrace`
+(``from_trace``), which both engines evaluate for every row that has one — no engine change. A site can add
+rows without editing this file by naming modules in ``INCISION_PLANNER_METRIC_PLUGINS`` (comma-separated,
+imported when this module is first imported; each calls :func:`register_metric`).
 """
 
 from __future__ import annotations
