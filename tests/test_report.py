@@ -17,7 +17,7 @@ from matplotlib.image import imread
 
 from incision_planner.core.engines import reference_rollout
 from incision_planner.core.model import Candidates
-from incision_planner.core.plan import plan_to_json
+from incision_planner.core.plan_document import plan_to_json
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene
 from incision_planner.report import optimal_trace, write_report

@@ -14,7 +14,7 @@ import pytest
 
 from incision_planner.core.metrics import CostWeights, cost_terms
 from incision_planner.core.model import CandidateGrid, Candidates, Outcome
-from incision_planner.core.plan import plan_to_json
+from incision_planner.core.plan_document import plan_to_json
 from incision_planner.core.scene import builtin_scene, settings_from_json, settings_to_json
 from incision_planner.core.search import plan_scene, rank, rescore, run_rollouts
 

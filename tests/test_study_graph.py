@@ -18,7 +18,7 @@ from rosbags.highlevel import AnyReader
 from incision_planner.apps.local_graph import LocalGraph
 from incision_planner.core.engines import rollout_engine
 from incision_planner.core.model import recorded_states
-from incision_planner.core.plan import plan_to_json, with_studies
+from incision_planner.core.plan_document import plan_to_json, with_studies
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
 from incision_planner.core.studies import (

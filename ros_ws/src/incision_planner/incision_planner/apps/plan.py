@@ -20,7 +20,7 @@ import numpy as np
 from ..core.engines import ENGINES, rollout_engine
 from ..core.metrics import parse_weight_overrides
 from ..core.model import CandidateGrid, Candidates, Scene
-from ..core.plan import plan_to_json, with_studies
+from ..core.plan_document import plan_to_json, with_studies
 from ..core.refine import dense_grid, refine
 from ..core.robots import ROBOTS
 from ..core.scene import BUILTIN_SCENE_DIR, apply_overrides, load_scene

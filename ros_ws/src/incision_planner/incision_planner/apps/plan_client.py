@@ -33,7 +33,7 @@ from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
 from ..core.metrics import CostWeights, parse_weight_overrides
-from ..core.plan import STUDY_KEYS, with_studies
+from ..core.plan_document import STUDY_KEYS, with_studies
 from ..ros import topics
 from ..ros.messages import plan_json_from_scores, weights_to_msg
 from ..ros.plan_outputs import copy_fields

@@ -17,7 +17,7 @@ from typing import Any
 from ..bag.reader import read_messages
 from ..core.metrics import CostWeights, parse_weight_overrides
 from ..core.model import CandidateRecord
-from ..core.plan import plan_document
+from ..core.plan_document import plan_document
 from ..core.scene import settings_to_json
 from ..core.search import rank
 from ..ros import topics

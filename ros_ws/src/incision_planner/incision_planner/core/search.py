@@ -18,7 +18,7 @@ import numpy as np
 from .engines import RolloutFunction, reference_rollout
 from .metrics import CostWeights, cost_terms
 from .model import CandidateRecord, PlanRanking, RolloutResult, Scene
-from .plan import plan_settings
+from .plan_document import plan_settings
 
 
 def record_from_rollout(

@@ -90,7 +90,7 @@ def _vec3(value: ArrayLike, what: str) -> tuple[float, float, float]:
 
 
 def _finite(value: float) -> float | None:
-    """JSON has no NaN: a value that is not finite is written as null (as core.plan does)."""
+    """JSON has no NaN: a value that is not finite is written as null (as core.plan_document does)."""
     return float(value) if math.isfinite(value) else None
 
 

@@ -1,6 +1,6 @@
 """The plan report: heat maps, the scene with the tool's trace, and ``report.md`` in one directory.
 
-``write_report(plan, scene, out_dir)`` takes a plan in the plan.json schema (``core.plan.plan_to_json``, also
+``write_report(plan, scene, out_dir)`` takes a plan in the plan.json schema (``core.plan_document.plan_to_json``, also
 what the ROS service returns as JSON), so a plan can be reported long after it was made.
 """
 
@@ -15,7 +15,7 @@ from typing import Any
 
 from ..core.engines import RolloutFunction
 from ..core.model import Scene
-from ..core.plan import load_plan, plan_terms
+from ..core.plan_document import load_plan, plan_terms
 from .figures import (
     LOG_FLOOR,
     METRICS,
@@ -236,7 +236,7 @@ def write_report(
 
     Parameters
     ----------
-    plan : the plan.json dict (``core.plan.plan_to_json`` or the ROS service's JSON).
+    plan : the plan.json dict (``core.plan_document.plan_to_json`` or the ROS service's JSON).
     scene : the scene it was made on (clouds, path and settings for the 3-D figure and the trace).
     out_dir : the directory to write into.
     trace : the optimum's trace; when None and ``resimulate``, it is re-simulated (:func:`optimal_trace`).

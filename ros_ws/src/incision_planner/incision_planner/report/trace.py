@@ -89,7 +89,7 @@ def optimal_trace(
     Parameters
     ----------
     scene : Scene  the scene the plan was made on (its geometry and settings).
-    plan : dict  the plan.json schema (``core.plan.plan_to_json``); its ``settings.dt`` / ``settings.steps``
+    plan : dict  the plan.json schema (``core.plan_document.plan_to_json``); its ``settings.dt`` / ``settings.steps``
         override the scene's so the trace is the rollout that was scored.
     samples : int  about how many joint states to keep (``record_every = steps // samples``).
     rollout : the engine (default :func:`default_rollout`).

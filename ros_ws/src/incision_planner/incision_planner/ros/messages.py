@@ -22,7 +22,7 @@ from incision_msgs_py.msg import SimulationSettings as SimulationSettingsMsg
 
 from ..core.metrics import CostTerms, CostWeights, StepSets, metric_table, set_names, term_names
 from ..core.model import CandidateGrid, CandidateRecord, Candidates, Outcome, RolloutResult, Scene, SimulationSettings
-from ..core.plan import plan_document
+from ..core.plan_document import plan_document
 from ..core.search import record_from_rollout
 from ..core.studies import BasePose, Perturbation, PerturbationModel, base_grid, check_factor_range
 from ..core.validation import check_body_mesh
@@ -404,7 +404,7 @@ def plan_json_from_scores(
     scores: Sequence[CandidateScore], optimal_id: int | None, settings: dict[str, Any], wall_time_s: float,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """plan.json (:func:`core.plan.plan_document`) from the service's CandidateScore list."""
+    """plan.json (:func:`core.plan_document.plan_document`) from the service's CandidateScore list."""
     records = [score_to_record(s) for s in scores]
     position = next((k for k, r in enumerate(records) if r.candidate_id == optimal_id), None)
     return plan_document(records, position, settings, wall_time_s, **(extra or {}))

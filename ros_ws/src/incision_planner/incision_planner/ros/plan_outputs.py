@@ -28,7 +28,7 @@ from visualization_msgs.msg import MarkerArray
 from ..bag.writer import UNBOUNDED, BagLimits
 from ..core.chain import ToolChain
 from ..core.model import Outcome, Scene
-from ..core.plan import plan_settings
+from ..core.plan_document import plan_settings
 from ..core.urdf import chain_urdf
 from ..planning.cloud_sharing import CloudSharing
 from ..planning.goals import eta_s
