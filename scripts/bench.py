@@ -362,7 +362,7 @@ def bench_study(scene: Scene, repeats: int) -> dict[str, Any]:
 
     from incision_planner.apps.plan import STUDY_CANDIDATES
     from incision_planner.core.search import run_rollouts
-    from incision_planner.core.studies import PerturbationModel, run_uncertainty
+    from incision_planner.core.studies.uncertainty import PerturbationModel, run_uncertainty
 
     model = PerturbationModel(draws=32, rot_sigma_deg=1.0, trans_sigma_mm=2.0)
     runs: dict[int, list[float]] = {1: [], 2: []}

@@ -954,7 +954,7 @@ def test_one_million_points_is_fast():
 
 def test_a_study_draw_travels_in_its_rollout_job_bit_for_bit() -> None:
     """The perturbation a worker applies is the one the study drew (RolloutJob's appended fields)."""
-    from incision_planner.core.studies import PerturbationModel
+    from incision_planner.core.studies.uncertainty import PerturbationModel
     from incision_planner.ros.messages import job_perturbation, make_job, set_job_perturbation
 
     scene = load_scene(Path(__file__).resolve().parent.parent
@@ -974,7 +974,7 @@ def test_a_base_travels_in_its_rollout_job_and_a_request_names_its_bad_study_fie
 
     from incision_msgs_py.srv import PlanIncision
 
-    from incision_planner.core.studies import BasePose, PerturbationModel
+    from incision_planner.core.studies.uncertainty import BasePose, PerturbationModel
     from incision_planner.ros.messages import job_base, make_job, set_job_base, study_from_request
 
     job = make_job("plan_x", 3, "/worker", 0, 7, (1, 2), np.array([0.1, 0.2, 0.3]))

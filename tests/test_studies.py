@@ -17,7 +17,7 @@ from incision_planner.core.metrics import CostWeights, StepSets, cost_terms
 from incision_planner.core.model import CandidateRecord, Candidates, Outcome
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, rescore, run_rollouts
-from incision_planner.core.studies import (
+from incision_planner.core.studies.uncertainty import (
     BasePose,
     Perturbation,
     PerturbationModel,
@@ -129,7 +129,7 @@ def test_same_seed_same_answer_on_one_or_two_processes(small) -> None:
 
 def test_robust_rule_and_fallback() -> None:
     """Least 90th-percentile F among candidates feasible in >= 95 % of draws; else the most often feasible."""
-    from incision_planner.core.studies import DrawResult, summarize_uncertainty
+    from incision_planner.core.studies.uncertainty import DrawResult, summarize_uncertainty
 
     scene = builtin_scene()
     plan = _plan_of([(1.0, 1.0), (1.0, 2.0), (1.0, 3.0)])
@@ -316,7 +316,7 @@ def test_cli_rejects_a_bad_study_flag_before_simulating(capsys) -> None:
 
 def test_a_candidate_excluded_by_its_own_motion_gets_no_draws() -> None:
     """The anatomy does not move the robot: unreachable / IK / tracking exclusions hold in every draw."""
-    from incision_planner.core.studies import contenders
+    from incision_planner.core.studies.uncertainty import contenders
 
     plan = _plan_of([(1.0, 3.0), (1.0, 2.0), (1.0, 4.0), (1.0, 5.0)])
     moved = list(plan.candidates)

@@ -21,7 +21,7 @@ from incision_planner.core.model import recorded_states
 from incision_planner.core.plan_document import plan_to_json, with_studies
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
-from incision_planner.core.studies import (
+from incision_planner.core.studies.uncertainty import (
     PerturbationModel,
     base_grid,
     run_bases,

@@ -12,7 +12,7 @@ from incision_planner.core.engines import rollout_engine
 from incision_planner.core.model import Candidates
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
-from incision_planner.core.studies import (
+from incision_planner.core.studies.uncertainty import (
     BasePose,
     PerturbationModel,
     apply_perturbation,

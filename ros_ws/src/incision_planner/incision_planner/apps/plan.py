@@ -26,7 +26,7 @@ from ..core.robots import ROBOTS
 from ..core.scene import BUILTIN_SCENE_DIR, apply_overrides, load_scene
 from ..core.scene_checks import validate_scene
 from ..core.search import default_processes, plan_scene, run_rollouts
-from ..core.studies import (
+from ..core.studies.uncertainty import (
     PerturbationModel,
     base_grid,
     check_factor_range,

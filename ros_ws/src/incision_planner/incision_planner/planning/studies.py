@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..core.model import PlanRanking, RolloutResult, Scene
-from ..core.studies import (
+from ..core.studies.uncertainty import (
     BasePose,
     Perturbation,
     PerturbationModel,

@@ -34,7 +34,7 @@ from ..core.chain import ToolChain
 from ..core.engines import ENGINES, rollout_engine
 from ..core.model import Scene, SimulationSettings
 from ..core.scene import share_clouds
-from ..core.studies import apply_perturbation, scene_in_base
+from ..core.studies.uncertainty import apply_perturbation, scene_in_base
 from . import topics
 from .messages import (
     failed_result_msg,

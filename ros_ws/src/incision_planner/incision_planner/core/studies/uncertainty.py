@@ -33,10 +33,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .linalg import matrix_to_quat, quat_to_matrix
-from .metrics import CostWeights, Weighting, cost_terms, weight_contributions
-from .model import CandidateRecord, Candidates, Outcome, PlanRanking, RolloutResult, Scene
-from .search import record_from_rollout
+from ..linalg import matrix_to_quat, quat_to_matrix
+from ..metrics import CostWeights, Weighting, cost_terms, weight_contributions
+from ..model import CandidateRecord, Candidates, Outcome, PlanRanking, RolloutResult, Scene
+from ..search import record_from_rollout
 
 __all__ = [
     "ROBUST_MIN_PROBABILITY",
