@@ -974,7 +974,8 @@ def test_a_base_travels_in_its_rollout_job_and_a_request_names_its_bad_study_fie
 
     from incision_msgs_py.srv import PlanIncision
 
-    from incision_planner.core.studies.uncertainty import BasePose, PerturbationModel
+    from incision_planner.core.studies.bases import BasePose
+    from incision_planner.core.studies.uncertainty import PerturbationModel
     from incision_planner.ros.messages import job_base, make_job, set_job_base, study_from_request
 
     job = make_job("plan_x", 3, "/worker", 0, 7, (1, 2), np.array([0.1, 0.2, 0.3]))

@@ -148,7 +148,8 @@ def test_a_bag_is_not_created_below_the_free_space_floor(tmp_path: Path) -> None
 
 
 def test_max_study_draws_refuses_one_more_study_rollout_than_it_allows_naming_the_field() -> None:
-    from incision_planner.core.studies.uncertainty import BasePose, PerturbationModel
+    from incision_planner.core.studies.bases import BasePose
+    from incision_planner.core.studies.uncertainty import PerturbationModel
     from incision_planner.planning.studies import StudySpec, check_study
 
     bounds = RequestBounds(max_study_draws=100)

@@ -17,17 +17,14 @@ from incision_planner.core.metrics import CostWeights, StepSets, cost_terms
 from incision_planner.core.model import CandidateRecord, Candidates, Outcome
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, rescore, run_rollouts
+from incision_planner.core.studies.bases import BasePose, base_grid, run_bases, scene_in_base
 from incision_planner.core.studies.uncertainty import (
-    BasePose,
     Perturbation,
     PerturbationModel,
     apply_perturbation,
-    base_grid,
-    run_bases,
     run_uncertainty,
-    scene_in_base,
-    weight_sensitivity,
 )
+from incision_planner.core.studies.weights import weight_sensitivity
 
 FAST = rollout_engine("fast")
 

@@ -21,13 +21,9 @@ from incision_planner.core.model import recorded_states
 from incision_planner.core.plan_document import plan_to_json, with_studies
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
-from incision_planner.core.studies.uncertainty import (
-    PerturbationModel,
-    base_grid,
-    run_bases,
-    run_uncertainty,
-    weight_sensitivity,
-)
+from incision_planner.core.studies.bases import base_grid, run_bases
+from incision_planner.core.studies.uncertainty import PerturbationModel, run_uncertainty
+from incision_planner.core.studies.weights import weight_sensitivity
 from incision_planner.ros import topics
 from incision_planner.ros.convert import scene_from_msgs
 

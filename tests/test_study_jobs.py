@@ -12,15 +12,9 @@ from incision_planner.core.engines import rollout_engine
 from incision_planner.core.model import Candidates
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
-from incision_planner.core.studies.uncertainty import (
-    BasePose,
-    PerturbationModel,
-    apply_perturbation,
-    run_bases,
-    run_uncertainty,
-    scene_in_base,
-    weight_sensitivity,
-)
+from incision_planner.core.studies.bases import BasePose, run_bases, scene_in_base
+from incision_planner.core.studies.uncertainty import PerturbationModel, apply_perturbation, run_uncertainty
+from incision_planner.core.studies.weights import weight_sensitivity
 from incision_planner.planning.studies import StudySpec, study_answer, study_jobs
 
 FAST = rollout_engine("fast")

@@ -26,14 +26,9 @@ from ..core.robots import ROBOTS
 from ..core.scene import BUILTIN_SCENE_DIR, apply_overrides, load_scene
 from ..core.scene_checks import validate_scene
 from ..core.search import default_processes, plan_scene, run_rollouts
-from ..core.studies.uncertainty import (
-    PerturbationModel,
-    base_grid,
-    check_factor_range,
-    run_bases,
-    run_uncertainty,
-    weight_sensitivity,
-)
+from ..core.studies.bases import base_grid, run_bases
+from ..core.studies.uncertainty import PerturbationModel, run_uncertainty
+from ..core.studies.weights import check_factor_range, weight_sensitivity
 
 _INDEX_RANGE = re.compile(r"\s*(-?\d+)\s*-\s*(-?\d+)\s*")  # "I0-I1", either end may be negative: "-3--1"
 

@@ -17,18 +17,16 @@ from typing import Any
 import numpy as np
 
 from ..core.model import PlanRanking, RolloutResult, Scene
+from ..core.studies.bases import BasePose, base_jobs, bases_from_rollouts
 from ..core.studies.uncertainty import (
-    BasePose,
     Perturbation,
     PerturbationModel,
     UncertaintyStudy,
-    base_jobs,
-    bases_from_rollouts,
     contenders,
     uncertainty_from_rollouts,
     uncertainty_jobs,
-    weight_sensitivity,
 )
+from ..core.studies.weights import weight_sensitivity
 from .bounds import RequestBounds, check_count
 
 __all__ = ["StudyAnswer", "StudyJob", "StudyRun", "StudySpec", "check_study", "study_answer", "study_jobs"]

@@ -24,7 +24,9 @@ from ..core.metrics import CostTerms, CostWeights, StepSets, metric_table, set_n
 from ..core.model import CandidateGrid, CandidateRecord, Candidates, Outcome, RolloutResult, Scene, SimulationSettings
 from ..core.plan_document import plan_document
 from ..core.search import record_from_rollout
-from ..core.studies.uncertainty import BasePose, Perturbation, PerturbationModel, base_grid, check_factor_range
+from ..core.studies.bases import BasePose, base_grid
+from ..core.studies.uncertainty import Perturbation, PerturbationModel
+from ..core.studies.weights import check_factor_range
 from ..core.validation import check_body_mesh
 from ..planning.studies import StudySpec
 from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array

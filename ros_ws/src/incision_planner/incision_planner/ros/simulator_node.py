@@ -34,7 +34,8 @@ from ..core.chain import ToolChain
 from ..core.engines import ENGINES, rollout_engine
 from ..core.model import Scene, SimulationSettings
 from ..core.scene import share_clouds
-from ..core.studies.uncertainty import apply_perturbation, scene_in_base
+from ..core.studies.bases import scene_in_base
+from ..core.studies.uncertainty import apply_perturbation
 from . import topics
 from .messages import (
     failed_result_msg,
