@@ -1,30 +1,10 @@
 #!/usr/bin/env python3
-"""Benchmark of the fast rollout engine against the reference (``make bench``).
+"""Benchmark of the engines and the graph (``make bench``): figures side by side in one run, written to bench.json.
 
-Measures, side by side in one run (medians of ``--repeats`` runs, interleaved so that the load of a shared
-machine hits both engines alike), on one core:
-
-* ``reference_us_per_step`` / ``fast_us_per_step`` / ``speedup``: the same candidates of the built-in scene,
-  full 5000-step rollouts, wall time of the whole rollout (IK included) per step integrated;
-* ``plan_s``: a plan of the 60 candidates. The fast plan is timed; the reference plan (~5 min) is extrapolated
-  from the measured reference cost per step times the steps of the 60-candidate plan (labelled as such);
-  the ROS graph times come from ``incision_planner.apps.bench_graph.plan_times`` when it exists, with the
-  plan's stages through the graph (``graph_stages_s``) and a recorded plan (``recorded``: ``call_s``,
-  ``planning_s``, ``bag_closed_s``, ``report_closed_s``: the answer does not wait for the bag); the batch of
-  the 60 rollouts on 2 threads is timed again after each 2-worker plan, the graph up and idle, and
-  ``ros_2_workers_over_fast_batch_2_threads`` is the median of these side-by-side pairs' ratios;
-* ``dense_grid_s``: one offline plan of the 2 mm grid (1196 candidates) on 2 processes;
-* ``cloud_scaling``: forbidden clouds of 1k, 10k and 100k points made from the built-in liver cloud (random
-  sub-sample, or densified on its own surface: random points in the triangles of each point and two of its
-  nearest neighbours, with 0.1 mm of jitter), so they stay where the tool passes;
-* ``candidate_scaling``: 60, 240 and 960 candidates on finer grids over the same region of eq 28;
-* ``steps_scaling``: 1000, 2500 and 5000 steps;
-* ``peak_rss_mb``: peak resident memory of worker-like subprocesses (resource.getrusage);
-* ``compile_s``: first-call numba compile time (empty cache) and the load time from the cache;
-* ``fast_us_per_step_issue_baseline`` / ``fast_us_per_step_ratio_to_issue_baseline``: the fast engine of the
-  commit the issue's figures were measured on (``ISSUE_BASELINE_COMMIT``, from ``git archive``), timed in a
-  subprocess on the side-by-side candidates, interleaved with today's engine: the machine's factor.
-
+Medians of ``--repeats`` interleaved runs: the reference and fast engines per step, the 60-candidate plan offline
+and through the ROS graph (its stages, a recorded plan), the 2 mm dense grid, scaling with the cloud, the
+candidates and the steps, peak memory, the compile and cache-load times, and the issue-era engine
+(``ISSUE_BASELINE_COMMIT``) side by side. Every key is described in ``doc/design.md`` (Benchmarks).
 Writes ``<out>/bench.json`` (``--out``, else ``$BENCH_OUT``, else ``out/bench/``) and prints a table.
 """
 

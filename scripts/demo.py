@@ -1,15 +1,12 @@
 """The main job on the built-in nephrectomy scene, through the ROS graph (what `make demo` runs).
 
-Starts planner + 2 simulator workers + scorer as separate processes (the installed executables, with the
-YAML parameters of config/), replays the scene bag bags/nephrectomy_scene into them, calls PlanIncision
-with recording on, prints the optimal incision and the candidate table, writes OUT/plan.json and the plan's
-bag under OUT/bag/, and stops every process cleanly.
+Starts planner + 2 simulators + scorer (the installed executables, config/ YAML), replays bags/nephrectomy_scene
+into them, calls PlanIncision with recording on, prints the optimum and the table, writes OUT/plan.json and the
+bag under OUT/bag/, and stops every process. ``--scene DIR`` plans any scene directory instead (published by the
+scene publisher node).
 
     scripts/with_ros_env.sh python scripts/demo.py OUT [--workers 2] [--steps N] [--engine fast|reference]
                                                    [--scene DIR]
-
-With ``--scene DIR`` (``make demo SCENE=DIR``) any scene directory is planned instead: the scene publisher node
-publishes it on the scene topics, and the planner takes its settings (scene_file) and its rho (tumour_radius).
 """
 
 from __future__ import annotations

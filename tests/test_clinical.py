@@ -170,7 +170,7 @@ def test_markups_curve_in_lps_and_in_ras_give_the_same_path(tmp_path: Path) -> N
 
 
 def test_markups_orientation_columns_are_the_axes(tmp_path: Path) -> None:
-    """DESIGN.md: [o[0], o[3], o[6]] is the x axis; in LPS it is an LPS vector, so RAS x = (-o0, -o3, o6)."""
+    """doc/design.md: [o[0], o[3], o[6]] is the x axis; in LPS it is an LPS vector, so RAS x = (-o0, -o3, o6)."""
     o = Rotation.from_euler("z", 30, degrees=True).as_matrix().ravel()
     spec = {"markups": [{"type": "Curve", "coordinateSystem": "LPS",
                          "controlPoints": [{"position": [1, 2, 3], "orientation": o.tolist()}]}]}

@@ -4,12 +4,9 @@ clinical files: label maps, meshes, point clouds, Slicer markups, a registration
     incision-scene build --out DIR --tumour FILE[:LABEL] [--forbidden FILE[:LABEL] ...] [--organ FILE[:LABEL]]
         [--body FILE[:LABEL]] [--registration FILE] [--path-markups FILE | --path-csv FILE | --path-tilt DEG ...]
         [--candidates-markups FILE | --candidates-on-body STEP [--candidates-region BOX] | --grid ...]
-        [--spacing-mm 1.0]
-    python -m incision_planner.apps.scene_build build ...
 
-A label is a value, a segment name (.seg.nrrd) or several joined by '+'. Writes DIR/scene.json (with every file's
-frame, unit and transform under ``sources``), the arrays, DIR/body.stl if --body is given (robot base frame,
-metres) and the scene bag DIR/scene_bag.
+A label is a value, a segment name (.seg.nrrd) or several joined by '+'. Writes DIR/scene.json (each file's
+frame, unit and transform under ``sources``), the arrays, DIR/body.stl (base frame, m) and DIR/scene_bag.
 """
 
 from __future__ import annotations

@@ -1,18 +1,10 @@
 """Exact-length CDR serialization of rclpy messages.
 
-``rclpy.serialization.serialize_message`` returns the rmw's serialized buffer, whose length can exceed the
-real CDR message (rmw_fastrtps sizes it from an upper bound) and whose alignment padding bytes are
-uninitialised memory. Readers such as ``rosbags`` reject the over-long buffer ("CDR message size
-mismatch").
-
-This module walks the message with its rosidl introspection data (``get_fields_and_field_types`` and
-``SLOT_TYPES``) and computes the exact serialized size under the encoding that rmw_fastrtps emits: a
-4-byte encapsulation header (``00 01 00 00``, CDR little endian, XCDR1) followed by the payload, where every
-primitive is aligned to its own size (at most 8) relative to the payload start, strings are a ``uint32``
-length (including the terminating NUL) followed by the UTF-8 bytes and the NUL, sequences are a ``uint32``
-count followed by the elements, fixed arrays are the bare elements, and nothing is padded after the last
-member. The buffer is cut to that size and its padding bytes are zeroed, so the bytes written to a bag are
-deterministic.
+``rclpy.serialization.serialize_message`` returns the rmw's buffer, which can be longer than the CDR message and
+holds uninitialised padding; readers such as ``rosbags`` reject it ("CDR message size mismatch"). This module
+walks the message's rosidl introspection data and computes the exact size under rmw_fastrtps' encoding (XCDR1
+little endian, 4-byte header, primitives aligned to their size up to 8), then cuts the buffer to it and zeroes
+its padding, so a bag's bytes are deterministic. The encoding in detail: ``doc/design.md`` (Bags).
 """
 
 from __future__ import annotations

@@ -1,18 +1,11 @@
 """Write MCAP bags in the rosbag2 (Jazzy) layout, from already-serialized CDR messages.
 
-A bag is a directory ``<dir>/`` holding ``<dir name>_0.mcap`` and ``metadata.yaml`` (version 9), which
-``ros2 bag play``/``info``, Foxglove and ``rosbags`` open. The MCAP file uses profile ``ros2``, schema
-encoding ``ros2msg``, message encoding ``cdr``; channels carry ``offered_qos_profiles`` and
-``topic_type_hash`` metadata, and at close an MCAP metadata record ``rosbag2`` holds the serialized bag
-metadata, as rosbag2's MCAP storage plugin writes it.
-
-Crash safety: the file is written unbuffered, so every chunk the MCAP writer completes reaches the OS at
-once and survives a SIGKILL of the process. Chunks are completed when they reach ``chunk_size``, when
-``flush_interval_s`` has passed since the last completed chunk, after each message on a latched topic, and
-on :meth:`BagWriter.flush`. ``metadata.yaml`` is written at open, whenever a topic is added, and at close;
-:func:`incision_planner.bag.reader.recover` rebuilds a complete bag from what a killed writer left.
-
-Nothing here imports ROS, except :meth:`BagWriter.write_message` (which serializes with rclpy).
+A bag is a directory ``<dir>/`` with ``<dir name>_0.mcap`` and ``metadata.yaml`` (version 9) that ``ros2 bag``,
+Foxglove and ``rosbags`` open: profile ``ros2``, schema encoding ``ros2msg``, message encoding ``cdr``, channel
+QoS and type-hash metadata, and the ``rosbag2`` metadata record at close. Crash safe: the file is unbuffered and
+chunks are completed by size, by time, after each latched message and on :meth:`BagWriter.flush`, so a SIGKILL
+loses at most the open chunk; :func:`incision_planner.bag.reader.recover` rebuilds the rest. Nothing here imports
+ROS but :meth:`BagWriter.write_message` (rclpy serialization). Details: ``doc/design.md`` (Bags).
 """
 
 from __future__ import annotations

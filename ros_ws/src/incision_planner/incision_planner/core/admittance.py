@@ -1,13 +1,8 @@
 """Target admittance model enforcing the incision as an RCM (eqs 7-10) with oriented path tracking (eqs 11-17).
 
-This is the *reference* implementation: each equation is written out as in the paper, and the time
-derivatives ``A_dot qdot``, ``d(Z^{dagger T})/dt qdot`` and ``J_l_dot nu`` are taken by central differences
-along the current joint velocity (as ``scene.json`` allows), which keeps it short and obviously right.
-
-Null-space basis (``scene.json`` -> ``admittance.null_space_basis``): ``Z`` has orthonormal rows, so
-``Z^{dagger T} = Z``; it is the polar factor of ``Z0 (I - A^+ A)``, the orthonormal basis of ``null(A(q))``
-closest to a fixed reference ``Z0`` (the last n-2 right singular vectors of ``A`` at the initial
-configuration). This makes ``Z`` a smooth function of ``q`` so that its time derivative exists.
+The *reference* implementation: each equation as in the paper, the time derivatives by central differences along
+the current joint velocity. ``Z`` is the orthonormal basis of ``null(A(q))`` closest to the fixed ``Z0``
+(:func:`null_space_basis`), a smooth function of ``q``. Base frame, metres, radians; why: ``doc/design.md``.
 """
 
 from __future__ import annotations

@@ -1,19 +1,10 @@
 """Robot + articulated tool kinematic chain (paper section II, eqs 1-6).
 
-The chain is a general-purpose ``n``-dof manipulator whose wrist frame ``{w}`` carries a straight tool shaft of
-length ``L`` along ``x_w``, ending in frame ``{s}`` (``R_s = R_w``), followed by an articulated instrument of
-``m`` revolute joints and ``m`` links that ends in the tip frame ``{e}``.
-
-Two Pinocchio models are built once:
-
-* the *robot* model (the manipulator with the shaft-end frame ``{s}`` added, and the tool joints appended so
-  that one model describes the whole chain, e.g. for publishing the URDF-equivalent joint names), and
-* the *tool* model: the articulated part alone, whose world frame is ``{s}``. It gives ``p_se``, ``R_se`` and
-  ``J_se`` exactly as the paper defines them, and the link Jacobians ``J_k`` of eq 21.
-
-``J_e`` is then composed from ``J_s`` and ``J_se`` with eq 6; the whole-chain model is only used to check it.
-
-Joint vector layout everywhere: ``q = [q_k (n robot joints), q_a (m tool joints)]``.
+An ``n``-dof manipulator whose wrist frame ``{w}`` carries a straight shaft of length ``L`` along ``x_w`` to
+``{s}`` (``R_s = R_w``), then ``m`` revolute tool joints and links to the tip ``{e}``. Two Pinocchio models are
+built once: the whole robot (arm + shaft-end frame + tool joints) and the tool alone (world frame ``{s}``: it
+gives ``p_se``, ``R_se``, ``J_se`` and the link Jacobians ``J_k`` of eq 21); ``J_e`` is composed with eq 6.
+Joint vector layout everywhere: ``q = [q_k (n robot joints), q_a (m tool joints)]``; base frame, m, rad.
 """
 
 from __future__ import annotations

@@ -1,43 +1,11 @@
-"""Fast rollout engine: the reference rollout (``rollout.simulate_candidate``) compiled, with the same results.
+"""Fast rollout engine: the reference rollout (``reference_engine.simulate_candidate``) compiled, same results.
 
-Method
-------
-* **One compiled loop per candidate.** The per-step loop (model, metrics, exclusion rules, integration) runs in
-  one numba function (:func:`.fast_kernels.rollout`) on preallocated arrays (work arrays made once per thread
-  and reset before each candidate: the kernel allocates nothing), in the reference's order: the
-  model at step ``phi`` is evaluated at the state ``t = phi dt``, the sets are recorded before the
-  semi-implicit Euler update, and the same exclusions stop the run at the same step with the same reason.
-  What runs once per candidate stays in Python and *is* the reference: the reachability bounds, the initial IK
-  (``solve_initial_configuration``) and ``Z0`` (the SVD of ``A`` at ``q0``).
-* **Kinematics from the Pinocchio model.** The serial chain of ``ToolChain.model`` (arm + appended tool joints,
-  all one-dof revolute) is read once into arrays: joint placements, axes and the placements of the frames
-  ``wrist``, ``shaft_end`` and ``tool_link_k_end``. Forward kinematics and the geometric Jacobian columns
-  ``[z_i x (p - o_i); z_i]`` are compiled; this is what ``J_e`` (eq 6), ``A = A_c J_s`` (eq 7) and the link
-  Jacobians ``J_k`` (eq 21) reduce to. It works for the DH KUKA and for URDF robots alike.
-* **Analytic time derivatives.** The reference takes ``A_dot``, ``Z_dot`` and ``J_l_dot`` by central
-  differences (1e-6 rad along ``qdot``), whose own error is ~1e-9 relative; here they are exact:
-  ``zdot_i = w_{i-1} x z_i`` and ``odot_i`` by the usual recursion give the Jacobian rates, and for
-  ``Z = polar(Z0 (I - A^+ A)) = (M M^T)^{-1/2} M``: ``Z_dot = Omega Z - Z A_dot^T A^{+T}`` with the skew
-  ``Omega`` from the Sylvester equation ``H Omega + Omega H = X^T - X`` (``H = (M M^T)^{1/2}``,
-  ``X = Z0 A^+ A_dot Z^T``), solved in the eigenbasis of ``H``. The eigenbasis of ``M M^T`` comes from a
-  Jacobi solver warm-started from the previous step's basis.
-* **Isotropy from two eigenvalues.** ``kappa = sigma_max / sigma_min = sqrt(lambda_max / lambda_min)`` of the
-  symmetric ``J_e J_e^T`` (6, 6). The two extreme eigenvectors of the previous step are refined by one
-  shifted inverse-iteration solve each; the result is accepted when the residuals and two Cholesky
-  definiteness checks certify the extreme eigenvalues to ~1e-10, else (first step, a crossing) the full
-  warm-started Jacobi decomposition gives them (:func:`.fast_kernels.isotropy_warm`).
-* **Exact culling of the forbidden cloud.** A bounding-box hierarchy over the cloud is built once per cloud.
-  Each link keeps the cloud points within ``d_c + d_0 + 2 margin`` of its pose at its last refresh, sorted by
-  that distance; it is refreshed when one of its end points has moved more than ``margin``. A point of a rigid
-  segment moves at most as much as the farther end point, so every point's distance is known to within the
-  displacement, which makes the per-step result (forces, minimum distance, the link that attains it) exactly
-  the brute-force result of ``generalized_repulsive_force``; see :func:`.fast_kernels.repulse`. When the tool
-  never comes within that range at all, the minimum distance is found afterwards by exact nearest queries.
-
-Why the results match: every formula is the reference's (same barrier, same closest-point parameterisation,
-same Shepperd quaternion, same step order); the differences are rounding and the reference's own
-finite-difference error, ~1e-9 relative, which the exponentially stable error dynamics (eqs 9, 16-17) do not
-amplify. ``tests/test_fast_engine.py`` checks it against the reference.
+The per-step loop (model, metrics, exclusion rules, integration) runs in one numba function
+(:func:`.fast_kernels.rollout`) on preallocated work arrays, in the reference's order; what runs once per
+candidate (reachability, the initial IK, ``Z0``) stays in Python and is the reference's. Kinematics come from
+the Pinocchio model read once into arrays; time derivatives are analytic; kappa from the two extreme eigenvalues
+of ``J_e J_e^T``; the forbidden cloud is culled exactly. Arrays in the base frame, metres, radians, seconds.
+The method, and why the results match the reference to ~1e-9 relative: ``doc/design.md`` (Engines).
 """
 
 from __future__ import annotations
@@ -78,10 +46,8 @@ __all__ = [
     "warm_up",
 ]
 
-# Cull margin [m]: a link's point set is rebuilt after one of its end points moves this far. On the built-in
-# scene the link end points move ~25 um per step, so 1 mm means a refresh every ~40 steps per link; measured
-# (6 candidates, cloud of 100k points): 0.25 / 0.5 / 1 / 2 / 4 mm -> 9.3 / 9.1 / 8.6 / 8.6 / 10.9 us per step
-# (small margins refresh too often, large ones scan a thicker shell of points every step).
+# Cull margin [m]: a link's point set is rebuilt after one of its end points moves this far (the choice of
+# 1 mm: doc/design.md, Engines).
 DEFAULT_MARGIN = 1e-3
 _LEAF_SIZE = 16
 

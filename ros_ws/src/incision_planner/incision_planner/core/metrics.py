@@ -1,16 +1,11 @@
 """Evaluation metrics of a rollout: ONE table of metrics, the per-step sets, and the cost F (eqs 22-26).
 
-A rollout of ``N`` steps for one candidate incision point records per-step sets (:class:`StepSets`), one per
-row of the metric table (:data:`METRICS`); the cost is a function of these sets and of the weights only, so a
-plan can be re-weighted without simulating again. Every "mean" below is the arithmetic mean over the ``N`` steps.
-
-The table drives everything downstream: the sets a worker sends, the F terms and weights the scorer computes,
-the plan.json columns, the report and the ROS messages (named parallel arrays). Adding a metric is one
-:class:`Metric` row plus its per-step value: either computed inside the rollout step (the reference step in
-``reference_engine.py``, the compiled one in ``fast_kernels.py``), or from the rollout's :class:`StepTrace`
-(``from_trace``), which both engines evaluate for every row that has one — no engine change. A site can add
-rows without editing this file by naming modules in ``INCISION_PLANNER_METRIC_PLUGINS`` (comma-separated,
-imported when this module is first imported; each calls :func:`register_metric`).
+A rollout of ``N`` steps records per-step sets (:class:`StepSets`), one per row of the metric table
+(:data:`METRICS`); the cost is a function of these sets and the weights only, so a plan is re-weighted without
+simulating again. Every "mean" is the arithmetic mean over the ``N`` steps. The table drives the worker's sets,
+the scorer's terms and weights, plan.json's columns, the report and the messages. Adding a metric is one
+:class:`Metric` row plus its per-step value (in both engines' step, or from :class:`StepTrace` via
+``from_trace``); plugins: modules named in ``INCISION_PLANNER_METRIC_PLUGINS`` call :func:`register_metric`.
 """
 
 from __future__ import annotations

@@ -1,21 +1,12 @@
 """THE plan.json writer and reader: one schema for the offline plan, the service's answer and re-scored bags.
 
-A plan document is a JSON object::
-
-    {"optimal": {candidate_id, index, point, F, <each F term>} | null,
-     "candidates": [row, ...],            # one row per candidate, by candidate_id
-     "excluded": {reason: count},
-     "settings": {...},                   # scene.json layout (loads back with scene.settings_from_json) + summary
-     "wall_time_s": float,
-     ...}                                 # optional sections: "refinement", "plan_id", "weights", "complete",
-                                          # and the studies' (core/studies.py): "uncertainty",
-                                          # "weight_sensitivity", "bases" (see :func:`with_studies`)
-
-A row: ``candidate_id``, ``index`` [i, j] (or [-1, -1]), ``point`` [x, y, z] base frame m, ``feasible``,
-``reason`` (an Outcome label), ``reason_text``, ``F``, one key per F term of the metric table (``F_f``,
-``F_delta``, ``F_kappa``, ...), ``kappa_max``, ``kappa_mean``, ``max_rcm_error_m``, ``max_tip_error_m``,
-``min_forbidden_distance_m`` (m), ``steps_done``, ``joint_limit_margin_rad``, ``joint_velocity_margin_rad_s``
-(the arm's margins to its joint limits). JSON has no NaN: a value that is not finite is ``null``.
+A document: ``optimal`` (candidate_id, index, point, F, each F term; or null), ``candidates`` (one row per
+candidate: ``candidate_id``, ``index`` [i, j] or [-1, -1], ``point`` [x, y, z] base frame m, ``feasible``,
+``reason`` (an Outcome label), ``reason_text``, ``F`` and each F term of the metric table, ``kappa_max``,
+``kappa_mean``, the errors and distances in m, ``steps_done``, the joint-limit margins in rad and rad/s),
+``excluded`` {reason: count}, ``settings`` (scene.json layout + summary), ``wall_time_s``, and optional sections
+(``refinement``, ``plan_id``, ``weights``, ``complete``, the studies': see :func:`with_studies`). JSON has no
+NaN: a value that is not finite is ``null``. The layout in full: ``doc/design.md`` (plan.json).
 """
 
 from __future__ import annotations

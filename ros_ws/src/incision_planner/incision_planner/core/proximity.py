@@ -93,8 +93,7 @@ def _fill_homogeneous(pts: FloatArray, out: FloatArray) -> FloatArray:
 class _Scratch(threading.local):
     """Per-thread work buffers for the (links x points) arrays of the cull.
 
-    A fresh array of a few hundred kB costs page faults on every call once the allocator hands the memory back
-    to the OS between calls; measured here, that doubled the cost of a 4000-point query. The buffers never
+    A fresh array of a few hundred kB per call costs page faults (doc/design.md, Engines). The buffers never
     leave :func:`generalized_repulsive_force`, so reusing them is invisible to callers.
     """
 

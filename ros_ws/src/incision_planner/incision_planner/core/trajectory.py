@@ -1,17 +1,10 @@
 """The desired oriented tool-tip trajectory built from a sequence of poses (what a ``PoseArray`` carries).
 
-The built-in scene fixes the construction (``scene.json`` -> ``path``):
-
-* the poses are knots at uniformly spaced values of a normalised path parameter ``u in [0, 1]``;
-* positions are interpolated by a natural cubic spline in ``u`` (C2);
-* orientations by a C2 rotation spline: a natural cubic spline of the sign-continuous unit quaternions,
-  renormalised (the normalisation map is smooth away from 0, so the result stays C2 and passes through every
-  knot orientation);
-* the time law is minimum jerk, ``u = s(t) = 10 tau^3 - 15 tau^4 + 6 tau^5`` with ``tau = t / t_o``, so the
-  velocity and acceleration are zero at both ends.
-
+The poses are knots at uniform values of a path parameter ``u in [0, 1]``; positions by a natural cubic spline
+in ``u``, orientations by a natural cubic spline of the sign-continuous unit quaternions, renormalised (C2,
+through every knot); the time law is minimum jerk ``u = 10 tau^3 - 15 tau^4 + 6 tau^5``, ``tau = t / t_o``.
 ``omega_d`` and its derivative are in the base frame: ``omega = 2 vec(Qdot * Q^-1)``,
-``omegadot = 2 vec(Qddot * Q^-1)`` (the term ``2 Qdot * Qdot^-1`` is a pure scalar).
+``omegadot = 2 vec(Qddot * Q^-1)``. Positions in metres, time in seconds.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Patient-frame conventions (RAS / LPS, millimetres) and the image-to-robot-base registration.
 
-Conventions (DESIGN.md, "Clinical inputs"): NIfTI affines map voxels to RAS; NRRD and DICOM use LPS; Slicer
+Conventions (doc/design.md, "Clinical inputs"): NIfTI affines map voxels to RAS; NRRD and DICOM use LPS; Slicer
 markups state their ``coordinateSystem``. Every reader converts to RAS millimetres with :data:`LPS_TO_RAS`
 (``diag(-1, -1, 1)``, its own inverse, a proper rotation: the same matrix turns points and axis vectors).
 """

@@ -1,15 +1,10 @@
 """Surfaces and point sets from clinical files, by file suffix, in the patient frame (RAS, mm).
 
-One reader per file kind (:data:`SURFACE_READERS`, the suffix-registry idea of :mod:`..readers`, with the
-double suffixes of medical files: ``.nii.gz``, ``.seg.nrrd``):
-
-- label maps: NIfTI (``.nii``, ``.nii.gz``; affine voxel -> RAS) via nibabel; NRRD and Slicer ``.seg.nrrd``
-  (``space directions`` / ``space origin``, LPS or RAS as the ``space`` field says) via pynrrd. A label is chosen
-  by value or, in a ``.seg.nrrd``, by segment name (``SegmentN_Name`` / ``SegmentN_LabelValue``, what slicerio
-  reads). The surface is the marching-cubes iso-surface (scikit-image) at 0.5 of the binary mask: its vertices lie
-  within half a voxel of the true boundary.
-- meshes: STL, OBJ, PLY with faces, via trimesh.
-- point clouds: PLY without faces (trimesh), PCD (:func:`read_pcd`).
+One reader per file kind (:data:`SURFACE_READERS`, with the double suffixes ``.nii.gz``, ``.seg.nrrd``): label
+maps (NIfTI via nibabel, affine voxel -> RAS; NRRD and Slicer ``.seg.nrrd`` via pynrrd, LPS or RAS as ``space``
+says; a label by value or segment name) become the marching-cubes iso-surface at 0.5 (scikit-image: within half
+a voxel of the true boundary); meshes (STL, OBJ, PLY with faces) via trimesh; point clouds (PLY without faces,
+PCD: :func:`read_pcd`). The conventions: ``doc/design.md`` (Clinical inputs).
 """
 
 from __future__ import annotations
