@@ -557,6 +557,7 @@ KILLED_WRITER = textwrap.dedent(
 )
 
 
+@pytest.mark.graph
 def test_recover_after_sigkill(tmp_path: Path) -> None:
     """A real writer process killed with SIGKILL: every flushed message is recovered."""
     script = tmp_path / "killed_writer.py"
@@ -649,6 +650,7 @@ def ros_context() -> Iterator[tuple[Any, int]]:
         context.try_shutdown()
 
 
+@pytest.mark.graph
 def test_replay_subprocess(tmp_path: Path, ros_context: tuple[Any, int]) -> None:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -776,6 +778,7 @@ def test_replay_arguments() -> None:
     assert volatile.durability == DurabilityPolicy.VOLATILE and volatile.depth == 10
 
 
+@pytest.mark.graph
 def test_replay_timeline_and_qos_need_no_ros(tmp_path: Path) -> None:
     """bag.replay is ROS-free: playback times are the log-time offsets over the rate; the QoS a replay offers."""
     from incision_planner.bag.replay import replay_qos, timeline

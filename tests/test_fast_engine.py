@@ -176,6 +176,7 @@ def builtin_full_runs(scene, kuka):
     return {k: simulate_candidate(kuka, geometry, scene.candidates.points[k], scene.settings) for k in ids}
 
 
+@pytest.mark.slow  # the three 5000-step reference runs: ~30 s on a 2-core machine
 @pytest.mark.parametrize("candidate", [0, 23, 41])
 def test_builtin_scene_full_runs_match_reference(scene, builtin_full_runs, candidate) -> None:
     ref = builtin_full_runs[candidate]

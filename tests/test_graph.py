@@ -33,6 +33,8 @@ from incision_planner.core.search import plan_scene
 from incision_planner.ros import topics
 from incision_planner.ros.messages import sets_of
 
+pytestmark = pytest.mark.graph  # every test here starts the local graph or nodes
+
 try:
     from incision_planner.core.fast import fast_rollout
 

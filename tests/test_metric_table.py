@@ -90,6 +90,7 @@ def test_settings_message_mirrors_the_settings_value() -> None:
     assert settings_from_msg(settings_to_msg(changed)) == changed
 
 
+@pytest.mark.graph
 def test_a_metric_added_through_the_table_reaches_plan_json_service_and_bag(tmp_path: Path) -> None:
     """The toy metric as a plugin module (the table's extension point), nothing else changed: the offline CLI
     (reference engine), a real graph (planner, a fast-engine worker, scorer over DDS) with a recorded plan, and

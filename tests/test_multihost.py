@@ -27,6 +27,8 @@ from incision_planner.core.rollout import Outcome
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene
 
+pytestmark = pytest.mark.graph  # every test here starts the local graph or nodes
+
 STEPS, DT = 1000, 0.01
 TESTS = Path(__file__).resolve().parent
 

@@ -196,6 +196,7 @@ def action_graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ActionGra
 ROLLOUTS = re.compile(r"^cancelled \((?P<why>[^)]*)\) after (?P<done>\d+) of 10000 rollouts")
 
 
+@pytest.mark.graph
 def test_defect4_a_cancelled_plan_stops_and_frees_the_workers(action_graph: ActionGraph) -> None:
     """Issue 13 defect 4: a 10^4-candidate plan abandoned by its caller kept the workers busy until plan_timeout_s
     (30 min; a service cannot tell that its caller left). As an action goal, a cancel after its first results
@@ -232,6 +233,7 @@ def test_defect4_a_cancelled_plan_stops_and_frees_the_workers(action_graph: Acti
     assert done <= len(g.watcher.jobs_of(progress.plan_id)) <= done + WORKERS * MAX_OUTSTANDING
 
 
+@pytest.mark.graph
 def test_a_plan_whose_action_client_left_is_cancelled(action_graph: ActionGraph) -> None:
     """The caller goes away (its node leaves the graph) without a cancel: its plan is cancelled all the same."""
     g = action_graph

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
 from rclpy.logging import get_logger
 
 from incision_planner.ros.runtime import ProgressLog
@@ -33,6 +34,7 @@ def test_streams_are_bounded() -> None:
     assert not log.log(logger, f"plan {ProgressLog._STREAMS}: 2/2", str(ProgressLog._STREAMS), now=1.0)
 
 
+@pytest.mark.graph
 def test_the_written_lines_say_how_many_they_stand_for() -> None:
     """The real rcutils output of a process: INFO lines only at the default level, the count of the skipped."""
     script = textwrap.dedent("""

@@ -23,6 +23,8 @@ from incision_planner.core.scene import CandidateGrid
 from incision_planner.ros import topics
 from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 
+pytestmark = pytest.mark.graph  # every test here starts the local graph or nodes
+
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 #: bounds small enough that the test's scene messages pass them by little: the built-in forbidden cloud has
 #: 4005 points, its path 361 poses

@@ -42,6 +42,8 @@ from incision_planner.ros import topics
 from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 from incision_planner.ros.messages import set_sets
 
+pytestmark = pytest.mark.graph  # every test here starts the local graph or nodes
+
 STEPS = 200
 # No free-space floor: the full-disk test fills a 4 MB tmpfs to see the real ENOSPC reported (the floor, 1 GiB by
 # default, would refuse the bag first; tests/test_request_bounds.py holds it).

@@ -60,6 +60,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SafetyGraph]:
             graph.stop()
 
 
+@pytest.mark.graph
 def test_a_planner_started_after_the_scene_was_published_still_plans(live: SafetyGraph) -> None:
     """Issue 13 scene race: the scene topics are latched, so a planner that starts after they were published
     (the scene bag replayed with ``replay --hold``, a planning station that published first) gets them."""
@@ -67,6 +68,7 @@ def test_a_planner_started_after_the_scene_was_published_still_plans(live: Safet
     assert len(live.baseline.candidates) == 4 and live.baseline.bag_path
 
 
+@pytest.mark.graph
 def test_defect1_tiny_tumour_cloud_answered(live: SafetyGraph) -> None:
     """Issue 13 defect 1: a tumour cloud of 1-3 points is answered with an error naming the tumour, and the
     planner goes on serving."""
@@ -110,6 +112,7 @@ class Impostor(BackgroundNode):
         self.sent.append(msg)
 
 
+@pytest.mark.graph
 def test_results_for_jobs_a_worker_was_not_given_are_ignored(live: SafetyGraph) -> None:
     """Issue 14: the impostor's results (for jobs handed to the real worker) reach the planner and the scorer
     first; both ignore them, and the answer equals the clean run."""
@@ -127,6 +130,7 @@ def test_results_for_jobs_a_worker_was_not_given_are_ignored(live: SafetyGraph) 
         >= 4
 
 
+@pytest.mark.graph
 def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph) -> None:
     """Issue 13: every topic of a recorded plan played back into the running graph (its plan scene and jobs
     addressed to the live worker's name, its results and scores, its recorded scene inputs): no worker runs a
@@ -156,6 +160,7 @@ def test_the_readme_viewing_recipe_plays_the_view_topics() -> None:
     assert line.split("--topics ")[1].split() == list(topics.VIEW_TOPICS)
 
 
+@pytest.mark.graph
 def test_defect8_an_unchanged_cloud_is_sent_once_and_a_late_worker_still_plans(live: SafetyGraph) -> None:
     """Issue 13 defect 8 on the wire: plan scenes of an unchanged forbidden cloud carry no cloud and name the plan
     scene that does, which is in the topic's history; a worker that joins afterwards gets the carrier from the

@@ -25,6 +25,8 @@ from incision_planner.core.scene import apply_overrides, load_scene, write_scene
 from incision_planner.core.search import plan_scene
 from incision_planner.ros import topics
 
+pytestmark = pytest.mark.graph  # every test here starts the local graph or nodes
+
 STEPS = 30
 
 

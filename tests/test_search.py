@@ -129,6 +129,7 @@ def test_grid_spec_generalises_eq_28() -> None:
         CandidateGrid(i_range=(3, 1))
 
 
+@pytest.mark.graph
 def test_cli_writes_the_table_and_json(tmp_path: Path) -> None:
     out = tmp_path / "plan.json"
     result = subprocess.run(

@@ -178,6 +178,7 @@ def test_every_row_has_a_publisher_and_a_reader() -> None:
 
 # ---- the keystore script, with a stand-in for the ros2 CLI ----
 
+@pytest.mark.graph
 def test_keystore_script_creates_every_enclave_with_the_policy(tmp_path: Path) -> None:
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()

@@ -31,6 +31,8 @@ from incision_planner.core.studies import (
 from incision_planner.ros import topics
 from incision_planner.ros.convert import scene_from_msgs
 
+pytestmark = pytest.mark.graph  # every test here starts the local graph or nodes
+
 STEPS, DT = 1000, 0.01  # the whole 10 s path, as tests/test_graph.py
 PLANNER = [f"steps:={STEPS}", f"dt:={DT}", RECORDING_ROOT, "max_study_draws:=100"]
 # Four candidates of the paper's grid around its optimum (the built-in scene's [2, 3] and [2, 4]), 6 draws each

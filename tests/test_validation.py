@@ -357,6 +357,7 @@ def planner(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Planner]:
         graph.stop()
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("case", sorted(BAD_SCENES))
 def test_the_offline_plan_and_the_service_give_the_same_error(planner: Planner, case: str, tmp_path: Path,
                                                               capsys: pytest.CaptureFixture[str]) -> None:
@@ -382,6 +383,7 @@ def test_the_offline_plan_and_the_service_give_the_same_error(planner: Planner, 
     assert answer.message == offline
 
 
+@pytest.mark.graph
 def test_the_built_in_scene_passes_both(planner: Planner, tmp_path: Path) -> None:
     """The rules do not refuse the built-in scene: offline (validate_scene on the loaded directory), and the
     service gets past them (it then fails for want of a simulator worker, not for the scene)."""

@@ -199,6 +199,7 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float) -> subp
     return proc
 
 
+@pytest.mark.graph
 @pytest.mark.setup_from_scratch
 @pytest.mark.skipif(os.environ.get("INCISION_TEST_SETUP_FROM_SCRATCH") != "1",
                     reason="slow (a new venv): set INCISION_TEST_SETUP_FROM_SCRATCH=1 (.ci/run does)")
