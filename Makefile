@@ -31,11 +31,12 @@ WS_SOURCES := $(shell find ros_ws/src -type f -not -path '*/__pycache__/*' -not 
 WS_SOURCE_LIST := ros_ws/build/.source-list
 BUILD_STAMP := ros_ws/install/.stamp-build
 
-.PHONY: help setup venv build test lint demo bench plan graph scene scene-build plan-client clean distclean FORCE
+.PHONY: help setup venv build test test-fast lint demo bench plan graph scene scene-build plan-client clean distclean FORCE
 
 help:
 	@echo "make demo    set up if needed, then run the demo (output in DEMO_OUT=$(DEMO_OUT))"
 	@echo "make test    set up if needed, then ruff check and the pytest suite (PYTEST_ARGS=...)"
+	@echo "make test-fast   set up if needed, then the tests that start no process and are not slow (no lint)"
 	@echo "make setup   .venv (Python 3.11, pinned ROS 2 Jazzy wheels) + colcon build of ros_ws/"
 	@echo "make lint    ruff check . and mypy (core/, planning/, bag/)"
 	@echo "make bench   scripts/bench.py, output in BENCH_OUT=$(BENCH_OUT)"
@@ -85,6 +86,12 @@ lint: $(VENV_STAMP)
 
 test: setup lint
 	$(RUN) pytest tests $(PYTEST_ARGS)
+
+# The tests that start no node, graph or subprocess and are not slow (the markers: pyproject.toml); colcon's
+# package test (ros_ws/src/incision_planner/test/test_repository_pure.py) runs the same selection.
+FAST_TESTS := not graph and not slow and not setup_from_scratch
+test-fast: setup
+	$(RUN) pytest tests -m "$(FAST_TESTS)" $(PYTEST_ARGS)
 
 # SCENE=DIR plans that scene directory (e.g. one `make scene-build` wrote) instead of the built-in one.
 SCENE ?=
