@@ -210,3 +210,15 @@ def test_the_marker_check_sees_unmarked_process_tests(tmp_path: Path) -> None:
     found = sorted(p.split(": ")[1].split(" ")[0] for p in problems)
     assert found == ["module-level", "test_direct", "test_fixture", "test_helper", "test_imported_helper",
                      "test_rclpy"], problems
+
+
+def test_test_module_basenames_are_unique() -> None:
+    """pytest's default import mode imports tests/core/test_x.py as `test_x` (the folders have no __init__.py,
+    and pyproject.toml puts them on the path for the modules that import each other): two test_x.py in different
+    folders would clash."""
+    seen: dict[str, list[str]] = {}
+    for path in sorted(TESTS.rglob("*.py")):
+        seen.setdefault(path.stem, []).append(str(path.relative_to(TESTS)))
+    assert not any((TESTS / d / "__init__.py").exists() for d in ("", "core", "graph"))
+    clashes = {stem: paths for stem, paths in seen.items() if len(paths) > 1 and stem != "conftest"}
+    assert not clashes, clashes

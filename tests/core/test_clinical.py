@@ -28,7 +28,7 @@ from incision_planner.core.linalg import quat_to_matrix
 from incision_planner.core.scene import builtin_scene, load_scene, write_scene
 from incision_planner.core.validation import SceneInputError
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "ros_ws/src/incision_planner/incision_planner/core/data/clinical_example"
 
 

@@ -22,7 +22,7 @@ import pytest
 from incision_planner.core import metrics
 from incision_planner.core.rollout import SimulationSettings
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 W_ONE = 4.0
 PLUGIN = textwrap.dedent(f"""
     import numpy as np

@@ -18,7 +18,7 @@ from incision_planner.core.rollout import Outcome
 from incision_planner.core.scene import CandidateGrid, Candidates, builtin_scene, settings_from_json, settings_to_json
 from incision_planner.core.search import plan_scene, rank, rescore, run_rollouts
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

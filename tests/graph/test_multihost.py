@@ -2,7 +2,7 @@
 another, joined only by a veth pair with the test's own addresses (two hosts on one link, nothing else
 reachable). DDS discovery is widened inside the namespaces only (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET and
 ROS_STATIC_PEERS naming the other side); everything else of the run stays on LOCALHOST. The answer equals the
-offline plan of the same scene, as the local graph's does (tests/test_graph.py).
+offline plan of the same scene, as the local graph's does (tests/graph/test_graph.py).
 
 Needs root (``ip netns add``); skipped with the reason where namespaces cannot be made. The namespaces (and
 the veth pair with them) are always deleted.
@@ -30,7 +30,7 @@ from incision_planner.core.search import plan_scene
 pytestmark = pytest.mark.graph  # every test here starts the local graph or nodes
 
 STEPS, DT = 1000, 0.01
-TESTS = Path(__file__).resolve().parent
+TESTS = Path(__file__).resolve().parents[1]  # graph_helpers
 
 # Run inside the planner's namespace: publish the built-in scene, wait for the remote worker, plan, print the
 # answer's candidates as JSON (the test process itself is in the root namespace and cannot reach the graph).

@@ -114,7 +114,7 @@ def test_defect3_burst_of_30_calls_all_answered(planner: RequestsGraph) -> None:
     """30 calls fired at once from one client: only 12 were answered (the service's request queue kept rclpy's
     depth 10, so the burst overwrote calls the planner had not taken yet; their callers waited forever). Every
     call must be taken and answered. The calls are ones the planner refuses at once (a NaN candidate), so the
-    burst meets the queue, not the workers' pace (calls waiting for a plan slot are tests/test_graph.py's)."""
+    burst meets the queue, not the workers' pace (calls waiting for a plan slot are tests/graph/test_graph.py's)."""
     # The caller's side must hold the burst's answers too: rclpy's default client queue keeps 10, and the planner
     # answers these refusals faster than a spinning client takes them (reliable, keep-last: the 11th overwrites
     # an answer not yet taken; 16 of 30 arrived once).

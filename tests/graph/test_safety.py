@@ -155,7 +155,7 @@ def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph)
 
 
 def test_the_readme_viewing_recipe_plays_the_view_topics() -> None:
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     (line,) = [ln for ln in readme.splitlines() if ln.startswith("ros2 bag play <bag> --topics ")]
     assert line.split("--topics ")[1].split() == list(topics.VIEW_TOPICS)
 

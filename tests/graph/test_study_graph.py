@@ -33,7 +33,7 @@ from incision_planner.ros.convert import scene_from_msgs
 
 pytestmark = pytest.mark.graph  # every test here starts the local graph or nodes
 
-STEPS, DT = 1000, 0.01  # the whole 10 s path, as tests/test_graph.py
+STEPS, DT = 1000, 0.01  # the whole 10 s path, as tests/graph/test_graph.py
 PLANNER = [f"steps:={STEPS}", f"dt:={DT}", RECORDING_ROOT, "max_study_draws:=100"]
 # Four candidates of the paper's grid around its optimum (the built-in scene's [2, 3] and [2, 4]), 6 draws each
 I_RANGE, J_RANGE = (2, 3), (3, 4)
@@ -121,7 +121,7 @@ def _assert_close(got: float | None, want: float | None) -> None:
 def _assert_same_study(response, offline) -> None:
     """The graph's study is the offline study: the same draws (exactly), the same outcome of every (candidate,
     draw), the same P(feasible) and robust optimum; F and distances to the last bits (rel 1e-9), as the nominal
-    plan through the graph (tests/test_graph.py: the workers' rollouts of the plan scene message differ from
+    plan through the graph (tests/graph/test_graph.py: the workers' rollouts of the plan scene message differ from
     the offline rollouts in the last bits)."""
     plan, document = offline
     assert response.success, response.message
