@@ -18,7 +18,7 @@ from incision_planner.core.plan_document import plan_to_json
 from incision_planner.core.scene import builtin_scene, settings_from_json, settings_to_json
 from incision_planner.core.search import plan_scene, rank, rescore, run_rollouts
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -129,6 +129,7 @@ def test_grid_spec_generalises_eq_28() -> None:
         CandidateGrid(i_range=(3, 1))
 
 
+@pytest.mark.graph
 def test_cli_writes_the_table_and_json(tmp_path: Path) -> None:
     out = tmp_path / "plan.json"
     result = subprocess.run(
