@@ -1,5 +1,5 @@
 """What a call may ask, without ROS: the bag_dir policy, the request bounds, a grid's count and overflow, a bag's
-disk bounds. The planner's use of them is in tests/test_requests.py."""
+disk bounds. The planner's use of them is in tests/graph/test_requests.py."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The rollout engines by name: one registry read by the CLI (``--engine``), the workers (``engine``) and the bench.
 
 An engine is a function ``(scene, p_c (3,) base frame m, settings) -> RolloutResult``. Both give the same
-outcomes and F to rounding (``tests/test_fast_engine.py``): ``reference`` evaluates the paper's equations one
+outcomes and F to rounding (``tests/core/test_fast_engine.py``): ``reference`` evaluates the paper's equations one
 by one (``rollout.simulate_candidate``), ``fast`` runs the same per-step loop compiled with numba (``fast/``).
 
 Every engine of the registry ends with :func:`check_arm`: the checks of the arm itself (joint position and
