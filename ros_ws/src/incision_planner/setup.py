@@ -35,7 +35,7 @@ setup(
             "simulator = incision_planner.ros.simulator_node:main",
             "scorer = incision_planner.ros.scorer_node:main",
             "replay = incision_planner.ros.replay_node:main",
-            "recorder = incision_planner.ros.recorder:main",
+            "recorder = incision_planner.ros.recording.node:main",
             "rescore = incision_planner.apps.rescore:main",
             "plan_client = incision_planner.apps.plan_client:main",
             "incision-plan = incision_planner.apps.plan:main",

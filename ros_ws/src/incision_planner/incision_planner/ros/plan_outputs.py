@@ -1,7 +1,7 @@
 """What a plan leaves behind, for the planner node: its scene (latched, with markers), its progress, its answer
 (a PlanResult, which the service response copies), its bag and the report next to it.
 
-:class:`PlanOutputs` owns the publishers of these and the recorder process (:mod:`.recorder`), which writes the
+:class:`PlanOutputs` owns the publishers of these and the recorder process (:mod:`.recording`), which writes the
 bags and reports off the answer's path; it never blocks an executor thread (:func:`off_executor`).
 """
 
@@ -37,7 +37,7 @@ from ..planning.session import Received
 from ..planning.studies import StudyAnswer, StudySpec
 from . import topics
 from .messages import make_plan_scene, plan_json_from_scores, point_msg
-from .recorder import RecorderProcess, Trajectory, recorder_service
+from .recording.node import RecorderProcess, Trajectory, recorder_service
 from .visualization import scene_markers
 
 ResponseT = TypeVar("ResponseT")

@@ -53,7 +53,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState, PointCloud2
 
-from ..bag.cdr import (
+from ...bag.cdr import (
     exact_cdr,
     exact_joint_state,
     serialize_exact,
@@ -61,13 +61,13 @@ from ..bag.cdr import (
     string_after_header,
     trim_cdr,
 )
-from ..bag.errors import BagError
-from ..bag.writer import UNBOUNDED, BagLimits, BagWriter, message_type_name
-from . import topics
-from .convert import cloud_to_array
-from .messages import plan_scene_to_core, weights_from_msg
-from .params import declare_parameters
-from .runtime import spin_node
+from ...bag.errors import BagError
+from ...bag.writer import UNBOUNDED, BagLimits, BagWriter, message_type_name
+from .. import topics
+from ..convert import cloud_to_array
+from ..messages import plan_scene_to_core, weights_from_msg
+from ..params import declare_parameters
+from ..runtime import spin_node
 
 # Everything a plan's bag holds: the topic table.
 RECORDED = topics.RECORDED
@@ -340,7 +340,7 @@ class RecorderNode(Node):
 
     def _report(self, recording: _Recording, status: RecordingStatus) -> None:
         """Draw the plan's report from its recorded scene, result and optimum (a thread of its own)."""
-        from .plan_outputs import write_plan_report  # matplotlib: only in the recorder, only when drawing
+        from ..plan_outputs import write_plan_report  # matplotlib: only in the recorder, only when drawing
 
         assert recording.scene is not None and recording.result is not None
         scene, settings = plan_scene_to_core(recording.scene)
@@ -409,7 +409,7 @@ def _enclave_args() -> list[str]:
     the child inherits, says so): the recorder's permissions are not the planner's (ros/security.py)."""
     if os.environ.get("ROS_SECURITY_ENABLE", "").lower() != "true":
         return []
-    from .security import enclave_path
+    from ..security import enclave_path
 
     return ["--enclave", enclave_path("recorder")]
 
