@@ -36,8 +36,8 @@ from ..planning.goals import eta_s
 from ..planning.session import Received
 from ..planning.studies import StudyAnswer, StudySpec
 from . import topics
-from .messages import make_plan_scene, plan_json_from_scores, point_msg
-from .recording.node import RecorderProcess, Trajectory, recorder_service
+from .messages import make_plan_scene, point_msg
+from .recording.process import RecorderProcess, recorder_service
 from .visualization import scene_markers
 
 ResponseT = TypeVar("ResponseT")
@@ -275,28 +275,6 @@ def copy_fields(source: Any, target: ResponseT, names: Iterable[str] | None = No
     for name in target.get_fields_and_field_types() if names is None else names:  # type: ignore[attr-defined]
         setattr(target, name, getattr(source, name))
     return target
-
-
-def write_plan_report(result: PlanResult, scene: Scene, chain: ToolChain, trajectory: Trajectory | None,
-                      out_dir: Path, logger: RcutilsLogger) -> str:
-    """The plan report next to its bag, with the tool's trace from the optimum's joint trajectory as its
-    worker published it. Returns "" or, when it failed (also logged), why."""
-    try:
-        from ..report import write_report
-        from ..report.trace import trace_from_joint_positions
-
-        plan_json = plan_json_from_scores(result.candidates, result.optimal_candidate_id if result.success
-                                          else None, json.loads(result.settings_json), result.planning_time_s)
-        trace = None
-        if trajectory is not None and len(trajectory.times):
-            trace = trace_from_joint_positions(chain, scene.candidates.points[result.optimal_candidate_id],
-                                               trajectory.times, trajectory.positions)
-        files = write_report(plan_json, scene, out_dir, trace=trace, resimulate=False)
-        logger.info(f"plan {result.plan_id}: report in {files.report_md.parent}")
-        return ""
-    except (OSError, ValueError) as error:
-        logger.error(f"plan {result.plan_id}: report not written: {error}")
-        return f"report not written: {error}"
 
 
 def off_executor(function: Callable[[], Any]) -> Future:

@@ -35,15 +35,11 @@ here: 1.2k vs 10k messages/s).
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from incision_msgs_py.msg import PlanResult, PlanScene, RecordingStatus, RolloutResult
@@ -62,12 +58,13 @@ from ...bag.cdr import (
     trim_cdr,
 )
 from ...bag.errors import BagError
-from ...bag.writer import UNBOUNDED, BagLimits, BagWriter, message_type_name
+from ...bag.writer import BagLimits, BagWriter, message_type_name
 from .. import topics
 from ..convert import cloud_to_array
 from ..messages import plan_scene_to_core, weights_from_msg
 from ..params import declare_parameters
 from ..runtime import spin_node
+from .report import Trajectory, write_plan_report
 
 # Everything a plan's bag holds: the topic table.
 RECORDED = topics.RECORDED
@@ -81,14 +78,6 @@ _LATCHED_TOPICS = {t.name for t in RECORDED if t.qos.durability == topics.LATCHE
 _SCENE_AND_ROBOT = {t.name for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIPTION}  # a bag starts with them
 # Topics whose messages name their plan in a ``plan_id`` right after the header (read from the bytes).
 _PLAN_ID_AFTER_HEADER = {t.name for t in RECORDED if starts_with_header_and_string(t.type, "plan_id")}
-
-
-class Trajectory(NamedTuple):
-    """The optimum's joint trajectory as its worker published it (for the plan's report): times (K,) s from the
-    path's start; positions (K, n + m) rad."""
-
-    times: np.ndarray
-    positions: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -340,8 +329,6 @@ class RecorderNode(Node):
 
     def _report(self, recording: _Recording, status: RecordingStatus) -> None:
         """Draw the plan's report from its recorded scene, result and optimum (a thread of its own)."""
-        from ..plan_outputs import write_plan_report  # matplotlib: only in the recorder, only when drawing
-
         assert recording.scene is not None and recording.result is not None
         scene, settings = plan_scene_to_core(recording.scene)
         scene = replace(scene, name=f"plan {scene.name}", weights=weights_from_msg(recording.scene.weights,
@@ -367,58 +354,6 @@ class RecorderNode(Node):
             self._close(plan_id, complete=False, message="")
         for thread in self._reports:
             thread.join(timeout=30.0)
-
-
-def recorder_service(planner_name: str) -> str:
-    """The record service of the planner's recorder (its node is ``<planner>_recorder``)."""
-    return f"/{planner_name}_recorder/record"
-
-
-class RecorderProcess:
-    """The planner's recorder, a child process: stopped with the planner (SIGINT, then SIGKILL), and killed by
-    the kernel if the planner dies (PR_SET_PDEATHSIG), so a killed planner leaves a bag torn as it was.
-
-    Parameters
-    ----------
-    planner_name : the planner's node name (the recorder is ``<planner_name>_recorder``).
-    write_report : the recorder draws each plan's report.   limits : every bag's disk bounds.
-    """
-
-    def __init__(self, planner_name: str, write_report: bool, limits: BagLimits = UNBOUNDED) -> None:
-        self.node_name = f"{planner_name}_recorder"
-        self.popen = subprocess.Popen(
-            [sys.executable, "-m", __name__, "--ros-args", "-r", f"__node:={self.node_name}",
-             "-p", f"write_report:={'true' if write_report else 'false'}",
-             "-p", f"max_bag_bytes:={limits.max_bytes}", "-p", f"min_free_bytes:={limits.min_free_bytes}",
-             *_enclave_args()],
-            preexec_fn=_die_with_parent, env=os.environ.copy())
-
-    def close_all(self, timeout_s: float = 60.0) -> None:
-        """Stop the recorder: it closes the bags still open and finishes the reports being drawn."""
-        if self.popen.poll() is None:
-            self.popen.send_signal(signal.SIGINT)
-            try:
-                self.popen.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait()
-
-
-def _enclave_args() -> list[str]:
-    """``--enclave`` of the recorder's own SROS2 identity when the planner runs secured (its environment, which
-    the child inherits, says so): the recorder's permissions are not the planner's (ros/security.py)."""
-    if os.environ.get("ROS_SECURITY_ENABLE", "").lower() != "true":
-        return []
-    from ..security import enclave_path
-
-    return ["--enclave", enclave_path("recorder")]
-
-
-def _die_with_parent() -> None:
-    import ctypes
-
-    pr_set_pdeathsig = 1
-    ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
 
 
 def main(args: list[str] | None = None) -> None:
