@@ -149,7 +149,7 @@ def test_a_bag_is_not_created_below_the_free_space_floor(tmp_path: Path) -> None
 
 def test_max_study_draws_refuses_one_more_study_rollout_than_it_allows_naming_the_field() -> None:
     from incision_planner.core.studies import BasePose, PerturbationModel
-    from incision_planner.planning.studies import StudySpec, check_study
+    from incision_planner.planning.study_driver import StudySpec, check_study
 
     bounds = RequestBounds(max_study_draws=100)
     check_study(StudySpec(model=PerturbationModel(draws=20), limit=5), 60, bounds)  # 20 x 5 = 100: allowed

@@ -20,7 +20,7 @@ from incision_planner.core.studies import (
     scene_in_base,
     weight_sensitivity,
 )
-from incision_planner.planning.studies import StudySpec, study_answer, study_jobs
+from incision_planner.planning.study_driver import StudySpec, study_answer, study_jobs
 
 FAST = rollout_engine("fast")
 

@@ -35,7 +35,7 @@ class RequestBounds:
     max_path_poses : poses of the planned path topic.
     max_cloud_points : points of each scene cloud (forbidden region, tumour).
     max_study_draws : study rollouts per call: uncertainty draws x studied candidates, and bases x candidates
-        (each bounded on its own; :func:`..planning.studies.check_study`).
+        (each bounded on its own; :func:`..planning.study_driver.check_study`).
     """
 
     max_candidates: int = 10_000

@@ -27,7 +27,7 @@ from ..core.scene import CandidateGrid, Candidates, Scene
 from ..core.search import CandidateRecord, record_from_rollout
 from ..core.studies import BasePose, Perturbation, PerturbationModel, base_grid, check_factor_range
 from ..core.validation import check_body_mesh
-from ..planning.studies import StudySpec
+from ..planning.study_driver import StudySpec
 from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array
 
 

@@ -34,7 +34,7 @@ from ..core.urdf import chain_urdf
 from ..planning.cloud_sharing import CloudSharing
 from ..planning.goals import eta_s
 from ..planning.session import Received
-from ..planning.studies import StudyAnswer, StudySpec
+from ..planning.study_driver import StudyAnswer, StudySpec
 from . import topics
 from .messages import make_plan_scene, point_msg
 from .recording.process import RecorderProcess, recorder_service

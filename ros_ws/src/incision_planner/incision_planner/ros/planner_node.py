@@ -41,7 +41,7 @@ from ..planning.bounds import RequestBounds, check_count, check_sizes
 from ..planning.goals import Cancellation
 from ..planning.recording import resolve_bag_dir
 from ..planning.session import Intake, JobOrder, PlanVerdict, Ranking, Session, SessionConfig, Verdict
-from ..planning.studies import StudyAnswer, StudyRun, check_study, study_answer, study_jobs
+from ..planning.study_driver import StudyAnswer, StudyRun, check_study, study_answer, study_jobs
 from . import topics
 from .convert import ReceivedScene, SceneCache, msgs_to_points, scene_from_msgs
 from .messages import (
@@ -426,7 +426,7 @@ class PlannerNode(Node):
         self.outputs.finish(result)  # answered now: the recorder closes the bag and writes the report
         return result
 
-    # ------------------------------------------------------------------ the studies (planning/studies.py)
+    # ------------------------------------------------------------------ the studies (planning/study_driver.py)
     def _nominal_plan(self, call: PlanCall) -> CorePlan:
         """The ranked plan as core's PlanResult: every candidate's result scored with the ranking's weights."""
         scores = self.session.scores(call.plan_id)
