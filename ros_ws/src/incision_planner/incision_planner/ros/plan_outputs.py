@@ -11,8 +11,6 @@ import json
 import math
 import threading
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -33,39 +31,15 @@ from ..core.scene import Scene
 from ..core.urdf import chain_urdf
 from ..planning.cloud_sharing import CloudSharing
 from ..planning.goals import eta_s
+from ..planning.intake import PlanCall
 from ..planning.session import Received
-from ..planning.study_driver import StudyAnswer, StudySpec
+from ..planning.study_driver import StudyAnswer
 from . import topics
 from .messages import make_plan_scene, point_msg
 from .recording.process import RecorderProcess, recorder_service
 from .visualization import scene_markers
 
 ResponseT = TypeVar("ResponseT")
-
-
-@dataclass(frozen=True)
-class PlanCall:
-    """One PlanIncision call, validated: what its plan runs on and where it is recorded.
-
-    plan_id : the plan's name.
-    scene : the plan's scene in the base frame ``scene.frame_id``, metres: clouds, path, candidates, the
-        simulation settings and the weights it is scored with.
-    override_weights : the request's weights replace the scorer's.
-    dropped_points : NaN/Inf points dropped from the scene clouds.
-    notes : non-fatal findings for the answer.
-    called_at : ``time.monotonic()`` when the call arrived, s (the answer's planning time counts from it).
-    bag : the plan's bag directory; None when the plan is not recorded.
-    study : the studies the call asks for (none by default), run after the ranking.
-    """
-
-    plan_id: str
-    scene: Scene
-    override_weights: bool
-    dropped_points: int
-    notes: tuple[str, ...]
-    called_at: float
-    bag: Path | None
-    study: StudySpec = field(default_factory=StudySpec)
 
 
 class PlanOutputs:

@@ -39,6 +39,7 @@ from ..core.search import PlanResult as CorePlan
 from ..core.validation import SceneInputError
 from ..planning.bounds import RequestBounds, check_count, check_sizes
 from ..planning.goals import Cancellation
+from ..planning.intake import PlanCall
 from ..planning.recording import resolve_bag_dir
 from ..planning.session import Intake, JobOrder, PlanVerdict, Ranking, Session, SessionConfig, Verdict
 from ..planning.study_driver import StudyAnswer, StudyRun, check_study, study_answer, study_jobs
@@ -57,7 +58,7 @@ from .messages import (
 )
 from .params import declare_parameters
 from .plan_action import PlanAction
-from .plan_outputs import PlanCall, PlanOutputs, copy_result, plan_result, set_studies
+from .plan_outputs import PlanOutputs, copy_result, plan_result, set_studies
 from .runtime import ProgressLog, spin_node
 
 
