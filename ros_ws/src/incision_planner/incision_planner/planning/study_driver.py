@@ -1,5 +1,5 @@
 """A call's studies through the graph, without ROS: the study jobs to hand out once the nominal plan is
-ranked, and the answer from their results.
+ranked, the driver that runs them through the plan session (:class:`StudyDriver`), and the answer.
 
 Every rollout of a study is an ordinary job for the simulator workers (so more workers make it faster, with
 no code change): a (candidate, draw) job of the uncertainty study carries the draw's anatomy displacement, a
@@ -10,15 +10,16 @@ the same seed, the same functions), so the graph's answer is the offline answer.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Generic, Protocol
 
 import numpy as np
 
+from ..core.metrics import CostWeights
 from ..core.rollout import RolloutResult
 from ..core.scene import Scene
-from ..core.search import PlanResult
+from ..core.search import CandidateRecord, PlanResult
 from ..core.studies import (
     BasePose,
     Perturbation,
@@ -32,8 +33,10 @@ from ..core.studies import (
     weight_sensitivity,
 )
 from .bounds import RequestBounds, check_count
+from .session import PlanVerdict, ResultT, Session, Verdict
 
-__all__ = ["StudyAnswer", "StudyJob", "StudyRun", "StudySpec", "check_study", "study_answer", "study_jobs"]
+__all__ = ["StudiedCall", "StudyAnswer", "StudyDriver", "StudyJob", "StudyRun", "StudySpec", "check_study",
+           "study_answer", "study_jobs"]
 
 
 @dataclass(frozen=True)
@@ -160,3 +163,72 @@ def study_answer(run: StudyRun, scene: Scene, outcomes: Sequence[RolloutResult])
         studies["bases"] = bases_from_rollouts(replace(scene, weights=plan.weights), spec.bases,
                                                at_bases).to_json()
     return StudyAnswer(studies=studies, uncertainty=uncertainty)
+
+
+class StudiedCall(Protocol):
+    """What the driver reads of a call (:class:`..planning.intake.PlanCall`)."""
+
+    @property
+    def plan_id(self) -> str: ...
+
+    @property
+    def scene(self) -> Scene: ...
+
+    @property
+    def study(self) -> StudySpec: ...
+
+
+class StudyDriver(Generic[ResultT]):
+    """The studies of the plans in flight, run through the plan ``session``: one :class:`StudyRun` per ranked
+    plan whose call asks for a study, its jobs handed out and its results taken in like the candidates'.
+
+    record_of : a candidate's accepted result scored with the ranking's weights, as core's record (with its
+        per-step sets, which the weight sensitivity needs; the scorer's scores carry none).
+    rollout_of : a study job's accepted result as core's RolloutResult.
+    """
+
+    def __init__(self, session: Session[ResultT, Any], record_of: Callable[[ResultT, CostWeights], CandidateRecord],
+                 rollout_of: Callable[[ResultT], RolloutResult]) -> None:
+        self._session, self._record_of, self._rollout_of = session, record_of, rollout_of
+        self._runs: dict[str, StudyRun] = {}  # the running studies, by plan id
+
+    def nominal_plan(self, call: StudiedCall, weights: CostWeights, optimal_id: int) -> PlanResult:
+        """The ranked plan as core's PlanResult: every candidate's result scored with the ranking's ``weights``;
+        ``optimal_id`` the ranking's optimum (-1: none feasible)."""
+        results = self._session.nominal_results(call.plan_id)
+        records = tuple(self._record_of(results[k], weights) for k in range(len(call.scene.candidates)))
+        return PlanResult(candidates=records, optimal_id=optimal_id if optimal_id >= 0 else None, weights=weights,
+                          settings={}, wall_time_s=0.0)
+
+    def start(self, call: StudiedCall, weights: CostWeights, optimal_id: int, now: float,
+              on_finish: Callable[[Verdict], None]) -> StudyRun:
+        """Queue the study jobs of a ranked call (:meth:`Session.start_study`); ``on_finish(verdict)`` once."""
+        run = study_jobs(call.study, call.scene, self.nominal_plan(call, weights, optimal_id))
+        self._runs[call.plan_id] = run
+        try:
+            self._session.start_study(call.plan_id, [j.candidate_id for j in run.jobs],
+                                      np.array([j.index for j in run.jobs], dtype=int).reshape(-1, 2),
+                                      np.array([j.point for j in run.jobs], dtype=float).reshape(-1, 3),
+                                      now, on_finish)
+        except BaseException:
+            del self._runs[call.plan_id]
+            raise
+        return run
+
+    def job(self, plan_id: str, study_job: int) -> StudyJob | None:
+        """Job ``study_job`` of the plan's study (what its RolloutJob carries); None when the study is over."""
+        run = self._runs.get(plan_id)
+        return None if run is None else run.jobs[study_job]
+
+    def end(self, plan_id: str) -> None:
+        """The plan's study is over (finished, or its call dropped): its jobs are handed out no more."""
+        self._runs.pop(plan_id, None)
+
+    def answer(self, call: StudiedCall, run: StudyRun, verdict: Verdict) -> StudyAnswer | None:
+        """The studies' answer once ``run`` finished with ``verdict``; None, noted in the plan's answer, when it
+        failed (the ranking stands)."""
+        if verdict.kind is not PlanVerdict.DONE:
+            self._session.note(call.plan_id, f"studies not done: {verdict.reason}")
+            return None
+        outcomes = [self._rollout_of(m) for m in self._session.study_results(call.plan_id)]
+        return study_answer(run, call.scene, outcomes)

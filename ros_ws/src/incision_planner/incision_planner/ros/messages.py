@@ -14,6 +14,7 @@ from incision_msgs_py.msg import (
     CandidateScore,
     GridSpec,
     PlanScene,
+    PlanScores,
     RolloutJob,
 )
 from incision_msgs_py.msg import CostWeights as CostWeightsMsg
@@ -27,8 +28,10 @@ from ..core.scene import CandidateGrid, Candidates, Scene
 from ..core.search import CandidateRecord, record_from_rollout
 from ..core.studies import BasePose, Perturbation, PerturbationModel, base_grid, check_factor_range
 from ..core.validation import check_body_mesh
-from ..planning.study_driver import StudySpec
-from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, pose_array_to_array
+from ..planning.intake import IntakeRules, PlanRequest, check_candidates, checked_request, grid_candidates
+from ..planning.session import Ranking
+from ..planning.study_driver import StudyJob, StudySpec
+from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, msgs_to_points, pose_array_to_array
 
 
 def point_msg(p: Sequence[float]) -> Point:
@@ -213,6 +216,15 @@ def set_job_base(job: RolloutJob, base: BasePose) -> RolloutJob:
     return job
 
 
+def set_study_job(job: RolloutJob, spec: StudyJob) -> RolloutJob:
+    """Fill a study job's draw (its anatomy displacement) or robot base into its message."""
+    if spec.perturbation is not None:
+        set_job_perturbation(job, spec.draw, spec.perturbation)
+    if spec.base is not None:
+        set_job_base(job, spec.base)
+    return job
+
+
 def job_base(job: RolloutJob) -> BasePose | None:
     """The robot base a job asks for (None: the plan's own); ValueError names a bad field."""
     if not getattr(job, "at_base", False):  # absent from jobs recorded before the base study
@@ -256,6 +268,26 @@ def study_from_request(request: Any) -> StudySpec:
             text = text.replace(core_name, field)
         raise ValueError(text) from error
     return StudySpec(model=model, limit=int(request.study_candidates), factor_range=factors, bases=bases)
+
+
+def own_candidates(request: Any) -> bool:
+    """Whether a PlanIncision request brings its candidates (a list or a grid); else the plan takes the scene's."""
+    return len(request.candidates) > 0 or bool(request.use_grid)
+
+
+def request_from_msg(request: Any, scene_candidates: Candidates, rules: IntakeRules) -> PlanRequest:
+    """A PlanIncision request (the service's, or the action's goal) as its checked value: the one conversion,
+    whose checks are :mod:`..planning.intake`'s. ``scene_candidates``: the plan's unless the request brings its
+    own. Raises SceneInputError / ValueError naming the request field, the first that fails in field order."""
+    candidates = scene_candidates
+    if len(request.candidates):
+        check_candidates("request.candidates", len(request.candidates), rules.bounds)  # counted before converted
+        candidates = Candidates.from_points(msgs_to_points(request.candidates, "request.candidates"))
+    elif request.use_grid:
+        candidates = grid_candidates(grid_from_msg(request.grid), rules.bounds)
+    weights = weights_from_msg(request.weights, "request.weights") if request.override_weights else None
+    return checked_request(rules, candidates, weights, study_from_request(request), bool(request.record),
+                           request.bag_dir)
 
 
 def _result_for(job: RolloutJob, worker: str) -> RolloutResultMsg:
@@ -339,6 +371,20 @@ def result_problem(msg: RolloutResultMsg, expected_steps: int, expected_point: n
     if expected_point is not None and not np.allclose(point_array(msg.point), expected_point, rtol=0, atol=1e-12):
         return "point: does not match the job's candidate"
     return ""
+
+
+def result_check(msg: RolloutResultMsg, steps: int, point: np.ndarray) -> str:
+    """Why the planner rejects a worker's result ("" if it does not), with the worker's reason if it gave one."""
+    problem = result_problem(msg, steps, point)
+    if problem and msg.reason == Outcome.NOT_EVALUATED and msg.reason_text:  # the worker says why it failed
+        problem = f"{problem}: {msg.reason_text}"
+    return problem
+
+
+def scores_ranking(msg: PlanScores) -> Ranking:
+    """What the plan session needs of the scorer's ranking."""
+    return Ranking(complete=msg.complete, scored=frozenset(s.candidate_id for s in msg.candidates),
+                   optimal_candidate_id=msg.optimal_candidate_id)
 
 
 def record_from_result_msg(msg: RolloutResultMsg, weights: CostWeights) -> CandidateRecord:

@@ -19,7 +19,7 @@ import itertools
 import threading
 import time
 import uuid
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -31,29 +31,26 @@ from rclpy.task import Future
 from sensor_msgs.msg import PointCloud2
 
 from ..bag.writer import BagLimits
-from ..core.metrics import CostWeights
 from ..core.robots import robot_entry
-from ..core.rollout import Outcome, SimulationSettings
-from ..core.scene import BUILTIN_SCENE_DIR, Candidates, Scene, apply_overrides, load_scene
-from ..core.search import PlanResult as CorePlan
+from ..core.rollout import Outcome
+from ..core.scene import BUILTIN_SCENE_DIR, Scene, apply_overrides, load_scene
 from ..core.validation import SceneInputError
-from ..planning.bounds import RequestBounds, check_count, check_sizes
+from ..planning.bounds import RequestBounds, check_sizes
 from ..planning.goals import Cancellation
-from ..planning.intake import PlanCall
-from ..planning.recording import resolve_bag_dir
-from ..planning.session import Intake, JobOrder, PlanVerdict, Ranking, Session, SessionConfig, Verdict
-from ..planning.study_driver import StudyAnswer, StudyRun, check_study, study_answer, study_jobs
+from ..planning.intake import IntakeRules, PlanCall, PlanRequest
+from ..planning.session import Intake, PlanVerdict, Session, SessionConfig, Verdict
+from ..planning.study_driver import StudyAnswer, StudyDriver
 from . import topics
-from .convert import ReceivedScene, SceneCache, msgs_to_points, scene_from_msgs
+from .convert import ReceivedScene, SceneCache, scene_from_msgs
 from .messages import (
-    grid_from_msg,
     make_job,
+    own_candidates,
     record_from_result_msg,
-    result_problem,
+    request_from_msg,
+    result_check,
     rollout_from_result_msg,
-    set_job_base,
-    set_job_perturbation,
-    study_from_request,
+    scores_ranking,
+    set_study_job,
     weights_from_msg,
 )
 from .params import declare_parameters
@@ -144,33 +141,38 @@ class PlannerConfig:
     def bag_limits(self) -> BagLimits:
         return BagLimits(max_bytes=self.max_bag_bytes, min_free_bytes=self.min_free_bytes)
 
-
-def result_check(msg: RolloutResult, steps: int, point: np.ndarray) -> str:
-    """Why the planner rejects a worker's result ("" if it does not), with the worker's reason if it gave one."""
-    problem = result_problem(msg, steps, point)
-    if problem and msg.reason == Outcome.NOT_EVALUATED and msg.reason_text:  # the worker says why it failed
-        problem = f"{problem}: {msg.reason_text}"
-    return problem
+    def intake(self) -> IntakeRules:
+        """What a request may ask: the bounds and the recording policy."""
+        return IntakeRules(self.bounds(), self.bag_dir, self.allow_client_bag_dirs, self.always_record)
 
 
-def ranking(msg: PlanScores) -> Ranking:
-    return Ranking(complete=msg.complete, scored=frozenset(s.candidate_id for s in msg.candidates),
-                   optimal_candidate_id=msg.optimal_candidate_id)
+# How the planner logs a result the plan does not count: (level, line) by intake, the line formatted with the
+# result ``msg`` and the intake's ``problem``. Accepted results are logged as progress.
+_NOT_COUNTED = {
+    Intake.UNKNOWN_JOB: ("warning", "result for unknown job {msg.job_id} ignored"),
+    Intake.NOT_GIVEN: ("warning", "result of {msg.worker!r} for job {msg.job_id}, which it was not given: ignored"),
+    Intake.MALFORMED: ("warning", "malformed result from {msg.worker} for candidate {msg.candidate_id} "
+                                  "({problem}): re-run"),
+    Intake.OPTIMUM: ("info", "the optimum re-run by {msg.worker} (its trajectory is on "
+                             f"{topics.OPTIMAL_JOINT_STATES})"),
+}
+# Results after which the worker has room again: jobs are handed out at once, not at the next tick.
+_ROOM_AGAIN = (Intake.MALFORMED, Intake.ACCEPTED, Intake.OPTIMUM, Intake.STUDY)
 
 
 class PlannerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("planner", **kwargs)
         self.config: PlannerConfig = declare_parameters(self, PlannerConfig)
-        scene = load_scene(self.config.scene_file or BUILTIN_SCENE_DIR)
-        self.settings, self.weights, self.default_candidates, self.duration = self._defaults(scene)
-        self.body_mesh = (scene.body_vertices, scene.body_faces)  # the scene file's body: the arm stays out
+        self.base_scene = self._base_scene(load_scene(self.config.scene_file or BUILTIN_SCENE_DIR))
+        self.settings = self.base_scene.settings
         self.session: Session[RolloutResult, PlanScores] = Session(self.config.session(), result_check)
+        self.studies = StudyDriver(self.session, record_from_result_msg, rollout_from_result_msg)
+        self.rules = self.config.intake()
         self._lock = threading.Lock()
         self._scene_msgs: dict[str, Any] = {}
         self._scene_cache = SceneCache()  # an unchanged scene: one copy of its clouds for every plan
         self._plan_counter = itertools.count(1)
-        self._study_runs: dict[str, StudyRun] = {}  # the running studies' jobs, by plan id
 
         inputs, graph = MutuallyExclusiveCallbackGroup(), ReentrantCallbackGroup()
         for topic in topics.SCENE_INPUTS:
@@ -186,15 +188,14 @@ class PlannerNode(Node):
         # Re-sends results the scorer is missing: a worker killed while delivering may have reached the planner
         # but not the scorer (each reader is served on its own).
         self._results_pub = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
-        self._chain = self.settings.chain.build()
         # This run's session: workers serve it (their heartbeats say so), jobs and results carry it; a replayed
         # bag's jobs and results (another session) are nobody's.
         self.session_id = uuid.uuid4().hex
         planner_session = PlannerSession(session_id=self.session_id)
         planner_session.header.stamp = self.get_clock().now().to_msg()
         self._progress_log = ProgressLog()  # per-result lines: at most one per plan every 2 s
-        self.outputs = PlanOutputs(self, self._chain, self.config.write_report, self._on_recording_error,
-                                   planner_session, self.config.bag_limits())
+        self.outputs = PlanOutputs(self, self.settings.chain.build(), self.config.write_report,
+                                   self._on_recording_error, planner_session, self.config.bag_limits())
         self.create_timer(0.1, self._tick, callback_group=MutuallyExclusiveCallbackGroup())
         # A deep request queue: a burst of calls waits in line instead of overwriting calls not yet taken.
         calls = topics.service_qos(self.config.call_queue_depth)
@@ -202,16 +203,20 @@ class PlannerNode(Node):
                             callback_group=ReentrantCallbackGroup())
         self.plan_action = PlanAction(self, self._plan)
         self.get_logger().info(
-            f"planner ready: {len(self.default_candidates)} default candidates, {self.settings.steps} steps of "
+            f"planner ready: {len(self.base_scene.candidates)} default candidates, {self.settings.steps} steps of "
             f"{self.settings.dt} s, robot {self.settings.chain.robot.model}; service and action {topics.SERVICE}"
         )
 
-    def _defaults(self, scene: Any) -> tuple[SimulationSettings, CostWeights, Candidates, float]:
-        c = self.config  # zero / empty: the scene file's value
-        scene = apply_overrides(scene, steps=c.steps or None, dt=c.dt or None, robot=c.robot or None,
-                                duration=c.path_duration_s or None)
-        return scene.settings, scene.weights, scene.candidates, scene.duration
-
+    def _base_scene(self, scene: Scene) -> Scene:
+        """What the scene topics leave to the planner: the scene file's settings, weights, default candidates,
+        path duration and body (the arm stays out of it), with the parameters' overrides (zero / empty: the file's)."""
+        c = self.config
+        s = apply_overrides(scene, steps=c.steps or None, dt=c.dt or None, robot=c.robot or None,
+                            duration=c.path_duration_s or None)
+        return Scene(name="scene topics", frame_id="", forbidden=np.zeros((0, 3)), tumour_center=np.zeros(3),
+                     tumour_radius=0.0, path_poses=np.zeros((0, 7)), duration=s.duration, candidates=s.candidates,
+                     settings=s.settings, weights=s.weights, body_vertices=scene.body_vertices,
+                     body_faces=scene.body_faces)
 
     # ------------------------------------------------------------------ inputs: fed to the session
     def _scene_callback(self, topic: str) -> Any:
@@ -231,17 +236,9 @@ class PlannerNode(Node):
             return
         got = self.session.on_result(msg, time.monotonic())
         log = self.get_logger()
-        if got.intake is Intake.UNKNOWN_JOB:
-            log.warning(f"plan {msg.plan_id}: result for unknown job {msg.job_id} ignored")
-        elif got.intake is Intake.NOT_GIVEN:
-            log.warning(f"plan {msg.plan_id}: result of {msg.worker!r} for job {msg.job_id}, which it was not "
-                        f"given: ignored")
-        elif got.intake is Intake.MALFORMED:
-            log.warning(f"plan {msg.plan_id}: malformed result from {msg.worker} for candidate "
-                        f"{msg.candidate_id} ({got.problem}): re-run")
-        elif got.intake is Intake.OPTIMUM:
-            log.info(f"plan {msg.plan_id}: the optimum re-run by {msg.worker} (its trajectory is on "
-                     f"{topics.OPTIMAL_JOINT_STATES})")
+        if got.intake in _NOT_COUNTED:
+            level, line = _NOT_COUNTED[got.intake]
+            getattr(log, level)(f"plan {msg.plan_id}: " + line.format(msg=msg, problem=got.problem))
         elif got.intake in (Intake.STUDY, Intake.ACCEPTED):
             progress = self.outputs.progress(msg.plan_id, got, len(self.session.live_workers(time.monotonic())))
             self.plan_action.feedback(progress)
@@ -250,11 +247,11 @@ class PlannerNode(Node):
             self._progress_log.log(log, f"plan {msg.plan_id}: {got.done}/{got.total} jobs done ({what} "
                                    f"{msg.candidate_id}: {Outcome(msg.reason).label} from {msg.worker})",
                                    msg.plan_id, final=got.done >= got.total)
-        if got.intake in (Intake.MALFORMED, Intake.ACCEPTED, Intake.OPTIMUM, Intake.STUDY):
+        if got.intake in _ROOM_AGAIN:
             self._dispatch(time.monotonic())  # the worker has room again: don't leave it idle until the tick
 
     def _on_scores(self, msg: PlanScores) -> None:
-        if self.session.on_scores(msg.plan_id, msg, ranking(msg), time.monotonic()):
+        if self.session.on_scores(msg.plan_id, msg, scores_ranking(msg), time.monotonic()):
             self._dispatch(time.monotonic())  # the optimum's job
 
     def _on_recording_error(self, plan_id: str, message: str) -> None:
@@ -271,8 +268,11 @@ class PlannerNode(Node):
             job = make_job(order.plan_id, order.job_id, order.worker, order.attempt, order.candidate_id,
                            order.index, order.point)
             job.publish_optimum, job.session_id = order.optimum, self.session_id
-            if order.study_job >= 0 and not self._study_job(job, order):
-                continue  # its study ended while the order was made
+            if order.study_job >= 0:
+                study_job = self.studies.job(order.plan_id, order.study_job)
+                if study_job is None:
+                    continue  # its study ended while the order was made
+                set_study_job(job, study_job)
             self._jobs_pub.publish(job)
 
     def _tick(self) -> None:
@@ -287,9 +287,8 @@ class PlannerNode(Node):
                 self._results_pub.publish(result)
 
     # ------------------------------------------------------------------ the call
-    def _prepare(self, request: PlanIncision.Request) -> tuple[ReceivedScene, Candidates, CostWeights, bool,
-                                                                list[str]]:
-        """Validate the scene and the request; raises SceneInputError / ValueError naming the field."""
+    def _intake(self, request: PlanIncision.Request) -> tuple[PlanRequest, ReceivedScene]:
+        """The scene topics and the request, checked; raises SceneInputError / ValueError naming the field."""
         with self._lock:
             msgs = dict(self._scene_msgs)
         missing = [t for t in (topics.SCENE_FORBIDDEN, topics.SCENE_PATH) if t not in msgs]
@@ -298,33 +297,17 @@ class PlannerNode(Node):
                 f"scene: no message received yet on {', '.join(missing)} (publish them latched: reliable, "
                 f"transient local; {topics.SCENE_TUMOUR} and {topics.SCENE_CANDIDATES} are optional)"
             )
-        own_candidates = len(request.candidates) > 0 or request.use_grid  # else the region topic, else the default
-        bounds = self.config.bounds()
-        candidate_counts = {"request.candidates": len(request.candidates)}
-        if not own_candidates and topics.SCENE_CANDIDATES in msgs:
-            candidate_counts[topics.SCENE_CANDIDATES] = len(msgs[topics.SCENE_CANDIDATES].poses)
-        check_sizes(bounds, clouds={t: m.width * m.height for t, m in msgs.items() if isinstance(m, PointCloud2)},
-                    paths={topics.SCENE_PATH: len(msgs[topics.SCENE_PATH].poses)}, candidates=candidate_counts)
-        base = Scene(name="scene topics", frame_id="", forbidden=np.zeros((0, 3)), tumour_center=np.zeros(3),
-                     tumour_radius=0.0, path_poses=np.zeros((0, 7)), duration=self.duration,
-                     candidates=self.default_candidates, settings=self.settings, weights=self.weights,
-                     body_vertices=self.body_mesh[0], body_faces=self.body_mesh[1])
-        inputs = (msgs[topics.SCENE_FORBIDDEN], msgs.get(topics.SCENE_TUMOUR), msgs[topics.SCENE_PATH],
-                  None if own_candidates else msgs.get(topics.SCENE_CANDIDATES))
+        region = None if own_candidates(request) else msgs.get(topics.SCENE_CANDIDATES)  # else the default
+        check_sizes(self.rules.bounds, clouds={t: m.width * m.height for t, m in msgs.items()
+                                               if isinstance(m, PointCloud2)},
+                    paths={topics.SCENE_PATH: len(msgs[topics.SCENE_PATH].poses)},
+                    candidates={} if region is None else {topics.SCENE_CANDIDATES: len(region.poses)})
+        inputs = (msgs[topics.SCENE_FORBIDDEN], msgs.get(topics.SCENE_TUMOUR), msgs[topics.SCENE_PATH], region)
         with self._lock:  # calls run concurrently
             received = self._scene_cache.get(inputs, lambda: scene_from_msgs(
-                base, *inputs, expected_frame=self.config.frame_id or None, tumour_radius=self.config.tumour_radius))
-        candidates = received.scene.candidates
-        if len(request.candidates):
-            candidates = Candidates.from_points(msgs_to_points(request.candidates, "request.candidates"))
-        elif request.use_grid:
-            grid = grid_from_msg(request.grid)
-            # counted before any point is made: an int32-range grid would allocate 32 GiB
-            check_count("request.grid", grid.count, "candidates", bounds.max_candidates, "max_candidates")
-            candidates = grid.candidates()
-        weights = weights_from_msg(request.weights, "request.weights") if request.override_weights else self.weights
-        received = replace(received, scene=replace(received.scene, candidates=candidates, weights=weights))
-        return received, candidates, weights, request.override_weights, list(received.notes)
+                self.base_scene, *inputs, expected_frame=self.config.frame_id or None,
+                tumour_radius=self.config.tumour_radius))
+        return request_from_msg(request, received.scene.candidates, self.rules), received
 
     async def _on_plan(self, request: PlanIncision.Request, response: PlanIncision.Response) -> Any:
         return await self._plan(request, response)
@@ -334,10 +317,7 @@ class PlannerNode(Node):
         """THE plan call, of the service and of the action (whose goals may be cancelled: ``cancellation``)."""
         called_at = time.monotonic()
         try:
-            received, candidates, _, override, notes = self._prepare(request)
-            study = study_from_request(request)
-            check_study(study, len(candidates), self.config.bounds())
-            bag_dir = resolve_bag_dir(self.config.bag_dir, request.bag_dir, self.config.allow_client_bag_dirs)
+            asked, received = self._intake(request)
         except Exception as error:  # a check that fails in any way refuses the call, never kills the planner
             response.success = False
             response.message = str(error) if isinstance(error, (SceneInputError, ValueError)) else (
@@ -346,13 +326,9 @@ class PlannerNode(Node):
             return response
 
         plan_id = f"plan_{time.strftime('%Y%m%d_%H%M%S')}_{next(self._plan_counter)}"
-        if notes:
-            self.get_logger().warning(f"plan {plan_id}: {'; '.join(notes)}")
-        call = PlanCall(
-            plan_id=plan_id, override_weights=override, notes=tuple(notes), called_at=called_at,
-            scene=replace(received.scene, name=f"plan {plan_id}"), dropped_points=received.dropped_points,
-            bag=bag_dir / plan_id if request.record or self.config.always_record else None, study=study,
-        )
+        if received.notes:
+            self.get_logger().warning(f"plan {plan_id}: {'; '.join(received.notes)}")
+        call = asked.call(plan_id, received.scene, received.dropped_points, received.notes, called_at)
         if cancellation is not None:
             cancellation.plan_id = plan_id
         if not await self._acquire_slot(plan_id, cancellation):
@@ -427,53 +403,23 @@ class PlannerNode(Node):
         self.outputs.finish(result)  # answered now: the recorder closes the bag and writes the report
         return result
 
-    # ------------------------------------------------------------------ the studies (planning/study_driver.py)
-    def _nominal_plan(self, call: PlanCall) -> CorePlan:
-        """The ranked plan as core's PlanResult: every candidate's result scored with the ranking's weights."""
-        scores = self.session.scores(call.plan_id)
-        assert scores is not None
-        weights = weights_from_msg(scores.weights, "scores.weights")
-        results = self.session.nominal_results(call.plan_id)
-        records = tuple(record_from_result_msg(results[k], weights) for k in range(len(call.scene.candidates)))
-        best = scores.optimal_candidate_id
-        return CorePlan(candidates=records, optimal_id=best if best >= 0 else None, weights=weights, settings={},
-                        wall_time_s=0.0)
-
     async def _run_studies(self, call: PlanCall) -> StudyAnswer | None:
         """Hand out the call's study jobs as ordinary jobs, wait for every result, summarise them (core's
-        functions, as offline). None, with a note in the answer, when the study failed: the ranking stands."""
-        plan_id, log = call.plan_id, self.get_logger()
-        run = study_jobs(call.study, call.scene, self._nominal_plan(call))
+        functions, as offline: planning/study_driver.py). None, noted in the answer, when the study failed."""
+        scores = self.session.scores(call.plan_id)
+        assert scores is not None
         finished = Future()
-        self._study_runs[plan_id] = run
+        run = self.studies.start(call, weights_from_msg(scores.weights, "scores.weights"),
+                                 scores.optimal_candidate_id, time.monotonic(), finished.set_result)
         try:
-            self.session.start_study(plan_id, [j.candidate_id for j in run.jobs],
-                                     np.array([j.index for j in run.jobs], dtype=int).reshape(-1, 2),
-                                     np.array([j.point for j in run.jobs], dtype=float).reshape(-1, 3),
-                                     time.monotonic(), finished.set_result)
-            log.info(f"plan {plan_id}: {len(run.jobs)} study jobs")
+            self.get_logger().info(f"plan {call.plan_id}: {len(run.jobs)} study jobs")
             self._dispatch(time.monotonic())
             verdict: Verdict = await finished
         finally:
-            del self._study_runs[plan_id]
+            self.studies.end(call.plan_id)
         if verdict.kind is not PlanVerdict.DONE:
-            log.error(f"plan {plan_id}: the studies failed: {verdict.reason}")
-            self.session.note(plan_id, f"studies not done: {verdict.reason}")
-            return None
-        outcomes = [rollout_from_result_msg(m) for m in self.session.study_results(plan_id)]
-        return study_answer(run, call.scene, outcomes)
-
-    def _study_job(self, job: RolloutJob, order: JobOrder) -> bool:
-        """Fill a study job's draw or base into its message; False when its study is over."""
-        run = self._study_runs.get(order.plan_id)
-        if run is None:
-            return False
-        spec = run.jobs[order.study_job]
-        if spec.perturbation is not None:
-            set_job_perturbation(job, spec.draw, spec.perturbation)
-        if spec.base is not None:
-            set_job_base(job, spec.base)
-        return True
+            self.get_logger().error(f"plan {call.plan_id}: the studies failed: {verdict.reason}")
+        return self.studies.answer(call, run, verdict)
 
 
 def main(args: list[str] | None = None) -> None:
