@@ -1,17 +1,21 @@
 """A call's intake without ROS (planning/intake.py): the request's bounds, its grid, its studies' size, its bag
-directory, and the plan call it makes. Expected values come from the bounds and the grid's formula."""
+directory, and the plan call it makes; the planner's settings (planning/config.py) and the study driver's
+bookkeeping (planning/study_driver.py). Expected values come from the bounds and the grid's formula."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_session import Plan
 
 from incision_planner.core.metrics import CostWeights
 from incision_planner.core.scene import CandidateGrid, Candidates, builtin_scene
 from incision_planner.core.studies import BasePose, PerturbationModel
-from incision_planner.planning.bounds import RequestBounds, RequestError
+from incision_planner.planning.bounds import PLAN_SCENES, RequestBounds, RequestError
+from incision_planner.planning.config import PlannerSettings
 from incision_planner.planning.intake import (
     IntakeRules,
     PlanRequest,
@@ -20,7 +24,8 @@ from incision_planner.planning.intake import (
     grid_candidates,
 )
 from incision_planner.planning.recording import BagDirError
-from incision_planner.planning.study_driver import StudySpec
+from incision_planner.planning.session import PlanVerdict, Verdict
+from incision_planner.planning.study_driver import StudyDriver, StudySpec
 
 
 def seven() -> Candidates:
@@ -97,3 +102,41 @@ def test_the_call_takes_the_requests_candidates_weights_and_bag(tmp_path: Path) 
     plain = PlanRequest(candidates=scene.candidates, weights=None, study=StudySpec(), bag_dir=None)
     call = plain.call("plan_8", scene, 0, (), 0.0)
     assert not call.override_weights and call.scene.weights == scene.weights and call.bag is None
+
+
+def test_planner_settings_bound_max_plans_by_the_plan_scene_history() -> None:
+    assert PlannerSettings(max_plans=PLAN_SCENES).max_plans == 16
+    with pytest.raises(ValueError, match=r"^max_plans: must be in \[1, 16\], got 17$"):
+        PlannerSettings(max_plans=17)
+    settings = PlannerSettings(bag_dir="/bags", always_record=True, max_candidates=7)
+    assert settings.intake() == IntakeRules(RequestBounds(max_candidates=7), "/bags", True, True)
+
+
+def test_the_base_scene_keeps_the_scene_files_settings_with_the_overrides() -> None:
+    scene = builtin_scene()
+    base = PlannerSettings(steps=40, dt=0.005).base_scene(scene)
+    assert (base.settings.steps, base.settings.dt) == (40, 0.005)
+    assert base.weights == scene.weights and len(base.candidates) == len(scene.candidates)
+    assert base.forbidden.shape == (0, 3) and base.path_poses.shape == (0, 7) and base.frame_id == ""
+    np.testing.assert_array_equal(base.body_vertices, scene.body_vertices)
+
+
+def test_study_driver_hands_out_each_base_job_once_and_notes_a_failed_study() -> None:
+    plan = Plan(k=3)
+    plan.run_candidates(1.0)
+    scene = replace(builtin_scene(), candidates=plan.candidates)
+    call = PlanRequest(candidates=plan.candidates, weights=None, study=StudySpec(bases=(BasePose(yaw=0.5),)),
+                       bag_dir=None).call("p", scene, 0, (), 0.0)
+    records: list[int] = []
+    driver = StudyDriver(plan.session, lambda result, weights: records.append(result.candidate_id) or result,
+                         lambda result: result)
+    verdicts: list[Verdict] = []
+    run = driver.start(call, CostWeights(), -1, 2.0, verdicts.append)
+    assert records == [0, 1, 2] and run.plan.optimal_id is None  # every nominal result scored, no optimum
+    assert [(j.candidate_id, j.base_number) for j in run.jobs] == [(0, 0), (1, 0), (2, 0)]
+    job = driver.job("p", 2)
+    assert job is not None and job.base == BasePose(yaw=0.5)
+    driver.end("p")
+    assert driver.job("p", 2) is None  # over: an order made meanwhile is dropped
+    assert driver.answer(call, run, Verdict(PlanVerdict.NO_WORKER, "no worker")) is None
+    assert plan.session.notes("p")[-1] == "studies not done: no worker"

@@ -15,7 +15,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-__all__ = ["RequestBounds", "RequestError", "check_count", "check_sizes"]
+__all__ = ["PLAN_SCENES", "RequestBounds", "RequestError", "check_count", "check_sizes"]
+
+#: Plan scenes the graph keeps (the plan-scene topic's history, ros/topics.py): the most plans in flight at once.
+PLAN_SCENES = 16
 
 
 class RequestError(ValueError):

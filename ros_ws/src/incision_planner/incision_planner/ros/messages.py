@@ -216,13 +216,16 @@ def set_job_base(job: RolloutJob, base: BasePose) -> RolloutJob:
     return job
 
 
-def set_study_job(job: RolloutJob, spec: StudyJob) -> RolloutJob:
-    """Fill a study job's draw (its anatomy displacement) or robot base into its message."""
+def set_study_job(job: RolloutJob, spec: StudyJob | None) -> bool:
+    """Fill a study job's draw (its anatomy displacement) or robot base into its message; False when there is no
+    job to fill (``spec`` None: its study is over)."""
+    if spec is None:
+        return False
     if spec.perturbation is not None:
         set_job_perturbation(job, spec.draw, spec.perturbation)
     if spec.base is not None:
         set_job_base(job, spec.base)
-    return job
+    return True
 
 
 def job_base(job: RolloutJob) -> BasePose | None:
@@ -385,6 +388,11 @@ def scores_ranking(msg: PlanScores) -> Ranking:
     """What the plan session needs of the scorer's ranking."""
     return Ranking(complete=msg.complete, scored=frozenset(s.candidate_id for s in msg.candidates),
                    optimal_candidate_id=msg.optimal_candidate_id)
+
+
+def ranked_with(msg: PlanScores) -> tuple[CostWeights, int]:
+    """The weights a ranking was scored with and its optimum's candidate id (-1: none feasible)."""
+    return weights_from_msg(msg.weights, "scores.weights"), msg.optimal_candidate_id
 
 
 def record_from_result_msg(msg: RolloutResultMsg, weights: CostWeights) -> CandidateRecord:

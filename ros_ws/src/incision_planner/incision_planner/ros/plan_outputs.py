@@ -146,6 +146,15 @@ class PlanOutputs:
         self._progress.publish(msg)
         return msg
 
+    def answer(self, call: PlanCall, scores: PlanScores | None, error: str, notes: Sequence[str], elapsed_s: float,
+               studies: StudyAnswer | None, bag_path: str) -> PlanResult:
+        """The plan's answer (:func:`plan_result`, stamped now) with its studies' and its bag's path."""
+        result = plan_result(call, scores, error, notes, elapsed_s, self._node.get_clock().now().to_msg(), self._log)
+        if studies is not None:
+            set_studies(result, studies, call.scene)
+        result.bag_path = bag_path
+        return result
+
     def finish(self, result: PlanResult) -> None:
         """Publish the plan's result. A recorded plan's recorder closes its bag once it has written the plan's
         traffic up to this result, then writes its report, and says so on :data:`topics.RECORDING`."""

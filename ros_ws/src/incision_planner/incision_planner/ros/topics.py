@@ -25,6 +25,8 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
+from ..planning.bounds import PLAN_SCENES
+
 # Scene inputs, published by the planning station (latched).
 SCENE_FORBIDDEN = "/scene/forbidden"  # sensor_msgs/PointCloud2
 SCENE_TUMOUR = "/scene/tumour"  # sensor_msgs/PointCloud2
@@ -76,7 +78,7 @@ def _reliable(depth: int, latched: bool) -> QoSProfile:
 # Latched: a late subscriber still gets the last message.
 LATCHED = _reliable(1, latched=True)
 # Plan scenes: keep a few, so a worker that joins during concurrent plans gets each of them.
-PLAN_SCENE_QOS = _reliable(16, latched=True)
+PLAN_SCENE_QOS = _reliable(PLAN_SCENES, latched=True)
 # Work items and results: reliable, deep enough for a dense grid's burst of jobs.
 STREAM = _reliable(10000, latched=False)
 # Worker outputs keep a history for late-matching readers (the recorder and the planner may match a worker's
