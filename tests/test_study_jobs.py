@@ -1,5 +1,5 @@
-"""The graph's studies without ROS (planning/studies.py): the jobs it hands out and the answer it builds from
-their rollouts are the offline study's (core/studies.py), whoever runs the rollouts."""
+"""The graph's studies without ROS (planning/study_driver.py): the jobs it hands out and the answer it builds from
+their rollouts are the offline study's (core/studies/), whoever runs the rollouts."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from incision_planner.core.search import plan_scene, run_rollouts
 from incision_planner.core.studies.bases import BasePose, run_bases, scene_in_base
 from incision_planner.core.studies.uncertainty import PerturbationModel, apply_perturbation, run_uncertainty
 from incision_planner.core.studies.weights import weight_sensitivity
-from incision_planner.planning.studies import StudySpec, study_answer, study_jobs
+from incision_planner.planning.study_driver import StudySpec, study_answer, study_jobs
 
 FAST = rollout_engine("fast")
 

@@ -1,4 +1,4 @@
-"""Studies (core/studies.py): registration error and organ shift, weight sensitivity, base placement.
+"""Studies (core/studies/): registration error and organ shift, weight sensitivity, base placement.
 
 Expected values come from geometry (a translation along the closest-approach direction), from the hand formula
 of two candidates' switching weight, and from invariances; the scenes are small (few candidates and steps).

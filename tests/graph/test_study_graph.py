@@ -1,4 +1,4 @@
-"""The studies through the ROS graph (planning/studies.py): the same uncertainty study as offline, with one
+"""The studies through the ROS graph (planning/study_driver.py): the same uncertainty study as offline, with one
 worker and with two; its draws recorded in the bag without their joint states; a study beyond
 ``max_study_draws`` or with a bad sigma refused naming the field. One graph for the module (a graph start costs
 ~10 s): it starts with one worker, the second joins for the last call.

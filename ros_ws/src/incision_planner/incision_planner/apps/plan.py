@@ -79,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     """The studies' flags, the same for the offline plan and plan_client (the graph's PlanIncision)."""
-    study = parser.add_argument_group("studies (core/studies.py)")
+    study = parser.add_argument_group("studies (core/studies/)")
     study.add_argument("--uncertainty", type=int, default=0, metavar="N",
                        help="uncertainty study: N perturbed scenes (registration error, organ shift) per candidate")
     study.add_argument("--reg-rot-deg", type=float, default=0.0, help="registration rotation sigma per axis, deg")

@@ -15,7 +15,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-__all__ = ["RequestBounds", "RequestError", "check_count", "check_sizes"]
+__all__ = ["PLAN_SCENES", "RequestBounds", "RequestError", "check_count", "check_sizes"]
+
+#: Plan scenes the graph keeps (the plan-scene topic's history, ros/topics.py): the most plans in flight at once.
+PLAN_SCENES = 16
 
 
 class RequestError(ValueError):
@@ -35,7 +38,7 @@ class RequestBounds:
     max_path_poses : poses of the planned path topic.
     max_cloud_points : points of each scene cloud (forbidden region, tumour).
     max_study_draws : study rollouts per call: uncertainty draws x studied candidates, and bases x candidates
-        (each bounded on its own; :func:`..planning.studies.check_study`).
+        (each bounded on its own; :func:`..planning.study_driver.check_study`).
     """
 
     max_candidates: int = 10_000

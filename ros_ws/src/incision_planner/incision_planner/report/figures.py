@@ -499,7 +499,7 @@ def save_scene_figure(
     return path
 
 
-# ---- the studies (core/studies.py): P(feasible), the robust score, the weight intervals ----
+# ---- the studies (core/studies/): P(feasible), the robust score, the weight intervals ----
 
 STUDY_SIZE_PX = (1400, 600)  # study_maps.png: P(feasible) | log10 F p90
 WEIGHTS_SIZE_PX = (900, 500)  # weight_intervals.png

@@ -180,7 +180,7 @@ def format_markdown(
 
 
 def study_lines(plan: Mapping[str, Any]) -> list[str]:
-    """The studies' sections of the report (core/studies.py): robust vs nominal optimum, the weight intervals,
+    """The studies' sections of the report (core/studies/): robust vs nominal optimum, the weight intervals,
     the base x incision table. Empty when the plan has no study."""
     rows = {r["candidate_id"]: r for r in plan["candidates"]}
 

@@ -1,7 +1,7 @@
 """What a plan leaves behind, for the planner node: its scene (latched, with markers), its progress, its answer
 (a PlanResult, which the service response copies), its bag and the report next to it.
 
-:class:`PlanOutputs` owns the publishers of these and the recorder process (:mod:`.recorder`), which writes the
+:class:`PlanOutputs` owns the publishers of these and the recorder process (:mod:`.recording`), which writes the
 bags and reports off the answer's path; it never blocks an executor thread (:func:`off_executor`).
 """
 
@@ -11,8 +11,6 @@ import json
 import math
 import threading
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -32,39 +30,15 @@ from ..core.plan_document import plan_settings
 from ..core.urdf import chain_urdf
 from ..planning.cloud_sharing import CloudSharing
 from ..planning.goals import eta_s
+from ..planning.intake import PlanCall
 from ..planning.session import Received
-from ..planning.studies import StudyAnswer, StudySpec
+from ..planning.study_driver import StudyAnswer
 from . import topics
-from .messages import make_plan_scene, plan_json_from_scores, point_msg
-from .recorder import RecorderProcess, Trajectory, recorder_service
+from .messages import make_plan_scene, point_msg
+from .recording.process import RecorderProcess, recorder_service
 from .visualization import scene_markers
 
 ResponseT = TypeVar("ResponseT")
-
-
-@dataclass(frozen=True)
-class PlanCall:
-    """One PlanIncision call, validated: what its plan runs on and where it is recorded.
-
-    plan_id : the plan's name.
-    scene : the plan's scene in the base frame ``scene.frame_id``, metres: clouds, path, candidates, the
-        simulation settings and the weights it is scored with.
-    override_weights : the request's weights replace the scorer's.
-    dropped_points : NaN/Inf points dropped from the scene clouds.
-    notes : non-fatal findings for the answer.
-    called_at : ``time.monotonic()`` when the call arrived, s (the answer's planning time counts from it).
-    bag : the plan's bag directory; None when the plan is not recorded.
-    study : the studies the call asks for (none by default), run after the ranking.
-    """
-
-    plan_id: str
-    scene: Scene
-    override_weights: bool
-    dropped_points: int
-    notes: tuple[str, ...]
-    called_at: float
-    bag: Path | None
-    study: StudySpec = field(default_factory=StudySpec)
 
 
 class PlanOutputs:
@@ -171,6 +145,15 @@ class PlanOutputs:
         self._progress.publish(msg)
         return msg
 
+    def answer(self, call: PlanCall, scores: PlanScores | None, error: str, notes: Sequence[str], elapsed_s: float,
+               studies: StudyAnswer | None, bag_path: str) -> PlanResult:
+        """The plan's answer (:func:`plan_result`, stamped now) with its studies' and its bag's path."""
+        result = plan_result(call, scores, error, notes, elapsed_s, self._node.get_clock().now().to_msg(), self._log)
+        if studies is not None:
+            set_studies(result, studies, call.scene)
+        result.bag_path = bag_path
+        return result
+
     def finish(self, result: PlanResult) -> None:
         """Publish the plan's result. A recorded plan's recorder closes its bag once it has written the plan's
         traffic up to this result, then writes its report, and says so on :data:`topics.RECORDING`."""
@@ -274,28 +257,6 @@ def copy_fields(source: Any, target: ResponseT, names: Iterable[str] | None = No
     for name in target.get_fields_and_field_types() if names is None else names:  # type: ignore[attr-defined]
         setattr(target, name, getattr(source, name))
     return target
-
-
-def write_plan_report(result: PlanResult, scene: Scene, chain: ToolChain, trajectory: Trajectory | None,
-                      out_dir: Path, logger: RcutilsLogger) -> str:
-    """The plan report next to its bag, with the tool's trace from the optimum's joint trajectory as its
-    worker published it. Returns "" or, when it failed (also logged), why."""
-    try:
-        from ..report import write_report
-        from ..report.trace import trace_from_joint_positions
-
-        plan_json = plan_json_from_scores(result.candidates, result.optimal_candidate_id if result.success
-                                          else None, json.loads(result.settings_json), result.planning_time_s)
-        trace = None
-        if trajectory is not None and len(trajectory.times):
-            trace = trace_from_joint_positions(chain, scene.candidates.points[result.optimal_candidate_id],
-                                               trajectory.times, trajectory.positions)
-        files = write_report(plan_json, scene, out_dir, trace=trace, resimulate=False)
-        logger.info(f"plan {result.plan_id}: report in {files.report_md.parent}")
-        return ""
-    except (OSError, ValueError) as error:
-        logger.error(f"plan {result.plan_id}: report not written: {error}")
-        return f"report not written: {error}"
 
 
 def off_executor(function: Callable[[], Any]) -> Future:
