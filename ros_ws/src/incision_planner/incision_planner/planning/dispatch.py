@@ -1,20 +1,11 @@
 """Which worker runs which candidate: the planner's job book (no ROS in here, so it is unit-testable).
 
-Plans share the workers round robin: each job handed out sends its plan to the back of the line, so a call
-of four candidates is not held up behind every job of a 10 000-candidate plan that came first (a plan added
-with ``first`` goes to the front).
-
-Pull-style load balancing: each live worker holds at most ``max_outstanding`` jobs; when one finishes, the
-next pending job goes to whichever worker has room, so a slow worker never holds up the plan. A job whose
-worker stopped sending heartbeats, or that has been out longer than ``job_timeout_s``, goes back to the queue
-with ``attempt + 1`` and is given to another worker when one is live; so does a job held by a worker that
-reports itself idle well after the job was sent (the job never reached it). The first valid result per candidate
-wins; later duplicates (a slow worker finishing a re-assigned job) are ignored.
-
-A job that failed on a worker (malformed result, the worker went silent or lost it) is given to a worker it has
-not failed on when one is live, so one bad worker cannot keep a job to itself; only when every live worker has
-failed it does it go back to one of them. After ``max_attempts`` runs it is not handed out again:
-:meth:`Dispatcher.exhausted` names it, and the planner fails the plan with its last problem.
+Plans share the workers round robin (a plan added with ``first`` goes to the front); each live worker holds at
+most ``max_outstanding`` jobs and gets the next pending one when it has room (pull-style). A job whose worker went
+silent, that is out longer than ``job_timeout_s``, or whose worker reports itself idle well after it was sent,
+goes back to the queue with ``attempt + 1``, preferably to a worker it has not failed on; after ``max_attempts``
+runs :meth:`Dispatcher.exhausted` names it. The first valid result per candidate wins; later duplicates are
+ignored. The policy in full: ``doc/design.md`` (The plan's life cycle).
 """
 
 from __future__ import annotations

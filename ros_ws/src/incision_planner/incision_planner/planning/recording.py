@@ -1,15 +1,11 @@
 """Where a plan may be recorded: the one policy for a request's ``bag_dir``.
 
-The planner writes bags only inside its recording root (the ``bag_dir`` parameter, set by whoever runs the
-planner). A request's ``bag_dir`` may name a directory inside that root, relative to it; it is refused, before
-anything is created, when it is an absolute path outside the root, starts with ``~``, has a ``..`` component,
-or leads out of the root through a symlink (an absolute path inside the root is that directory); the
-``allow_client_bag_dirs`` parameter turns client-chosen directories off entirely.
-The disk bounds of a bag (its size, the root's free space) are the bag writer's
-(:class:`~incision_planner.bag.writer.BagLimits`).
-
-A symlink created inside the root after the check (between the call and the bag's ``mkdir``) is not seen: the
-root must not be writable by the planner's clients, which is the point of confining them to it.
+Bags are written only inside the planner's recording root (its ``bag_dir`` parameter). A request's ``bag_dir``
+names a directory inside it, relative to it; it is refused before anything is created when it is absolute outside
+the root, starts with ``~``, has a ``..`` component, or leaves the root through a symlink;
+``allow_client_bag_dirs`` turns client-chosen directories off. The disk bounds are the bag writer's
+(:class:`~incision_planner.bag.writer.BagLimits`). A symlink made inside the root after the check is not seen:
+the root must not be writable by the planner's clients.
 """
 
 from __future__ import annotations

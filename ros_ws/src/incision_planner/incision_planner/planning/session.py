@@ -1,28 +1,12 @@
 """A plan's life cycle without ROS: its slot, its jobs, the results it accepts, and what became of it.
 
-The planner node feeds a :class:`Session` what it hears (heartbeats, rollout results, the scorer's rankings)
-together with the time, and publishes what the session hands back (jobs, results
-to send again); the session reads no clock and imports no ROS, so every turn of a plan can be tested with
-hand-made clocks (tests/test_session.py). A plan goes through:
-
-1. a slot: at most ``max_plans`` plans run at once, further calls wait first come, first served
-   (:class:`Slots`);
-2. one job per candidate, handed to live workers through the :class:`~.dispatch.Dispatcher`; the first valid
-   result per candidate is accepted, later duplicates are ignored, malformed ones are re-run elsewhere;
-3. the scorer's complete ranking; then, when a candidate is feasible, one more job: the optimum's, for the
-   worker that ran the candidate while it is live (it publishes the rollout it kept, else runs it again; any
-   worker otherwise), which publishes its joint trajectory (the planner never simulates) and then its result:
-   the plan is done when that result is in. The planner does not take the trajectory's joint states itself: through
-   rclpy's executor they cost it ~7 ms each here (3.2 s for a 500-state trajectory, measured), all of it on the
-   answer's path (the stream stays on its topic for late readers: transient local). That job carries the optimal
-   candidate's ``candidate_id``, so the scorer, which keeps the first result per candidate, ignores its
-   result, and ``job_id`` = K (one past the candidates' job ids), so the session tells it apart;
-4. a verdict (:meth:`Session.verdict`, the one failure policy): done, or why not; or, at any time before,
-   cancelled by its caller (:meth:`Session.cancel`): its jobs are withdrawn at once;
-5. when the call asks for studies (:mod:`.studies`), their jobs after the ranking (:meth:`Session.start_study`):
-   ordinary jobs through the same dispatcher, job ids from K + 1 on (past the optimum's), judged by the same
-   failure rules (:meth:`Session.tick`); a study that fails leaves the plan's ranking standing (a cancel during
-   the study ends the study).
+The planner node feeds a :class:`Session` what it hears (heartbeats, rollout results, the scorer's rankings) with
+the time, and publishes what it hands back (jobs, results to send again); the session reads no clock and imports
+no ROS, so every turn of a plan is tested with hand-made clocks. A plan: a slot (:class:`Slots`, at most
+``max_plans`` at once, first come first served) -> one job per candidate through the
+:class:`~.dispatch.Dispatcher` -> the scorer's complete ranking -> the optimum's job (``job_id`` = K, for the
+worker that ran it) -> a verdict (:meth:`Session.verdict`), or a cancel at any time (:meth:`Session.cancel`);
+study jobs (ids from K + 1) after the ranking. The stages in full: ``doc/design.md`` (The plan's life cycle).
 """
 
 from __future__ import annotations

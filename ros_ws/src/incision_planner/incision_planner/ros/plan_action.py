@@ -1,16 +1,10 @@
 """The PlanIncision action: the planner's plan call with progress feedback and cancel, beside the service.
 
-A goal is the service's request and its result the service's response, field for field (converted by field
-names, :func:`.plan_outputs.copy_fields`, so fields appended to the .srv and the .action travel without an edit
-here); it runs the planner's one plan call, the service's. Feedback: the plan's progress
-(:data:`topics.PROGRESS`'s fields) with an estimate of the time left, or the goal's place in line for a slot.
-
-A goal ends CANCELED when its client asks, and ABORTED, also cancelled, when its client leaves the graph (rcl_action
-has no move from executing to canceled without a cancel request; nobody is left to read the status anyway): its
-plan stops (:meth:`..planning.session.Session.cancel`) and its result's message says "cancelled" and how many
-rollouts had run. The client is watched by the endpoints that subscribe to the action's feedback (every rclpy
-action client does): the goal's plan is cancelled once every client seen at its acceptance is gone
-(:func:`..planning.goals.client_left`).
+A goal is the service's request and its result the service's response, field for field (copied by field name,
+:func:`.plan_outputs.copy_fields`); feedback is the plan's progress with an estimate of the time left, or the
+goal's place in line. A goal ends CANCELED when its client asks, and ABORTED (also cancelled) when every client
+seen at its acceptance has left the graph (:func:`..planning.goals.client_left`; rcl_action allows CANCELED only
+after a cancel request): its plan stops and its result's message says "cancelled" and how many rollouts ran.
 """
 
 from __future__ import annotations

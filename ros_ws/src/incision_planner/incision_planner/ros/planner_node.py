@@ -1,15 +1,11 @@
-"""Planner: receives the scene, serves PlanIncision, farms the candidates out to the simulator workers.
+"""Planner: receives the scene, serves PlanIncision (service and action), farms the candidates out to the workers.
 
 One call: validate the scene topics and the request -> publish the plan's scene (latched) -> one job per
-candidate, handed to live workers as they have room (re-assigning the jobs of a worker that stops sending
-heartbeats, and re-running malformed results) -> wait for the scorer's complete ranking -> one more job, the
-optimum run again by a worker that publishes its trajectory -> publish the result and reply; the recorder (a
-process of its own) closes the plan's bag and writes its report after the answer.
-
-The node declares its parameters, feeds what it hears to the plan session (:mod:`..planning.session`: slots,
-jobs, results, the failure policy) and publishes what the session hands back. Its calls (:mod:`..planning.calls`)
-are coroutines awaiting futures the session completes: several share the workers at once. The PlanIncision
-action (:mod:`.plan_action`) runs the same call with feedback, and stops it when its client cancels or leaves.
+candidate to live workers -> the scorer's complete ranking -> the optimum's job, whose worker publishes its
+trajectory -> the result and the reply; the recorder (a process of its own) closes the bag after the answer.
+The node declares its parameters and topics and feeds what it hears to the plan session
+(:mod:`..planning.session`); its calls (:mod:`..planning.calls`) are coroutines awaiting futures the session
+completes, so several share the workers at once.
 """
 
 from __future__ import annotations

@@ -1,19 +1,13 @@
 """``replay``: a node that replays a rosbag2-layout MCAP bag onto ROS 2 topics.
 
-Usage::
-
     replay BAG [--rate R] [--topics T [T ...] | --scene] [--wait-subscribers N] [--wait-timeout S]
                [--loop] [--hold S]
 
-Messages are published as the recorded CDR bytes (rclpy's ``Publisher.publish`` accepts ``bytes`` and
-publishes them raw), in log-time order, with their recorded relative timing divided by ``--rate``. Each
-publisher offers the QoS recorded in the bag (latched topics: reliable + transient_local, so late
-subscribers still get the last message). Before the first message the player waits until every replayed
-topic has at least ``--wait-subscribers`` matched subscriptions, or ``--wait-timeout`` seconds have passed
-(then it warns and plays anyway). ``--hold`` keeps the publishers alive after the last message (for
-late subscribers of latched topics). ``--scene`` plays only the scene inputs, under their live names: a scene
-bag's ``/scene/*`` topics, or the inputs a plan bag keeps under ``/incision_planner/input/scene/*`` (so a plan is
-re-planned only when asked). The QoS and the timeline come from :mod:`incision_planner.bag.replay`.
+The recorded CDR bytes are published raw, in log-time order, at their recorded relative timing / ``--rate``, each
+topic with its recorded QoS (latched: reliable + transient local). It waits for ``--wait-subscribers`` matched
+subscriptions per topic (at most ``--wait-timeout`` s), and ``--hold`` keeps the publishers alive after the last
+message. ``--scene`` plays only the scene inputs under their live names (a scene bag's ``/scene/*``, or a plan
+bag's ``/incision_planner/input/scene/*``). QoS and timeline: :mod:`incision_planner.bag.replay`.
 """
 
 from __future__ import annotations

@@ -50,10 +50,8 @@ class ProgressLog:
     ``period_s`` per stream, and always a stream's final line; the others at DEBUG
     (``--ros-args --log-level debug`` shows every one).
 
-    Why: rclpy's logger looks up the caller's source file for every line it writes, 5.5-7 ms of CPU per line
-    on this machine (measured), as much as a short rollout; a DEBUG line below the logger's level costs about
-    4 us. A line per job in the planner and in the workers, ~120 lines per 60-candidate plan, cost it ~0.7 s
-    of CPU (120 x 5.5-7 ms).
+    Why: rclpy's logger costs milliseconds of CPU per line it writes, as much as a short rollout, and almost
+    nothing for a line below its level (the figures: doc/design.md, Measurements).
     """
 
     _STREAMS = 64  # streams remembered (a cancelled plan's never sees its final line)

@@ -1,17 +1,10 @@
 """Scorer: aggregates the workers' metric sets into F per candidate, ranks, publishes scores and markers.
 
-The weights (eqs 22, 23; one per weighted row of the metric table, ``core/metrics.py``) are ROS parameters with
-the paper's defaults; changing one re-scores every plan it holds from the stored per-step sets, without
-simulating again. A plan whose request overrode the weights
-keeps its own.
-
-A result may arrive before its plan's scene (DDS matches each pair of endpoints on its own, so a scorer that
-discovered a worker before the planner gets the worker's results first): it is held, a few plans' worth at
-most, until the scene comes. A result is only used if it is well-formed and is for the plan's candidate point,
-the planner's own check, so the ranking never holds a result the planner rejected; and only from a worker the
-planner handed that candidate's job to (heard on the jobs topic), of the plan's planner session. Only plan scenes
-of a live planner's session (announced on ``planner_session``, which no bag holds) are scored: a plan bag played
-into the graph changes no ranking.
+The weights (eqs 22, 23; one per weighted row of the metric table) are ROS parameters with the paper's defaults;
+changing one re-scores every plan it holds from the stored sets (a plan whose request overrode them keeps its
+own). A result that arrives before its plan's scene is held, a few plans' worth at most. A result counts only if
+it is well-formed, for the plan's candidate point, from the worker the planner handed that job to, and of a live
+planner session's plan scene: a plan bag played into the graph changes no ranking.
 """
 
 from __future__ import annotations
@@ -235,9 +228,8 @@ class ScorerNode(Node):
 
     def _publish(self, plan_id: str, force: bool = False) -> None:
         """Scores and markers of a plan: always when it completes (or ``force``), else the scores at most every
-        0.25 s and the markers at most every 1 s, to their readers only (progress for viewers; building 60
-        scores and 120 markers per result would cost the workers CPU: the markers take 10-15 ms to build and
-        serialize, the scores ~3 ms, measured)."""
+        0.25 s and the markers at most every 1 s, to their readers only (progress for viewers; building them per result
+        would cost the workers CPU: doc/design.md, Measurements)."""
         with self._lock:
             plan = self._plans.get(plan_id)
             if plan is None:

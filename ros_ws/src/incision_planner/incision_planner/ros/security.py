@@ -1,14 +1,11 @@
 """SROS2 (DDS-Security) access control of the graph, generated from the topic table.
 
-Each process of the graph runs in an enclave (its identity: key, certificate, permissions). The permissions of
-an enclave allow exactly the topics, services and actions its roles use, as the ``publishers`` /
-``subscribers`` columns of :data:`topics.TOPICS` and the rows of :data:`topics.SERVICES` say; the recorder (the
-planner's recorder process, or ``ros2 bag record``, both in the recorder enclave) subscribes to every recorded row.
-Beside them each node may use what every rclpy node creates (``/rosout``, ``/parameter_events``, ``/clock``,
-its parameter and type-description services). Everything else is denied.
-
-The output is an SROS2 policy file (``policy.xsd`` 0.2.0), which ``ros2 security create_permission`` turns
-into the signed DDS permissions of each enclave (scripts/sros2_keystore.sh does it for all of them)::
+Each process runs in an enclave whose permissions allow exactly the topics, services and actions its roles use
+(the ``publishers`` / ``subscribers`` columns of :data:`topics.TOPICS`, the rows of :data:`topics.SERVICES`; the
+recorder enclave subscribes to every recorded row), plus what every rclpy node creates (``/rosout``,
+``/parameter_events``, ``/clock``, its parameter and type-description services); everything else is denied.
+The output is an SROS2 policy file (``policy.xsd`` 0.2.0) for ``ros2 security create_permission``
+(scripts/sros2_keystore.sh)::
 
     python -m incision_planner.ros.security --workers 2 --output policy.xml [--list-enclaves]
 """

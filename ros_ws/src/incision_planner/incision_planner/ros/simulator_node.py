@@ -1,15 +1,10 @@
 """Simulator worker: runs the core rollout for each job addressed to it (run several of them).
 
-Declares its parameters, keeps the plan scenes it has seen, and for each job: runs the rollout (fast engine
-by default), publishes the rollout's joint trajectory as ``sensor_msgs/JointState`` (decimated) and the
-candidate's metric sets as ``RolloutResult``. A job marked ``publish_optimum`` (the plan's optimum, once the
-plan is ranked) publishes its trajectory as the plan's optimum instead, with the tool's trace as markers: the
-planner itself never simulates. The planner gives that job to the worker that ran the candidate, which
-publishes the rollout it kept (the last ``_KEPT_ROLLOUTS`` feasible ones) or, failing that, runs it again.
-Heartbeats tell the planner it is alive, and which planner session it serves (the one announced on
-``planner_session``); only the jobs of that session's plans in flight are run, so a replayed plan bag (another
-session's plan scenes and jobs, or this session's ended plans) makes no worker simulate. The rollouts run on a
-plain thread so that the executor keeps serving heartbeats and subscriptions while a rollout is computed.
+For each job: the rollout (fast engine by default), its decimated joint trajectory as ``sensor_msgs/JointState``
+and the candidate's metric sets as ``RolloutResult``. A ``publish_optimum`` job publishes the trajectory as the
+plan's optimum, with the tool's trace as markers, from the rollout it kept (the last ``_KEPT_ROLLOUTS`` feasible
+ones) or run again. Heartbeats name the planner session it serves; only that session's plans in flight are run, so
+a replayed plan bag makes no worker simulate. Rollouts run on a plain thread, so the executor keeps serving.
 """
 
 from __future__ import annotations
@@ -286,8 +281,8 @@ class SimulatorNode(Node):
                             joints: np.ndarray) -> None:
         """A rollout's (decimated) joint trajectory: times (K,) s from the path's start as the stamps, joints
         (K, n + m) rad; the frame names the plan and the candidate (``<plan_id>/candidate_<k>``) or the
-        optimum (``<plan_id>/optimum``). Published serialized (the CDR built with numpy): rclpy's conversion of
-        ~500 message objects per rollout took 29 ms of the worker's time, the serialized ones 3 ms (measured)."""
+        optimum (``<plan_id>/optimum``). Published serialized (the CDR built with numpy), ten times cheaper
+        than rclpy's conversion of message objects (doc/design.md, Measurements)."""
         stamps_ns = np.round(np.asarray(times, dtype=float) * 1e9).astype(np.int64)
         for data in joint_state_cdrs(frame, names, stamps_ns, joints):
             publisher.publish(data)

@@ -1,36 +1,12 @@
 """Records plans' traffic to MCAP bags (rosbag2 layout): a node in a process of its own, which the planner starts.
 
-The planner asks it to open a plan's bag (service ``/<node>/record``, incision_msgs_py/srv/RecordPlan) before the
-plan starts, and answers its caller as soon as the plan is scored: the recorder, off the answer's path, drains the
-plan's traffic into the bag, closes it once the plan's PlanResult and the rollout result of each of its candidates
-have arrived and no message of the plan has arrived for ``quiet_s`` (complete; without a candidate's result
-``result_wait_s`` after the PlanResult, cut short: a worker the recorder discovered late delivers its latched
-results once matched), then draws the plan's report next to it. It says so on :data:`topics.RECORDING`
-(RecordingStatus, latched): when a bag fails (the recording of that plan stops, the plan goes on), when it is
-closed, and when the report is written.
-
-Raw subscriptions to every topic of the graph deliver the serialized messages as they travelled. The JointState
-streams (read from their bytes), the plan scene and the plan's result (deserialized: the recorder reads them) are
-written cut to their exact CDR length with zeroed padding (bag/cdr.py). Every other message is written as it
-came, as rosbag2's own recorder writes it: the writer's CDR payload padded to a multiple of 4 bytes (at most 3
-bytes after its last field, which readers such as rosbags accept; tests/test_graph.py reads every message of a
-recorded bag back against its exact CDR), its owner read from its bytes (the ``plan_id`` after its header).
-Deserializing and walking each of a plan's ~1000 markers, rankings, jobs and results in Python to trim those 3
-bytes took the recorder ~23 s of CPU per 60-candidate plan here, on the cores the workers needed.
-
-The latest message of each latched scene topic is kept, so a bag starts with the scene its plan used. The
-JointState streams are subscribed only while a bag is open (receiving a 60-candidate plan's ~30k states costs
-the recorder seconds of CPU that an unrecorded plan's workers need; the workers publish their candidates' states
-only while someone subscribes), and so are the volatile topics (jobs, progress, heartbeats: rclpy's executor
-spends about 1 ms of CPU per message it hands over, and an unrecorded plan's ~150 of them, which the recorder
-dropped, cost it with the rest of its traffic 0.6-0.9 s of CPU per 60-candidate plan). The streams' readers are
-volatile: a transient-local reader created when a bag opens joined the workers' histories late, and Fast DDS then
-delivered only part of the earlier plans' history and none of the new plan's states (measured: the second and
-third recorded plans of one graph got 0 of 3000 candidate states, their bags closed as complete). A bag's opening
-returns once these readers have matched every publisher the graph shows, so the plan's jobs, and its states, come
-after. Every message that names its plan goes only to that plan's
-bag. A single-threaded executor: rclpy's multi-threaded one dispatches a stream about 8x slower (measured
-here: 1.2k vs 10k messages/s).
+The planner asks it to open a plan's bag (``/<node>/record``, RecordPlan) before the plan starts and answers its
+caller once the plan is scored; the recorder drains the plan's traffic, closes the bag once its PlanResult and
+every candidate's rollout result are in and the plan has been quiet for ``quiet_s`` (else cut short
+``result_wait_s`` after the PlanResult), then writes the report, and says so on :data:`topics.RECORDING`.
+Messages are written as they travelled (raw subscriptions); the JointState streams, the plan scene and the result
+cut to their exact CDR length. The latest message of each latched scene topic is kept; the streams and the
+volatile topics are subscribed only while a bag is open. Why each of these: ``doc/design.md`` (The recorder).
 """
 
 from __future__ import annotations
