@@ -50,7 +50,7 @@ from .messages import (
 from .params import declare_parameters
 from .plan_action import PlanAction
 from .plan_outputs import PlanOutputs, copy_result
-from .runtime import ProgressLog, spin_node
+from .runtime import ProgressLog, log_at, spin_node
 
 
 @dataclass(frozen=True)
@@ -146,7 +146,7 @@ class PlannerNode(Node):
         log = self.get_logger()
         if got.intake in _NOT_COUNTED:
             level, line = _NOT_COUNTED[got.intake]
-            getattr(log, level)(f"plan {msg.plan_id}: " + line.format(msg=msg, problem=got.problem))
+            log_at(log, level, f"plan {msg.plan_id}: " + line.format(msg=msg, problem=got.problem))
         elif got.intake in (Intake.STUDY, Intake.ACCEPTED):
             progress = self.outputs.progress(msg.plan_id, got, len(self.session.live_workers(time.monotonic())))
             self.plan_action.feedback(progress)

@@ -45,6 +45,19 @@ def spin_node(args: list[str] | None, make_node: Callable[[], NodeT], threads: i
         rclpy.try_shutdown()
 
 
+def log_at(logger: RcutilsLogger, level: str, text: str) -> None:
+    """``text`` at ``level`` ("debug", "info", "warning", "error"). rclpy fixes a call line's severity at its
+    first call (a second severity from the same line raises ValueError), so each severity has its own line."""
+    if level == "debug":
+        logger.debug(text)
+    elif level == "info":
+        logger.info(text)
+    elif level == "warning":
+        logger.warning(text)
+    else:
+        logger.error(text)
+
+
 class ProgressLog:
     """Streams of progress lines (one per result or per job; a stream per plan) at INFO at most every
     ``period_s`` per stream, and always a stream's final line; the others at DEBUG
