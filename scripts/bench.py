@@ -344,7 +344,7 @@ def bench_study(scene: Scene, repeats: int) -> dict[str, Any]:
     from incision_planner.core.search import run_rollouts
     from incision_planner.core.studies.uncertainty import PerturbationModel, run_uncertainty
 
-    model = PerturbationModel(draws=32, rot_sigma_deg=1.0, trans_sigma_mm=2.0)
+    model = PerturbationModel.clinical(draws=32, rot_sigma_deg=1.0, trans_sigma_mm=2.0)
     runs: dict[int, list[float]] = {1: [], 2: []}
     for processes in runs:
         for _ in range(repeats):
@@ -362,8 +362,8 @@ def bench_study(scene: Scene, repeats: int) -> dict[str, Any]:
     if bench_graph is None or not hasattr(bench_graph, "plan_times"):
         note += "; incision_planner.apps.bench_graph.plan_times does not exist here (ROS figures null)"
     else:
-        fields = {"uncertainty_draws": model.draws, "reg_rot_sigma_deg": model.rot_sigma_deg,
-                  "reg_trans_sigma_mm": model.trans_sigma_mm, "study_candidates": STUDY_CANDIDATES}
+        fields = {"uncertainty_draws": model.draws, "reg_rot_sigma_rad": model.rot_sigma_rad,
+                  "reg_trans_sigma_m": model.trans_sigma_m, "study_candidates": STUDY_CANDIDATES}
         for key, workers in (("ros_1_worker", 1), ("ros_2_workers", 2)):
             ros_runs[key] = bench_graph.plan_times(workers, repeats=repeats, fields=fields)["planning_s"]
             result[key] = _median(ros_runs[key])

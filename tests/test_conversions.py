@@ -959,8 +959,8 @@ def test_a_study_draw_travels_in_its_rollout_job_bit_for_bit() -> None:
 
     scene = load_scene(Path(__file__).resolve().parent.parent
                        / "ros_ws/src/incision_planner/incision_planner/core/data/nephrectomy")
-    draws = PerturbationModel(draws=2, rot_sigma_deg=1.0, trans_sigma_mm=2.0, forbidden_shift_sigma_mm=0.5,
-                              tumour_shift_sigma_mm=0.5, seed=4).sample(scene)
+    draws = PerturbationModel.clinical(draws=2, rot_sigma_deg=1.0, trans_sigma_mm=2.0, forbidden_shift_sigma_mm=0.5,
+                                       tumour_shift_sigma_mm=0.5, seed=4).sample(scene)
     job = make_job("plan_x", 3, "/worker", 0, 7, (1, 2), np.array([0.1, 0.2, 0.3]))
     assert job_perturbation(job) is None  # an ordinary job: the plan scene as it is
     set_job_perturbation(job, 1, draws[1])
@@ -969,14 +969,15 @@ def test_a_study_draw_travels_in_its_rollout_job_bit_for_bit() -> None:
 
 def test_a_base_travels_in_its_rollout_job_and_a_request_names_its_bad_study_field() -> None:
     """A base study's job carries its base pose (RolloutJob's appended fields); a PlanIncision request's study
-    fields become the offline CLI's model, or a ValueError naming the request field."""
+    fields (SI: rad, m) become the offline CLI's model, or a ValueError naming the request field."""
     import math
 
+    from incision_msgs_py.msg import BasePose as BasePoseMsg
     from incision_msgs_py.srv import PlanIncision
 
     from incision_planner.core.studies.bases import BasePose
     from incision_planner.core.studies.uncertainty import PerturbationModel
-    from incision_planner.ros.messages import job_base, make_job, set_job_base, study_from_request
+    from incision_planner.ros.messages import base_pose_to_msg, job_base, make_job, set_job_base, study_from_request
 
     job = make_job("plan_x", 3, "/worker", 0, 7, (1, 2), np.array([0.1, 0.2, 0.3]))
     assert job_base(job) is None
@@ -984,21 +985,26 @@ def test_a_base_travels_in_its_rollout_job_and_a_request_names_its_bad_study_fie
     assert job_base(set_job_base(job, base)) == base
     request = PlanIncision.Request()
     assert not study_from_request(request).asked  # today's call: no study
-    request.uncertainty_draws, request.reg_rot_sigma_deg, request.reg_trans_sigma_mm = 8, 1.0, 2.0
-    request.tumour_shift_sigma_mm, request.study_seed, request.study_candidates = 0.5, 3, 4
+    request.uncertainty_draws, request.reg_rot_sigma_rad, request.reg_trans_sigma_m = 8, math.radians(1.0), 2e-3
+    request.tumour_shift_sigma_m, request.study_seed, request.study_candidates = 0.5e-3, 3, 4
     request.weight_sensitivity = True
-    request.bases = "0,0,0;0.1,0,0,90"
+    request.bases = [BasePoseMsg(), base_pose_to_msg(BasePose(origin=(0.1, 0.0, 0.0), yaw=math.pi / 2))]
     spec = study_from_request(request)
-    assert spec.model == PerturbationModel(draws=8, rot_sigma_deg=1.0, trans_sigma_mm=2.0, tumour_shift_sigma_mm=0.5,
-                                           seed=3)  # centre None: core's default, the tumour centre
+    assert spec.model == PerturbationModel(draws=8, rot_sigma_rad=math.radians(1.0), trans_sigma_m=2e-3,
+                                           tumour_shift_sigma_m=0.5e-3, seed=3)  # centre None: the tumour centre
+    # the CLI's deg and mm give the same model, bit for bit
+    assert spec.model == PerturbationModel.clinical(draws=8, rot_sigma_deg=1.0, trans_sigma_mm=2.0,
+                                                    tumour_shift_sigma_mm=0.5, seed=3)
     assert spec.limit == 4 and spec.factor_range == (0.1, 10.0)
     assert spec.bases == (BasePose(), BasePose(origin=(0.1, 0.0, 0.0), yaw=math.pi / 2))
     request.reg_centre_given = True
     request.reg_centre.x = 0.5
     assert study_from_request(request).model.centre == (0.5, 0.0, 0.0)
-    for name, value, message in (("reg_trans_sigma_mm", math.nan, r"^request\.reg_trans_sigma_mm: must be finite"),
+    for name, value, message in (("reg_trans_sigma_m", math.nan, r"^request\.reg_trans_sigma_m: must be finite"),
+                                 ("reg_rot_sigma_rad", -0.1, r"^request\.reg_rot_sigma_rad: must be finite and >= 0"),
                                  ("weight_factor_low", 2.0, r"^request\.weight_factor_low/high: need 0 < low"),
-                                 ("bases", "0,0", r"^request\.bases: expected")):
+                                 ("bases", [BasePoseMsg(), BasePoseMsg(yaw=math.inf)],
+                                  r"^request\.bases\[1\]: base\.yaw: must be finite")):
         bad = PlanIncision.Request(uncertainty_draws=2, weight_sensitivity=True)
         setattr(bad, name, value)
         with pytest.raises(ValueError, match=message):
@@ -1045,3 +1051,71 @@ def test_defect8_an_unchanged_scene_is_one_copy_for_every_plan():
     kept = share_clouds(moved, a)
     assert kept.forbidden is not a.forbidden
     np.testing.assert_array_equal(kept.forbidden, scene.forbidden + [0.0, 0.0, 1e-3])
+
+
+def test_plan_client_sends_the_clinical_flags_in_si() -> None:
+    """plan_client keeps the CLI's deg / mm flags and --bases text and sends rad, m and BasePose messages: the
+    request's study is the offline CLI's model, bit for bit (hand-picked values against math.radians)."""
+    import argparse
+    import math
+
+    from incision_msgs_py.srv import PlanIncision
+
+    from incision_planner.apps.plan import add_study_arguments, perturbation_model
+    from incision_planner.apps.plan_client import set_study_request
+    from incision_planner.ros.messages import study_from_request
+
+    parser = argparse.ArgumentParser()
+    add_study_arguments(parser)
+    args = parser.parse_args(["--uncertainty", "4", "--reg-rot-deg", "3", "--reg-trans-mm", "4.5",
+                              "--forbidden-shift-mm", "0.9", "--tumour-shift-mm", "1.3", "--study-seed", "2",
+                              "--bases", "0:0.2:3,-0.1:0.1:2,0.0,90"])
+    request = PlanIncision.Request()
+    set_study_request(request, args)
+    assert request.reg_rot_sigma_rad == math.radians(3.0) == pytest.approx(0.05235987755982988, rel=1e-15)
+    assert (request.reg_trans_sigma_m, request.forbidden_shift_sigma_m, request.tumour_shift_sigma_m) == \
+        pytest.approx((0.0045, 0.0009, 0.0013), rel=1e-15)
+    assert [(b.origin.x, b.origin.y, b.origin.z) for b in request.bases] == [
+        (x, y, 0.0) for x in (0.0, 0.1, 0.2) for y in (-0.1, 0.1)]
+    assert all(b.yaw == pytest.approx(math.pi / 2, rel=1e-15) for b in request.bases)
+    assert study_from_request(request).model == perturbation_model(args)
+
+
+def test_the_typed_study_fields_are_the_plan_json_sections() -> None:
+    """set_typed_studies: plan.json's study sections into RobustScore / WeightInterval / BaseScore (null: NaN,
+    or -1 for an id); no study: empty, best base -1."""
+    import math
+
+    from incision_msgs_py.msg import PlanResult
+
+    from incision_planner.core.studies.bases import BasePose
+    from incision_planner.core.studies.weights import WeightInterval
+    from incision_planner.ros.messages import set_typed_studies
+
+    result = PlanResult()
+    set_typed_studies(result, {})
+    assert not result.robust_scores and not result.weight_intervals and not result.base_scores
+    assert (result.best_base_index, result.best_base_candidate_id) == (-1, -1)
+    base = BasePose(origin=(0.25, -0.5, 0.0), yaw=0.375)
+    studies = {
+        "uncertainty": {"candidates": [{"candidate_id": 3, "draws": 4, "p_feasible": 0.75, "F_mean": 1.5,
+                                        "F_p90": 2.0, "F_worst": 2.5, "worst_min_distance_m": None,
+                                        "F_nominal": 1.25}]},
+        "weight_sensitivity": [WeightInterval("w_x", 10.0, (0.1, 10.0), 0.5, 2.0, None, 7).to_json()],
+        "bases": {"best": {"base_index": 0, "base": base.to_json(), "candidate_id": 1, "F": 1.0},
+                  "unreachable_bases": [], "bases": [{"base": base.to_json(), "unreachable": False,
+                                                      "optimal_candidate_id": 1, "F": [None, 1.0],
+                                                      "reason": ["ik_failed", "feasible"]}]},
+    }
+    set_typed_studies(result, studies)
+    (r,) = result.robust_scores
+    assert (r.candidate_id, r.draws, r.p_feasible, r.f_mean, r.f_p90, r.f_worst, r.f_nominal) == (
+        3, 4, 0.75, 1.5, 2.0, 2.5, 1.25) and math.isnan(r.worst_min_distance_m)
+    (w,) = result.weight_intervals
+    assert (w.weight, w.value, w.factor_range_low, w.factor_range_high, w.low_factor, w.high_factor,
+            w.low_runner_up, w.high_runner_up) == ("w_x", 10.0, 0.1, 10.0, 0.5, 2.0, -1, 7)
+    (b,) = result.base_scores
+    assert (b.base.origin.x, b.base.origin.y, b.base.yaw, b.optimal_candidate_id, list(b.reason)) == (
+        0.25, -0.5, 0.375, 1, ["ik_failed", "feasible"])
+    assert math.isnan(b.f[0]) and b.f[1] == 1.0
+    assert (result.best_base_index, result.best_base_candidate_id) == (0, 1)

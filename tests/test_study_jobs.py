@@ -35,7 +35,7 @@ def _run(jobs):
 
 def test_the_graphs_jobs_and_answer_are_the_offline_studys(small) -> None:
     scene, plan = small
-    model = PerturbationModel(draws=3, rot_sigma_deg=1.0, trans_sigma_mm=2.0, seed=5)
+    model = PerturbationModel.clinical(draws=3, rot_sigma_deg=1.0, trans_sigma_mm=2.0, seed=5)
     bases = (BasePose(), BasePose(origin=(0.05, -0.02, 0.0), yaw=0.1))
     spec = StudySpec(model=model, limit=2, factor_range=(0.2, 5.0), bases=bases)
     run = study_jobs(spec, scene, plan)

@@ -106,8 +106,8 @@ def test_translation_along_the_closest_approach_flips_exactly_at_m_minus_d_c(sma
 
 def test_same_seed_same_answer_on_one_or_two_processes(small) -> None:
     scene, plan = small
-    model = PerturbationModel(draws=3, rot_sigma_deg=1.0, trans_sigma_mm=2.0, forbidden_shift_sigma_mm=1.0,
-                              seed=11)
+    model = PerturbationModel.clinical(draws=3, rot_sigma_deg=1.0, trans_sigma_mm=2.0, forbidden_shift_sigma_mm=1.0,
+                                       seed=11)
     assert [p.to_json() for p in model.sample(scene)] == [p.to_json() for p in model.sample(scene)]
     one = run_uncertainty(scene, plan, model, run=_run(1)).to_json()
     two = run_uncertainty(scene, plan, model, run=_run(2)).to_json()
@@ -262,6 +262,26 @@ def test_the_body_mesh_moves_with_the_anatomy_and_into_the_base_frame() -> None:
     inside = scene_in_base(scene, BasePose(origin=(0.1, 0.2, 0.0), yaw=math.pi / 2))
     np.testing.assert_allclose(inside.body_vertices, np.c_[body[:, 1] - 0.2, -(body[:, 0] - 0.1), body[:, 2]],
                                atol=1e-15)
+
+
+def test_the_clinical_units_convert_to_si_at_the_edge() -> None:
+    """deg -> rad by math.radians, mm -> m by x 1e-3 (as the draws were always scaled: the same draws, bit for
+    bit; hand-picked values); plan.json keeps the clinical keys with the values given, beside the SI ones."""
+    model = PerturbationModel.clinical(draws=2, rot_sigma_deg=3.0, trans_sigma_mm=4.5, forbidden_shift_sigma_mm=0.9,
+                                       tumour_shift_sigma_mm=1.3, seed=2)
+    assert model.rot_sigma_rad == math.radians(3.0) == pytest.approx(0.05235987755982988, rel=1e-15)
+    assert (model.trans_sigma_m, model.forbidden_shift_sigma_m, model.tumour_shift_sigma_m) == pytest.approx(
+        (0.0045, 0.0009, 0.0013), rel=1e-15)
+    assert model == PerturbationModel(draws=2, rot_sigma_rad=math.radians(3.0), trans_sigma_m=4.5 * 1e-3,
+                                      forbidden_shift_sigma_m=0.9 * 1e-3, tumour_shift_sigma_m=1.3 * 1e-3, seed=2)
+    document = model.to_json()
+    assert [document[k] for k in ("rot_sigma_deg", "trans_sigma_mm", "forbidden_shift_sigma_mm",
+                                  "tumour_shift_sigma_mm")] == [3.0, 4.5, 0.9, 1.3]
+    assert document["rot_sigma_rad"] == math.radians(3.0) and document["trans_sigma_m"] == model.trans_sigma_m
+    with pytest.raises(ValueError, match=r"^uncertainty\.trans_sigma_mm: must be finite and >= 0"):
+        PerturbationModel.clinical(trans_sigma_mm=-1.0)
+    with pytest.raises(ValueError, match=r"^uncertainty\.rot_sigma_rad: must be finite and >= 0"):
+        PerturbationModel(rot_sigma_rad=math.nan)
 
 
 def test_base_grid_and_list() -> None:

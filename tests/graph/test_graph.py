@@ -117,6 +117,7 @@ def test_service_answer_equals_the_offline_plan(first_answer, offline) -> None:
     assert any(not s.feasible for s in response.candidates), "the scene excludes some candidates"
     settings = json.loads(response.settings_json)
     assert settings["simulation"]["steps"] == STEPS
+    assert response.settings.steps == STEPS and response.settings.dt == settings["dt"]  # the typed copy
 
 
 def _cloud_points(msg) -> np.ndarray:

@@ -26,6 +26,7 @@ from incision_planner.core.studies.uncertainty import PerturbationModel, run_unc
 from incision_planner.core.studies.weights import weight_sensitivity
 from incision_planner.ros import topics
 from incision_planner.ros.convert import scene_from_msgs
+from incision_planner.ros.messages import base_pose_to_msg, settings_from_msg, weights_from_msg
 
 pytestmark = pytest.mark.graph  # every test here starts the local graph or nodes
 
@@ -35,7 +36,7 @@ PLANNER = [f"steps:={STEPS}", f"dt:={DT}", RECORDING_ROOT, "max_study_draws:=100
 I_RANGE, J_RANGE = (2, 3), (3, 4)
 # 4 mm: some draws of the candidates nearest the forbidden region are infeasible (the robust rule has a choice)
 BASES = "0,0,0;0.02,0,0;3,0,0"  # the plan's own base, 2 cm along x, and one out of reach
-MODEL = PerturbationModel(draws=6, rot_sigma_deg=1.0, trans_sigma_mm=4.0, tumour_shift_sigma_mm=1.0, seed=7)
+MODEL = PerturbationModel.clinical(draws=6, rot_sigma_deg=1.0, trans_sigma_mm=4.0, tumour_shift_sigma_mm=1.0, seed=7)
 
 
 def _scene():
@@ -56,11 +57,11 @@ def _request(**fields):
     request.grid.step = grid.step
     (request.grid.i_min, request.grid.i_max), (request.grid.j_min, request.grid.j_max) = I_RANGE, J_RANGE
     request.uncertainty_draws = MODEL.draws
-    request.reg_rot_sigma_deg, request.reg_trans_sigma_mm = MODEL.rot_sigma_deg, MODEL.trans_sigma_mm
-    request.tumour_shift_sigma_mm, request.study_seed = MODEL.tumour_shift_sigma_mm, MODEL.seed
+    request.reg_rot_sigma_rad, request.reg_trans_sigma_m = math.radians(1.0), 4.0e-3  # MODEL's, in SI
+    request.tumour_shift_sigma_m, request.study_seed = 1.0e-3, MODEL.seed
     request.study_candidates = 0  # every candidate the anatomy can change
     request.weight_sensitivity = True
-    request.bases = BASES
+    request.bases = [base_pose_to_msg(b) for b in base_grid(BASES)]
     for name, value in fields.items():
         setattr(request, name, value)
     return request
@@ -159,6 +160,36 @@ def _assert_same_study(response, offline) -> None:
         assert list(response.robust_index) == list(_scene().candidates.indices[robust])
         assert response.robust_p_feasible == want["robust_p_feasible"]
     assert response.nominal_p_feasible == want["nominal_p_feasible"]
+    _assert_typed_fields(response, studies)
+
+
+def _nan_is_none(value: float) -> float | None:
+    return None if math.isnan(value) else value
+
+
+def _assert_typed_fields(response, studies) -> None:
+    """The response's typed summaries say what its studies_json says (and its settings what the planner ran)."""
+    rows = studies["uncertainty"]["candidates"]
+    assert [(r.candidate_id, r.draws, r.p_feasible) for r in response.robust_scores] == [
+        (c["candidate_id"], c["draws"], c["p_feasible"]) for c in rows]
+    for r, c in zip(response.robust_scores, rows, strict=True):
+        assert [_nan_is_none(v) for v in (r.f_mean, r.f_p90, r.f_worst, r.worst_min_distance_m, r.f_nominal)] == [
+            c[k] for k in ("F_mean", "F_p90", "F_worst", "worst_min_distance_m", "F_nominal")]
+    assert [(i.weight, i.value, i.low_factor, i.high_factor, i.low_runner_up, i.high_runner_up,
+             i.factor_range_low, i.factor_range_high) for i in response.weight_intervals] == [
+        (i["weight"], i["value"], i["low_factor"], i["high_factor"], -1 if i["low_runner_up"] is None
+         else i["low_runner_up"], -1 if i["high_runner_up"] is None else i["high_runner_up"], *i["factor_range"])
+        for i in studies["weight_sensitivity"]]
+    bases = studies["bases"]
+    assert [([b.base.origin.x, b.base.origin.y, b.base.origin.z], b.base.yaw, b.unreachable, list(b.reason))
+            for b in response.base_scores] == [
+        (row["base"]["origin"], row["base"]["yaw"], row["unreachable"], row["reason"]) for row in bases["bases"]]
+    assert [[_nan_is_none(f) for f in b.f] for b in response.base_scores] == [row["F"] for row in bases["bases"]]
+    assert (response.best_base_index, response.best_base_candidate_id) == (bases["best"]["base_index"],
+                                                                           bases["best"]["candidate_id"])
+    settings = settings_from_msg(response.settings)
+    assert (settings.steps, settings.dt) == (STEPS, DT)
+    assert weights_from_msg(response.weights).as_dict() == json.loads(response.settings_json)["weights"]
 
 
 
@@ -203,10 +234,12 @@ def test_refusals_name_the_request_field(graph) -> None:
     big = client.call(_request(uncertainty_draws=26), timeout_s=120)  # 26 x 4 = 104 > max_study_draws = 100
     assert not big.success
     assert big.message == "request.uncertainty_draws: 104 study rollouts, more than max_study_draws = 100"
-    bad = client.call(_request(reg_rot_sigma_deg=-1.0), timeout_s=120)
-    assert not bad.success and bad.message.startswith("request.reg_rot_sigma_deg: must be finite and >= 0")
-    bases = client.call(_request(bases="1,2"), timeout_s=120)
-    assert not bases.success and bases.message.startswith("request.bases: expected")
+    bad = client.call(_request(reg_rot_sigma_rad=-1.0), timeout_s=120)
+    assert not bad.success and bad.message.startswith("request.reg_rot_sigma_rad: must be finite and >= 0")
+    from incision_msgs_py.msg import BasePose as BasePoseMsg
+
+    bases = client.call(_request(bases=[BasePoseMsg(), BasePoseMsg(yaw=math.nan)]), timeout_s=120)
+    assert not bases.success and bases.message.startswith("request.bases[1]: base.yaw: must be finite")
 
 
 def test_a_study_through_two_workers_gives_the_same_answer(graph, offline) -> None:

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>incision_msgs_py</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Messages, services and actions of the incision planner: plan scene, rollout jobs and results, candidate scores, the PlanIncision service and action.</description>
   <maintainer email="maintainers@incision-planner.org">incision planner maintainers</maintainer>
   <license>Apache-2.0</license>

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>incision_planner</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Preoperative incision planning service: simulates a robot with an articulated tool under a remote centre of motion for each candidate incision point and returns the best one with every candidate's score.</description>
   <maintainer email="maintainers@incision-planner.org">incision planner maintainers</maintainer>
   <license>Apache-2.0</license>

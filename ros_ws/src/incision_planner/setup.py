@@ -10,7 +10,7 @@ PACKAGE = "incision_planner"
 
 setup(
     name=PACKAGE,
-    version="0.1.0",
+    version="0.2.0",
     packages=find_packages(exclude=["test", "tests"]),
     # The built-in scenes (scene.json + *.npy arrays) are read from the installed package.
     package_data={f"{PACKAGE}.core": ["data/*/*.json", "data/*/*.npy", "data/*/*.nii.gz", "data/*/*.tfm"]},

@@ -25,8 +25,8 @@ float64 f_delta                      # pressure-distance term (eq 23)
 float64 f_kappa                      # isotropy term (eq 25)
 float64 kappa_max                    # max of K_kappa (eq 24)
 float64 kappa_mean                   # mean of K_kappa
-float64 max_rcm_error_m              # max distance from the incision point to the shaft line
-float64 max_tip_error_m              # max tip position error after the initial transient
+float64 max_rcm_error_m                # max distance from the incision point to the shaft line, m
+float64 max_tip_error_m                # max tip position error after the initial transient, m
 float64 min_forbidden_distance_m     # least distance of a tool link to the forbidden region over the run, m
 uint32 steps_done                    # steps integrated before the run ended
 # Every F term of the metric table by name, F_f, F_delta, F_kappa first (the fields above repeat the

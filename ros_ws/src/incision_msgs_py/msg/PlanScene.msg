@@ -3,12 +3,12 @@
 std_msgs/Header header
 string plan_id
 sensor_msgs/PointCloud2 forbidden      # forbidden-region points (x, y, z)
-geometry_msgs/Point tumour_center
-float64 tumour_radius                  # rho; <= 0 disables F_delta
-geometry_msgs/PoseArray path           # tool-tip poses of the planned oriented path
-float64 path_duration_s                # t_o
+geometry_msgs/Point tumour_center      # m
+float64 tumour_radius                  # rho, m; <= 0 disables F_delta
+geometry_msgs/PoseArray path           # tool-tip poses of the planned oriented path, m
+float64 path_duration_s                # t_o, s
 uint32 candidate_count                 # how many rollout results complete the plan
-geometry_msgs/Point[] candidates       # the candidate incision points, by candidate_id
+geometry_msgs/Point[] candidates       # the candidate incision points, by candidate_id, m
 bool override_weights                  # score this plan with `weights` instead of the scorer's parameters
 incision_msgs_py/CostWeights weights
 incision_msgs_py/SimulationSettings settings   # every other setting of the rollout (robot, tool, gains, dt, steps, ...)

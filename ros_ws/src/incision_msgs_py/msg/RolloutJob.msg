@@ -6,7 +6,7 @@ string worker                          # name of the worker that must run it
 uint32 attempt                         # 0 for the first try, incremented when re-assigned
 uint32 candidate_id
 int32[2] index
-geometry_msgs/Point point              # candidate incision point, base frame
+geometry_msgs/Point point              # candidate incision point, base frame, m
 bool publish_optimum                   # the plan's optimum, run again after the ranking: publish its joint
                                        # states on optimal_joint_states (frame <plan_id>/optimum) and its
                                        # trace markers, not on rollout_joint_states
@@ -15,15 +15,15 @@ bool publish_optimum                   # the plan's optimum, run again after the
 # forbidden_shift and the tumour by tumour_shift; base frame, rad and m); the path and the incision stay.
 bool perturbed                         # false: the plan scene as it is (every other job)
 uint32 draw                            # the draw's number in its study
-geometry_msgs/Vector3 rotation_vector
-geometry_msgs/Vector3 translation
-geometry_msgs/Point centre
-geometry_msgs/Vector3 forbidden_shift
-geometry_msgs/Vector3 tumour_shift
+geometry_msgs/Vector3 rotation_vector  # registration rotation (axis x angle), rad
+geometry_msgs/Vector3 translation      # registration translation, m
+geometry_msgs/Point centre             # centre of the rotation, m
+geometry_msgs/Vector3 forbidden_shift  # organ shift of the forbidden cloud, m
+geometry_msgs/Vector3 tumour_shift     # organ shift of the tumour, m
 string session_id                      # the planner session that handed it out (PlannerSession)
 # A (base, candidate) job of a base-placement study: the worker runs the plan scene seen from a robot standing
 # at base_origin (planning frame, m) turned by base_yaw (rad) about z (core/studies.py scene_in_base); `point`
 # is the candidate in that base's frame.
 bool at_base                           # false: the robot at the plan's own base (every other job)
-geometry_msgs/Point base_origin
-float64 base_yaw
+geometry_msgs/Point base_origin        # m, planning frame
+float64 base_yaw                       # rad, about z

@@ -113,7 +113,7 @@ def perturbation_model(args: argparse.Namespace) -> PerturbationModel:
             centre = tuple(float(v) for v in args.reg_centre.split(","))
         except ValueError as error:
             raise ValueError(f"--reg-centre: expected X,Y,Z, got {args.reg_centre!r}") from error
-    return PerturbationModel(
+    return PerturbationModel.clinical(  # the flags' deg and mm, converted to SI here
         draws=args.uncertainty, rot_sigma_deg=args.reg_rot_deg, trans_sigma_mm=args.reg_trans_mm,
         centre=centre, forbidden_shift_sigma_mm=args.forbidden_shift_mm,  # type: ignore[arg-type]
         tumour_shift_sigma_mm=args.tumour_shift_mm, seed=args.study_seed,

@@ -34,8 +34,9 @@ from rclpy.utilities import remove_ros_args
 
 from ..core.metrics import CostWeights, parse_weight_overrides
 from ..core.plan_document import STUDY_KEYS, with_studies
+from ..core.studies.bases import base_grid
 from ..ros import topics
-from ..ros.messages import plan_json_from_scores, weights_to_msg
+from ..ros.messages import base_pose_to_msg, plan_json_from_scores, weights_to_msg
 from ..ros.plan_outputs import copy_fields
 from .plan import (
     add_study_arguments,
@@ -68,23 +69,24 @@ def build_request(args: argparse.Namespace) -> PlanIncision.Request:
 
 
 def set_study_request(request: PlanIncision.Request, args: argparse.Namespace) -> None:
-    """The studies' fields of a request from the offline plan's flags (ValueError naming a bad flag)."""
+    """The studies' fields of a request from the offline plan's flags (ValueError naming a bad flag): the flags'
+    deg and mm become the request's rad and m, and a ``--bases`` grid its list of base poses."""
     if args.uncertainty:
         model = perturbation_model(args)
         request.uncertainty_draws = model.draws
-        request.reg_rot_sigma_deg, request.reg_trans_sigma_mm = model.rot_sigma_deg, model.trans_sigma_mm
+        request.reg_rot_sigma_rad, request.reg_trans_sigma_m = model.rot_sigma_rad, model.trans_sigma_m
         request.reg_centre_given = model.centre is not None
         if model.centre is not None:
             request.reg_centre.x, request.reg_centre.y, request.reg_centre.z = model.centre
-        request.forbidden_shift_sigma_mm = model.forbidden_shift_sigma_mm
-        request.tumour_shift_sigma_mm = model.tumour_shift_sigma_mm
+        request.forbidden_shift_sigma_m = model.forbidden_shift_sigma_m
+        request.tumour_shift_sigma_m = model.tumour_shift_sigma_m
         request.study_seed = model.seed
         request.study_candidates = args.study_candidates
     if args.weight_sensitivity:
         request.weight_sensitivity = True
         request.weight_factor_low, request.weight_factor_high = factor_range(args.weight_sensitivity)
     if args.bases:
-        request.bases = read_bases(args.bases)
+        request.bases = [base_pose_to_msg(b) for b in base_grid(read_bases(args.bases))]
 
 
 def response_to_plan_json(response: PlanIncision.Response) -> dict[str, Any]:

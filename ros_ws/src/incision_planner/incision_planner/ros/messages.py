@@ -10,12 +10,16 @@ from typing import Any, TypeVar
 
 import numpy as np
 from geometry_msgs.msg import Point, Vector3
+from incision_msgs_py.msg import BasePose as BasePoseMsg
 from incision_msgs_py.msg import (
+    BaseScore,
     CandidateScore,
     GridSpec,
     PlanScene,
     PlanScores,
+    RobustScore,
     RolloutJob,
+    WeightInterval,
 )
 from incision_msgs_py.msg import CostWeights as CostWeightsMsg
 from incision_msgs_py.msg import RolloutResult as RolloutResultMsg
@@ -25,7 +29,7 @@ from ..core.metrics import CostTerms, CostWeights, StepSets, metric_table, set_n
 from ..core.model import CandidateGrid, CandidateRecord, Candidates, Outcome, RolloutResult, Scene, SimulationSettings
 from ..core.plan_document import plan_document
 from ..core.search import record_from_rollout
-from ..core.studies.bases import BasePose, base_grid
+from ..core.studies.bases import BasePose
 from ..core.studies.uncertainty import Perturbation, PerturbationModel
 from ..core.studies.weights import check_factor_range
 from ..core.validation import check_body_mesh
@@ -236,36 +240,49 @@ def job_base(job: RolloutJob) -> BasePose | None:
     return BasePose(origin=(job.base_origin.x, job.base_origin.y, job.base_origin.z), yaw=job.base_yaw)
 
 
+def base_pose_to_msg(base: BasePose) -> BasePoseMsg:
+    """A base of the base-placement study as a message (origin m, yaw rad)."""
+    return BasePoseMsg(origin=point_msg(base.origin), yaw=float(base.yaw))
+
+
+def base_pose_from_msg(msg: BasePoseMsg, field: str = "base") -> BasePose:
+    """A BasePose message as core's; a ValueError names the field (e.g. ``request.bases[2]``)."""
+    try:
+        return BasePose(origin=(msg.origin.x, msg.origin.y, msg.origin.z), yaw=msg.yaw)
+    except ValueError as error:
+        raise ValueError(f"{field}: {error}") from error
+
+
 # request field -> the name core's study errors give it
 _STUDY_FIELDS = {"uncertainty.draws": "request.uncertainty_draws",
-                 "uncertainty.rot_sigma_deg": "request.reg_rot_sigma_deg",
-                 "uncertainty.trans_sigma_mm": "request.reg_trans_sigma_mm",
+                 "uncertainty.rot_sigma_rad": "request.reg_rot_sigma_rad",
+                 "uncertainty.trans_sigma_m": "request.reg_trans_sigma_m",
                  "uncertainty.centre": "request.reg_centre",
-                 "uncertainty.forbidden_shift_sigma_mm": "request.forbidden_shift_sigma_mm",
-                 "uncertainty.tumour_shift_sigma_mm": "request.tumour_shift_sigma_mm",
-                 "weight_sensitivity.factor_range": "request.weight_factor_low/high",
-                 "--bases": "request.bases"}
+                 "uncertainty.forbidden_shift_sigma_m": "request.forbidden_shift_sigma_m",
+                 "uncertainty.tumour_shift_sigma_m": "request.tumour_shift_sigma_m",
+                 "weight_sensitivity.factor_range": "request.weight_factor_low/high"}
 
 
 def study_from_request(request: Any) -> StudySpec:
     """The studies a PlanIncision request asks for (all off by default); ValueError naming the request field.
 
-    A zero factor of ``weight_factor_low`` / ``weight_factor_high`` is the CLI's default (0.1, 10).
+    Sigmas in rad and m, bases in m and rad. A zero factor of ``weight_factor_low`` / ``weight_factor_high`` is
+    the CLI's default (0.1, 10).
     """
     try:
         model = None
         if request.uncertainty_draws:
             c = request.reg_centre
             model = PerturbationModel(
-                draws=int(request.uncertainty_draws), rot_sigma_deg=request.reg_rot_sigma_deg,
-                trans_sigma_mm=request.reg_trans_sigma_mm,
+                draws=int(request.uncertainty_draws), rot_sigma_rad=request.reg_rot_sigma_rad,
+                trans_sigma_m=request.reg_trans_sigma_m,
                 centre=(c.x, c.y, c.z) if request.reg_centre_given else None,
-                forbidden_shift_sigma_mm=request.forbidden_shift_sigma_mm,
-                tumour_shift_sigma_mm=request.tumour_shift_sigma_mm, seed=int(request.study_seed))
+                forbidden_shift_sigma_m=request.forbidden_shift_sigma_m,
+                tumour_shift_sigma_m=request.tumour_shift_sigma_m, seed=int(request.study_seed))
         factors = None
         if request.weight_sensitivity:
             factors = check_factor_range((request.weight_factor_low or 0.1, request.weight_factor_high or 10.0))
-        bases = base_grid(request.bases) if request.bases.strip() else ()
+        bases = tuple(base_pose_from_msg(b, f"request.bases[{i}]") for i, b in enumerate(request.bases))
     except ValueError as error:
         text = str(error)
         for core_name, field in _STUDY_FIELDS.items():
@@ -456,6 +473,43 @@ def score_to_record(score: CandidateScore) -> CandidateRecord:
     )
 
 
+def _number(value: Any) -> float:
+    """A plan.json number (null: NaN) as a message's float."""
+    return math.nan if value is None else float(value)
+
+
+def _id(value: Any) -> int:
+    """A plan.json candidate id (null: -1) as a message's int32."""
+    return -1 if value is None else int(value)
+
+
+def set_typed_studies(result: Any, studies: Mapping[str, Any]) -> None:
+    """The typed study fields of a PlanResult (or response) from the plan.json study sections ``studies``
+    (``uncertainty``, ``weight_sensitivity``, ``bases``: core's ``to_json``), so the two say the same.
+    A study not in ``studies`` leaves its fields empty (-1 for the best base)."""
+    uncertainty = studies.get("uncertainty")
+    result.robust_scores = [
+        RobustScore(candidate_id=int(c["candidate_id"]), draws=int(c["draws"]), p_feasible=_number(c["p_feasible"]),
+                    f_mean=_number(c["F_mean"]), f_p90=_number(c["F_p90"]), f_worst=_number(c["F_worst"]),
+                    worst_min_distance_m=_number(c["worst_min_distance_m"]), f_nominal=_number(c["F_nominal"]))
+        for c in (uncertainty or {}).get("candidates", ())]
+    result.weight_intervals = [
+        WeightInterval(weight=i["weight"], value=float(i["value"]), factor_range_low=float(i["factor_range"][0]),
+                       factor_range_high=float(i["factor_range"][1]), low_factor=float(i["low_factor"]),
+                       high_factor=float(i["high_factor"]), low_runner_up=_id(i["low_runner_up"]),
+                       high_runner_up=_id(i["high_runner_up"]))
+        for i in studies.get("weight_sensitivity") or ()]
+    bases = studies.get("bases") or {}
+    result.base_scores = [
+        BaseScore(base=base_pose_to_msg(BasePose(origin=tuple(row["base"]["origin"]), yaw=row["base"]["yaw"])),
+                  unreachable=bool(row["unreachable"]), optimal_candidate_id=_id(row["optimal_candidate_id"]),
+                  f=[_number(f) for f in row["F"]], reason=list(row["reason"]))
+        for row in bases.get("bases", ())]
+    best = bases.get("best")
+    result.best_base_index = _id(best["base_index"]) if best else -1
+    result.best_base_candidate_id = _id(best["candidate_id"]) if best else -1
+
+
 def plan_json_from_scores(
     scores: Sequence[CandidateScore], optimal_id: int | None, settings: dict[str, Any], wall_time_s: float,
     extra: dict[str, Any] | None = None,
@@ -467,6 +521,8 @@ def plan_json_from_scores(
 
 
 __all__ = [
+    "base_pose_from_msg",
+    "base_pose_to_msg",
     "failed_result_msg",
     "grid_from_msg",
     "make_job",
@@ -481,6 +537,7 @@ __all__ = [
     "rollout_result_to_msg",
     "score_to_record",
     "set_sets",
+    "set_typed_studies",
     "sets_of",
     "settings_from_msg",
     "settings_to_msg",

@@ -34,7 +34,7 @@ from ..planning.intake import PlanCall
 from ..planning.session import Received
 from ..planning.study_driver import StudyAnswer
 from . import topics
-from .messages import make_plan_scene, point_msg
+from .messages import make_plan_scene, point_msg, set_typed_studies, settings_to_msg, weights_to_msg
 from .recording.process import RecorderProcess, recorder_service
 from .visualization import scene_markers
 
@@ -187,8 +187,10 @@ def plan_result(call: PlanCall, scores: PlanScores | None, error: str, notes: Se
     ``notes`` join its message."""
     s = call.scene
     result = PlanResult(plan_id=call.plan_id, planning_time_s=elapsed_s, dropped_points=call.dropped_points,
-                        robust_candidate_id=-1, robust_p_feasible=math.nan, nominal_p_feasible=math.nan)
+                        robust_candidate_id=-1, robust_p_feasible=math.nan, nominal_p_feasible=math.nan,
+                        best_base_index=-1, best_base_candidate_id=-1)
     result.settings_json = json.dumps(plan_settings(s))
+    result.settings, result.weights = settings_to_msg(s.settings), weights_to_msg(s.weights)
     result.header.stamp = stamp
     result.header.frame_id = s.frame_id
     if scores is not None:
@@ -202,9 +204,10 @@ def plan_result(call: PlanCall, scores: PlanScores | None, error: str, notes: Se
 
 
 def set_studies(result: PlanResult, answer: StudyAnswer, scene: Scene) -> None:
-    """The studies' answer into the plan's result: ``studies_json`` (the plan.json sections) and the uncertainty
-    study's robust and nominal optimum (-1 / NaN when there is none)."""
+    """The studies' answer into the plan's result: ``studies_json`` (the plan.json sections), their typed
+    summaries, and the uncertainty study's robust and nominal optimum (-1 / NaN when there is none)."""
     result.studies_json = json.dumps(answer.studies)
+    set_typed_studies(result, answer.studies)
     study = answer.uncertainty
     robust = study.of(study.robust_id) if study is not None else None
     nominal = study.of(study.nominal_id) if study is not None else None

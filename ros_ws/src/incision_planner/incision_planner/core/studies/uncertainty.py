@@ -2,8 +2,8 @@
 on the same N displaced anatomies (common random numbers), summarised as P(feasible) and F percentiles.
 
 The robot executes the plan in its base frame (incision and tool-tip path fixed there) while the anatomy
-(forbidden clouds, tumour) is displaced: a rigid registration error (rotation vector, sigma ``rot_sigma_deg``
-per axis about ``centre``, then a translation, sigma ``trans_sigma_mm``) plus optional per-region shifts.
+(forbidden clouds, tumour) is displaced: a rigid registration error (rotation vector, sigma ``rot_sigma_rad``
+per axis about ``centre``, then a translation, sigma ``trans_sigma_m``) plus optional per-region shifts.
 Why this model: ``doc/design.md``. Points in the base frame, metres.
 """
 
@@ -106,40 +106,57 @@ def apply_perturbation(scene: Scene, perturbation: Perturbation) -> Scene:
 
 @dataclass(frozen=True)
 class PerturbationModel:
-    """The uncertainty study's model: N seeded draws of a :class:`Perturbation` (every sigma per axis).
+    """The uncertainty study's model: N seeded draws of a :class:`Perturbation` (every sigma per axis, SI).
 
     Attributes
     ----------
     draws : int
         N >= 1, the perturbed scenes per candidate.
-    rot_sigma_deg, trans_sigma_mm : float
-        Registration error: sigma of each rotation-vector component (deg) and of each translation component
-        (mm), both >= 0.
+    rot_sigma_rad, trans_sigma_m : float
+        Registration error: sigma of each rotation-vector component (rad) and of each translation component
+        (m), both >= 0.
     centre : (3,) tuple or None
         Centre of the registration rotation, base frame, m; None: the tumour centre (the anatomy's middle).
-    forbidden_shift_sigma_mm, tumour_shift_sigma_mm : float
-        Organ shift: sigma of each component of the forbidden cloud's and of the tumour's own shift (mm).
+    forbidden_shift_sigma_m, tumour_shift_sigma_m : float
+        Organ shift: sigma of each component of the forbidden cloud's and of the tumour's own shift (m).
     seed : int
         Seed of the numpy Generator; the same seed gives the same draws, bit for bit.
+
+    :meth:`clinical` builds one from the clinical units of the CLI (deg, mm).
     """
 
     draws: int = 32
-    rot_sigma_deg: float = 0.0
-    trans_sigma_mm: float = 0.0
+    rot_sigma_rad: float = 0.0
+    trans_sigma_m: float = 0.0
     centre: tuple[float, float, float] | None = None
-    forbidden_shift_sigma_mm: float = 0.0
-    tumour_shift_sigma_mm: float = 0.0
+    forbidden_shift_sigma_m: float = 0.0
+    tumour_shift_sigma_m: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
         if int(self.draws) != self.draws or self.draws < 1:
             raise ValueError(f"uncertainty.draws: must be a positive integer, got {self.draws}")
-        for name in ("rot_sigma_deg", "trans_sigma_mm", "forbidden_shift_sigma_mm", "tumour_shift_sigma_mm"):
+        for name in _SIGMAS:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"uncertainty.{name}: must be finite and >= 0, got {value}")
         if self.centre is not None:
             object.__setattr__(self, "centre", vec3(self.centre, "uncertainty.centre"))
+
+    @classmethod
+    def clinical(cls, draws: int = 32, rot_sigma_deg: float = 0.0, trans_sigma_mm: float = 0.0,
+                 centre: tuple[float, float, float] | None = None, forbidden_shift_sigma_mm: float = 0.0,
+                 tumour_shift_sigma_mm: float = 0.0, seed: int = 0) -> PerturbationModel:
+        """The model from sigmas in deg (rotation) and mm (translation, shifts); ValueError names the deg/mm
+        value that is not finite and >= 0."""
+        given = {"rot_sigma_deg": rot_sigma_deg, "trans_sigma_mm": trans_sigma_mm,
+                 "forbidden_shift_sigma_mm": forbidden_shift_sigma_mm, "tumour_shift_sigma_mm": tumour_shift_sigma_mm}
+        for name, value in given.items():
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"uncertainty.{name}: must be finite and >= 0, got {value}")
+        return cls(draws=draws, rot_sigma_rad=math.radians(rot_sigma_deg), trans_sigma_m=trans_sigma_mm * 1e-3,
+                   centre=centre, forbidden_shift_sigma_m=forbidden_shift_sigma_mm * 1e-3,
+                   tumour_shift_sigma_m=tumour_shift_sigma_mm * 1e-3, seed=seed)
 
     def sample(self, scene: Scene) -> tuple[Perturbation, ...]:
         """The N draws for ``scene`` (its tumour centre is the default rotation centre).
@@ -149,8 +166,8 @@ class PerturbationModel:
         """
         rng = np.random.default_rng(self.seed)
         normals = rng.standard_normal((self.draws, 4, 3))
-        sigmas = np.array([math.radians(self.rot_sigma_deg), self.trans_sigma_mm * 1e-3,
-                           self.forbidden_shift_sigma_mm * 1e-3, self.tumour_shift_sigma_mm * 1e-3])
+        sigmas = np.array([self.rot_sigma_rad, self.trans_sigma_m, self.forbidden_shift_sigma_m,
+                           self.tumour_shift_sigma_m])
         values = normals * sigmas[None, :, None]
         centre = self.centre if self.centre is not None else vec3(scene.tumour_center, "scene.tumour_center")
         return tuple(
@@ -161,10 +178,25 @@ class PerturbationModel:
         )
 
     def to_json(self) -> dict[str, Any]:
-        return {"draws": self.draws, "rot_sigma_deg": self.rot_sigma_deg, "trans_sigma_mm": self.trans_sigma_mm,
+        """plan.json's ``uncertainty.model``: the SI sigmas (``_rad``, ``_m``) and, for readers of the earlier
+        layout, the same in deg and mm (to 12 significant digits: the clinical value a user typed)."""
+        return {"draws": self.draws, "rot_sigma_deg": _clinical(math.degrees(self.rot_sigma_rad)),
+                "trans_sigma_mm": _clinical(self.trans_sigma_m * 1e3),
                 "centre": None if self.centre is None else list(self.centre),
-                "forbidden_shift_sigma_mm": self.forbidden_shift_sigma_mm,
-                "tumour_shift_sigma_mm": self.tumour_shift_sigma_mm, "seed": self.seed}
+                "forbidden_shift_sigma_mm": _clinical(self.forbidden_shift_sigma_m * 1e3),
+                "tumour_shift_sigma_mm": _clinical(self.tumour_shift_sigma_m * 1e3), "seed": self.seed,
+                "rot_sigma_rad": self.rot_sigma_rad, "trans_sigma_m": self.trans_sigma_m,
+                "forbidden_shift_sigma_m": self.forbidden_shift_sigma_m,
+                "tumour_shift_sigma_m": self.tumour_shift_sigma_m}
+
+
+_SIGMAS = ("rot_sigma_rad", "trans_sigma_m", "forbidden_shift_sigma_m", "tumour_shift_sigma_m")
+
+
+def _clinical(value: float) -> float:
+    """A deg or mm value converted back from SI, rounded to 12 significant digits (undoes the conversion's
+    last-bit error: ``math.degrees(math.radians(3.0))`` is 2.9999999999999996)."""
+    return float(f"{value:.12g}")
 
 
 @dataclass(frozen=True)
