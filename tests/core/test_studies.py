@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from plan_schema import validate_plan
 
 from incision_planner.core.engines import rollout_engine
 from incision_planner.core.metrics import CostWeights, StepSets, cost_terms
@@ -307,6 +308,7 @@ def test_cli_prints_the_studies_and_writes_them_to_plan_json_and_the_report(tmp_
     import json
 
     plan = json.loads(out.read_text())
+    validate_plan(plan)  # incision-plan --json with every study follows plan.schema.json
     study = plan["uncertainty"]
     assert study["nominal_candidate_id"] == plan["optimal"]["candidate_id"]
     assert len(study["draws"]) == 3 * len(study["studied"]) and study["model"]["draws"] == 3

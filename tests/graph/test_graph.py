@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from graph_helpers import RECORDING_ROOT, Client, graph_env, private_domain
 from mcap.reader import make_reader
+from plan_schema import validate_plan
 from rosbags.highlevel import AnyReader
 
 from incision_planner.apps.local_graph import LocalGraph, executable
@@ -328,6 +329,8 @@ def test_offline_rescore_of_the_recorded_plan(first_answer, tmp_path) -> None:
     result = subprocess.run([str(executable("rescore")), response.bag_path, *[f"--weight={k}={v}" for k, v in
                              weights.items()], "--json", str(out)], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr
+    validate_plan(json.loads(out.read_text()))  # rescore --json follows plan.schema.json
+    validate_plan(same)
     rescored = {row["candidate_id"]: row for row in json.loads(out.read_text())["candidates"]}
     recorded = {m.candidate_id: m for topic, m, _ in read_messages(response.bag_path, [topics.RESULTS])}
     for candidate_id, msg in recorded.items():

@@ -1,18 +1,22 @@
 """The studies through the ROS graph (planning/study_driver.py): the same uncertainty study as offline, with one
 worker and with two; its draws recorded in the bag without their joint states; a study beyond
-``max_study_draws`` or with a bad sigma refused naming the field. One graph for the module (a graph start costs
-~10 s): it starts with one worker, the second joins for the last call.
+``max_study_draws`` or with a bad sigma refused naming the field; ``plan_client --json`` (clinical flags) writes
+the same study in plan.json's schema. One graph for the module (a graph start costs ~10 s): it starts with one
+worker, the second joins for the last call.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
 from dataclasses import replace
 
 import pytest
 from geometry_msgs.msg import Point, Vector3
 from graph_helpers import RECORDING_ROOT, Client, graph_env, private_domain
+from plan_schema import validate_plan
 from rosbags.highlevel import AnyReader
 
 from incision_planner.apps.local_graph import LocalGraph
@@ -240,6 +244,30 @@ def test_refusals_name_the_request_field(graph) -> None:
 
     bases = client.call(_request(bases=[BasePoseMsg(), BasePoseMsg(yaw=math.nan)]), timeout_s=120)
     assert not bases.success and bases.message.startswith("request.bases[1]: base.yaw: must be finite")
+
+
+def test_plan_client_with_the_clinical_flags_writes_the_study_in_the_plan_schema(graph, offline, tmp_path) -> None:
+    """``plan_client --json`` with the CLI's deg / mm flags and --bases text: the request it sends is the SI one
+    (the same draws), and the plan.json it writes follows plan.schema.json."""
+    from incision_planner.apps.local_graph import executable
+
+    graph_, _, _ = graph
+    out = tmp_path / "plan.json"
+    grid = _scene().grid
+    x, y, z = grid.origin
+    args = [str(executable("plan_client")), f"--grid={x!r},{y!r},{z!r}:{grid.step!r}:{I_RANGE[0]}-{I_RANGE[1]}:"
+            f"{J_RANGE[0]}-{J_RANGE[1]}", "--uncertainty", str(MODEL.draws), "--reg-rot-deg", "1",
+            "--reg-trans-mm", "4", "--tumour-shift-mm", "1", "--study-seed", str(MODEL.seed), "--study-candidates",
+            "0", "--weight-sensitivity", "--bases", BASES, "--json", str(out)]
+    result = subprocess.run(args, capture_output=True, text=True, timeout=600, env={**os.environ, **graph_.env})
+    assert result.returncode == 0, result.stdout + result.stderr
+    document = json.loads(out.read_text())
+    validate_plan(document)
+    _, want = offline
+    assert document["format_version"] == "2.0"
+    assert document["uncertainty"]["model"] == want["uncertainty"]["model"] == MODEL.to_json()
+    assert document["uncertainty"]["perturbations"] == want["uncertainty"]["perturbations"]
+    assert [b["base"] for b in document["bases"]["bases"]] == [b["base"] for b in want["bases"]["bases"]]
 
 
 def test_a_study_through_two_workers_gives_the_same_answer(graph, offline) -> None:

@@ -16,7 +16,7 @@ setup(
     package_data={f"{PACKAGE}.core": ["data/*/*.json", "data/*/*.npy", "data/*/*.nii.gz", "data/*/*.tfm"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
-        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}", ["package.xml", "schema/plan.schema.json"]),  # plan.json's JSON Schema
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.py"))),
     ],

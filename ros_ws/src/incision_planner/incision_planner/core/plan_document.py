@@ -1,12 +1,12 @@
 """THE plan.json writer and reader: one schema for the offline plan, the service's answer and re-scored bags.
 
-A document: ``optimal`` (candidate_id, index, point, F, each F term; or null), ``candidates`` (one row per
-candidate: ``candidate_id``, ``index`` [i, j] or [-1, -1], ``point`` [x, y, z] base frame m, ``feasible``,
-``reason`` (an Outcome label), ``reason_text``, ``F`` and each F term of the metric table, ``kappa_max``,
-``kappa_mean``, the errors and distances in m, ``steps_done``, the joint-limit margins in rad and rad/s),
-``excluded`` {reason: count}, ``settings`` (scene.json layout + summary), ``wall_time_s``, and optional sections
-(``refinement``, ``plan_id``, ``weights``, ``complete``, the studies': see :func:`with_studies`). JSON has no
-NaN: a value that is not finite is ``null``. The layout in full: ``doc/design.md`` (plan.json).
+A document: ``format_version`` (:data:`FORMAT_VERSION`), ``optimal`` (candidate_id, index, point, F, each F term;
+or null), ``candidates`` (one row per candidate: ids, ``index`` [i, j] or [-1, -1], ``point`` base frame m,
+``feasible``, ``reason``, ``reason_text``, ``F`` and each F term, ``kappa_max``, ``kappa_mean``, the errors and
+distances in m, ``steps_done``, the joint-limit margins in rad and rad/s), ``excluded`` {reason: count},
+``settings``, ``wall_time_s``, and optional sections (``refinement``, ``plan_id``, ``weights``, ``complete``, the
+studies': :func:`with_studies`). JSON has no NaN: a value that is not finite is ``null``. The layout in full:
+the JSON Schema :data:`SCHEMA_FILE` (share/incision_planner/; ``schema/`` in the source tree), doc/design.md.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ from .model import CandidateRecord, PlanRanking, Scene
 from .scene import settings_to_json
 
 __all__ = [
+    "FORMAT_VERSION",
+    "SCHEMA_FILE",
     "load_plan",
     "optimal_row",
     "plan_document",
@@ -32,6 +34,14 @@ __all__ = [
     "record_to_json",
     "with_studies",
 ]
+
+
+#: plan.json's layout version, "MAJOR.MINOR": a reader of major M reads every M.x; a minor version only adds keys.
+#: 2.0: ``format_version`` itself, the uncertainty model's SI sigmas (``rot_sigma_rad``, ``trans_sigma_m``,
+#: ``forbidden_shift_sigma_m``, ``tumour_shift_sigma_m``) beside the deg / mm ones. Documents without the key are 1.x.
+FORMAT_VERSION = "2.0"
+#: The JSON Schema (draft 2020-12) of plan.json: installed to ``share/incision_planner/``.
+SCHEMA_FILE = "plan.schema.json"
 
 
 def _number(value: float | None) -> float | None:
@@ -86,8 +96,8 @@ def plan_document(
     for record in records:
         if not record.feasible:
             excluded[record.outcome.label] = excluded.get(record.outcome.label, 0) + 1
-    return {"optimal": optimal, "candidates": rows, "excluded": excluded, "settings": dict(settings),
-            "wall_time_s": wall_time_s, **sections}
+    return {"format_version": FORMAT_VERSION, "optimal": optimal, "candidates": rows, "excluded": excluded,
+            "settings": dict(settings), "wall_time_s": wall_time_s, **sections}
 
 
 def plan_to_json(plan: PlanRanking) -> dict[str, Any]:
@@ -165,6 +175,9 @@ def load_plan(source: str | Path | Mapping[str, Any]) -> dict[str, Any]:
             plan = json.loads(Path(source).read_text())
         except (OSError, json.JSONDecodeError) as error:
             raise ValueError(f"{where}: cannot read a plan: {error}") from error
+    version = plan.get("format_version", "1.0") if isinstance(plan, dict) else "1.0"
+    if not isinstance(version, str) or version.split(".")[0] not in ("1", FORMAT_VERSION.split(".")[0]):
+        raise ValueError(f"{where}: 'format_version': {version!r}, this reader reads 1.x and {FORMAT_VERSION}")
     if not isinstance(plan, dict) or not isinstance(plan.get("candidates"), list):
         raise ValueError(f"{where}: 'candidates': a plan needs a list of candidate rows")
     for position, row in enumerate(plan["candidates"]):
