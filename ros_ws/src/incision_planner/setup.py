@@ -10,13 +10,13 @@ PACKAGE = "incision_planner"
 
 setup(
     name=PACKAGE,
-    version="0.1.0",
+    version="0.2.0",
     packages=find_packages(exclude=["test", "tests"]),
     # The built-in scenes (scene.json + *.npy arrays) are read from the installed package.
     package_data={f"{PACKAGE}.core": ["data/*/*.json", "data/*/*.npy", "data/*/*.nii.gz", "data/*/*.tfm"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
-        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}", ["package.xml", "schema/plan.schema.json"]),  # plan.json's JSON Schema
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.py"))),
     ],
