@@ -333,6 +333,16 @@ def _bench_graph() -> Any:
     return importlib.import_module(spec.name) if spec else None
 
 
+def bench_scorer(sizes: tuple[int, ...] = (60, 1000, 10000)) -> dict[str, Any]:
+    """The scorer node's CPU time per result (s) of a plan of each size, fed synthetic results in-process
+    (``incision_planner.apps.bench_scorer``): ``scorer_cpu_per_result_s`` {size: s}, and its 10000 / 60 ratio."""
+    from incision_planner.apps.bench_scorer import scorer_cpu_per_result
+
+    per_result = {n: scorer_cpu_per_result(n) for n in sizes}
+    return {"scorer_cpu_per_result_s": per_result,
+            "scorer_cpu_ratio_largest_to_smallest": per_result[max(sizes)] / per_result[min(sizes)]}
+
+
 def bench_study(scene: Scene, repeats: int) -> dict[str, Any]:
     """The uncertainty study of ``make plan PLAN_ARGS="--uncertainty 32 --reg-rot-deg 1 --reg-trans-mm 2"``
     (its default bound of candidates), offline on 1 and 2 processes and through the ROS graph with 1 and 2
@@ -566,6 +576,9 @@ def main(argv: list[str] | None = None) -> int:
     log("dense 2 mm grid, offline ...")
     dense = bench_dense_grid(scene)
     log(f"  {dense['dense_grid_s']:.1f} s for {dense['dense_grid']['candidates']} candidates")
+    log("scorer CPU per result at 60, 1000, 10000 candidates ...")
+    scorer = bench_scorer()
+    log(f"  {scorer['scorer_cpu_per_result_s']}")
     log("uncertainty study ...")
     study = bench_study(scene, repeats)
     log(f"  {study['study_s']}")
@@ -589,6 +602,7 @@ def main(argv: list[str] | None = None) -> int:
         **plans,
         **dense,
         **study,
+        **scorer,
         "cloud_scaling": cloud_rows,
         "cloud_scaling_builtin_4005": [r for r in clouds if r["size"] == 4_005],
         "cloud_scaling_growth_1k_to_100k": cloud_rows[-1]["us_per_step"] / cloud_rows[0]["us_per_step"],
@@ -602,6 +616,7 @@ def main(argv: list[str] | None = None) -> int:
             "speedup_ge_30": ref_us / fast_us >= 30.0,
             "fast_le_20_us_per_step": fast_us <= 20.0,
             "cloud_growth_1k_to_100k_le_2": cloud_rows[-1]["us_per_step"] / cloud_rows[0]["us_per_step"] <= 2.0,
+            "scorer_cpu_10000_le_2x_60": scorer["scorer_cpu_ratio_largest_to_smallest"] <= 2.0,
             "f_terms_within_1e-6": max(v for k, v in equivalence.items() if k.startswith("max_rel")) <= 1e-6,
             **_graph_targets(plans["plan_s"], rss),
             **_speed_targets(fast_us, plans, dense["dense_grid_s"]),
@@ -633,6 +648,8 @@ def main(argv: list[str] | None = None) -> int:
          f"({plans['plan_s'].get('fast_batch_2_threads_beside_graph') or float('nan'):.2f})"),
         *[(f"recorded plan of 60: {k}", f"{v:.2f}") for k, v in plans.get("recorded", {}).items()],
         ("dense 2 mm grid offline s", f"{dense['dense_grid_s']:.1f}"),
+        *[(f"scorer CPU ms per result, {n} candidates", f"{v * 1e3:.2f}")
+          for n, v in scorer["scorer_cpu_per_result_s"].items()],
         *[(f"cloud {r['size']:>7} pts: us/step", f"{r['us_per_step']:.2f}") for r in clouds],
         *[(f"candidates {r['size']:>4}: us/step (plan s)", f"{r['us_per_step']:.2f} ({r['plan_s']:.1f})")
           for r in candidates],

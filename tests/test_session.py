@@ -236,7 +236,7 @@ def test_resend_then_scorer_silent() -> None:
     plan = Plan(k=3)
     s = plan.session
     plan.run_candidates(1.0)
-    s.on_scores("p", "partial", plan.ranking(complete=False, scored=range(1)), 1.5)
+    s.on_scores("p", "partial", plan.ranking(complete=False, scored=range(1)), 1.0)
     for t in (1.5, 3.0):  # answered 2 s ago or less: the scorer may still be on it
         s.heartbeat("w", t, idle=True)
         assert s.verdict("p", t).kind is PlanVerdict.RUNNING and s.tick(t) == []
@@ -256,7 +256,42 @@ def test_resend_then_scorer_silent() -> None:
     s.heartbeat("w", 11.5, idle=True)
     s.tick(11.5)
     assert plan.verdicts == [Verdict(PlanVerdict.SCORER_SILENT, "the scorer did not rank the plan within 10 s "
-                                                                "of the last result (is `scorer` running?)")]
+                                                                "of the last result or of its last progress (is "
+                                                                "`scorer` running?)")]
+
+
+def test_the_scorers_progress_resets_its_deadline() -> None:
+    """Interim rankings that name candidates not ranked before keep a plan whose results are all in running past
+    scorer_timeout_s (10 s) after the last result; once they name nothing new, the deadline runs from the last
+    one that did."""
+    plan = Plan(k=3)
+    s = plan.session
+    plan.run_candidates(1.0)
+    s.on_scores("p", "first", plan.ranking(complete=False, scored=range(0, 1)), 1.0)
+    s.on_scores("p", "second", plan.ranking(complete=False, scored=range(1, 2)), 9.0)  # progress at 9 s
+    s.on_scores("p", "again", plan.ranking(complete=False, scored=range(0, 2)), 15.0)  # nothing new
+    for t in (12.0, 15.0, 19.0):  # within 10 s of 9 s
+        s.heartbeat("w", t, idle=True)
+        s.tick(t)
+    assert plan.verdicts == []
+    s.heartbeat("w", 19.5, idle=True)
+    s.tick(19.5)
+    assert [v.kind for v in plan.verdicts] == [PlanVerdict.SCORER_SILENT]
+
+
+def test_a_resend_sends_what_no_ranking_named_or_everything() -> None:
+    """Interim rankings name {0} then {1}: the re-send is candidate 2 alone; once every candidate was named and
+    still no complete ranking came (a scorer that restarted), every result is sent again."""
+    plan = Plan(k=3)
+    s = plan.session
+    plan.run_candidates(1.0)
+    s.on_scores("p", "a", plan.ranking(complete=False, scored=range(0, 1)), 1.0)
+    s.on_scores("p", "b", plan.ranking(complete=False, scored=range(1, 2)), 1.0)
+    s.heartbeat("w", 3.5, idle=True)
+    assert [r.candidate_ids for r in s.tick(3.5)] == [[2]]
+    s.on_scores("p", "c", plan.ranking(complete=False, scored=range(2, 3)), 3.5)
+    s.heartbeat("w", 6.0, idle=True)
+    assert [r.candidate_ids for r in s.tick(6.0)] == [[0, 1, 2]]
 
 
 @pytest.mark.parametrize("failure", ["attempts", "no_worker", "timeout"])

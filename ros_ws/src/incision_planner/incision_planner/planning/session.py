@@ -113,7 +113,8 @@ class Verdict(NamedTuple):
 class Ranking:
     """What the session needs of a scorer's ranking of one plan.
 
-    complete : every candidate is scored.   scored : the candidate ids it holds.
+    complete : every candidate is scored.   scored : the candidate ids it carries (an interim ranking: those
+    scored since the scorer's previous ranking of the plan; the session keeps their union).
     optimal_candidate_id : the optimum's candidate id; -1 when no candidate is feasible.
     """
 
@@ -243,7 +244,9 @@ class _PlanState(Generic[ResultT, ScoresT]):
     notes: list[str]
     last_result_at: float
     resent_at: float = -math.inf
+    scorer_progress_at: float = -math.inf  # when a ranking last named a candidate not ranked before
     results: dict[int, ResultT] = field(default_factory=dict)  # the accepted result of each candidate
+    scored: set[int] = field(default_factory=set)  # the candidates the scorer's rankings have named
     scores: ScoresT | None = None  # the latest ranking until the optimum's re-run starts: then the answer's
     ranking: Ranking | None = None
     optimum: _Optimum[ResultT] | None = None
@@ -410,6 +413,10 @@ class Session(Generic[ResultT, ScoresT]):
             if plan is None:
                 return False
             had_optimum = plan.optimum is not None
+            new = ranking.scored - plan.scored
+            if new:  # the scorer is making progress: its deadline counts from now
+                plan.scored |= new
+                plan.scorer_progress_at = now
             if not had_optimum and plan.verdict is None:  # the ranking that completes the plan is its answer
                 plan.scores, plan.ranking = scores, ranking
             _, finished = self._settle(plan, now, tick=False)
@@ -551,9 +558,9 @@ class Session(Generic[ResultT, ScoresT]):
         of for ``no_worker_timeout_s`` since the plan started or the planner resumed from a pause (ticks more
         than PAUSE_S apart) (NO_WORKER); older than ``plan_timeout_s`` (TIMED_OUT). Once the optimum's job is
         out, each of these is OPTIMUM_LOST instead: the ranking stands. Before the ranking, with every candidate
-        answered: the last result older
-        than RESEND_AFTER_S, and no re-send for as long, within ``scorer_timeout_s``: RESEND; beyond
-        ``scorer_timeout_s``: SCORER_SILENT. Else RUNNING.
+        answered: the last result (or the last ranking that named a candidate not ranked before: the
+        scorer's progress) older than RESEND_AFTER_S, and no re-send for as long, within ``scorer_timeout_s``:
+        RESEND; beyond ``scorer_timeout_s``: SCORER_SILENT. Else RUNNING.
         """
         with self._lock:
             plan = self._plans.get(plan_id)
@@ -584,11 +591,11 @@ class Session(Generic[ResultT, ScoresT]):
         elif optimum is not None:
             return Verdict(PlanVerdict.RUNNING)
         elif self.dispatcher.is_complete(plan.plan_id):
-            quiet = now - plan.last_result_at
+            quiet = now - max(plan.last_result_at, plan.scorer_progress_at)
             if quiet > c.scorer_timeout_s:
                 return Verdict(PlanVerdict.SCORER_SILENT, f"the scorer did not rank the plan within "
-                                                          f"{c.scorer_timeout_s:g} s of the last result (is "
-                                                          f"`scorer` running?)")
+                                                          f"{c.scorer_timeout_s:g} s of the last result or of "
+                                                          f"its last progress (is `scorer` running?)")
             if quiet > self.RESEND_AFTER_S and now - plan.resent_at > self.RESEND_AFTER_S:
                 return Verdict(PlanVerdict.RESEND)
             return Verdict(PlanVerdict.RUNNING)
@@ -619,8 +626,8 @@ class Session(Generic[ResultT, ScoresT]):
                 if done is not None:
                     finished.append(done)
                 elif verdict.kind is PlanVerdict.RESEND:
-                    scored = plan.ranking.scored if plan.ranking is not None else frozenset()
-                    missing = sorted(set(plan.results) - scored)
+                    # none missing yet no complete ranking: a scorer that restarted lost what it had ranked
+                    missing = sorted(set(plan.results) - plan.scored) or sorted(plan.results)
                     resends.append(Resend(plan.plan_id, missing, [plan.results[k] for k in missing]))
         for done in finished:
             self._announce(done)

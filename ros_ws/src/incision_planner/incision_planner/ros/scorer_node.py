@@ -4,7 +4,9 @@ The weights (eqs 22, 23; one per weighted row of the metric table) are ROS param
 changing one re-scores every plan it holds from the stored sets (a plan whose request overrode them keeps its
 own). A result that arrives before its plan's scene is held, a few plans' worth at most. A result counts only if
 it is well-formed, for the plan's candidate point, from the worker the planner handed that job to, and of a live
-planner session's plan scene: a plan bag played into the graph changes no ranking.
+planner session's plan scene: a plan bag played into the graph changes no ranking. Each result is ranked as it
+comes (:mod:`..planning.scoreboard`); interim scores carry the candidates scored since the plan's previous
+scores, a complete (or re-scored) plan's every candidate.
 """
 
 from __future__ import annotations
@@ -13,10 +15,11 @@ import math
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from incision_msgs_py.msg import PlannerSession, PlanScene, PlanScores, RolloutJob, RolloutResult
+from incision_msgs_py.msg import CandidateScore, PlannerSession, PlanScene, PlanScores, RolloutJob, RolloutResult
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -24,8 +27,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.metrics import CostWeights, weight_defaults
 from ..core.model import CandidateRecord
-from ..core.search import rank
 from ..planning.handouts import Handouts
+from ..planning.scoreboard import ScoreBoard
 from . import topics
 from .messages import (
     point_array,
@@ -76,8 +79,7 @@ class _PlanState:
     weights: CostWeights | None  # the request's override, or None for the scorer's parameters
     points: list[np.ndarray] = field(default_factory=list)  # the candidates' points, by candidate id
     results: dict[int, RolloutResult] = field(default_factory=dict)
-    records: dict[int, CandidateRecord] = field(default_factory=dict)  # scored results, for `scored_with`
-    scored_with: CostWeights | None = None
+    board: ScoreBoard[CandidateScore] | None = None  # the results scored with the plan's weights
     published_at: float = -math.inf
     markers_at: float = -math.inf
     # results whose job was not heard of yet, by (candidate id, worker): the latest and when the first came
@@ -96,6 +98,7 @@ class ScorerNode(Node):
         self._sessions: set[str] = set()  # live planners' sessions heard of
         self._unheard: OrderedDict[str, PlanScene] = OrderedDict()  # plan scenes of sessions not heard of yet
         self._lock = threading.Lock()
+        self.monotonic: Callable[[], float] = time.monotonic  # s; the bench's synthetic clock replaces it
         self._scores = self.create_publisher(PlanScores, topics.SCORES, topics.PLAN_SCENE_QOS)
         self._markers = self.create_publisher(MarkerArray, topics.MARKERS, topics.LATCHED)
         self.create_subscription(PlanScene, topics.PLAN_SCENE, self._on_plan_scene, topics.PLAN_SCENE_QOS)
@@ -186,7 +189,7 @@ class ScorerNode(Node):
                                           f"{msg.candidate_id}, whose job it was not given: ignored")
                 return
             if given is None:
-                key, now = (msg.candidate_id, msg.worker), time.monotonic()
+                key, now = (msg.candidate_id, msg.worker), self.monotonic()
                 first = plan.unconfirmed.get(key, (msg, now))[1]
                 if now - first < _JOB_WAIT_S:
                     plan.unconfirmed[key] = (msg, first)
@@ -198,6 +201,9 @@ class ScorerNode(Node):
                 self.get_logger().warning(f"plan {msg.plan_id}: rejected result of {msg.worker}: {problem}")
                 return
             plan.results[msg.candidate_id] = msg
+            board = self._board(plan)
+            if msg.candidate_id not in board:
+                board.add(record_from_result_msg(msg, board.weights))
         self._publish(msg.plan_id)
 
     def _on_job(self, msg: RolloutJob) -> None:
@@ -212,50 +218,62 @@ class ScorerNode(Node):
             self._on_result(result)
 
     # ------------------------------------------------------------------ outputs
+    def _board(self, plan: _PlanState) -> ScoreBoard[CandidateScore]:
+        """The plan's results scored with its weights (under the lock): scored again when the weights changed."""
+        weights = plan.weights or self.weights
+        if plan.board is None or plan.board.weights != weights:
+            plan.board = ScoreBoard(weights, record_to_score)
+            for result in plan.results.values():
+                plan.board.add(record_from_result_msg(result, weights))
+        return plan.board
+
     def score(self, plan_id: str) -> tuple[list[CandidateRecord], int | None, CostWeights] | None:
+        """A plan's records in candidate order, the optimum's position among them (None: none feasible) and the
+        weights; None for a plan not held."""
         with self._lock:
             plan = self._plans.get(plan_id)
             if plan is None:
                 return None
-            weights = plan.weights or self.weights
-            if plan.scored_with != weights:  # new weights: re-score every result from its stored sets
-                plan.records, plan.scored_with = {}, weights
-            for k, result in plan.results.items():  # each result is scored once per set of weights
-                if k not in plan.records:
-                    plan.records[k] = record_from_result_msg(result, weights)
-            records = [plan.records[k] for k in sorted(plan.records)]
-        return records, rank(records), weights
+            board = self._board(plan)
+            records, best = board.records(), board.optimum
+        return records, _position(records, best), board.weights
 
     def _publish(self, plan_id: str, force: bool = False) -> None:
-        """Scores and markers of a plan: always when it completes (or ``force``), else the scores at most every
-        0.25 s and the markers at most every 1 s, to their readers only (progress for viewers; building them per result
-        would cost the workers CPU: doc/design.md, Measurements)."""
+        """Scores and markers of a plan: every candidate when it completes (or ``force``); else at most every
+        0.25 s the candidates scored since its previous scores (none new: nothing), and the markers at most every
+        1 s to their readers only (progress for viewers; the costs: doc/design.md, Measurements)."""
         with self._lock:
             plan = self._plans.get(plan_id)
             if plan is None:
                 return
-            now = time.monotonic()
+            now = self.monotonic()
             final = force or len(plan.results) == plan.total
             if not (final or now - plan.published_at >= 0.25):
+                return
+            board = self._board(plan)
+            rows = board.rows() if final else board.new_rows()
+            if not (final or rows):
                 return
             plan.published_at = now
             markers = final or (now - plan.markers_at >= 1.0 and self._markers.get_subscription_count() > 0)
             if markers:
                 plan.markers_at = now
-        scored = self.score(plan_id)
-        if scored is None:
-            return
-        records, best, weights = scored
-        msg = PlanScores(plan_id=plan_id, done=len(records), total=plan.total)
+            records = board.records() if markers else []
+            done, best, weights = len(board), board.optimum, board.weights
+        msg = PlanScores(plan_id=plan_id, done=done, total=plan.total, complete=done == plan.total,
+                         optimal_candidate_id=best)
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = plan.frame_id
-        msg.complete = len(records) == plan.total
-        msg.optimal_candidate_id = -1 if best is None else records[best].candidate_id
         msg.weights = weights_to_msg(weights)
-        msg.candidates = [record_to_score(r) for r in records]
+        msg.candidates = rows
         self._scores.publish(msg)
         if markers:
-            self._markers.publish(candidate_markers(records, best, plan.frame_id, plan_id))
+            self._markers.publish(candidate_markers(records, _position(records, best), plan.frame_id, plan_id))
+
+
+def _position(records: list[CandidateRecord], candidate_id: int) -> int | None:
+    """Where candidate ``candidate_id`` is in ``records`` (None: not there, e.g. -1)."""
+    return next((i for i, r in enumerate(records) if r.candidate_id == candidate_id), None)
 
 
 def candidate_markers(records: list[CandidateRecord], best: int | None, frame_id: str, plan_id: str) -> MarkerArray:
