@@ -16,6 +16,7 @@ from ..core.robots import robot_entry
 from ..core.scene import apply_overrides
 from .bounds import PLAN_SCENES, RequestBounds
 from .intake import IntakeRules
+from .parameters import param
 from .session import SessionConfig
 
 __all__ = ["PlannerSettings"]
@@ -23,61 +24,53 @@ __all__ = ["PlannerSettings"]
 
 @dataclass(frozen=True)
 class PlannerSettings:
-    """The planner's parameters (config/planner.yaml). Zero/empty means "the scene file's value".
-
-    scene_file : scene.json whose settings (robot, tool, gains, dt, steps, seed, weights, grid) are the defaults.
-    frame_id : frame every scene topic must be in ("" = any, as long as they agree).
-    robot : "" or a name of the robot registry (core/robots.py).   steps, dt, path_duration_s : simulation overrides.
-    tumour_radius : rho in metres (0 = the radius that encloses the tumour cloud).
-    always_record : record every plan even when the request does not ask.
-    bag_dir : the recording root: every bag goes inside it (a request's ``bag_dir`` names a directory in it,
-        see :func:`.recording.resolve_bag_dir`).   allow_client_bag_dirs : whether a request may.
-    max_bag_bytes, min_free_bytes : a bag's size limit and the free space its file system keeps (0 = none);
-        recording stops when one is reached, and the answer says so.
-    write_report : next to each recorded plan's bag, write its report (heat maps, 3-D trace, report.md).
-    worker_timeout_s : heartbeat silence after which a worker is gone and its jobs re-assigned.
-    job_timeout_s : a job out longer than this is re-assigned (0 = never).
-    no_worker_timeout_s : fail a plan when no worker has been seen for this long.
-    scorer_timeout_s : fail a plan when the scorer has not ranked it this long after the last result.
-    plan_timeout_s : fail a plan that takes longer than this in all.
-    max_outstanding : jobs a worker holds at once.
-    max_attempts : runs of one candidate (re-runs after malformed or failed results, lost workers) before the
-        plan fails naming it (0 = never give up).
-    max_plans : plans run at once; further calls wait in line (each with the scene of its call). At most the
-        workers' cache_plans and the plan-scene history (:data:`.bounds.PLAN_SCENES`), so every worker has every running
-        plan's scene.
-    max_candidates, max_path_poses, max_cloud_points, max_study_draws : the request bounds
-        (:class:`.bounds.RequestBounds`).
-    call_queue_depth : calls the service's DDS reader holds before the planner takes them (a burst beyond
-        it would be dropped unanswered; rclpy's default is 10).
+    """The planner's parameters (config/planner.yaml): each field's description, unit, range and whether a set
+    at run time is applied are its :func:`.parameters.param` (README, Parameters). Zero/empty means "the scene
+    file's value". ``max_plans`` is at most the plan-scene history (:data:`.bounds.PLAN_SCENES`), so every
+    worker has every running plan's scene.
     """
 
-    scene_file: str = ""
-    frame_id: str = ""
-    robot: str = ""
-    steps: int = 0
-    dt: float = 0.0
-    path_duration_s: float = 0.0
-    tumour_radius: float = 0.0
-    always_record: bool = False
-    write_report: bool = True
-    bag_dir: str = "plans"
-    allow_client_bag_dirs: bool = True
-    max_bag_bytes: int = 1 << 30
-    min_free_bytes: int = 1 << 30
-    worker_timeout_s: float = 3.0
-    job_timeout_s: float = 0.0
-    no_worker_timeout_s: float = 10.0
-    scorer_timeout_s: float = 10.0
-    plan_timeout_s: float = 1800.0
-    max_outstanding: int = 3
-    max_attempts: int = 5
-    max_plans: int = 8
-    max_candidates: int = RequestBounds.max_candidates
-    max_path_poses: int = RequestBounds.max_path_poses
-    max_cloud_points: int = RequestBounds.max_cloud_points
-    max_study_draws: int = RequestBounds.max_study_draws
-    call_queue_depth: int = 1000
+    scene_file: str = param("", "scene.json whose settings (robot, tool, gains, dt, steps, seed, weights, grid) "
+                                "are the defaults (\"\" = the built-in scene)")
+    frame_id: str = param("", "frame every scene topic must be in (\"\" = any, as long as they agree)")
+    robot: str = param("", "the arm: a name of the robot registry (core/robots.py), \"\" = the scene file's")
+    steps: int = param(0, "integration steps N of every rollout (0 = the scene file's)", low=0)
+    dt: float = param(0.0, "integration step (0 = the scene file's)", "s", low=0.0)
+    path_duration_s: float = param(0.0, "duration t_o of the planned path (0 = the scene file's)", "s", low=0.0)
+    tumour_radius: float = param(0.0, "tumour radius rho (0 = the radius that encloses the tumour cloud)", "m",
+                                 low=0.0)
+    always_record: bool = param(False, "record every plan, even when the request does not ask", runtime=True)
+    write_report: bool = param(True, "with each recorded plan, write its report next to its bag")
+    bag_dir: str = param("plans", "the recording root: every bag goes inside it")
+    allow_client_bag_dirs: bool = param(True, "a request's bag_dir may name a directory inside the recording root",
+                                        runtime=True)
+    max_bag_bytes: int = param(1 << 30, "a bag's size limit (0 = none)", "bytes", low=0)
+    min_free_bytes: int = param(1 << 30, "free space the recording root's file system keeps (0 = none)", "bytes",
+                                low=0)
+    worker_timeout_s: float = param(3.0, "heartbeat silence after which a worker is gone, its jobs re-assigned",
+                                    "s", low=0.01)
+    job_timeout_s: float = param(0.0, "a job out longer than this is re-assigned (0 = never)", "s", low=0.0)
+    no_worker_timeout_s: float = param(10.0, "fail a plan when no worker has been seen for this long", "s",
+                                       low=0.01, runtime=True)
+    scorer_timeout_s: float = param(10.0, "fail a plan when the scorer has made no progress ranking it this long "
+                                          "after its last result", "s", low=0.01, runtime=True)
+    plan_timeout_s: float = param(1800.0, "fail a plan that takes longer than this in all", "s", low=0.01,
+                                  runtime=True)
+    max_outstanding: int = param(3, "jobs a worker holds at once", low=1)
+    max_attempts: int = param(5, "runs of one candidate before the plan fails naming it (0 = never give up)",
+                              low=0)
+    max_plans: int = param(8, "plans run at once; further calls wait in line (<= the workers' cache_plans)",
+                           low=1, high=PLAN_SCENES)
+    max_candidates: int = param(RequestBounds.max_candidates, "candidates per call (a request's list or grid, or "
+                                "the region topic's points)", low=1, runtime=True)
+    max_path_poses: int = param(RequestBounds.max_path_poses, "poses of the planned path topic", low=1,
+                                runtime=True)
+    max_cloud_points: int = param(RequestBounds.max_cloud_points, "points of each scene cloud", low=1,
+                                  runtime=True)
+    max_study_draws: int = param(RequestBounds.max_study_draws, "study rollouts per call (draws x candidates, "
+                                 "bases x candidates)", low=1, runtime=True)
+    call_queue_depth: int = param(1000, "calls the service's DDS reader holds before the planner takes them",
+                                  low=1)
 
     def __post_init__(self) -> None:
         if self.robot:

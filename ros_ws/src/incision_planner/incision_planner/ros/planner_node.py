@@ -47,7 +47,7 @@ from .messages import (
     scores_ranking,
     set_study_job,
 )
-from .params import declare_parameters
+from .params import declare_parameters, watch_parameters
 from .plan_action import PlanAction
 from .plan_outputs import PlanOutputs, copy_result
 from .runtime import ProgressLog, spin_node
@@ -86,6 +86,7 @@ class PlannerNode(Node):
         self.base_scene = self.config.base_scene(load_scene(self.config.scene_file or BUILTIN_SCENE_DIR))
         self.settings, self.rules = self.base_scene.settings, self.config.intake()
         self.session: Session[RolloutResult, PlanScores] = Session(self.config.session(), result_check)
+        watch_parameters(self, lambda: self.config, self._reconfigure)
         self._lock = threading.Lock()
         self._scene_msgs: dict[str, Any] = {}
         self._scene_cache = SceneCache()  # an unchanged scene: one copy of its clouds for every plan
@@ -101,8 +102,7 @@ class PlannerNode(Node):
         ):
             self.create_subscription(msg_type, topic, callback, qos, callback_group=graph)
         self._jobs_pub = self.create_publisher(RolloutJob, topics.JOBS, topics.STREAM)
-        # Re-sends results the scorer is missing: a worker killed while delivering may have reached the planner
-        # but not the scorer (each reader is served on its own).
+        # Re-sends results the scorer lacks: a worker killed while delivering may have reached the planner only.
         self._results_pub = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
         # This run's session: workers serve it (their heartbeats say so), jobs and results carry it; a replayed
         # bag's jobs and results (another session) are nobody's.
@@ -125,6 +125,10 @@ class PlannerNode(Node):
             f"planner ready: {len(self.base_scene.candidates)} default candidates, {self.settings.steps} steps of "
             f"{self.settings.dt} s, robot {self.settings.chain.robot.model}; service and action {topics.SERVICE}"
         )
+
+    def _reconfigure(self, config: PlannerConfig) -> None:
+        """Parameters set at run time (the others are read only): the request bounds and the verdicts' timeouts."""
+        self.config, self.rules, self.session.config = config, config.intake(), config.session()
 
     # ------------------------------------------------------------------ inputs: fed to the session
     def _scene_callback(self, topic: str) -> Any:
@@ -237,8 +241,7 @@ class PlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    # One thread: every callback is short and the plan calls are coroutines (they await the session's futures);
-    # rclpy's multi-threaded executor rebuilt its wait set about twice per callback, CPU the workers need.
+    # One thread: every callback is short and the plan calls are coroutines (they await the session's futures).
     spin_node(args, PlannerNode, before_destroy=lambda node: node.outputs.close())
 
 if __name__ == "__main__":

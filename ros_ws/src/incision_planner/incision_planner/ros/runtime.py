@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from collections import OrderedDict
@@ -14,18 +15,25 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, Si
 from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 
+from .params import ParameterError
+
 NodeT = TypeVar("NodeT", bound=Node)
 
 
 def spin_node(args: list[str] | None, make_node: Callable[[], NodeT], threads: int = 1,
               before_destroy: Callable[[NodeT], None] | None = None) -> None:
     """``rclpy.init``, build the node, spin it (``threads`` > 1: a multi-threaded executor) until Ctrl-C or
-    shutdown, then ``before_destroy(node)``, destroy it and shut rclpy down."""
+    shutdown, then ``before_destroy(node)``, destroy it and shut rclpy down. A bad parameter value
+    (:class:`.params.ParameterError`) exits 2 with one line on stderr."""
     rclpy.init(args=args)
     node: NodeT | None = None
     executor: SingleThreadedExecutor | MultiThreadedExecutor | None = None
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except ParameterError as error:  # a bad parameter value: one line, no traceback
+            print(f"error: {error}", file=sys.stderr)
+            raise SystemExit(2) from None
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from rclpy.node import Node
 
 from ..core.scene import load_scene
+from ..planning.parameters import param
 from . import topics
 from .params import declare_parameters
 from .runtime import spin_node
@@ -27,8 +28,8 @@ QOS = {topic.name: topic.qos for topic in topics.SCENE_INPUTS}
 class ScenePublisherConfig:
     """scene : the scene directory (scene.json).  candidates : also publish its candidates on /scene/candidates."""
 
-    scene: str = ""
-    candidates: bool = True
+    scene: str = param("", "the scene directory (its scene.json) to publish")
+    candidates: bool = param(True, "also publish the scene's candidates on /scene/candidates")
 
     def __post_init__(self) -> None:
         if not self.scene:

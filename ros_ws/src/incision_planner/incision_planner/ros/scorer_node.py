@@ -25,9 +25,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..core.metrics import CostWeights, weight_defaults
+from ..core.metrics import CostWeights, Weighting, metric_table, weight_defaults
 from ..core.model import CandidateRecord
 from ..planning.handouts import Handouts
+from ..planning.parameters import ParamInfo, param
 from ..planning.scoreboard import ScoreBoard
 from . import topics
 from .messages import (
@@ -38,7 +39,7 @@ from .messages import (
     weights_from_msg,
     weights_to_msg,
 )
-from .params import config_with, declare_parameters
+from .params import ParameterError, config_with, declare_described, declare_parameters
 from .runtime import spin_node
 
 _MAX_ORPHANS_PER_PLAN = 1024
@@ -52,8 +53,9 @@ class ScorerConfig:
     """keep_plans : plans held.  orphan_plans : plans whose results are held while their plan scene has not
     arrived. The weights are parameters too, one per weight of the metric table (see :func:`declare_weights`)."""
 
-    keep_plans: int = 32
-    orphan_plans: int = 4
+    keep_plans: int = param(32, "plans held (their results and rankings), the oldest dropped first", low=1)
+    orphan_plans: int = param(4, "plans whose results are held while their plan scene has not arrived", low=0,
+                              runtime=True)
 
     def __post_init__(self) -> None:
         if self.keep_plans < 1:
@@ -64,11 +66,23 @@ class ScorerConfig:
 
 def declare_weights(node: Node) -> CostWeights:
     """One float parameter per weight of the metric table (default: the table's); the weights they give."""
-    values = {name: node.declare_parameter(name, default).value for name, default in weight_defaults().items()}
+    values = {name: declare_described(node, name, default, weight_info(name)) for name, default in
+              weight_defaults().items()}
     try:
         return CostWeights(**{name: float(value) for name, value in values.items()})
     except (TypeError, ValueError) as error:
-        raise ValueError(f"{node.get_name()} parameters: {error}") from error
+        raise ParameterError(f"{node.get_name()} parameters: {error}") from error
+
+
+def weight_info(name: str) -> ParamInfo:
+    """A weight's meaning, from its row of the metric table: F_f divides by its weights (their unit: the set's
+    squared), F_delta scales by its own (the set's unit)."""
+    metric = next(m for m in metric_table() if m.weight == name)
+    divides = metric.weighting is Weighting.DIVIDE
+    squared = f"({metric.unit})^2" if " " in metric.unit else f"{metric.unit}^2"
+    return ParamInfo(f"weight of {metric.set_name} ({metric.label}) in {metric.term_label}: "
+                     f"{'divides' if divides else 'scales'} it; a set re-scores every plan held",
+                     squared if divides else metric.unit, low=0.0, runtime=True)
 
 
 @dataclass
@@ -113,7 +127,7 @@ class ScorerNode(Node):
     def _split(self, parameters: list[Parameter]) -> tuple[ScorerConfig, CostWeights]:
         """The config and weights with these parameter values (validated)."""
         weights = {p.name: p.value for p in parameters if p.name in self.weights}
-        others = {p.name: p.value for p in parameters if p.name not in self.weights}
+        others = {p.name: p.value for p in parameters if p.name in ScorerConfig.__dataclass_fields__}
         for name, value in weights.items():
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"parameter {name}: expected a number, got {value!r}")

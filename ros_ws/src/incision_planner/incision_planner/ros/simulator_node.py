@@ -31,6 +31,7 @@ from ..core.model import Scene, SimulationSettings
 from ..core.scene import share_clouds
 from ..core.studies.bases import scene_in_base
 from ..core.studies.uncertainty import apply_perturbation
+from ..planning.parameters import param
 from . import topics
 from .messages import (
     failed_result_msg,
@@ -40,7 +41,7 @@ from .messages import (
     point_array,
     rollout_result_to_msg,
 )
-from .params import declare_parameters
+from .params import declare_parameters, watch_parameters
 from .runtime import ProgressLog, spin_node
 from .visualization import trace_markers
 
@@ -62,11 +63,14 @@ class SimulatorConfig:
     scene_wait_s : how long a job waits for its plan scene to arrive.
     cache_plans : plan scenes kept, least recently used dropped first (>= the planner's max_plans)."""
 
-    engine: str = "fast"
-    heartbeat_period_s: float = 0.5
-    publish_joint_states: bool = True
-    scene_wait_s: float = 10.0
-    cache_plans: int = 16
+    engine: str = param("fast", "rollout engine: \"fast\" (compiled) or \"reference\"; a set applies from the next "
+                                "job", runtime=True)
+    heartbeat_period_s: float = param(0.5, "how often the worker tells the planner it is alive", "s", low=0.001)
+    publish_joint_states: bool = param(True, "publish each candidate's trajectory while a reader subscribes or its "
+                                             "plan is recorded (the optimum's always)", runtime=True)
+    scene_wait_s: float = param(10.0, "how long a job waits for its plan scene", "s", low=0.0, runtime=True)
+    cache_plans: int = param(16, "plan scenes kept, least recently used dropped first (>= the planner's max_plans)",
+                             low=1, runtime=True)
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:
@@ -93,6 +97,7 @@ class SimulatorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("simulator", **kwargs)
         self.config: SimulatorConfig = declare_parameters(self, SimulatorConfig)
+        watch_parameters(self, lambda: self.config, self._reconfigure)
         self.worker = self.get_fully_qualified_name()
         self._rollout = rollout_engine(self.config.engine)
         self._scenes: OrderedDict[tuple[str, str], _PlanEntry] = OrderedDict()  # by (session id, plan id)
@@ -125,6 +130,13 @@ class SimulatorNode(Node):
         self._heartbeat()
 
     # ------------------------------------------------------------------ callbacks
+    def _reconfigure(self, config: SimulatorConfig) -> None:
+        """Parameters set at run time: the engine runs from the next job on (the job running keeps its own)."""
+        if config.engine != self.config.engine:
+            self._rollout = rollout_engine(config.engine)
+            self.get_logger().info(f"engine now {config.engine} (from the next job)")
+        self.config = config
+
     def _on_plan_scene(self, msg: PlanScene) -> None:
         with self._scene_ready:
             carried = self._clouds.get((msg.session_id, msg.forbidden_from)) if msg.forbidden_from else None

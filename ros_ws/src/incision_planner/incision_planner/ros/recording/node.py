@@ -35,6 +35,7 @@ from ...bag.cdr import (
 )
 from ...bag.errors import BagError
 from ...bag.writer import BagLimits, BagWriter, message_type_name
+from ...planning.parameters import param
 from .. import topics
 from ..convert import cloud_to_array
 from ..messages import plan_scene_to_core, weights_from_msg
@@ -71,13 +72,17 @@ class RecorderConfig:
         one stops that plan's recording, and its status says so (the planner's parameters of the same names).
     """
 
-    write_report: bool = True
-    quiet_s: float = 0.5
-    max_wait_s: float = 900.0
-    match_wait_s: float = 2.0
-    result_wait_s: float = 30.0
-    max_bag_bytes: int = 0
-    min_free_bytes: int = 0
+    write_report: bool = param(True, "draw each plan's report next to its bag once the bag is closed")
+    quiet_s: float = param(0.5, "a bag closes once its PlanResult is in and its plan has been quiet this long", "s",
+                           low=0.0)
+    max_wait_s: float = param(900.0, "a bag is cut short this long after its PlanResult while its messages still "
+                                     "arrive", "s", low=0.0)
+    match_wait_s: float = param(2.0, "at most this long, a bag's opening waits for its stream readers to match",
+                                "s", low=0.0)
+    result_wait_s: float = param(30.0, "a drained bag still lacking a rollout result is cut short this long after "
+                                       "its PlanResult", "s", low=0.0)
+    max_bag_bytes: int = param(0, "every bag's size limit (0 = none)", "bytes", low=0)
+    min_free_bytes: int = param(0, "free space the bags' file system keeps (0 = none)", "bytes", low=0)
 
     def limits(self) -> BagLimits:
         return BagLimits(max_bytes=self.max_bag_bytes, min_free_bytes=self.min_free_bytes)
