@@ -27,6 +27,7 @@ IMPORTS: dict[str, str] = {
     "sensor_msgs": "sensor_msgs",
     "std_msgs": "std_msgs",
     "visualization_msgs": "visualization_msgs",
+    "diagnostic_msgs": "diagnostic_msgs",
     "rosidl_parser": "rosidl_parser",
     "ament_index_python": "ament_index_python",
     "launch": "launch",

@@ -109,10 +109,10 @@ def test_bad_role_and_worker_count_are_refused() -> None:
 
 # ---- the roles against the nodes' code ----
 
-NODE_MODULES = {
-    topics.PLANNER: ("ros/planner_node.py", "ros/plan_outputs.py"),
-    topics.SIMULATOR: ("ros/simulator_node.py",),
-    topics.SCORER: ("ros/scorer_node.py",),
+NODE_MODULES = {  # ros/diagnostics.py: each of them publishes /diagnostics through it
+    topics.PLANNER: ("ros/planner_node.py", "ros/plan_outputs.py", "ros/diagnostics.py"),
+    topics.SIMULATOR: ("ros/simulator_node.py", "ros/diagnostics.py"),
+    topics.SCORER: ("ros/scorer_node.py", "ros/diagnostics.py"),
 }
 
 

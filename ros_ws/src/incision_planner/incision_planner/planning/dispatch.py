@@ -93,6 +93,11 @@ class Dispatcher:
                     if job.worker is not None and job.assigned_at <= since:
                         job.assigned_at += by
 
+    def heartbeats(self) -> dict[str, float]:
+        """Every worker heard of -> the time of its last heartbeat (the clock of :meth:`heartbeat`)."""
+        with self._lock:
+            return dict(self._heartbeats)
+
     def live_workers(self, now: float) -> list[str]:
         with self._lock:
             return self._live(now)

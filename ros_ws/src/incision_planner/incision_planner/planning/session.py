@@ -305,6 +305,10 @@ class Session(Generic[ResultT, ScoresT]):
     def live_workers(self, now: float) -> list[str]:
         return self.dispatcher.live_workers(now)
 
+    def heartbeat_ages(self, now: float) -> dict[str, float]:
+        """Every worker heard of -> s since its last heartbeat."""
+        return {worker: now - seen for worker, seen in self.dispatcher.heartbeats().items()}
+
     # ------------------------------------------------------------------ plans
     def start(self, plan_id: str, candidates: Candidates, steps: int, now: float,
               on_finish: Callable[[Verdict], None], notes: tuple[str, ...] = ()) -> None:

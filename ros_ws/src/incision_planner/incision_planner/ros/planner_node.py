@@ -36,6 +36,7 @@ from ..planning.session import Intake, Session
 from ..planning.study_driver import StudyDriver
 from . import topics
 from .convert import ReceivedScene, SceneCache, scene_from_msgs
+from .diagnostics import planner_health, publish_diagnostics
 from .messages import (
     make_job,
     own_candidates,
@@ -121,6 +122,7 @@ class PlannerNode(Node):
         self.create_service(PlanIncision, topics.SERVICE, self._on_plan, qos_profile=calls,
                             callback_group=ReentrantCallbackGroup())
         self.plan_action = PlanAction(self, self._plan)
+        publish_diagnostics(self, lambda: planner_health(self))
         self.get_logger().info(
             f"planner ready: {len(self.base_scene.candidates)} default candidates, {self.settings.steps} steps of "
             f"{self.settings.dt} s, robot {self.settings.chain.robot.model}; service and action {topics.SERVICE}"

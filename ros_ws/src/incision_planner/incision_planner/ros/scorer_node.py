@@ -27,10 +27,12 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.metrics import CostWeights, Weighting, metric_table, weight_defaults
 from ..core.model import CandidateRecord
+from ..planning.diagnostics import scorer_status
 from ..planning.handouts import Handouts
 from ..planning.parameters import ParamInfo, param
 from ..planning.scoreboard import ScoreBoard
 from . import topics
+from .diagnostics import publish_diagnostics
 from .messages import (
     point_array,
     record_from_result_msg,
@@ -119,6 +121,8 @@ class ScorerNode(Node):
         self.create_subscription(RolloutResult, topics.RESULTS, self._on_result, topics.RESULTS_QOS)
         self.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
         self.create_subscription(PlannerSession, topics.PLANNER_SESSION, self._on_planner_session, topics.LATCHED)
+        publish_diagnostics(self, lambda: [scorer_status(self.get_fully_qualified_name(), len(self._plans),
+                                                         self.config.keep_plans)])
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.get_logger().info(f"scorer ready, weights {self.weights}")

@@ -9,6 +9,7 @@ a replayed plan bag makes no worker simulate. Rollouts run on a plain thread, so
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 import time
@@ -31,8 +32,10 @@ from ..core.model import Scene, SimulationSettings
 from ..core.scene import share_clouds
 from ..core.studies.bases import scene_in_base
 from ..core.studies.uncertainty import apply_perturbation
+from ..planning.diagnostics import worker_status
 from ..planning.parameters import param
 from . import topics
+from .diagnostics import publish_diagnostics
 from .messages import (
     failed_result_msg,
     job_base,
@@ -124,6 +127,10 @@ class SimulatorNode(Node):
         self.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
         self.create_subscription(PlannerSession, topics.PLANNER_SESSION, self._on_planner_session, topics.LATCHED)
         self.create_timer(self.config.heartbeat_period_s, self._heartbeat)
+        self._jobs_done, self._last_job_at, self._compile = 0, -math.inf, "ready"
+        publish_diagnostics(self, lambda: [worker_status(
+            self.worker, self.config.engine, self._compile, self._jobs_done, time.monotonic() - self._last_job_at,
+            self._busy, self._jobs.qsize())])
         self._thread = threading.Thread(target=self._work, name="rollouts", daemon=True)
         self._thread.start()
         self.get_logger().info(f"worker {self.worker} ready (engine: {self.config.engine})")
@@ -210,13 +217,15 @@ class SimulatorNode(Node):
         if self.config.engine == "fast":
             # Compile (or load from numba's cache) before the first job; heartbeats go on meanwhile and say
             # busy, so the planner queues jobs here instead of thinking they were lost.
-            self._busy = True
+            self._busy, self._compile = True, "compiling"
             try:
                 from ..core.fast import warm_up
 
                 self.get_logger().info(f"fast engine ready in {warm_up():.1f} s")
+                self._compile = "ready"
             except ImportError as error:
                 self.get_logger().warning(f"fast engine unavailable ({error}): using the reference engine")
+                self._compile = "unavailable"
             self._busy = False
         while True:
             job = self._jobs.get()
@@ -263,7 +272,7 @@ class SimulatorNode(Node):
             msg = rollout_result_to_msg(job, self.worker, result)
             msg.header.stamp = self.get_clock().now().to_msg()
             self._results.publish(msg)
-            self._busy = False
+            self._busy, self._jobs_done, self._last_job_at = False, self._jobs_done + 1, time.monotonic()
             how = "its rollout kept from its first run" if kept is not None else f"in {result.elapsed_s:.2f} s"
             self._progress_log.log(self.get_logger(), f"plan {job.plan_id} candidate {job.candidate_id} "
                                    f"{[int(v) for v in job.index]}: {result.outcome.label} {how}")

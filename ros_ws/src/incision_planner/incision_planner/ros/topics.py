@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from incision_msgs_py.action import PlanIncision as PlanIncisionAction
 from incision_msgs_py.msg import (
@@ -47,6 +48,9 @@ ROBOT_DESCRIPTION = "/robot_description"  # std_msgs/String (latched): URDF of r
 SCENE_MARKERS = "/incision_planner/scene_markers"  # visualization_msgs/MarkerArray (latched)
 TRACE_MARKERS = "/incision_planner/trace_markers"  # visualization_msgs/MarkerArray (latched): optimum's trace
 OPTIMAL_JOINT_STATES = "/incision_planner/optimal_joint_states"  # sensor_msgs/JointState: optimum's rollout
+
+# The nodes' health (diagnostic_msgs/DiagnosticArray, 1 Hz): ROS's own topic, absolute whatever the namespace.
+DIAGNOSTICS = "/diagnostics"
 
 # The live planner's session (latched). Never recorded (a control row of TOPICS), so no bag can replay a session.
 PLANNER_SESSION = "/incision_planner/planner_session"  # incision_msgs_py/PlannerSession (latched)
@@ -164,6 +168,8 @@ TOPICS: tuple[Topic, ...] = (
     Topic(PLANNER_SESSION, PlannerSession, LATCHED, publishers=(PLANNER,), subscribers=(SIMULATOR, SCORER),
           recorded=False),
     Topic(RECORDING, RecordingStatus, PLAN_SCENE_QOS, publishers=(RECORDER,), subscribers=(PLANNER, CLIENT),
+          recorded=False),
+    Topic(DIAGNOSTICS, DiagnosticArray, HEARTBEAT, publishers=(PLANNER, SIMULATOR, SCORER), subscribers=(VIEWER,),
           recorded=False),
 )
 SCENE_INPUTS: tuple[Topic, ...] = tuple(t for t in TOPICS if t.scene_input)
