@@ -9,6 +9,7 @@ a replayed plan bag makes no worker simulate. Rollouts run on a plain thread, so
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 import time
@@ -31,7 +32,10 @@ from ..core.model import Scene, SimulationSettings
 from ..core.scene import share_clouds
 from ..core.studies.bases import scene_in_base
 from ..core.studies.uncertainty import apply_perturbation
+from ..planning.diagnostics import worker_status
+from ..planning.parameters import param
 from . import topics
+from .diagnostics import publish_diagnostics
 from .messages import (
     failed_result_msg,
     job_base,
@@ -40,7 +44,7 @@ from .messages import (
     point_array,
     rollout_result_to_msg,
 )
-from .params import declare_parameters
+from .params import declare_parameters, watch_parameters
 from .runtime import ProgressLog, spin_node
 from .visualization import trace_markers
 
@@ -62,11 +66,14 @@ class SimulatorConfig:
     scene_wait_s : how long a job waits for its plan scene to arrive.
     cache_plans : plan scenes kept, least recently used dropped first (>= the planner's max_plans)."""
 
-    engine: str = "fast"
-    heartbeat_period_s: float = 0.5
-    publish_joint_states: bool = True
-    scene_wait_s: float = 10.0
-    cache_plans: int = 16
+    engine: str = param("fast", "rollout engine: \"fast\" (compiled) or \"reference\"; a set applies from the next "
+                                "job", runtime=True)
+    heartbeat_period_s: float = param(0.5, "how often the worker tells the planner it is alive", "s", low=0.001)
+    publish_joint_states: bool = param(True, "publish each candidate's trajectory while a reader subscribes or its "
+                                             "plan is recorded (the optimum's always)", runtime=True)
+    scene_wait_s: float = param(10.0, "how long a job waits for its plan scene", "s", low=0.0, runtime=True)
+    cache_plans: int = param(16, "plan scenes kept, least recently used dropped first (>= the planner's max_plans)",
+                             low=1, runtime=True)
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:
@@ -93,6 +100,7 @@ class SimulatorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("simulator", **kwargs)
         self.config: SimulatorConfig = declare_parameters(self, SimulatorConfig)
+        watch_parameters(self, lambda: self.config, self._reconfigure)
         self.worker = self.get_fully_qualified_name()
         self._rollout = rollout_engine(self.config.engine)
         self._scenes: OrderedDict[tuple[str, str], _PlanEntry] = OrderedDict()  # by (session id, plan id)
@@ -119,12 +127,23 @@ class SimulatorNode(Node):
         self.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
         self.create_subscription(PlannerSession, topics.PLANNER_SESSION, self._on_planner_session, topics.LATCHED)
         self.create_timer(self.config.heartbeat_period_s, self._heartbeat)
+        self._jobs_done, self._last_job_at, self._compile = 0, -math.inf, "ready"
+        publish_diagnostics(self, lambda: [worker_status(
+            self.worker, self.config.engine, self._compile, self._jobs_done, time.monotonic() - self._last_job_at,
+            self._busy, self._jobs.qsize())])
         self._thread = threading.Thread(target=self._work, name="rollouts", daemon=True)
         self._thread.start()
         self.get_logger().info(f"worker {self.worker} ready (engine: {self.config.engine})")
         self._heartbeat()
 
     # ------------------------------------------------------------------ callbacks
+    def _reconfigure(self, config: SimulatorConfig) -> None:
+        """Parameters set at run time: the engine runs from the next job on (the job running keeps its own)."""
+        if config.engine != self.config.engine:
+            self._rollout = rollout_engine(config.engine)
+            self.get_logger().info(f"engine now {config.engine} (from the next job)")
+        self.config = config
+
     def _on_plan_scene(self, msg: PlanScene) -> None:
         with self._scene_ready:
             carried = self._clouds.get((msg.session_id, msg.forbidden_from)) if msg.forbidden_from else None
@@ -198,13 +217,15 @@ class SimulatorNode(Node):
         if self.config.engine == "fast":
             # Compile (or load from numba's cache) before the first job; heartbeats go on meanwhile and say
             # busy, so the planner queues jobs here instead of thinking they were lost.
-            self._busy = True
+            self._busy, self._compile = True, "compiling"
             try:
                 from ..core.fast import warm_up
 
                 self.get_logger().info(f"fast engine ready in {warm_up():.1f} s")
+                self._compile = "ready"
             except ImportError as error:
                 self.get_logger().warning(f"fast engine unavailable ({error}): using the reference engine")
+                self._compile = "unavailable"
             self._busy = False
         while True:
             job = self._jobs.get()
@@ -251,7 +272,7 @@ class SimulatorNode(Node):
             msg = rollout_result_to_msg(job, self.worker, result)
             msg.header.stamp = self.get_clock().now().to_msg()
             self._results.publish(msg)
-            self._busy = False
+            self._busy, self._jobs_done, self._last_job_at = False, self._jobs_done + 1, time.monotonic()
             how = "its rollout kept from its first run" if kept is not None else f"in {result.elapsed_s:.2f} s"
             self._progress_log.log(self.get_logger(), f"plan {job.plan_id} candidate {job.candidate_id} "
                                    f"{[int(v) for v in job.index]}: {result.outcome.label} {how}")
