@@ -67,6 +67,10 @@ class LocalGraph:
     prefix: Sequence[str] = ()
     processes: list[Process] = field(default_factory=list)
 
+    def start_node(self, exe: str, node_name: str, params: Sequence[str]) -> Process:
+        """One more process of the graph: executable ``exe`` as node ``node_name``, with ``params``."""
+        return self._start(exe, node_name, params)
+
     def _start(self, exe: str, node_name: str, params: Sequence[str]) -> Process:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log_path = self.log_dir / f"{node_name}.log"

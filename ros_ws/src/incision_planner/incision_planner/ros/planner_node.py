@@ -50,7 +50,7 @@ from .messages import (
 from .params import declare_parameters
 from .plan_action import PlanAction
 from .plan_outputs import PlanOutputs, copy_result
-from .runtime import ProgressLog, spin_node
+from .runtime import ProgressLog, publish_if_up, spin_node
 
 
 @dataclass(frozen=True)
@@ -178,7 +178,7 @@ class PlannerNode(Node):
             job.publish_optimum, job.session_id = order.optimum, self.session_id
             if order.study_job >= 0 and not set_study_job(job, self.studies.job(order.plan_id, order.study_job)):
                 continue  # its study ended while the order was made
-            self._jobs_pub.publish(job)
+            publish_if_up(self, self._jobs_pub, job)
 
     def _tick(self) -> None:
         """Hand out jobs, apply the session's verdicts, re-send the results the scorer lacks."""
@@ -189,7 +189,7 @@ class PlannerNode(Node):
                 self.get_logger().warning(f"plan {resend.plan_id}: the scorer lacks {len(resend.candidate_ids)} "
                                           f"result(s) {resend.candidate_ids[:10]}: re-sending them")
             for result in resend.results:
-                self._results_pub.publish(result)
+                publish_if_up(self, self._results_pub, result)
 
     # ------------------------------------------------------------------ the call
     def _intake(self, request: PlanIncision.Request) -> tuple[PlanRequest, ReceivedScene]:

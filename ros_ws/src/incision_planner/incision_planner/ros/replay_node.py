@@ -30,6 +30,7 @@ from ..bag.errors import BagError
 from ..bag.reader import bag_info, message_class
 from ..bag.replay import replay_qos, timeline
 from ..bag.writer import TopicRecord
+from .runtime import init, stop_requested
 from .topics import scene_input_of
 
 __all__ = ["BagReplayer", "ReplayOptions", "main", "parse_args", "qos_profile_for"]
@@ -115,7 +116,7 @@ class BagReplayer(Node):
 
     # ------------------------------------------------------------------
     def _ok(self) -> bool:
-        return self.context.ok()
+        return self.context.ok() and not stop_requested()  # SIGINT / SIGTERM: stop between two messages
 
     def _sleep_until(self, deadline: float) -> bool:
         """Sleep until ``deadline`` (monotonic); False if ROS shut down meanwhile."""
@@ -221,7 +222,7 @@ def main(args: list[str] | None = None) -> int:
     """Entry point: ``args`` is a full argv (program name first), default ``sys.argv``."""
     argv = list(sys.argv if args is None else args)
     options = parse_args(remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
+    init(argv)
     node: BagReplayer | None = None
     status = 0
     try:

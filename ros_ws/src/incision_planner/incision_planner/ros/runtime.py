@@ -1,43 +1,92 @@
-"""How every node of the package runs: the ros2/demos pattern, in one place."""
+"""How every node of the package runs: the ros2/demos pattern, in one place, with an orderly stop.
+
+SIGINT and SIGTERM only ask for the stop (:func:`stop_requested`): the executor finishes the callback under
+way and stops, the node closes what it owns (its threads, children, bags), is destroyed, and only then is the
+context shut down, so no callback ever publishes or takes on a context that is gone.
+"""
 
 from __future__ import annotations
 
 import math
+import signal
 import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from typing import TypeVar
+from types import FrameType
+from typing import Any, TypeVar
 
 import rclpy
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.signals import SignalHandlerOptions
 
 NodeT = TypeVar("NodeT", bound=Node)
+
+#: how often (s) a spinning executor looks at the stop flag (a Python signal handler runs only between
+#: bytecodes, never inside the executor's wait)
+STOP_POLL_S = 0.1
+_stop = threading.Event()
+
+
+def _request_stop(signum: int, frame: FrameType | None) -> None:
+    _stop.set()
+
+
+def stop_requested() -> bool:
+    """True once SIGINT or SIGTERM asked this process to stop (after :func:`init`)."""
+    return _stop.is_set()
+
+
+def init(args: list[str] | None) -> None:
+    """``rclpy.init`` without rclpy's signal handlers (they shut the context down under running callbacks):
+    SIGINT and SIGTERM set the stop flag instead. A repeated signal changes nothing (SIGKILL still works)."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _request_stop)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+
+def publish_if_up(node: Node, publisher: Publisher, msg: Any) -> bool:
+    """Publish ``msg`` unless ``node``'s context is shut down (or shuts down meanwhile); False if not sent."""
+    if not node.context.ok():
+        return False
+    try:
+        publisher.publish(msg)
+    except (_rclpy.RCLError, InvalidHandle):
+        if node.context.ok():
+            raise
+        return False
+    return True
 
 
 def spin_node(args: list[str] | None, make_node: Callable[[], NodeT], threads: int = 1,
               before_destroy: Callable[[NodeT], None] | None = None) -> None:
-    """``rclpy.init``, build the node, spin it (``threads`` > 1: a multi-threaded executor) until Ctrl-C or
-    shutdown, then ``before_destroy(node)``, destroy it and shut rclpy down."""
-    rclpy.init(args=args)
+    """:func:`init`, build the node, spin it (``threads`` > 1: a multi-threaded executor) until SIGINT, SIGTERM
+    or shutdown; then stop the executor and wait for its callbacks, ``before_destroy(node)``, destroy the node
+    and shut rclpy down."""
+    init(args)
     node: NodeT | None = None
     executor: SingleThreadedExecutor | MultiThreadedExecutor | None = None
     try:
         node = make_node()
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while not _stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=STOP_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if executor is not None:
-            # spin() has returned, but callbacks it handed to its thread pool may still run: let them finish
-            # before the node they use is destroyed (rclpy's MultiThreadedExecutor does not wait for them)
+            # callbacks handed to the thread pool may still run: let them finish before the node they use is
+            # destroyed (rclpy's MultiThreadedExecutor does not wait for them), then stop the executor
             pool = getattr(executor, "_executor", None)
             if pool is not None:
                 pool.shutdown(wait=True, cancel_futures=True)
+            executor.shutdown(timeout_sec=0)
         if node is not None:
             if before_destroy is not None:
                 before_destroy(node)

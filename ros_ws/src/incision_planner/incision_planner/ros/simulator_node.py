@@ -288,7 +288,14 @@ class SimulatorNode(Node):
             publisher.publish(data)
 
     def stop(self) -> None:
+        """Drop the queued jobs and wait for the rollout under way (its result still goes out) to end."""
+        while True:
+            try:
+                self._jobs.get_nowait()
+            except queue.Empty:
+                break
         self._jobs.put(None)
+        self._thread.join(timeout=60.0)
 
 
 def main(args: list[str] | None = None) -> None:

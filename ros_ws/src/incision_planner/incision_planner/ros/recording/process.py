@@ -24,7 +24,7 @@ def recorder_service(planner_name: str) -> str:
 
 
 class RecorderProcess:
-    """The planner's recorder, a child process: stopped with the planner (SIGINT, then SIGKILL), and killed by
+    """The planner's recorder, a child process: stopped with the planner (SIGTERM, then SIGKILL), and killed by
     the kernel if the planner dies (PR_SET_PDEATHSIG), so a killed planner leaves a bag torn as it was.
 
     Parameters
@@ -43,9 +43,10 @@ class RecorderProcess:
             preexec_fn=_die_with_parent, env=os.environ.copy())
 
     def close_all(self, timeout_s: float = 60.0) -> None:
-        """Stop the recorder: it closes the bags still open and finishes the reports being drawn."""
+        """Stop the recorder: it closes the bags still open and finishes the reports being drawn. SIGTERM, not
+        SIGINT: a recorder still starting (no bag open yet) ends at once, without a KeyboardInterrupt traceback."""
         if self.popen.poll() is None:
-            self.popen.send_signal(signal.SIGINT)
+            self.popen.send_signal(signal.SIGTERM)
             try:
                 self.popen.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
