@@ -20,6 +20,7 @@ import pytest
 from graph_helpers import BackgroundNode, Client, graph_env, private_domain
 from incision_msgs_py.msg import PlanScene, RolloutJob, RolloutResult
 from incision_msgs_py.srv import PlanIncision
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from test_robustness import PLANNER, SCENE, SIMULATOR, STEPS, Feeder, assert_same_answer, log_count, request
 
 from incision_planner.apps.local_graph import LocalGraph, executable
@@ -130,6 +131,17 @@ def test_results_for_jobs_a_worker_was_not_given_are_ignored(live: SafetyGraph) 
         >= 4
 
 
+def bag_messages(bag: Path, topic: str) -> list[bytes]:
+    """The serialized (CDR) messages of ``topic`` in a plan's bag (a directory of MCAP files)."""
+    from mcap.reader import make_reader
+
+    found = []
+    for path in sorted(bag.glob("*.mcap")):
+        with path.open("rb") as f:
+            found += [bytes(message.data) for _, _, message in make_reader(f).iter_messages(topics=[topic])]
+    return found
+
+
 @pytest.mark.graph
 def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph) -> None:
     """Issue 13: every topic of a recorded plan played back into the running graph (its plan scene and jobs
@@ -139,7 +151,14 @@ def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph)
     rollouts = log_count(live.graph, ROLLOUT_LINE, "simulator_1")
     scenes_received = log_count(live.graph, r"received /scene/", "planner")
     assert scenes_received >= 3  # the live scene: forbidden, tumour, path
-    assert rollouts >= 5  # the baseline's 4 candidates and its optimum (at least)
+    assert rollouts >= 1  # the worker's progress lines (rate-limited: not one per rollout)
+    # Every result on the wire during the play must be one of the bag's, byte for byte: a rollout run (or a
+    # job given back) because of the play would be a result of its own (stamped now). Volatile: no history, and
+    # it matches the live publishers (the worker's, the planner's) and the play's (volatile) alike.
+    heard: list[bytes] = []
+    volatile = QoSProfile(depth=256, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    results = live.client.node.create_subscription(RolloutResult, topics.RESULTS, heard.append, volatile, raw=True)
+    assert live.client.spin_until(lambda: results.get_publisher_count() >= 2, 30.0)  # the worker and the planner
     env = {**os.environ, **graph_env(live.domain)}
     played = subprocess.run([str(executable("replay")), str(bag), "--rate", "4", "--wait-subscribers", "1",
                              "--wait-timeout", "3", "--hold", "2"], env=env, capture_output=True, text=True,
@@ -147,6 +166,8 @@ def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph)
     assert played.returncode == 0, played.stderr
     live.client.spin_until(lambda: False, 2.0)  # anything the play started would be under way by now
     live.graph.check_alive()
+    recorded = set(bag_messages(bag, topics.RESULTS))
+    assert recorded and set(heard) <= recorded, f"{len(set(heard) - recorded)} result(s) not the bag's"
     assert log_count(live.graph, ROLLOUT_LINE, "simulator_1") == rollouts
     assert log_count(live.graph, r"received /scene/", "planner") == scenes_received
     assert_same_answer(live.client.call(request(), timeout_s=300), live.baseline)
