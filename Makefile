@@ -16,6 +16,10 @@ PYTEST_ARGS ?=
 COLCON_ARGS ?=
 
 RUN := scripts/with_ros_env.sh
+# The words of an *_ARGS value, given to the program as separate arguments: the value reaches scripts/run_args.py
+# as one single-quoted word and is split there as the shell splits words (quotes honoured), but never run by
+# the recipe's shell, so a `;` in PLAN_ARGS="--bases=0.02,0,0;0,-0.03,0.01" is the program's, not a new command.
+WITH_ARGS = scripts/run_args.py '$(subst ','\'',$(1))'
 
 # The venv is (re)installed when the content of what defines it changes: the stamp's name is its hash, so a
 # checkout that only touches mtimes does not reinstall, and a deleted .venv takes its stamp with it.
@@ -106,7 +110,7 @@ SCENE_BUILD_ARGS ?= --tumour $(CLINICAL_EXAMPLE)/labels.nii.gz:3 --tumour-radius
     --organ $(CLINICAL_EXAMPLE)/labels.nii.gz:2 --registration $(CLINICAL_EXAMPLE)/registration.tfm \
     --path-markups $(CLINICAL_EXAMPLE)/path.mrk.json --candidates-markups $(CLINICAL_EXAMPLE)/ports.mrk.json
 scene-build: setup
-	$(RUN) python -m incision_planner.apps.scene_build build --out $(SCENE_OUT) $(SCENE_BUILD_ARGS)
+	$(RUN) $(call WITH_ARGS,$(SCENE_BUILD_ARGS)) python -m incision_planner.apps.scene_build build --out $(SCENE_OUT)
 
 bench: setup
 	@if [[ -f scripts/bench.py ]]; then \
@@ -121,7 +125,7 @@ CLIENT_ARGS ?=
 GRAPH_DOMAIN = ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-42}
 
 plan: setup
-	$(RUN) python -m incision_planner.cli $(PLAN_ARGS)
+	$(RUN) $(call WITH_ARGS,$(PLAN_ARGS)) python -m incision_planner.cli
 
 graph: setup
 	$(GRAPH_DOMAIN) $(RUN) python scripts/run_graph.py
@@ -131,7 +135,7 @@ scene: setup
 	    --wait-subscribers 1 --hold 1
 
 plan-client: setup
-	$(GRAPH_DOMAIN) $(RUN) ros_ws/install/incision_planner/lib/incision_planner/plan_client $(CLIENT_ARGS)
+	$(GRAPH_DOMAIN) $(RUN) $(call WITH_ARGS,$(CLIENT_ARGS)) ros_ws/install/incision_planner/lib/incision_planner/plan_client
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log out .pytest_cache .ruff_cache
