@@ -4,7 +4,7 @@
 
 Clouds are written as float64 PointCloud2 so a plan of the replayed bag sees exactly the numbers of the
 built-in scene (float32 would round them by ~1e-8 m); the path is the scene's PoseArray of tool-tip poses.
-The messages and the bag come from incision_planner.ros.scene_bag (shared with `incision-scene build`).
+The messages and the bag come from incision_planner.ros.scene_bag (shared with `incision_scene build`).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``--grid X,Y,Z:STEP:I0-I1:J0-J1`` of incision-plan and plan_client: index ranges on either side of the origin."""
+"""``--grid X,Y,Z:STEP:I0-I1:J0-J1`` of incision_plan and plan_client: index ranges on either side of the origin."""
 
 from __future__ import annotations
 

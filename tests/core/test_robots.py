@@ -97,7 +97,7 @@ def test_an_unknown_robot_is_an_error_naming_robot(tmp_path: Path, capsys: pytes
     assert str(error.value) == UNKNOWN
     # the offline plan: the scene's unknown robot as any scene error; the option's as argparse does
     assert cli.main(["--scene", str(tmp_path / "scene"), "--quiet"]) == 2
-    assert capsys.readouterr().err.strip() == f"incision-plan: {UNKNOWN}"
+    assert capsys.readouterr().err.strip() == f"incision_plan: {UNKNOWN}"
     with pytest.raises(SystemExit) as exit_:
         cli.build_parser().parse_args(["--robot", "x"])
     assert exit_.value.code == 2

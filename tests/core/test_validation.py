@@ -359,8 +359,8 @@ def test_the_offline_plan_and_the_service_give_the_same_error(planner: Planner, 
                      "--processes", "1"])
     stderr = capsys.readouterr().err
     assert code == 2, stderr
-    assert stderr.startswith("incision-plan: ") and stderr.count("\n") == 1, stderr
-    offline = stderr.removeprefix("incision-plan: ").rstrip("\n")
+    assert stderr.startswith("incision_plan: ") and stderr.count("\n") == 1, stderr
+    offline = stderr.removeprefix("incision_plan: ").rstrip("\n")
     assert offline.startswith(expected), offline
 
     frame = SCENE.frame_id

@@ -38,8 +38,11 @@ setup(
             "recorder = incision_planner.ros.recording.node:main",
             "rescore = incision_planner.apps.rescore:main",
             "plan_client = incision_planner.apps.plan_client:main",
-            "incision-plan = incision_planner.apps.plan:main",
+            "incision_plan = incision_planner.apps.plan:main",
             "scene_publisher = incision_planner.ros.scene_publisher_node:main",
+            "incision_scene = incision_planner.apps.scene_build:main",
+            # The 0.1 names, kept for one release (CHANGELOG.rst: 0.2.0 removes nothing, 0.3.0 removes them).
+            "incision-plan = incision_planner.apps.plan:main",
             "incision-scene = incision_planner.apps.scene_build:main",
         ],
     },

@@ -1,4 +1,4 @@
-"""Offline plan: ``incision-plan`` / ``python -m incision_planner.cli``.
+"""Offline plan: ``incision_plan`` / ``python -m incision_planner.cli``.
 
 Plans the built-in nephrectomy scene (or a scene directory), prints a table of every candidate with the optimum
 marked, and optionally writes the plan as JSON. No ROS needed.
@@ -53,7 +53,7 @@ def parse_grid(text: str) -> CandidateGrid:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="incision-plan", description=__doc__)
+    parser = argparse.ArgumentParser(prog="incision_plan", description=__doc__)
     parser.add_argument("--scene", type=Path, default=BUILTIN_SCENE_DIR, help="scene directory (scene.json)")
     parser.add_argument("--json", type=Path, help="write the plan as JSON to this file")
     parser.add_argument("--processes", type=int, default=default_processes(), help="worker processes")
@@ -289,14 +289,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scene = scene_from_args(args)
         for note in validate_scene(scene):  # the service's rules and texts; a SceneInputError is a ValueError
-            print(f"incision-plan: {note}", file=sys.stderr)
+            print(f"incision_plan: {note}", file=sys.stderr)
         model = perturbation_model(args) if args.uncertainty else None
         factors = factor_range(args.weight_sensitivity) if args.weight_sensitivity else None
         bases = base_grid(read_bases(args.bases)) if args.bases else None
         if args.refine and (model or bases):
             raise ValueError("--refine: not with --uncertainty or --bases (their draws are of the grid's candidates)")
     except (ValueError, FileNotFoundError) as error:
-        print(f"incision-plan: {error}", file=sys.stderr)
+        print(f"incision_plan: {error}", file=sys.stderr)
         return 2
 
     def progress(done: int, total: int, elapsed: float) -> None:

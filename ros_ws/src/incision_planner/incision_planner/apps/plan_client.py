@@ -7,7 +7,7 @@
 
 ``--action`` sends the call as a goal of the PlanIncision action instead: the plan's progress is printed as it
 comes, and Ctrl-C (SIGINT) cancels the goal (the planner stops the plan and frees its workers) and prints
-what was cancelled. The studies' flags are the offline plan's (``incision-plan --help``); their lines are
+what was cancelled. The studies' flags are the offline plan's (``incision_plan --help``); their lines are
 printed the same way.
 """
 

@@ -1,7 +1,7 @@
-"""``incision-scene build``: a scene directory (scene.json + .npy, what ``--scene`` reads) and a scene bag from
+"""``incision_scene build``: a scene directory (scene.json + .npy, what ``--scene`` reads) and a scene bag from
 clinical files: label maps, meshes, point clouds, Slicer markups, a registration.
 
-    incision-scene build --out DIR --tumour FILE[:LABEL] [--forbidden FILE[:LABEL] ...] [--organ FILE[:LABEL]]
+    incision_scene build --out DIR --tumour FILE[:LABEL] [--forbidden FILE[:LABEL] ...] [--organ FILE[:LABEL]]
         [--body FILE[:LABEL]] [--registration FILE] [--path-markups FILE | --path-csv FILE | --path-tilt DEG ...]
         [--candidates-markups FILE | --candidates-on-body STEP [--candidates-region BOX] | --grid ...]
 
@@ -23,7 +23,7 @@ from .plan import parse_grid
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="incision-scene", description=__doc__,
+    parser = argparse.ArgumentParser(prog="incision_scene", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
     build = commands.add_parser("build", help="build a scene directory and a scene bag from clinical files")
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = build_scene(spec)
     except (SceneInputError, ValueError, OSError) as error:
-        print(f"incision-scene build: {error}", file=sys.stderr)
+        print(f"incision_scene build: {error}", file=sys.stderr)
         return 2
     record = dict(result.record)
     if result.body is not None:

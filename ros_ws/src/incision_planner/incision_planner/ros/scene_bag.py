@@ -1,5 +1,5 @@
 """A scene's topic messages (the latched scene inputs of :mod:`.topics`), published by the scene publisher node
-and written as a scene bag (``scripts/make_scene_bag.py``, ``incision-scene build``)."""
+and written as a scene bag (``scripts/make_scene_bag.py``, ``incision_scene build``)."""
 
 from __future__ import annotations
 

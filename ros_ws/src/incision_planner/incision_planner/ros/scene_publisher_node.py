@@ -1,5 +1,5 @@
 """Scene publisher: a scene directory on the latched scene topics (the stand-in for a hospital's perception
-pipeline, or the output of ``incision-scene build``).
+pipeline, or the output of ``incision_scene build``).
 
     ros2 run incision_planner scene_publisher --ros-args -p scene:=DIR [-p candidates:=true]
 
