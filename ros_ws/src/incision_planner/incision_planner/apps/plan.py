@@ -26,9 +26,10 @@ from ..core.robots import ROBOTS
 from ..core.scene import BUILTIN_SCENE_DIR, apply_overrides, load_scene
 from ..core.scene_checks import validate_scene
 from ..core.search import default_processes, plan_scene, run_rollouts
-from ..core.studies.bases import base_grid, run_bases
+from ..core.studies.bases import BasePose, base_grid, run_bases
 from ..core.studies.uncertainty import PerturbationModel, run_uncertainty
 from ..core.studies.weights import check_factor_range, weight_sensitivity
+from .progress import Progress
 
 _INDEX_RANGE = re.compile(r"\s*(-?\d+)\s*-\s*(-?\d+)\s*")  # "I0-I1", either end may be negative: "-3--1"
 
@@ -299,18 +300,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"incision_plan: {error}", file=sys.stderr)
         return 2
 
-    def progress(done: int, total: int, elapsed: float) -> None:
-        if args.quiet:
-            return
-        remaining = elapsed / done * (total - done)
-        print(f"[{done}/{total}] {elapsed:6.1f} s elapsed, ~{remaining:5.1f} s left", file=sys.stderr, flush=True)
+    with Progress("rollouts", quiet=args.quiet) as progress:  # a bar per run on a terminal, else a few lines
+        return _plan(args, scene, model, factors, bases, progress)
 
+
+def _plan(args: argparse.Namespace, scene: Scene, model: PerturbationModel | None, factors: tuple[float, float] | None,
+          bases: tuple[BasePose, ...] | None, progress: Progress) -> int:
+    """The plan and its studies of ``main``'s checked arguments; prints them, writes the files asked for."""
     started = time.perf_counter()
     print(
         f"planning {scene.name}: {len(scene.candidates)} candidates x {scene.settings.steps} steps "
         f"on {args.processes} process(es), {args.engine} engine", file=sys.stderr, flush=True,
     )
     plan = plan_scene(scene, rollout=rollout_engine(args.engine), processes=args.processes, progress=progress)
+    progress.close()
     refinement = None
     if args.refine:
         plan, refinement = refine(scene, plan, scene.grid, rollout=rollout_engine(args.engine),  # type: ignore[arg-type]
@@ -331,6 +334,7 @@ def main(argv: list[str] | None = None) -> int:
                                                                                   factors)]
     if bases is not None:
         studies["bases"] = run_bases(scene, bases, run=run).to_json()
+    progress.close()
     if studies:
         plan_json = with_studies(plan_json, **studies)
     print(format_table(plan_json))

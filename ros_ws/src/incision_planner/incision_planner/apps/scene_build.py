@@ -20,6 +20,7 @@ from ..core.clinical.build import BuildSpec, Source, build_scene
 from ..core.scene import write_scene
 from ..core.validation import SceneInputError
 from .plan import parse_grid
+from .progress import Progress
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -81,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         spacing_mm=args.spacing_mm, base_scene=args.base_scene, name=args.name,
     )
     try:
-        result = build_scene(spec)
+        with Progress("scene build", lines=1) as progress:  # a bar on a terminal; else its last line only
+            result = build_scene(spec, progress)
     except (SceneInputError, ValueError, OSError) as error:
         print(f"incision_scene build: {error}", file=sys.stderr)
         return 2

@@ -9,6 +9,8 @@ mix-ups, open meshes where a normal or an inside is needed).
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -182,8 +184,9 @@ def _path(spec: BuildSpec, registration: Registration, centre: NDArray[np.float6
                                 f"{spec.path_tilt_deg} deg to the plane, {spec.path_poses} poses"}
 
 
-def build_scene(spec: BuildSpec) -> BuildResult:
+def build_scene(spec: BuildSpec, progress: Callable[[int, int, float, str], None] | None = None) -> BuildResult:
     """Read, convert, sample and check every input of ``spec``; the scene is in the base frame, metres.
+    ``progress(done, total, elapsed_s, step)`` after each step (a surface read and sampled, the path, the checks).
 
     Raises
     ------
@@ -197,6 +200,14 @@ def build_scene(spec: BuildSpec) -> BuildResult:
     if not 0 < spec.spacing_mm < d_c_mm:
         raise SceneInputError("spacing_mm", f"{spec.spacing_mm} mm: must be > 0 and below d_c = {d_c_mm:g} mm, or a "
                                             "link could pass between samples unseen")
+    started, steps = time.perf_counter(), [0]
+    total = len(spec.forbidden) + 3 + (spec.organ is not None) + (spec.body is not None)
+
+    def step(done_what: str) -> None:
+        steps[0] += 1
+        if progress is not None:
+            progress(steps[0], total, time.perf_counter() - started, done_what)
+
     registration = read_registration(spec.registration)
     record: dict[str, Any] = {"registration": registration.as_json(), "spacing_mm": spec.spacing_mm,
                               "forbidden": [], "frame": f"{base.frame_id}, metres"}
@@ -212,6 +223,7 @@ def build_scene(spec: BuildSpec) -> BuildResult:
             record["forbidden"].append({"name": source.name, **record_entry})
         else:
             record[what] = record_entry
+        step(f"{source.name or what} sampled")
         return _to_base(surface, registration), registration.apply(samples.points)
 
     forbidden = [sampled(source, "forbidden")[1] for source in spec.forbidden]
@@ -230,6 +242,7 @@ def build_scene(spec: BuildSpec) -> BuildResult:
         body_mesh = _closed_mesh(body_surface, "body", spec.body)
         body = (np.asarray(body_mesh.vertices, dtype=float), np.asarray(body_mesh.faces, dtype=np.int64))
     poses, record["path"] = _path(spec, registration, centre, radius, organ_mesh)
+    step("path")
     grid = spec.grid
     if spec.candidates_markups is not None:
         markups = read_markups(spec.candidates_markups, ("Fiducial",))
@@ -252,4 +265,5 @@ def build_scene(spec: BuildSpec) -> BuildResult:
                     tumour_cloud=tumour_points, kidney_cloud=organ_points, path_poses=poses,
                     duration=spec.duration_s, candidates=candidates, grid=grid)
     record["notes"] = validate_scene(scene)
+    step("checked")
     return BuildResult(scene=scene, body=body, record=record)
