@@ -18,10 +18,13 @@ WORKDIR /src
 
 # The venv first, from exactly the files that define it (the Makefile's SETUP_INPUTS), so that a source change
 # reuses this layer; `make venv` names its stamp by their hash, so the `make setup` below keeps the venv.
+# The runtime requirements only (build and run the nodes); --build-arg REQUIREMENTS=requirements/dev.txt adds
+# the test and lint tools, for `make test` in the container.
+ARG REQUIREMENTS=requirements/runtime.txt
 COPY Makefile ./
-COPY requirements/requirements.txt requirements/constraints.txt requirements/
+COPY requirements/runtime.txt requirements/dev.txt requirements/constraints.txt requirements/
 COPY scripts/setup_venv.sh scripts/fix_wheel_cmake_paths.py scripts/
-RUN make venv
+RUN make venv REQUIREMENTS="$REQUIREMENTS"
 
 # Everything else (the root .dockerignore keeps .venv, build outputs and out/ of the host away).
 COPY . .

@@ -37,6 +37,7 @@ IMPORTS: dict[str, str] = {
     "numpy": "python3-numpy",
     "yaml": "python3-yaml",
     "matplotlib": "python3-matplotlib",
+    "tqdm": "python3-tqdm",  # the apps' progress bars (apps/progress.py)
     "numba": "python3-numba",
     "fcl": "python-fcl-pip",  # collision checking (pip python-fcl; depends on libfcl-dev)
     "trimesh": "python3-trimesh-pip",  # clinical meshes and PLY clouds
@@ -53,13 +54,14 @@ RESOURCES: dict[str, str] = {
     "python3-example-robot-data-pip": "the Panda URDF, found on sys.path by core/robots.py",
 }
 
-# Runtime requirements of requirements/requirements.txt (pip distribution names, PEP 503-normalised) -> the
+# Runtime requirements of requirements/runtime.txt (pip distribution names, PEP 503-normalised) -> the
 # rosdep key that provides them in a full ROS install.
 DISTRIBUTIONS: dict[str, str] = {
     "pin": "pinocchio",
     "numpy": "python3-numpy",
     "pyyaml": "python3-yaml",
     "matplotlib": "python3-matplotlib",
+    "tqdm": "python3-tqdm",
     "numba": "python3-numba",
     "llvmlite": "python3-numba",  # numba's compiler backend: comes with it
     "scipy": "python3-scipy",
@@ -81,6 +83,7 @@ ROSDISTRO_UBUNTU: dict[str, tuple[str, str]] = {
     "python3-numpy": ("apt", "python3-numpy"),
     "python3-yaml": ("apt", "python3-yaml"),
     "python3-matplotlib": ("apt", "python3-matplotlib"),
+    "python3-tqdm": ("apt", "python3-tqdm"),
     "python3-numba": ("apt", "python3-numba"),
     "python3-skimage": ("apt", "python3-skimage"),
     "python3-scipy": ("apt", "python3-scipy"),

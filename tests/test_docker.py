@@ -25,13 +25,14 @@ ROOT = Path(__file__).resolve().parent.parent
 DOCKER = ROOT / "docker"
 PIP_IMAGE = DOCKER / "Dockerfile"
 ROS_IMAGE = DOCKER / "Dockerfile.ros"
-REQUIREMENTS = ROOT / "requirements" / "requirements.txt"
+RUNTIME = ROOT / "requirements" / "runtime.txt"  # what the images install
+DEV = ROOT / "requirements" / "dev.txt"  # runtime.txt and the test and lint tools (`make setup`)
 CONSTRAINTS = ROOT / "requirements" / "constraints.txt"
 
 # Build tools the ROS image takes from the ROS distribution (apt) instead of PyPI, and the apt package.
 FROM_APT = {"catkin-pkg": "python3-catkin-pkg", "colcon-common-extensions": "python3-colcon-common-extensions"}
 # Test and lint tools: the ROS image is a runtime image, the suite runs in the pip image.
-DEV_ONLY = {"pytest", "hypothesis", "ruff", "mypy", "types-pyyaml", "rosbags"}  # lint and test tools
+DEV_ONLY = {"pytest", "hypothesis", "ruff", "mypy", "types-pyyaml", "rosbags", "jsonschema"}  # lint and test tools
 VENV = "/opt/incision/venv"
 # package.xml dependencies that ros:jazzy-ros-base ships (REP 2001 ros_core / ros_base).
 IN_ROS_BASE = {"rclpy", "builtin_interfaces", "rosidl_default_runtime", "ament_cmake", "python3-pytest"}
@@ -212,6 +213,46 @@ def test_parsers_on_known_text(tmp_path: Path) -> None:
     assert parse_pins(requirements) == {"ros-jazzy-rclpy": "7.1.6", "pyyaml": "6.0.4"}
 
 
+# ---- the requirement files ----
+
+def requirement_options(path: Path) -> list[list[str]]:
+    """The option lines (-r FILE, -c FILE) of a requirements file, tokenised."""
+    lines = [raw.split("#", 1)[0].strip() for raw in path.read_text().splitlines()]
+    return [line.split() for line in lines if line.startswith("-")]
+
+
+def test_runtime_and_dev_requirements_split_under_one_constraints_file() -> None:
+    """runtime.txt: what the nodes need (no test or lint tool); dev.txt: runtime.txt and those tools; both
+    constrained by constraints.txt, which pins each of them at the same version; requirements.txt (kept for one
+    release) names dev.txt; `make setup` installs dev.txt, the images runtime.txt only."""
+    runtime, dev, constraints = parse_pins(RUNTIME), parse_pins(DEV), parse_pins(CONSTRAINTS)
+    assert ["-c", "constraints.txt"] in requirement_options(RUNTIME)
+    assert ["-r", "runtime.txt"] in requirement_options(DEV) and ["-c", "constraints.txt"] in requirement_options(DEV)
+    assert requirement_options(ROOT / "requirements" / "requirements.txt") == [["-r", "dev.txt"]]
+    assert set(dev) == DEV_ONLY and not set(runtime) & DEV_ONLY
+    assert runtime["tqdm"] == "4.70.1" and dev["jsonschema"] == "4.26.0"
+    for name, version in {**runtime, **dev}.items():
+        assert constraints.get(name) == version, f"{name}=={version}: constraints.txt has {constraints.get(name)}"
+    for name, version in {"attrs": "26.1.0", "jsonschema-specifications": "2025.9.1", "referencing": "0.37.0",
+                          "rpds-py": "2026.9.1"}.items():  # jsonschema's own requirements
+        assert constraints.get(name) == version, name
+    assert makefile_variable("REQUIREMENTS") == "requirements/dev.txt"
+    assert 'requirements="${REQUIREMENTS:-requirements/dev.txt}"' in (ROOT / "scripts" / "setup_venv.sh").read_text()
+
+
+def test_both_images_install_the_runtime_requirements_only(pip_image: list[Instruction],
+                                                           ros_image: list[Instruction]) -> None:
+    args = dict(a.split("=", 1) for a in only(pip_image, "ARG"))
+    assert args.get("REQUIREMENTS") == "requirements/runtime.txt"
+    runs = [tokens for run in only(pip_image, "RUN") for tokens in shell_commands(run)]
+    assert ["make", "venv", "REQUIREMENTS=$REQUIREMENTS"] in runs  # the ARG, not the Makefile's dev.txt default
+    ros_copies = [source for args in only(ros_image, "COPY") for source in shlex.split(args)[:-1]]
+    assert "requirements/runtime.txt" in ros_copies
+    assert not {"requirements/dev.txt", "requirements/requirements.txt"} & set(ros_copies)
+    pinned = {name for install in pip_installs(ros_image) for name in install.pins}
+    assert not pinned & DEV_ONLY, f"test tools in the ROS image: {pinned & DEV_ONLY}"
+
+
 # ---- the pip image ----
 
 def test_pip_image_is_the_makefile_set_up(pip_image: list[Instruction]) -> None:
@@ -232,14 +273,14 @@ def test_pip_image_is_the_makefile_set_up(pip_image: list[Instruction]) -> None:
     assert ["setup"] in make_runs
     assert exec_form(only(pip_image, "CMD")[0]) == ["make", "demo"]
     makefile = (ROOT / "Makefile").read_text()
-    for target in {t for args in make_runs for t in args} | {"demo"}:
+    for target in {t for args in make_runs for t in args if "=" not in t} | {"demo"}:
         assert re.search(rf"^{target}:", makefile, re.MULTILINE), f"Makefile has no target {target}"
 
 
 def test_pip_image_installs_from_the_same_requirement_files(pip_image: list[Instruction]) -> None:
     """Every set-up input of the Makefile is copied before the venv is made, and none is docker-ignored."""
     inputs = makefile_variable("SETUP_INPUTS").split()
-    assert "requirements/requirements.txt" in inputs and "requirements/constraints.txt" in inputs
+    assert {"requirements/runtime.txt", "requirements/dev.txt", "requirements/constraints.txt"} <= set(inputs)
     copied: set[str] = set()
     order = [(i.keyword, i.args) for i in pip_image]
     venv_at = next(k for k, (kw, args) in enumerate(order) if kw == "RUN" and "make venv" in args)
@@ -284,13 +325,13 @@ def is_ignored(relative: str, patterns: list[str]) -> bool:
 
 def test_ros_image_provides_every_runtime_requirement_as_rosdep_does(ros_image: list[Instruction]) -> None:
     """Each runtime requirement comes from its rosdep key's resolution: an apt package, or pip at its pin."""
-    requirements = parse_pins(REQUIREMENTS)
+    requirements = parse_pins(RUNTIME)
     constraints = parse_pins(CONSTRAINTS)
     needed = {
         name: version for name, version in requirements.items()
         if not name.startswith("ros-jazzy-") and name not in FROM_APT and name not in DEV_ONLY
     }
-    assert {"pin", "example-robot-data", "python-fcl", "numpy", "mcap", "matplotlib"} <= set(needed)
+    assert {"pin", "example-robot-data", "python-fcl", "numpy", "mcap", "matplotlib", "tqdm"} <= set(needed)
     unmapped = sorted(set(needed) - set(DISTRIBUTIONS))
     assert not unmapped, f"requirements without a rosdep key in tests/rosdep_keys.py DISTRIBUTIONS: {unmapped}"
     apt = apt_packages(ros_image)
