@@ -1,4 +1,4 @@
-"""Offline plan: ``incision-plan`` / ``python -m incision_planner.cli``.
+"""Offline plan: ``incision_plan`` / ``python -m incision_planner.cli``.
 
 Plans the built-in nephrectomy scene (or a scene directory), prints a table of every candidate with the optimum
 marked, and optionally writes the plan as JSON. No ROS needed.
@@ -26,9 +26,10 @@ from ..core.robots import ROBOTS
 from ..core.scene import BUILTIN_SCENE_DIR, apply_overrides, load_scene
 from ..core.scene_checks import validate_scene
 from ..core.search import default_processes, plan_scene, run_rollouts
-from ..core.studies.bases import base_grid, run_bases
+from ..core.studies.bases import BasePose, base_grid, run_bases
 from ..core.studies.uncertainty import PerturbationModel, run_uncertainty
 from ..core.studies.weights import check_factor_range, weight_sensitivity
+from .progress import Progress
 
 _INDEX_RANGE = re.compile(r"\s*(-?\d+)\s*-\s*(-?\d+)\s*")  # "I0-I1", either end may be negative: "-3--1"
 
@@ -53,7 +54,7 @@ def parse_grid(text: str) -> CandidateGrid:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="incision-plan", description=__doc__)
+    parser = argparse.ArgumentParser(prog="incision_plan", description=__doc__)
     parser.add_argument("--scene", type=Path, default=BUILTIN_SCENE_DIR, help="scene directory (scene.json)")
     parser.add_argument("--json", type=Path, help="write the plan as JSON to this file")
     parser.add_argument("--processes", type=int, default=default_processes(), help="worker processes")
@@ -289,28 +290,30 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scene = scene_from_args(args)
         for note in validate_scene(scene):  # the service's rules and texts; a SceneInputError is a ValueError
-            print(f"incision-plan: {note}", file=sys.stderr)
+            print(f"incision_plan: {note}", file=sys.stderr)
         model = perturbation_model(args) if args.uncertainty else None
         factors = factor_range(args.weight_sensitivity) if args.weight_sensitivity else None
         bases = base_grid(read_bases(args.bases)) if args.bases else None
         if args.refine and (model or bases):
             raise ValueError("--refine: not with --uncertainty or --bases (their draws are of the grid's candidates)")
     except (ValueError, FileNotFoundError) as error:
-        print(f"incision-plan: {error}", file=sys.stderr)
+        print(f"incision_plan: {error}", file=sys.stderr)
         return 2
 
-    def progress(done: int, total: int, elapsed: float) -> None:
-        if args.quiet:
-            return
-        remaining = elapsed / done * (total - done)
-        print(f"[{done}/{total}] {elapsed:6.1f} s elapsed, ~{remaining:5.1f} s left", file=sys.stderr, flush=True)
+    with Progress("rollouts", quiet=args.quiet) as progress:  # a bar per run on a terminal, else a few lines
+        return _plan(args, scene, model, factors, bases, progress)
 
+
+def _plan(args: argparse.Namespace, scene: Scene, model: PerturbationModel | None, factors: tuple[float, float] | None,
+          bases: tuple[BasePose, ...] | None, progress: Progress) -> int:
+    """The plan and its studies of ``main``'s checked arguments; prints them, writes the files asked for."""
     started = time.perf_counter()
     print(
         f"planning {scene.name}: {len(scene.candidates)} candidates x {scene.settings.steps} steps "
         f"on {args.processes} process(es), {args.engine} engine", file=sys.stderr, flush=True,
     )
     plan = plan_scene(scene, rollout=rollout_engine(args.engine), processes=args.processes, progress=progress)
+    progress.close()
     refinement = None
     if args.refine:
         plan, refinement = refine(scene, plan, scene.grid, rollout=rollout_engine(args.engine),  # type: ignore[arg-type]
@@ -331,6 +334,7 @@ def main(argv: list[str] | None = None) -> int:
                                                                                   factors)]
     if bases is not None:
         studies["bases"] = run_bases(scene, bases, run=run).to_json()
+    progress.close()
     if studies:
         plan_json = with_studies(plan_json, **studies)
     print(format_table(plan_json))

@@ -1,7 +1,7 @@
-"""``incision-scene build``: a scene directory (scene.json + .npy, what ``--scene`` reads) and a scene bag from
+"""``incision_scene build``: a scene directory (scene.json + .npy, what ``--scene`` reads) and a scene bag from
 clinical files: label maps, meshes, point clouds, Slicer markups, a registration.
 
-    incision-scene build --out DIR --tumour FILE[:LABEL] [--forbidden FILE[:LABEL] ...] [--organ FILE[:LABEL]]
+    incision_scene build --out DIR --tumour FILE[:LABEL] [--forbidden FILE[:LABEL] ...] [--organ FILE[:LABEL]]
         [--body FILE[:LABEL]] [--registration FILE] [--path-markups FILE | --path-csv FILE | --path-tilt DEG ...]
         [--candidates-markups FILE | --candidates-on-body STEP [--candidates-region BOX] | --grid ...]
 
@@ -20,10 +20,11 @@ from ..core.clinical.build import BuildSpec, Source, build_scene
 from ..core.scene import write_scene
 from ..core.validation import SceneInputError
 from .plan import parse_grid
+from .progress import Progress
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="incision-scene", description=__doc__,
+    parser = argparse.ArgumentParser(prog="incision_scene", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
     build = commands.add_parser("build", help="build a scene directory and a scene bag from clinical files")
@@ -81,9 +82,10 @@ def main(argv: list[str] | None = None) -> int:
         spacing_mm=args.spacing_mm, base_scene=args.base_scene, name=args.name,
     )
     try:
-        result = build_scene(spec)
+        with Progress("scene build", lines=1) as progress:  # a bar on a terminal; else its last line only
+            result = build_scene(spec, progress)
     except (SceneInputError, ValueError, OSError) as error:
-        print(f"incision-scene build: {error}", file=sys.stderr)
+        print(f"incision_scene build: {error}", file=sys.stderr)
         return 2
     record = dict(result.record)
     if result.body is not None:
