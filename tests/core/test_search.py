@@ -139,7 +139,7 @@ def test_cli_writes_the_table_and_json(tmp_path: Path) -> None:
         env={"PYTHONPATH": str(ROOT / "ros_ws/src/incision_planner"), "PATH": "/usr/bin:/bin"},
     )
     assert result.returncode == 0, result.stderr
-    assert "optimal incision" in result.stdout and "[4/4]" in result.stderr
+    assert "optimal incision" in result.stdout and "rollouts: 4/4 (100 %)" in result.stderr  # no bar: no TTY
     data = json.loads(out.read_text())
     assert len(data["candidates"]) == 4 and data["settings"]["steps"] == 20
     marked = [line for line in result.stdout.splitlines() if line.startswith("*")]
