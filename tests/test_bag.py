@@ -824,17 +824,26 @@ def test_plan_bags_keep_the_scene_inputs_under_their_own_names() -> None:
     from incision_planner.ros.replay_node import parse_args
 
     inputs = {t.name for t in topics.SCENE_INPUTS}
-    assert inputs == {"/scene/forbidden", "/scene/tumour", "/scene/path", "/scene/candidates"}
-    for topic in topics.RECORDED:
-        name = topics.bag_topic(topic.name)
-        if topic.name in inputs:
-            assert name == "/incision_planner/input" + topic.name
-        else:
-            assert name == topic.name
-        assert topics.scene_input_of(name) == (topic.name if topic.name in inputs else None)
-        assert topics.scene_input_of(topic.name) == (topic.name if topic.name in inputs else None)  # a scene bag
-    # no recorded name is a topic any node of the live graph subscribes to as a scene input
-    assert not {topics.bag_topic(t.name) for t in topics.RECORDED} & inputs
+    assert inputs == {"scene/forbidden", "scene/tumour", "scene/path", "scene/candidates"}  # relative
+    for namespace in ("/", "/or2", "/site/or2"):
+        prefix = namespace.rstrip("/")
+        for topic in topics.RECORDED:
+            name = topics.bag_topic(topic.name, namespace)
+            if topic.name in inputs:
+                assert name == f"{prefix}/incision_planner/input/{topic.name}"
+            else:
+                assert name == f"{prefix}/{topic.name}"
+            assert topics.scene_input_of(name) == (topic.name if topic.name in inputs else None)
+            assert topics.relative_of(name) == topics.recorded_name(topic.name)  # whatever the bag's namespace
+            # a scene bag's own topic
+            assert topics.scene_input_of(f"{prefix}/{topic.name}") == (topic.name if topic.name in inputs else None)
+        # no recorded name is a topic any node of the live graph subscribes to as a scene input
+        assert not {topics.bag_topic(t.name, namespace) for t in topics.RECORDED} & {
+            topics.qualified(name, namespace) for name in inputs}
+    # in the root namespace, the names of before namespaces (old bags replay unchanged)
+    assert topics.bag_topic(topics.SCENE_PATH) == "/incision_planner/input/scene/path"
+    assert topics.bag_topic(topics.ROBOT_DESCRIPTION) == "/robot_description"
+    assert topics.relative_of("/tf") is None and topics.qualified("/tf", "/or2") == "/tf"
     assert parse_args(["bag", "--scene"]).scene and parse_args(["bag"]).scene is False
     with pytest.raises(SystemExit):
         parse_args(["bag", "--scene", "--topics", "/scene/path"])

@@ -430,5 +430,6 @@ def test_readme_commands_name_what_exists() -> None:
                         .read_text(), re.MULTILINE)
     srv = ROOT / "ros_ws/src/incision_msgs_py/srv/PlanIncision.srv"
     assert service and srv.is_file() and re.search(r"^bool record\b", srv.read_text(), re.MULTILINE)
-    assert f'ros2 service call {service.group(1)} incision_msgs_py/srv/PlanIncision "{{record: true}}"' in readme
+    # the service's name in the root namespace (the table's names are relative: topics.py)
+    assert f'ros2 service call /{service.group(1)} incision_msgs_py/srv/PlanIncision "{{record: true}}"' in readme
     assert "ros2 bag play bags/nephrectomy_scene" in readme

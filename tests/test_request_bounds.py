@@ -109,7 +109,7 @@ def test_bounds_must_be_positive() -> None:
 
 
 def test_planner_yaml_states_the_bounds_with_the_code_defaults() -> None:
-    params = yaml.safe_load(CONFIG.read_text())["planner"]["ros__parameters"]
+    params = yaml.safe_load(CONFIG.read_text())["/**/planner"]["ros__parameters"]
     defaults = RequestBounds()
     for name in ("max_candidates", "max_path_poses", "max_cloud_points"):
         assert params[name] == getattr(defaults, name)
@@ -164,5 +164,5 @@ def test_max_study_draws_refuses_one_more_study_rollout_than_it_allows_naming_th
         check_study(StudySpec(bases=(BasePose(), BasePose())), 60, bounds)
     with pytest.raises(ValueError, match="max_study_draws: must be >= 1"):
         RequestBounds(max_study_draws=0)
-    params = yaml.safe_load(CONFIG.read_text())["planner"]["ros__parameters"]
+    params = yaml.safe_load(CONFIG.read_text())["/**/planner"]["ros__parameters"]
     assert params["max_study_draws"] == RequestBounds().max_study_draws

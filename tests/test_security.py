@@ -23,8 +23,9 @@ from incision_planner.ros import security, topics
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "ros_ws" / "src" / "incision_planner"
 LAUNCH_FILE = PACKAGE / "launch" / "planner.launch.py"
-TABLE_TOPICS = {t.name for t in topics.TOPICS}
-TABLE_SERVICES = {s.name for s in topics.SERVICES}
+# The tables' names as the policy of the root namespace has them (fully qualified).
+TABLE_TOPICS = {topics.qualified(t.name) for t in topics.TOPICS}
+TABLE_SERVICES = {topics.qualified(s.name) for s in topics.SERVICES}
 
 
 def grants(profile: ET.Element) -> dict[str, set[str]]:
@@ -63,7 +64,8 @@ def test_policy_lists_exactly_the_topic_table(policy: ET.ElementTree) -> None:
     assert topics_allowed - every_node == TABLE_TOPICS
     assert services_allowed - set(security.NODE_SERVICES) == TABLE_SERVICES
     actions_allowed = set().union(*(g["execute"] | g["call"] for g in profiles(policy).values()))
-    assert actions_allowed == {s.name for s in topics.SERVICES if s.action} == {topics.ACTION}
+    assert actions_allowed == {topics.qualified(s.name) for s in topics.SERVICES if s.action} == {
+        topics.qualified(topics.ACTION)}
 
 
 # The design: which roles each node of each enclave plays (the recorders read every row besides).
@@ -84,20 +86,42 @@ def test_each_node_gets_its_roles_and_nothing_else(policy: ET.ElementTree) -> No
     for (kind, node), roles in NODE_ROLES.items():
         granted = by_node[security.enclave_path(kind), node]
         for row in topics.TOPICS:
-            assert (row.name in granted["publish"]) == bool(roles & set(row.publishers)), (node, row.name)
+            name = topics.qualified(row.name)
+            assert (name in granted["publish"]) == bool(roles & set(row.publishers)), (node, name)
             recorded = node in RECORDERS and row.recorded  # a recorder reads every recorded row
-            assert (row.name in granted["subscribe"]) == (recorded or bool(roles & set(row.subscribers))), \
-                (node, row.name)
+            assert (name in granted["subscribe"]) == (recorded or bool(roles & set(row.subscribers))), (node, name)
         for service in topics.SERVICES:
             serve, use = ("execute", "call") if service.action else ("reply", "request")
-            assert (service.name in granted[serve]) == bool(roles & set(service.servers)), (node, service.name)
-            assert (service.name in granted[use]) == bool(roles & set(service.clients)), (node, service.name)
+            name = topics.qualified(service.name)
+            assert (name in granted[serve]) == bool(roles & set(service.servers)), (node, name)
+            assert (name in granted[use]) == bool(roles & set(service.clients)), (node, name)
         # What rclpy gives every node: logging, parameter events, its parameter services.
         assert set(security.NODE_PUBLISHES) <= granted["publish"] and "~/get_parameters" in granted["reply"]
     # Nobody but the planning station may publish a scene, nobody but the planner hand out jobs.
-    scene_writers = {n for n, g in by_node.items() if g["publish"] & {t.name for t in topics.SCENE_INPUTS}}
+    scene_writers = {n for n, g in by_node.items()
+                     if g["publish"] & {topics.qualified(t.name) for t in topics.SCENE_INPUTS}}
     assert {path for path, _ in scene_writers} == {security.enclave_path("client")}
-    assert {n for (_, n), g in by_node.items() if topics.JOBS in g["publish"]} == {"planner"}
+    assert {n for (_, n), g in by_node.items() if topics.qualified(topics.JOBS) in g["publish"]} == {"planner"}
+
+
+def test_a_namespaced_policy_is_the_same_under_the_namespace(tmp_path: Path) -> None:
+    """Issue 22: ``--namespace /or2``: the enclaves under ``/or2``, every profile in ``/or2``, every name of the
+    tables under ``/or2`` (what every rclpy node uses stays absolute), else the root policy's grants."""
+    path = tmp_path / "policy.xml"
+    security.main(["--workers", "3", "--output", str(path), "--namespace", "/or2/"])
+    tree = ET.parse(path)
+    assert {p.get("ns") for p in tree.getroot().iter("profile")} == {"/or2"}
+    root_profiles = profiles(security.policy(3))
+    common = set(security.NODE_PUBLISHES) | set(security.NODE_SUBSCRIBES) | set(security.NODE_SERVICES)
+    moved = {(enclave.removeprefix("/or2"), node): {k: {n if n in common else n.removeprefix("/or2") for n in v}
+                                                    for k, v in granted.items()}
+             for (enclave, node), granted in profiles(tree).items()}
+    assert moved == root_profiles
+    for (enclave, _), granted in profiles(tree).items():
+        assert enclave.startswith("/or2/incision_planner/")
+        assert all(n in common or n.startswith("/or2/") for names in granted.values() for n in names)
+    assert security.enclave_path("recorder", "/or2") == "/or2/incision_planner/recorder"
+    assert security.enclave_path("recorder") == "/incision_planner/recorder"
 
 
 def test_bad_role_and_worker_count_are_refused() -> None:
@@ -123,7 +147,7 @@ def topic_constants(node: ast.AST) -> set[str]:
         if isinstance(sub, ast.Attribute) and isinstance(sub.value, ast.Name) and sub.value.id == "topics":
             if sub.attr == "SCENE_INPUTS":
                 names |= {t.name for t in topics.SCENE_INPUTS}
-            elif isinstance(value := getattr(topics, sub.attr), str) and value.startswith("/"):
+            elif isinstance(value := getattr(topics, sub.attr), str):  # a name (relative)
                 names.add(value)
     return names
 
@@ -165,7 +189,8 @@ def test_every_topic_and_service_the_code_creates_is_in_the_tables() -> None:
         for method in ("create_publisher", "create_subscription", "create_service", "create_client"):
             for call in calls(tree, method):
                 used |= dict.fromkeys(topic_constants(call), str(path.relative_to(PACKAGE)))
-    outside = {name: where for name, where in used.items() if name not in TABLE_TOPICS | TABLE_SERVICES}
+    rows = {t.name for t in topics.TOPICS} | {s.name for s in topics.SERVICES}
+    outside = {name: where for name, where in used.items() if name not in rows}
     assert not outside, f"not in topics.TOPICS / topics.SERVICES (so not in the SROS2 policy): {outside}"
     assert topics.SERVICE in used and topics.JOBS in used
 
@@ -201,6 +226,28 @@ def test_keystore_script_creates_every_enclave_with_the_policy(tmp_path: Path) -
     assert profiles(ET.parse(policy_path)) == profiles(security.policy(4))
 
 
+@pytest.mark.graph
+def test_keystore_script_takes_the_namespace(tmp_path: Path) -> None:
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    log = tmp_path / "ros2.log"
+    fake = bin_dir / "ros2"
+    fake.write_text(f'#!/bin/sh\necho "$@" >> {log}\n[ "$2" = create_keystore ] && mkdir -p "$3"\nexit 0\n')
+    fake.chmod(0o755)
+    keystore = tmp_path / "sros2" / "keystore"
+    env = dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ['PATH']}", PYTHON=sys.executable,
+               PYTHONPATH=os.pathsep.join([str(PACKAGE), os.environ.get("PYTHONPATH", "")]))
+    subprocess.run([str(ROOT / "scripts" / "sros2_keystore.sh"), str(keystore), "2", "/or2"], env=env, check=True,
+                   capture_output=True, text=True)
+    policy_path = tmp_path / "sros2" / "policy_or2.xml"
+    expected = [e.path for e in security.enclaves(2, "/or2")]
+    assert all(path.startswith("/or2/incision_planner/") for path in expected)
+    assert log.read_text().splitlines()[1:] == [
+        line for path in expected for line in (f"security create_enclave {keystore} {path}",
+                                               f"security create_permission {keystore} {path} {policy_path}")]
+    assert profiles(ET.parse(policy_path)) == profiles(security.policy(2, "/or2"))
+
+
 # ---- the launch file, imported with stand-ins for launch / launch_ros (not in the PyPI wheels) ----
 
 class Recorded:
@@ -216,6 +263,15 @@ class Configuration:
 
     def perform(self, context: dict[str, str]) -> str:
         return context[self.name]
+
+
+class Context(dict[str, str]):
+    """Stand-in for the launch context: the launch configurations (the arguments, and ``ros_namespace`` of a
+    PushRosNamespace around the file)."""
+
+    @property
+    def launch_configurations(self) -> dict[str, str]:
+        return self
 
 
 def load_launch_file(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
@@ -245,7 +301,7 @@ def launched(monkeypatch: pytest.MonkeyPatch, **arguments: str) -> list[Recorded
     (entities,) = description.args
     defaults = {a.args[0]: a.kwargs["default_value"] for a in entities if "default_value" in a.kwargs}
     (opaque,) = [a for a in entities if "function" in a.kwargs]
-    return opaque.kwargs["function"]({**defaults, **arguments})
+    return opaque.kwargs["function"](Context({**defaults, **arguments}))
 
 
 def test_launch_secure_passes_each_process_its_enclave(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
@@ -259,7 +315,7 @@ def test_launch_secure_passes_each_process_its_enclave(monkeypatch: pytest.Monke
     assert set(by_name) == {"planner", "scorer", "simulator_1", "simulator_2", "simulator_3"}
     for name, node in by_name.items():
         # The enclave named on the command line is the one whose policy profile has this node's name.
-        assert node["ros_arguments"] == ["--enclave", policy_nodes[name]], name
+        assert node["ros_arguments"] == ["--log-level", "info", "--enclave", policy_nodes[name]], name
     # The environment is set before any node starts.
     assert max(k for k, a in enumerate(actions) if len(a.args) == 2) < min(
         k for k, a in enumerate(actions) if "executable" in a.kwargs)
@@ -268,6 +324,6 @@ def test_launch_secure_passes_each_process_its_enclave(monkeypatch: pytest.Monke
 def test_launch_default_is_unsecured_and_secure_needs_a_keystore(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("ROS_SECURITY_KEYSTORE", raising=False)
     actions = launched(monkeypatch)
-    assert all(a.kwargs.get("ros_arguments") == [] for a in actions) and len(actions) == 4  # 2 workers
+    assert all(a.kwargs.get("ros_arguments") == ["--log-level", "info"] for a in actions) and len(actions) == 4
     with pytest.raises(RuntimeError, match="keystore"):
         launched(monkeypatch, secure="true")

@@ -321,7 +321,7 @@ class Planner:
 
     def publish(self, topic: str, msg: object, timeout_s: float = 60.0) -> None:
         """Publish (latched) and wait until the planner's log says it received it."""
-        pattern = rf"received {re.escape(topic)}$"
+        pattern = rf"received {re.escape(topics.qualified(topic))}$"  # the planner logs the name on the graph
         before = self.log_count(pattern)
         self.client.publish(topic, msg)
         deadline = time.monotonic() + timeout_s

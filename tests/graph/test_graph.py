@@ -148,26 +148,26 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
                 poses = np.array([[p.position.x, p.position.y, p.position.z, p.orientation.x, p.orientation.y,
                                    p.orientation.z, p.orientation.w] for p in msg.poses])
                 np.testing.assert_array_equal(poses, scene.path_poses)
-            elif connection.topic == topics.RESULTS:
+            elif connection.topic == topics.bag_topic(topics.RESULTS):
                 results_by_job[msg.job_id] = msg
-            elif connection.topic == topics.ROLLOUT_JOINT_STATES:
+            elif connection.topic == topics.bag_topic(topics.ROLLOUT_JOINT_STATES):
                 joint_frames[msg.header.frame_id] = joint_frames.get(msg.header.frame_id, 0) + 1
                 assert list(msg.name)[-2:] == ["tool_joint_1", "tool_joint_2"] and len(msg.position) == 9
                 trajectories.setdefault(msg.header.frame_id, []).append((stamp_ns(msg), list(msg.position)))
-            elif connection.topic == topics.OPTIMAL_JOINT_STATES:
+            elif connection.topic == topics.bag_topic(topics.OPTIMAL_JOINT_STATES):
                 trajectories.setdefault("optimum", []).append((stamp_ns(msg), list(msg.position)))
-            elif connection.topic == topics.MARKERS:
+            elif connection.topic == topics.bag_topic(topics.MARKERS):
                 last_markers = msg  # the scorer's interim ones are throttled; the complete plan's comes last
-            elif connection.topic == topics.PLAN_RESULT:
+            elif connection.topic == topics.bag_topic(topics.PLAN_RESULT):
                 assert msg.plan_id == response.plan_id and msg.f == response.f
-            elif connection.topic == topics.ROBOT_DESCRIPTION:
+            elif connection.topic == topics.bag_topic(topics.ROBOT_DESCRIPTION):
                 urdf = msg.data
-            elif connection.topic == topics.SCENE_MARKERS:
+            elif connection.topic == topics.bag_topic(topics.SCENE_MARKERS):
                 by_ns = {m.ns: m for m in msg.markers}
                 assert len(by_ns["scene/forbidden"].points) == len(scene.forbidden)
                 assert len(by_ns["scene/path"].points) == len(scene.path_poses)
                 assert by_ns["scene/tumour"].scale.x == pytest.approx(0.02, rel=1e-6)
-            elif connection.topic == topics.TRACE_MARKERS:
+            elif connection.topic == topics.bag_topic(topics.TRACE_MARKERS):
                 dot = next(m for m in msg.markers if m.ns == "trace/incision")
                 best = by_id_for_trace[response.optimal_candidate_id]
                 assert (dot.pose.position.x, dot.pose.position.y, dot.pose.position.z) == (
@@ -175,15 +175,16 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
     # the scene inputs as received, under their recorded names only (a plain play hands no live planner a scene)
     assert [counts[topics.bag_topic(t)] for t in (topics.SCENE_FORBIDDEN, topics.SCENE_PATH, topics.SCENE_TUMOUR)] \
         == [1, 1, 1]
-    assert not set(counts) & {t.name for t in topics.SCENE_INPUTS}
-    assert counts[topics.JOBS] >= 60 and counts[topics.PLAN_RESULT] == 1 and counts[topics.PLAN_SCENE] == 1
+    assert not set(counts) & {topics.qualified(t.name) for t in topics.SCENE_INPUTS}
+    assert counts[topics.bag_topic(topics.JOBS)] >= 60
+    assert counts[topics.bag_topic(topics.PLAN_RESULT)] == 1 and counts[topics.bag_topic(topics.PLAN_SCENE)] == 1
     # what RViz / Foxglove need to replay the optimum: the robot + tool URDF and its joint trajectory
     import pinocchio as pin
 
     model = pin.buildModelFromXML(urdf)
     assert [model.names[j] for j in range(1, model.njoints)][-2:] == ["tool_joint_1", "tool_joint_2"]
-    assert counts[topics.OPTIMAL_JOINT_STATES] == STEPS // 10
-    assert counts[topics.TRACE_MARKERS] == 1 and counts[topics.SCENE_MARKERS] == 1
+    assert counts[topics.bag_topic(topics.OPTIMAL_JOINT_STATES)] == STEPS // 10
+    assert counts[topics.bag_topic(topics.TRACE_MARKERS)] == 1 and counts[topics.bag_topic(topics.SCENE_MARKERS)] == 1
     # and the plan's report next to its bag
     report = Path(response.bag_path + "_report")
     text = (report / "report.md").read_text()
@@ -274,8 +275,9 @@ def test_a_later_recorded_plan_holds_every_state_and_exact_messages(first_graph,
     closed = client.wait_for_recording(response.plan_id)
     assert closed.bag_complete, closed.message
     types = {topics.bag_topic(t.name): t.type for t in topics.RECORDED}
-    trimmed = {topics.ROLLOUT_JOINT_STATES, topics.OPTIMAL_JOINT_STATES, topics.PLAN_SCENE, topics.PLAN_RESULT} | {
-        topics.bag_topic(t.name) for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIPTION}
+    trimmed = {topics.bag_topic(t) for t in (topics.ROLLOUT_JOINT_STATES, topics.OPTIMAL_JOINT_STATES,
+                                             topics.PLAN_SCENE, topics.PLAN_RESULT, topics.ROBOT_DESCRIPTION)} | {
+        topics.bag_topic(t.name) for t in topics.SCENE_INPUTS}
     frames: dict[str, int] = {}
     results = {}
     with AnyReader([Path(response.bag_path)]) as reader:
@@ -289,9 +291,9 @@ def test_a_later_recorded_plan_holds_every_state_and_exact_messages(first_graph,
                 assert raw == exact, connection.topic
             else:
                 assert len(exact) <= len(raw) <= (len(exact) + 3) // 4 * 4, connection.topic
-            if connection.topic == topics.ROLLOUT_JOINT_STATES:
+            if connection.topic == topics.bag_topic(topics.ROLLOUT_JOINT_STATES):
                 frames[msg.header.frame_id] = frames.get(msg.header.frame_id, 0) + 1
-            elif connection.topic == topics.RESULTS:
+            elif connection.topic == topics.bag_topic(topics.RESULTS):
                 results[msg.candidate_id] = msg
     assert sorted(results) == [0, 1, 2]
     assert [Outcome(results[k].reason) for k in range(3)] == [Outcome(s.reason) for s in chosen]
@@ -328,7 +330,8 @@ def test_offline_rescore_of_the_recorded_plan(first_answer, tmp_path) -> None:
                              weights.items()], "--json", str(out)], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr
     rescored = {row["candidate_id"]: row for row in json.loads(out.read_text())["candidates"]}
-    recorded = {m.candidate_id: m for topic, m, _ in read_messages(response.bag_path, [topics.RESULTS])}
+    in_bag = [topics.bag_topic(topics.RESULTS)]
+    recorded = {m.candidate_id: m for topic, m, _ in read_messages(response.bag_path, in_bag)}
     for candidate_id, msg in recorded.items():
         if msg.reason == Outcome.FEASIBLE:
             assert rescored[candidate_id]["F"] == pytest.approx(_f_by_hand(msg, weights), rel=1e-12)
@@ -359,7 +362,7 @@ def test_a_weight_change_rescores_without_simulating(first_graph, first_answer) 
     latest = [s for s in scores if s.plan_id == response.plan_id and s.weights.w_x == 0.5][-1]
     from incision_planner.bag.reader import read_messages
 
-    recorded = {m.candidate_id: m for _, m, _ in read_messages(response.bag_path, [topics.RESULTS])}
+    recorded = {m.candidate_id: m for _, m, _ in read_messages(response.bag_path, [topics.bag_topic(topics.RESULTS)])}
     weights = {"w_x": 0.5, "w_tau": 2.0, "w_a": 0.15, "w_delta": 0.001}
     for score in latest.candidates:
         if score.feasible:

@@ -164,14 +164,14 @@ def test_request_bounds_refused_by_the_planner(planner: RequestsGraph) -> None:
     cloud = np.resize(SCENE.forbidden, (MAX_CLOUD_POINTS + 1, 3))
     planner.feeder.publish(topics.SCENE_FORBIDDEN, array_to_cloud(cloud, frame, dtype=np.float64))
     response = planner.call(request(ONE))
-    assert response.message == (f"{topics.SCENE_FORBIDDEN}: {MAX_CLOUD_POINTS + 1} points, more than "
-                                f"max_cloud_points = {MAX_CLOUD_POINTS}")
+    assert response.message == (f"{topics.qualified(topics.SCENE_FORBIDDEN)}: {MAX_CLOUD_POINTS + 1} points, more "
+                                f"than max_cloud_points = {MAX_CLOUD_POINTS}")
     planner.feeder.scene()
 
     path = np.resize(SCENE.path_poses, (MAX_PATH_POSES + 1, 7))
     planner.feeder.publish(topics.SCENE_PATH, array_to_pose_array(path, frame))
     response = planner.call(request(ONE))
-    assert response.message == (f"{topics.SCENE_PATH}: {MAX_PATH_POSES + 1} poses, more than max_path_poses = "
-                                f"{MAX_PATH_POSES}")
+    assert response.message == (f"{topics.qualified(topics.SCENE_PATH)}: {MAX_PATH_POSES + 1} poses, more than "
+                                f"max_path_poses = {MAX_PATH_POSES}")
     planner.feeder.scene()
     planner.assert_serves()

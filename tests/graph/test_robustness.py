@@ -91,7 +91,7 @@ class Feeder:
         self.graph, self.client = graph, client
 
     def publish(self, topic: str, msg: Any, timeout_s: float = 60.0) -> None:
-        pattern = rf"received {re.escape(topic)}$"
+        pattern = rf"received {re.escape(topics.qualified(topic))}$"  # the planner logs the name on the graph
         before = log_count(self.graph, pattern)
         self.client.publish(topic, msg)
         wait_for(lambda: log_count(self.graph, pattern) > before, timeout_s, f"the planner receiving {topic}",
@@ -734,14 +734,14 @@ def test_sigint_of_the_planner_mid_plan_leaves_a_complete_bag(tmp_path: Path) ->
         # the call dropped with the node says nothing on its way out (its plan's end published nothing)
         assert "Traceback" not in planner.log_path.read_text(), planner.log_path.read_text()[-3000:]
         topics_ = read_bag_independently(bag)  # rosbags and mcap open it; counts agree with metadata.yaml
-        for topic in (*SCENE_IN_BAG, topics.ROBOT_DESCRIPTION, topics.PLAN_SCENE):
+        for topic in (*SCENE_IN_BAG, topics.bag_topic(topics.ROBOT_DESCRIPTION), topics.bag_topic(topics.PLAN_SCENE)):
             assert len(topics_[topic]) == 1, topic
-        results = {m.candidate_id for m in topics_[topics.RESULTS]}
+        results = {m.candidate_id for m in topics_[topics.bag_topic(topics.RESULTS)]}
         assert len(results) >= seen and results <= set(range(60))
         assert len(results) < 60
-        assert len(topics_[topics.JOBS]) >= len(results)
-        frames = {m.header.frame_id for m in topics_[topics.ROLLOUT_JOINT_STATES]}
-        plan_id = topics_[topics.PLAN_SCENE][0].plan_id
+        assert len(topics_[topics.bag_topic(topics.JOBS)]) >= len(results)
+        frames = {m.header.frame_id for m in topics_[topics.bag_topic(topics.ROLLOUT_JOINT_STATES)]}
+        plan_id = topics_[topics.bag_topic(topics.PLAN_SCENE)][0].plan_id
         assert {f"{plan_id}/candidate_{k}" for k in results} <= frames
         np.testing.assert_array_equal(
             np.array([[p.position.x, p.position.y, p.position.z] for p in topics_[SCENE_IN_BAG[2]][0].poses]),
@@ -767,9 +767,9 @@ def test_sigkill_of_the_planner_mid_plan_leaves_a_recoverable_bag(tmp_path: Path
         assert recovered.returncode == 0, recovered.stderr
         assert "torn bytes dropped" in recovered.stdout or "was complete" in recovered.stdout
         topics_ = read_bag_independently(out)
-        for topic in (*SCENE_IN_BAG, topics.PLAN_SCENE):
+        for topic in (*SCENE_IN_BAG, topics.bag_topic(topics.PLAN_SCENE)):
             assert len(topics_[topic]) == 1, topic
-        results = {m.candidate_id for m in topics_[topics.RESULTS]}
+        results = {m.candidate_id for m in topics_[topics.bag_topic(topics.RESULTS)]}
         assert len(results) >= seen, (sorted(results), seen)
     finally:
         stop_graph(graph, client)

@@ -196,7 +196,7 @@ def test_defect8_an_unchanged_cloud_is_sent_once_and_a_late_worker_still_plans(l
     assert "unusable plan scene" not in late.log_path.read_text()
 
     with AnyReader([Path(second.bag_path)]) as reader:
-        (connection,) = [c for c in reader.connections if c.topic == topics.PLAN_SCENE]
+        (connection,) = [c for c in reader.connections if c.topic == topics.bag_topic(topics.PLAN_SCENE)]
         (recorded,) = [reader.deserialize(raw, connection.msgtype) for _, _, raw in reader.messages([connection])]
     assert recorded.forbidden_from == "" and recorded.plan_id == second.plan_id
     points = np.frombuffer(bytes(recorded.forbidden.data), dtype="<f8").reshape(-1, 3)

@@ -46,7 +46,7 @@ def test_scene_publisher_publishes_a_scene_directory_that_the_graph_plans(inputs
     client = Client(domain)
     try:
         planner_log = tmp_path / "logs" / "planner.log"
-        wanted = {topic.name for topic in topics.SCENE_INPUTS}
+        wanted = {topics.qualified(topic.name) for topic in topics.SCENE_INPUTS}  # logged as on the graph
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             seen = set(re.findall(r"received (\S+)$", planner_log.read_text(errors="replace"), re.MULTILINE))

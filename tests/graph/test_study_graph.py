@@ -180,15 +180,15 @@ def test_a_study_through_one_worker_equals_the_offline_study_and_its_bag_holds_e
     draws, frames, states = set(), set(), 0
     with AnyReader([tmp_path / response.plan_id]) as reader:
         for connection, _, raw in reader.messages():
-            if connection.topic == topics.RESULTS:
+            if connection.topic == topics.bag_topic(topics.RESULTS):
                 msg = reader.deserialize(raw, connection.msgtype)
                 if msg.job_id > k:  # past the candidates' 0..K-1 and the optimum's K
                     draws.add((msg.job_id, msg.candidate_id))
-            elif connection.topic == topics.ROLLOUT_JOINT_STATES:
+            elif connection.topic == topics.bag_topic(topics.ROLLOUT_JOINT_STATES):
                 frames.add(reader.deserialize(raw, connection.msgtype).header.frame_id)
                 states += 1
         answer = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
-                  if c.topic == topics.PLAN_RESULT]
+                  if c.topic == topics.bag_topic(topics.PLAN_RESULT)]
     bases = len(base_grid(BASES))
     assert len(draws) == len(studied) * MODEL.draws + bases * k  # every study job's result, once per job
     assert {cid for _, cid in draws} == set(range(k))

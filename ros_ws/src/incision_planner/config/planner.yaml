@@ -1,5 +1,6 @@
-# Planner parameters (paper defaults come from the scene file; 0 / "" means "take the scene file's value").
-planner:
+# Planner parameters (paper defaults come from the scene file; 0 / "" means "take the scene file's value"); keyed
+# /**/planner: the planner node in any namespace (-r __ns:=/or2, a launch file's namespace).
+/**/planner:
   ros__parameters:
     scene_file: ""            # scene.json with robot, tool, gains, dt, steps, seed, weights, grid ("" = built-in)
     frame_id: ""              # frame every scene topic must be in ("" = any, as long as they agree)

@@ -1,5 +1,5 @@
 # Scorer parameters: the cost weights of eqs 22-23 (paper, section VI). Changing one re-scores every plan held.
-scorer:
+/**/scorer:
   ros__parameters:
     w_x: 10.0
     w_tau: 2.0

@@ -6,9 +6,9 @@
                 [--uncertainty N --reg-rot-deg D --reg-trans-mm MM ... --weight-sensitivity --bases GRID]
 
 ``--action`` sends the call as a goal of the PlanIncision action instead: the plan's progress is printed as it
-comes, and Ctrl-C (SIGINT) cancels the goal (the planner stops the plan and frees its workers) and prints
-what was cancelled. The studies' flags are the offline plan's (``incision-plan --help``); their lines are
-printed the same way.
+comes, and Ctrl-C (SIGINT) cancels the goal (the planner stops the plan and frees its workers) and prints what
+was cancelled. The studies' flags are the offline plan's (``incision-plan --help``). ``--ros-args -r __ns:=/or2``
+calls the graph in ``/or2`` (the names resolve in the client's namespace).
 """
 
 from __future__ import annotations
@@ -104,15 +104,16 @@ def call(node: Node, request: PlanIncision.Request, wait_service_s: float, timeo
          ) -> tuple[PlanIncision.Response, float]:
     """The answer, and when the request was sent (``time.monotonic()``, s)."""
     client = node.create_client(PlanIncision, topics.SERVICE)
+    name = node.resolve_service_name(topics.SERVICE)
     if not client.wait_for_service(timeout_sec=wait_service_s):
-        raise TimeoutError(f"service {topics.SERVICE} not available after {wait_service_s:g} s (is `planner` running?)")
+        raise TimeoutError(f"service {name} not available after {wait_service_s:g} s (is `planner` running?)")
     # The request topic matches first; a request sent before the reply path has matched can go unanswered.
     time.sleep(1.0)
     sent = time.monotonic()
     future = client.call_async(request)
     rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
     if not future.done():
-        raise TimeoutError(f"no answer from {topics.SERVICE} within {timeout_s:g} s")
+        raise TimeoutError(f"no answer from {name} within {timeout_s:g} s")
     return future.result(), sent
 
 
@@ -140,18 +141,19 @@ def send_goal(node: Node, request: PlanIncision.Request, wait_server_s: float, t
     """The request as a goal of the PlanIncision action: its result, its final status (action_msgs/GoalStatus)
     and when it was sent (``time.monotonic()``, s). Ctrl-C cancels the goal and waits for its (cancelled) result."""
     client = ActionClient(node, PlanIncisionAction, topics.ACTION)
+    name = node.resolve_service_name(topics.ACTION)
     if not client.wait_for_server(timeout_sec=wait_server_s):
-        raise TimeoutError(f"action {topics.ACTION} not available after {wait_server_s:g} s (is `planner` running?)")
+        raise TimeoutError(f"action {name} not available after {wait_server_s:g} s (is `planner` running?)")
     time.sleep(1.0)  # as for the service: let the reply paths match before the goal is sent
     sent = time.monotonic()
     goal = spin_until(node, client.send_goal_async(copy_fields(request, PlanIncisionAction.Goal()),
                                                    feedback_callback=lambda msg: print_feedback(msg.feedback)),
-                      wait_server_s, f"goal not accepted by {topics.ACTION}")
+                      wait_server_s, f"goal not accepted by {name}")
     if not goal.accepted:
-        raise TimeoutError(f"goal rejected by {topics.ACTION}")
+        raise TimeoutError(f"goal rejected by {name}")
     result = goal.get_result_async()
     try:
-        answer = spin_until(node, result, timeout_s, f"no result from {topics.ACTION}")
+        answer = spin_until(node, result, timeout_s, f"no result from {name}")
     except (KeyboardInterrupt, TimeoutError) as stop:
         print(f"plan_client: {'interrupted' if isinstance(stop, KeyboardInterrupt) else stop}: cancelling the goal",
               file=sys.stderr)

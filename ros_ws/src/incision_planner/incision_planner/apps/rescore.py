@@ -14,7 +14,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ..bag.reader import read_messages
+from ..bag.reader import bag_info, read_messages
 from ..core.metrics import CostWeights, parse_weight_overrides
 from ..core.model import CandidateRecord
 from ..core.plan_document import plan_document
@@ -36,10 +36,13 @@ def rescore_bag(path: str | os.PathLike[str], weights: CostWeights | None = None
     """
     scene = None
     results: dict[int, list[Any]] = {}
-    for topic, msg, _ in read_messages(path, [topics.PLAN_SCENE, topics.RESULTS]):
-        if topic == topics.PLAN_SCENE and scene is None and (plan_id is None or msg.plan_id == plan_id):
+    # the plan scene and the results, whatever namespace the bag was recorded in (``/or2/incision_planner/...``)
+    names = {t.name: topics.relative_of(t.name) for t in bag_info(path).topics}
+    wanted = [name for name, relative in names.items() if relative in (topics.PLAN_SCENE, topics.RESULTS)]
+    for topic, msg, _ in read_messages(path, wanted):
+        if names[topic] == topics.PLAN_SCENE and scene is None and (plan_id is None or msg.plan_id == plan_id):
             scene = msg
-        elif topic == topics.RESULTS and scene is not None and msg.plan_id == scene.plan_id:
+        elif names[topic] == topics.RESULTS and scene is not None and msg.plan_id == scene.plan_id:
             results.setdefault(msg.candidate_id, []).append(msg)
     if scene is None:
         raise ValueError(f"bag {path}: no {topics.PLAN_SCENE} message{f' for plan {plan_id}' if plan_id else ''}")

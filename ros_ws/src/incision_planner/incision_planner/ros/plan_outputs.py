@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import threading
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar
@@ -71,7 +72,8 @@ class PlanOutputs:
         self._result = node.create_publisher(PlanResult, topics.PLAN_RESULT, topics.LATCHED)
         self._description = node.create_publisher(String, topics.ROBOT_DESCRIPTION, topics.LATCHED)
         self._description.publish(String(data=chain_urdf(chain)))
-        self.recorder = RecorderProcess(node.get_name(), write_report, bag_limits)
+        # In the planner's namespace, with its remapping rules (its command line: the planner's process is its own)
+        self.recorder = RecorderProcess(node.get_name(), write_report, bag_limits, node.get_namespace(), sys.argv)
         group = ReentrantCallbackGroup()
         self._record = node.create_client(RecordPlan, recorder_service(node.get_name()), callback_group=group)
         self._recorded: set[str] = set()  # plans whose bag is open, until their result is published

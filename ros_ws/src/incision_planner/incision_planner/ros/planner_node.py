@@ -92,8 +92,8 @@ class PlannerNode(Node):
 
         inputs, graph = MutuallyExclusiveCallbackGroup(), ReentrantCallbackGroup()
         for topic in topics.SCENE_INPUTS:
-            self.create_subscription(topic.type, topic.name, self._scene_callback(topic.name), topic.qos,
-                                     callback_group=inputs)
+            self.create_subscription(topic.type, topic.name, self._scene_callback(self.resolve_topic_name(
+                topic.name)), topic.qos, callback_group=inputs)  # held (and named in messages) as on the graph
         for msg_type, topic, callback, qos in (
             (WorkerStatus, topics.WORKER_STATUS, self._on_worker_status, topics.HEARTBEAT),
             (RolloutResult, topics.RESULTS, self._on_result, topics.RESULTS_QOS),
@@ -123,7 +123,8 @@ class PlannerNode(Node):
         self.plan_action = PlanAction(self, self._plan)
         self.get_logger().info(
             f"planner ready: {len(self.base_scene.candidates)} default candidates, {self.settings.steps} steps of "
-            f"{self.settings.dt} s, robot {self.settings.chain.robot.model}; service and action {topics.SERVICE}"
+            f"{self.settings.dt} s, robot {self.settings.chain.robot.model}; service and action "
+            f"{self.resolve_service_name(topics.SERVICE)}"
         )
 
     # ------------------------------------------------------------------ inputs: fed to the session
@@ -196,17 +197,18 @@ class PlannerNode(Node):
         """The scene topics and the request, checked; raises SceneInputError / ValueError naming the field."""
         with self._lock:
             msgs = dict(self._scene_msgs)
-        missing = [t for t in (topics.SCENE_FORBIDDEN, topics.SCENE_PATH) if t not in msgs]
+        forbidden, tumour, path, candidates = (self.resolve_topic_name(t) for t in (
+            topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.SCENE_CANDIDATES))
+        missing = [t for t in (forbidden, path) if t not in msgs]
         if missing:
             raise ValueError(f"scene: no message received yet on {', '.join(missing)} (publish them latched: "
-                             f"reliable, transient local; {topics.SCENE_TUMOUR} and {topics.SCENE_CANDIDATES} are "
-                             f"optional)")
-        region = None if own_candidates(request) else msgs.get(topics.SCENE_CANDIDATES)  # else the default
+                             f"reliable, transient local; {tumour} and {candidates} are optional)")
+        region = None if own_candidates(request) else msgs.get(candidates)  # else the default
         check_sizes(self.rules.bounds, clouds={t: m.width * m.height for t, m in msgs.items()
                                                if isinstance(m, PointCloud2)},
-                    paths={topics.SCENE_PATH: len(msgs[topics.SCENE_PATH].poses)},
-                    candidates={} if region is None else {topics.SCENE_CANDIDATES: len(region.poses)})
-        inputs = (msgs[topics.SCENE_FORBIDDEN], msgs.get(topics.SCENE_TUMOUR), msgs[topics.SCENE_PATH], region)
+                    paths={path: len(msgs[path].poses)},
+                    candidates={} if region is None else {candidates: len(region.poses)})
+        inputs = (msgs[forbidden], msgs.get(tumour), msgs[path], region)
         with self._lock:  # calls run concurrently
             received = self._scene_cache.get(inputs, lambda: scene_from_msgs(
                 self.base_scene, *inputs, expected_frame=self.config.frame_id or None,

@@ -3,11 +3,13 @@
     replay BAG [--rate R] [--topics T [T ...] | --scene] [--wait-subscribers N] [--wait-timeout S]
                [--loop] [--hold S]
 
-The recorded CDR bytes are published raw, in log-time order, at their recorded relative timing / ``--rate``, each
-topic with its recorded QoS (latched: reliable + transient local). It waits for ``--wait-subscribers`` matched
-subscriptions per topic (at most ``--wait-timeout`` s), and ``--hold`` keeps the publishers alive after the last
-message. ``--scene`` plays only the scene inputs under their live names (a scene bag's ``/scene/*``, or a plan
-bag's ``/incision_planner/input/scene/*``). QoS and timeline: :mod:`incision_planner.bag.replay`.
+The recorded CDR bytes are published raw, in log-time order, at their recorded timing / ``--rate``, with their
+recorded QoS; it waits for ``--wait-subscribers`` matched subscriptions per topic (at most ``--wait-timeout`` s),
+``--hold`` keeps the publishers alive after the last message. ``--scene`` plays only the scene inputs under their
+live names (a scene bag's ``/scene/*``, a plan bag's ``/incision_planner/input/scene/*``). A topic of the topic
+table plays under its relative name in the replayer's namespace, whatever namespace it was recorded in
+(``-r __ns:=/or2`` plays a root bag into ``/or2``); any other topic under its recorded name. QoS and timeline:
+:mod:`incision_planner.bag.replay`.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from ..bag.errors import BagError
 from ..bag.reader import bag_info, message_class
 from ..bag.replay import replay_qos, timeline
 from ..bag.writer import TopicRecord
-from .topics import scene_input_of
+from .topics import relative_of, scene_input_of
 
 __all__ = ["BagReplayer", "ReplayOptions", "main", "parse_args", "qos_profile_for"]
 
@@ -109,7 +111,7 @@ class BagReplayer(Node):
         self.publishers_by_topic: dict[str, Publisher] = {}  # by the bag's topic name
         for name, topic in self.topics.items():
             cls = message_class(topic.type_name)
-            live = (scene_input_of(name) or name) if options.scene else name
+            live = (scene_input_of(name) if options.scene else relative_of(name)) or name  # see the docstring
             self.publishers_by_topic[name] = self.create_publisher(cls, live, qos_profile_for(topic))
         self.published = 0
 

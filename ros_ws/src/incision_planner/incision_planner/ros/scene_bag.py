@@ -21,9 +21,9 @@ START_NS = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z
 
 
 def scene_messages(scene: Scene, stamp: Time, candidates: bool = False) -> list[tuple[str, object]]:
-    """(topic, message) of the forbidden cloud, the tumour cloud, the path and, if ``candidates``, the candidate
-    region (positions, identity orientations). Clouds are float64 so the planner sees exactly the scene's numbers
-    (float32 would round them by ~1e-8 m)."""
+    """(topic (relative), message) of the forbidden cloud, the tumour cloud, the path and, if ``candidates``, the
+    candidate region (positions, identity orientations). Clouds are float64 so the planner sees exactly the scene's
+    numbers (float32 would round them by ~1e-8 m)."""
     messages: list[tuple[str, object]] = [
         (topics.SCENE_FORBIDDEN, array_to_cloud(scene.forbidden, scene.frame_id, stamp, dtype=np.float64)),
         (topics.SCENE_TUMOUR, array_to_cloud(scene.tumour_cloud, scene.frame_id, stamp, dtype=np.float64)),
@@ -37,12 +37,13 @@ def scene_messages(scene: Scene, stamp: Time, candidates: bool = False) -> list[
 
 
 def write_scene_bag(out: Path, scene: Scene, description: str, candidates: bool = False) -> list[str]:
-    """Write the scene's messages (:func:`scene_messages`) to a new MCAP bag ``out`` (replaced if it exists);
-    returns the topics written."""
+    """Write the scene's messages (:func:`scene_messages`) to a new MCAP bag ``out`` (replaced if it exists), under
+    their names in the root namespace (``/scene/forbidden``: ``replay`` plays them into any namespace); returns the
+    topics written."""
     if out.exists():
         shutil.rmtree(out)
     stamp = Time(sec=START_NS // 1_000_000_000, nanosec=0)
-    messages = scene_messages(scene, stamp, candidates)
+    messages = [(topics.qualified(name), msg) for name, msg in scene_messages(scene, stamp, candidates)]
     with BagWriter(out) as bag:
         bag.set_custom_data("scene", description)
         for offset, (topic, msg) in enumerate(messages):

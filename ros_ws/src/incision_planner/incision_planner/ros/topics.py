@@ -1,5 +1,10 @@
 """The topic table: every topic's name, type and QoS in one place, read by the planner (its scene inputs), the
 recorder (what a plan's bag holds) and the nodes, so they all agree. A new topic is one row of :data:`TOPICS`.
+
+Every name is relative: it resolves in the node's namespace (``--ros-args -r __ns:=/or2``, a launch file's
+namespace), so a namespaced graph is entirely under its namespace and in the root namespace the names are
+``/scene/forbidden``, ``/incision_planner/...``. A name that starts with ``/`` stays absolute (``/tf``,
+``/tf_static``, ``/diagnostics``: the ecosystem's convention).
 """
 
 from __future__ import annotations
@@ -28,37 +33,38 @@ from visualization_msgs.msg import MarkerArray
 from ..planning.bounds import PLAN_SCENES
 
 # Scene inputs, published by the planning station (latched).
-SCENE_FORBIDDEN = "/scene/forbidden"  # sensor_msgs/PointCloud2
-SCENE_TUMOUR = "/scene/tumour"  # sensor_msgs/PointCloud2
-SCENE_PATH = "/scene/path"  # geometry_msgs/PoseArray
-SCENE_CANDIDATES = "/scene/candidates"  # geometry_msgs/PoseArray (positions used), optional
+SCENE_FORBIDDEN = "scene/forbidden"  # sensor_msgs/PointCloud2
+SCENE_TUMOUR = "scene/tumour"  # sensor_msgs/PointCloud2
+SCENE_PATH = "scene/path"  # geometry_msgs/PoseArray
+SCENE_CANDIDATES = "scene/candidates"  # geometry_msgs/PoseArray (positions used), optional
 
 # The graph's own topics.
-PLAN_SCENE = "/incision_planner/plan_scene"  # incision_msgs_py/PlanScene (latched)
-JOBS = "/incision_planner/jobs"  # incision_msgs_py/RolloutJob
-RESULTS = "/incision_planner/rollout_results"  # incision_msgs_py/RolloutResult
-ROLLOUT_JOINT_STATES = "/incision_planner/rollout_joint_states"  # sensor_msgs/JointState, decimated
-WORKER_STATUS = "/incision_planner/worker_status"  # incision_msgs_py/WorkerStatus
-SCORES = "/incision_planner/scores"  # incision_msgs_py/PlanScores (latched)
-MARKERS = "/incision_planner/markers"  # visualization_msgs/MarkerArray (latched)
-PROGRESS = "/incision_planner/progress"  # incision_msgs_py/PlanProgress
-PLAN_RESULT = "/incision_planner/plan_result"  # incision_msgs_py/PlanResult (latched)
-ROBOT_DESCRIPTION = "/robot_description"  # std_msgs/String (latched): URDF of robot + tool
-SCENE_MARKERS = "/incision_planner/scene_markers"  # visualization_msgs/MarkerArray (latched)
-TRACE_MARKERS = "/incision_planner/trace_markers"  # visualization_msgs/MarkerArray (latched): optimum's trace
-OPTIMAL_JOINT_STATES = "/incision_planner/optimal_joint_states"  # sensor_msgs/JointState: optimum's rollout
+PLAN_SCENE = "incision_planner/plan_scene"  # incision_msgs_py/PlanScene (latched)
+JOBS = "incision_planner/jobs"  # incision_msgs_py/RolloutJob
+RESULTS = "incision_planner/rollout_results"  # incision_msgs_py/RolloutResult
+ROLLOUT_JOINT_STATES = "incision_planner/rollout_joint_states"  # sensor_msgs/JointState, decimated
+WORKER_STATUS = "incision_planner/worker_status"  # incision_msgs_py/WorkerStatus
+SCORES = "incision_planner/scores"  # incision_msgs_py/PlanScores (latched)
+MARKERS = "incision_planner/markers"  # visualization_msgs/MarkerArray (latched)
+PROGRESS = "incision_planner/progress"  # incision_msgs_py/PlanProgress
+PLAN_RESULT = "incision_planner/plan_result"  # incision_msgs_py/PlanResult (latched)
+ROBOT_DESCRIPTION = "robot_description"  # std_msgs/String (latched): URDF of robot + tool
+SCENE_MARKERS = "incision_planner/scene_markers"  # visualization_msgs/MarkerArray (latched)
+TRACE_MARKERS = "incision_planner/trace_markers"  # visualization_msgs/MarkerArray (latched): optimum's trace
+OPTIMAL_JOINT_STATES = "incision_planner/optimal_joint_states"  # sensor_msgs/JointState: optimum's rollout
 
 # The live planner's session (latched). Never recorded (a control row of TOPICS), so no bag can replay a session.
-PLANNER_SESSION = "/incision_planner/planner_session"  # incision_msgs_py/PlannerSession (latched)
+PLANNER_SESSION = "incision_planner/planner_session"  # incision_msgs_py/PlannerSession (latched)
 
-SERVICE = "/incision_planner/plan_incision"  # incision_msgs_py/srv/PlanIncision
+SERVICE = "incision_planner/plan_incision"  # incision_msgs_py/srv/PlanIncision
 # The same call as an action (feedback, cancel), under the service's name: an action's own services and topics
 # live under ``<name>/_action/``, so the two never meet on the graph.
 ACTION = SERVICE  # incision_msgs_py/action/PlanIncision
 # The recorder's own: when a plan's bag and report are closed (latched, PLAN_SCENE_QOS); not in a bag (a control
-# row of TOPICS), which is closed by then. Its service (incision_msgs_py/srv/RecordPlan) is ``/<recorder node>/record``.
-RECORDING = "/incision_planner/recording"  # incision_msgs_py/RecordingStatus
-RECORD_SERVICE = "/planner_recorder/record"  # incision_msgs_py/srv/RecordPlan of the default planner's recorder
+# row of TOPICS), which is closed by then. Its service (incision_msgs_py/srv/RecordPlan) is ``<recorder node>/record``
+# (:func:`.recording.process.recorder_service`), in the planner's namespace.
+RECORDING = "incision_planner/recording"  # incision_msgs_py/RecordingStatus
+RECORD_SERVICE = "planner_recorder/record"  # incision_msgs_py/srv/RecordPlan of the default planner's recorder
 
 
 def service_qos(depth: int) -> QoSProfile:
@@ -168,29 +174,56 @@ TOPICS: tuple[Topic, ...] = (
 )
 SCENE_INPUTS: tuple[Topic, ...] = tuple(t for t in TOPICS if t.scene_input)
 
-# In a plan's bag the scene inputs are kept under this prefix (``/incision_planner/input/scene/forbidden``): the
-# bag still holds the scene exactly as the planner received it, but playing the bag into a live graph hands no
-# planner an old scene. ``replay BAG --scene`` (or ``ros2 bag play --remap``) publishes them under their names.
-RECORDED_INPUT_PREFIX = "/incision_planner/input"
+# In a plan's bag the scene inputs are kept under this prefix (``/incision_planner/input/scene/forbidden`` in the
+# root namespace, ``/or2/incision_planner/input/scene/forbidden`` in ``/or2``): the bag still holds the scene
+# exactly as the planner received it, but playing the bag into a live graph hands no planner an old scene.
+# ``replay BAG --scene`` (or ``ros2 bag play --remap``) publishes them under their names.
+RECORDED_INPUT_PREFIX = "incision_planner/input"
 _SCENE_INPUT_NAMES = frozenset(t.name for t in SCENE_INPUTS)
 
 
-def bag_topic(name: str) -> str:
-    """The name a topic of :data:`TOPICS` has in a plan's bag: a scene input under :data:`RECORDED_INPUT_PREFIX`,
-    every other topic under its own name."""
-    return RECORDED_INPUT_PREFIX + name if name in _SCENE_INPUT_NAMES else name
+def qualified(name: str, namespace: str = "/") -> str:
+    """``name`` resolved in ``namespace`` (expansion only, no remapping): an absolute name stays as it is."""
+    return name if name.startswith("/") else f"{namespace.rstrip('/')}/{name}"
+
+
+def recorded_name(name: str) -> str:
+    """The name (relative, as the rows') under which a plan's bag holds topic ``name`` of :data:`TOPICS`: a scene
+    input under :data:`RECORDED_INPUT_PREFIX`, every other topic under its own name."""
+    return f"{RECORDED_INPUT_PREFIX}/{name}" if name in _SCENE_INPUT_NAMES else name
+
+
+def bag_topic(name: str, namespace: str = "/") -> str:
+    """The topic name a plan's bag recorded in ``namespace`` gives topic ``name`` of :data:`TOPICS` (fully
+    qualified, as on the graph: ``/incision_planner/jobs``, ``/or2/incision_planner/input/scene/path``)."""
+    return qualified(recorded_name(name), namespace)
+
+
+def relative_of(bag_name: str) -> str | None:
+    """The relative name (:func:`recorded_name` of a row, or a scene input) that a bag's topic carries, whatever
+    namespace the bag was recorded in (``/or2/incision_planner/jobs`` -> ``incision_planner/jobs``), or None for
+    a topic not of this table. The longest name the bag's topic ends with wins (the recorded inputs)."""
+    for name in _KNOWN_RELATIVE:
+        if bag_name == f"/{name}" or bag_name.endswith(f"/{name}"):
+            return name
+    return None
 
 
 def scene_input_of(bag_name: str) -> str | None:
-    """The scene input topic a bag's topic carries (a plan bag's recorded input, or a scene bag's own topic), or
-    None for any other topic."""
-    name = bag_name.removeprefix(RECORDED_INPUT_PREFIX)
+    """The scene input topic (relative) a bag's topic carries (a plan bag's recorded input, or a scene bag's own
+    topic, recorded in any namespace), or None for any other topic."""
+    name = (relative_of(bag_name) or "").removeprefix(f"{RECORDED_INPUT_PREFIX}/")
     return name if name in _SCENE_INPUT_NAMES else None
-RECORDED: tuple[Topic, ...] = tuple(t for t in TOPICS if t.recorded)
-#: The topics of the README's viewing recipe (``ros2 bag play <bag> --topics ...``).
-VIEW_TOPICS: tuple[str, ...] = tuple(t.name for t in TOPICS if t.view)
 
-# Every service of the graph. The recorder's is ``/<planner node>_recorder/record`` (the default planner's here).
+
+RECORDED: tuple[Topic, ...] = tuple(t for t in TOPICS if t.recorded)
+#: The topics of the README's viewing recipe (``ros2 bag play <bag> --topics ...``), as a bag of the root namespace
+#: names them.
+VIEW_TOPICS: tuple[str, ...] = tuple(bag_topic(t.name) for t in TOPICS if t.view)
+# Longest first: ``relative_of`` takes the first a bag's topic ends with.
+_KNOWN_RELATIVE = sorted({recorded_name(t.name) for t in TOPICS} | _SCENE_INPUT_NAMES, key=len, reverse=True)
+
+# Every service of the graph. The recorder's is ``<planner node>_recorder/record`` (the default planner's here).
 SERVICES: tuple[Service, ...] = (
     Service(SERVICE, PlanIncision, servers=(PLANNER,), clients=(CLIENT,)),
     Service(RECORD_SERVICE, RecordPlan, servers=(RECORDER,), clients=(PLANNER,)),

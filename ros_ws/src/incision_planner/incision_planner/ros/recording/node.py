@@ -1,12 +1,13 @@
 """Records plans' traffic to MCAP bags (rosbag2 layout): a node in a process of its own, which the planner starts.
 
-The planner asks it to open a plan's bag (``/<node>/record``, RecordPlan) before the plan starts and answers its
+The planner asks it to open a plan's bag (``<node>/record``, RecordPlan) before the plan starts and answers its
 caller once the plan is scored; the recorder drains the plan's traffic, closes the bag once its PlanResult and
 every candidate's rollout result are in and the plan has been quiet for ``quiet_s`` (else cut short
 ``result_wait_s`` after the PlanResult), then writes the report, and says so on :data:`topics.RECORDING`.
-Messages are written as they travelled (raw subscriptions); the JointState streams, the plan scene and the result
-cut to their exact CDR length. The latest message of each latched scene topic is kept; the streams and the
-volatile topics are subscribed only while a bag is open. Why each of these: ``doc/design.md`` (The recorder).
+Messages are written as they travelled (raw subscriptions), under their names on the graph (``/or2/...`` in
+namespace ``/or2``); the JointState streams, the plan scene and the result cut to their exact CDR length. The
+latest message of each latched scene topic is kept; the streams and the volatile topics are subscribed only while
+a bag is open. Why each of these: ``doc/design.md`` (The recorder).
 """
 
 from __future__ import annotations
@@ -114,6 +115,8 @@ class RecorderNode(Node):
         self._clouds: dict[tuple[str, str], PointCloud2] = {}
         self._types = {t.name: t.type for t in RECORDED}
         self._qos = {t.name: t.qos for t in RECORDED}
+        # Each row's name in the bag: fully qualified as on the graph (this node's namespace and remapping rules)
+        self._bag_names = {t.name: self.resolve_topic_name(topics.recorded_name(t.name)) for t in RECORDED}
         self._reports: list[threading.Thread] = []
         self._recording_subscriptions: list[tuple[str, Any]] = []
         self._ticks = 0
@@ -209,7 +212,7 @@ class RecorderNode(Node):
 
     def _write(self, plan_id: str, topic: str, data: bytes, stamp_ns: int) -> None:
         try:
-            self._plans[plan_id].bag.write(topics.bag_topic(topic), data, stamp_ns)
+            self._plans[plan_id].bag.write(self._bag_names[topic], data, stamp_ns)
         except BagError as error:
             self._close(plan_id, complete=False, message=f"recording stopped: {error}")
 
@@ -232,7 +235,7 @@ class RecorderNode(Node):
         bag = BagWriter(path, limits=self.config.limits())
         try:
             for topic in RECORDED:
-                bag.add_topic(topics.bag_topic(topic.name), message_type_name(topic.type),
+                bag.add_topic(self._bag_names[topic.name], message_type_name(topic.type),
                               latched=topic.name in _LATCHED_TOPICS)
             bag.set_custom_data("plan_id", plan_id)
         except BagError:

@@ -1,7 +1,8 @@
 """The planner's side of its recorder: the recorder node's process, started and stopped with the planner.
 
 The planner asks that process (:mod:`.node`, node ``<planner>_recorder``) to open and close its plans' bags
-through the service :func:`recorder_service` names (incision_msgs_py/srv/RecordPlan).
+through the service :func:`recorder_service` names (incision_msgs_py/srv/RecordPlan). The recorder runs in the
+planner's namespace with the planner's remapping rules (:func:`inherited_remaps`), so its names are the planner's.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+from collections.abc import Sequence
 
 from ...bag.writer import UNBOUNDED, BagLimits
 from ..security import enclave_path
@@ -19,8 +21,34 @@ NODE_MODULE = f"{__package__}.node"
 
 
 def recorder_service(planner_name: str) -> str:
-    """The record service of the planner's recorder (its node is ``<planner>_recorder``)."""
-    return f"/{planner_name}_recorder/record"
+    """The record service of the planner's recorder (its node is ``<planner>_recorder``), relative: it resolves
+    in the planner's namespace, which is the recorder's."""
+    return f"{planner_name}_recorder/record"
+
+
+def inherited_remaps(argv: Sequence[str], planner_name: str) -> list[str]:
+    """The remapping rules of the planner's command line (``-r``/``--remap`` inside ``--ros-args``) that its
+    recorder takes over, as ``-r RULE`` arguments: every rule for all nodes and the planner's own
+    (``planner:from:=to``, passed on without the node's name), but not ``__node`` / ``__ns`` (the recorder gets its
+    own name, and its namespace explicitly)."""
+    rules: list[str] = []
+    in_ros_args = False
+    words = list(argv)
+    for k, word in enumerate(words):
+        if word == "--ros-args":
+            in_ros_args = True
+        elif word == "--":
+            in_ros_args = False
+        elif in_ros_args and word in ("-r", "--remap") and k + 1 < len(words):
+            rule = words[k + 1]
+            node, _, own = rule.partition(":")
+            if own and not node.startswith("__") and ":=" not in node and not own.startswith("="):
+                if node != planner_name:
+                    continue  # another node's rule
+                rule = own
+            if not rule.startswith(("__node:=", "__name:=", "__ns:=")):
+                rules += ["-r", rule]
+    return rules
 
 
 class RecorderProcess:
@@ -30,16 +58,21 @@ class RecorderProcess:
     Parameters
     ----------
     planner_name : the planner's node name (the recorder is ``<planner_name>_recorder``).
+    namespace : the planner's namespace, the recorder's too.
     write_report : the recorder draws each plan's report.   limits : every bag's disk bounds.
+    argv : the planner's command line, whose remapping rules the recorder takes over (:func:`inherited_remaps`).
     """
 
-    def __init__(self, planner_name: str, write_report: bool, limits: BagLimits = UNBOUNDED) -> None:
+    def __init__(self, planner_name: str, write_report: bool, limits: BagLimits = UNBOUNDED, namespace: str = "/",
+                 argv: Sequence[str] = ()) -> None:
         self.node_name = f"{planner_name}_recorder"
+        self.namespace = namespace
         self.popen = subprocess.Popen(
             [sys.executable, "-m", NODE_MODULE, "--ros-args", "-r", f"__node:={self.node_name}",
+             "-r", f"__ns:={namespace}", *inherited_remaps(argv, planner_name),
              "-p", f"write_report:={'true' if write_report else 'false'}",
              "-p", f"max_bag_bytes:={limits.max_bytes}", "-p", f"min_free_bytes:={limits.min_free_bytes}",
-             *_enclave_args()],
+             *_enclave_args(namespace)],
             preexec_fn=_die_with_parent, env=os.environ.copy())
 
     def close_all(self, timeout_s: float = 60.0) -> None:
@@ -53,12 +86,12 @@ class RecorderProcess:
                 self.popen.wait()
 
 
-def _enclave_args() -> list[str]:
+def _enclave_args(namespace: str) -> list[str]:
     """``--enclave`` of the recorder's own SROS2 identity when the planner runs secured (its environment, which
     the child inherits, says so): the recorder's permissions are not the planner's (ros/security.py)."""
     if os.environ.get("ROS_SECURITY_ENABLE", "").lower() != "true":
         return []
-    return ["--enclave", enclave_path("recorder")]
+    return ["--enclave", enclave_path("recorder", namespace)]
 
 
 def _die_with_parent() -> None:
