@@ -41,7 +41,8 @@ help:
 	@echo "make lint    ruff check . and mypy (core/, planning/, bag/)"
 	@echo "make bench   scripts/bench.py, output in BENCH_OUT=$(BENCH_OUT)"
 	@echo "make plan    offline plan of the built-in scene (no ROS graph; PLAN_ARGS=...)"
-	@echo "make graph   run planner + 2 simulators + scorer in the foreground (Ctrl-C stops)"
+	@echo "make graph   run planner + 2 simulators + scorer in the foreground (Ctrl-C stops; NAMESPACE=/or2: in that"
+	@echo "             namespace, and make scene / plan-client the same NAMESPACE talk to it)"
 	@echo "make scene   publish the built-in scene (replay bags/nephrectomy_scene) to a running graph"
 	@echo "make scene-build   the clinical example's scene in SCENE_OUT=$(SCENE_OUT) (SCENE_BUILD_ARGS=...)"
 	@echo "make demo SCENE=DIR   the demo on any scene directory (published by the scene_publisher node)"
@@ -117,21 +118,24 @@ bench: setup
 
 PLAN_ARGS ?=
 CLIENT_ARGS ?=
-# graph, scene and plan-client run in different terminals: they must share one domain (default 42).
+# graph, scene and plan-client run in different terminals: they must share one domain (default 42), and
+# NAMESPACE (default: the root namespace), e.g. `make graph NAMESPACE=/or2` and `make plan-client NAMESPACE=/or2`.
 GRAPH_DOMAIN = ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-42}
+NAMESPACE ?=
+IN_NAMESPACE = $(if $(NAMESPACE),--ros-args -r __ns:=$(NAMESPACE))
 
 plan: setup
 	$(RUN) python -m incision_planner.cli $(PLAN_ARGS)
 
 graph: setup
-	$(GRAPH_DOMAIN) $(RUN) python scripts/run_graph.py
+	$(GRAPH_DOMAIN) $(RUN) python scripts/run_graph.py $(if $(NAMESPACE),--namespace $(NAMESPACE))
 
 scene: setup
 	$(GRAPH_DOMAIN) $(RUN) ros_ws/install/incision_planner/lib/incision_planner/replay bags/nephrectomy_scene \
-	    --wait-subscribers 1 --hold 1
+	    --wait-subscribers 1 --hold 1 $(IN_NAMESPACE)
 
 plan-client: setup
-	$(GRAPH_DOMAIN) $(RUN) ros_ws/install/incision_planner/lib/incision_planner/plan_client $(CLIENT_ARGS)
+	$(GRAPH_DOMAIN) $(RUN) ros_ws/install/incision_planner/lib/incision_planner/plan_client $(CLIENT_ARGS) $(IN_NAMESPACE)
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log out .pytest_cache .ruff_cache

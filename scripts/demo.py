@@ -3,10 +3,10 @@
 Starts planner + 2 simulators + scorer (the installed executables, config/ YAML), replays bags/nephrectomy_scene
 into them, calls PlanIncision with recording on, prints the optimum and the table, writes OUT/plan.json and the
 bag under OUT/bag/, and stops every process. ``--scene DIR`` plans any scene directory instead (published by the
-scene publisher node).
+scene publisher node); ``--namespace /or2`` runs the graph and its clients in that ROS namespace.
 
     scripts/with_ros_env.sh python scripts/demo.py OUT [--workers 2] [--steps N] [--engine fast|reference]
-                                                   [--scene DIR]
+                                                   [--scene DIR] [--namespace NS]
 """
 
 from __future__ import annotations
@@ -27,9 +27,10 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENE_BAG = ROOT / "bags" / "nephrectomy_scene"
 
 
-def wait_for_scene(planner_log: Path, timeout_s: float) -> None:
-    """Until the planner's log shows it received the required scene topics (a large cloud takes a moment)."""
-    wanted = {topics.SCENE_FORBIDDEN, topics.SCENE_PATH}
+def wait_for_scene(planner_log: Path, timeout_s: float, namespace: str = "") -> None:
+    """Until the planner's log shows it received the required scene topics (a large cloud takes a moment); it
+    logs their names on the graph (in ``namespace``)."""
+    wanted = {topics.qualified(t, namespace or "/") for t in (topics.SCENE_FORBIDDEN, topics.SCENE_PATH)}
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         text = planner_log.read_text(errors="replace") if planner_log.exists() else ""
@@ -46,7 +47,9 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=0, help="override N (0 = the scene's 5000)")
     parser.add_argument("--engine", default="fast", choices=("fast", "reference"))
     parser.add_argument("--scene", type=Path, help="plan this scene directory (published by scene_publisher)")
+    parser.add_argument("--namespace", default="", help="the graph's ROS namespace, e.g. /or2 (default: root)")
     args = parser.parse_args()
+    in_namespace = ["-r", f"__ns:={args.namespace}"] if args.namespace else []  # the clients' ROS arguments
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     for stale in (out / "bag").glob("plan_*"):
@@ -59,24 +62,25 @@ def main() -> int:
         radius = float(scene.get("tumour", {}).get("radius", 0.0))
         planner_params += [f"scene_file:={args.scene.resolve()}", f"tumour_radius:={radius!r}"]
     graph = LocalGraph(workers=args.workers, log_dir=out / "logs", planner_params=planner_params,
-                       simulator_params=[f"engine:={args.engine}"])
+                       simulator_params=[f"engine:={args.engine}"], namespace=args.namespace)
     graph.start()
     publisher = None
     try:
         if args.scene:
             # Latched: the planner gets the scene whenever it subscribes; the publisher lives until the end.
             publisher = subprocess.Popen([str(executable("scene_publisher")), "--ros-args", "-p",
-                                          f"scene:={args.scene.resolve()}"])
-            wait_for_scene(out / "logs" / "planner.log", timeout_s=180)
+                                          f"scene:={args.scene.resolve()}", *in_namespace])
+            wait_for_scene(out / "logs" / "planner.log", timeout_s=180, namespace=args.namespace)
         else:
             # Replay the recorded scene: it waits until the planner has subscribed, then publishes (latched).
-            subprocess.run([str(executable("replay")), str(SCENE_BAG), "--wait-subscribers", "1", "--hold", "1"],
-                           check=True, timeout=120)
+            subprocess.run([str(executable("replay")), str(SCENE_BAG), "--wait-subscribers", "1", "--hold", "1",
+                            *(["--ros-args", *in_namespace] if in_namespace else [])], check=True, timeout=120)
         graph.check_alive()
         ready = time.monotonic()
         client = subprocess.run(
             [str(executable("plan_client")), "--json", str(out / "plan.json"), "--record",
-             "--bag-dir", str(out / "bag"), "--wait-service", "60", "--wait-bag"],
+             "--bag-dir", str(out / "bag"), "--wait-service", "60", "--wait-bag",
+             *(["--ros-args", *in_namespace] if in_namespace else [])],
             timeout=3600,
         )
         done = time.monotonic()

@@ -2,6 +2,7 @@
 
     scripts/with_ros_env.sh python scripts/load.py [--clients 10] [--duration 30] [--max-calls 0]
         [--workers 2] [--engine reference|fast] [--steps 200] [--candidates 4] [--record] [--attach]
+        [--namespace /or2]
 
 Starts a graph (planner + ``--workers`` simulators + scorer, as ``make graph`` does; its logs in ``--logs``) in a
 private DDS domain, or with ``--attach`` uses the graph already running in ``ROS_DOMAIN_ID``. Publishes the
@@ -11,7 +12,8 @@ paper's grid, a different subset per client, planned ``--steps`` steps) until ``
 passed or ``--max-calls`` calls were made in all. Calls still out then are waited for (at most
 ``--call-timeout``). Prints answered / failed counts, latency percentiles (p50, p90, p99, max), throughput,
 and whether repeated calls of the same request gave bit-identical scores; exits 0 if every call was answered
-successfully. Traffic stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+successfully. Traffic stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). ``--namespace``: the
+graph's and the clients' ROS namespace.
 """
 
 from __future__ import annotations
@@ -82,10 +84,10 @@ def score_bits(response: PlanIncision.Response) -> tuple:
 class Caller:
     """One client: its own context, node and executor (so the clients are independent DDS participants)."""
 
-    def __init__(self, domain: int, name: str) -> None:
+    def __init__(self, domain: int, name: str, namespace: str = "") -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node(name, context=self.context)
+        self.node = Node(name, namespace=namespace, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.client = self.node.create_client(PlanIncision, topics.SERVICE)
@@ -138,6 +140,7 @@ def main() -> int:
     parser.add_argument("--attach", action="store_true", help="use the graph running in ROS_DOMAIN_ID")
     parser.add_argument("--domain", type=int, default=0, help="DDS domain of the graph started (0 = private)")
     parser.add_argument("--logs", type=Path, default=Path("out/load_logs"))
+    parser.add_argument("--namespace", default="", help="the graph's ROS namespace, e.g. /or2 (default: root)")
     args = parser.parse_args()
     if args.clients < 1 or args.duration <= 0 or args.candidates < 1:
         parser.error("--clients, --duration and --candidates must be positive")
@@ -156,7 +159,7 @@ def main() -> int:
         graph = LocalGraph(workers=args.workers, log_dir=args.logs, planner_params=params,
                            simulator_params=[f"engine:={args.engine}"],
                            env={"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-                                "PYTHONFAULTHANDLER": "1"})
+                                "PYTHONFAULTHANDLER": "1"}, namespace=args.namespace)
         graph.start()
         print(f"graph: planner + {args.workers} {args.engine} worker(s) + scorer in ROS_DOMAIN_ID={domain} "
               f"(logs in {args.logs})", flush=True)
@@ -164,7 +167,7 @@ def main() -> int:
     scene_node: Caller | None = None
     try:
         scene = builtin_scene()
-        scene_node = Caller(domain, "load_scene")
+        scene_node = Caller(domain, "load_scene", args.namespace)
         publishers = []
         for topic, msg in ((topics.SCENE_FORBIDDEN, array_to_cloud(scene.forbidden, scene.frame_id, dtype=np.float64)),
                            (topics.SCENE_TUMOUR, array_to_cloud(scene.tumour_cloud, scene.frame_id, dtype=np.float64)),
@@ -189,7 +192,7 @@ def main() -> int:
             time.sleep(0.5)
         print(f"warm-up call answered in {time.monotonic() - started:.2f} s ({k} candidates)", flush=True)
 
-        callers = [Caller(domain, f"load_client_{c}") for c in range(args.clients)]
+        callers = [Caller(domain, f"load_client_{c}", args.namespace) for c in range(args.clients)]
         for caller in callers:
             if not caller.wait_for_service(120):
                 print("load: a client did not find the service", file=sys.stderr)

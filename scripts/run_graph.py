@@ -1,6 +1,7 @@
 """Run planner + N simulator workers + scorer in the foreground until Ctrl-C (`make graph`).
 
     scripts/with_ros_env.sh python scripts/run_graph.py [--workers 2] [--engine fast|reference] [--steps N]
+                                                        [--namespace /or2]
 """
 
 from __future__ import annotations
@@ -19,10 +20,11 @@ def main() -> int:
     parser.add_argument("--engine", default="fast", choices=("fast", "reference"))
     parser.add_argument("--steps", type=int, default=0)
     parser.add_argument("--logs", type=Path, default=Path("out/graph_logs"))
+    parser.add_argument("--namespace", default="", help="the graph's ROS namespace, e.g. /or2 (default: root)")
     args = parser.parse_args()
     graph = LocalGraph(workers=args.workers, log_dir=args.logs,
                        planner_params=[f"steps:={args.steps}"] if args.steps else [],
-                       simulator_params=[f"engine:={args.engine}"])
+                       simulator_params=[f"engine:={args.engine}"], namespace=args.namespace)
     stop = False
 
     def request_stop(*_: object) -> None:
@@ -32,7 +34,9 @@ def main() -> int:
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
     graph.start()
-    print(f"graph running ({args.workers} workers, logs in {args.logs}); `make plan-client` to plan; Ctrl-C stops")
+    where = f" in namespace {args.namespace}" if args.namespace else ""
+    print(f"graph running{where} ({args.workers} workers, logs in {args.logs}); `make plan-client` to plan "
+          f"(the same NAMESPACE); Ctrl-C stops")
     try:
         while not stop:
             graph.check_alive()

@@ -42,13 +42,14 @@ def graph_env(domain: int) -> dict[str, str]:
 
 
 class BackgroundNode:
-    """An rclpy node in its own context and domain, spun on a thread of its own once :meth:`start` is called
-    (after the subclass made its publishers and subscriptions): a stand-in for a graph process in this one."""
+    """An rclpy node in its own context and domain (and ``namespace``: the graph's names resolve in it), spun on a
+    thread of its own once :meth:`start` is called (after the subclass made its publishers and subscriptions): a
+    stand-in for a graph process in this one."""
 
-    def __init__(self, domain: int, name: str) -> None:
+    def __init__(self, domain: int, name: str, namespace: str = "") -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node(name, context=self.context)
+        self.node = Node(name, namespace=namespace, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -70,12 +71,13 @@ class BackgroundNode:
 
 
 class Client:
-    """An rclpy node in its own context and domain: publishes the scene (latched), calls the service."""
+    """An rclpy node in its own context and domain: publishes the scene (latched), calls the service; in
+    ``namespace``, it talks to the graph of that namespace."""
 
-    def __init__(self, domain: int, name: str = "test_client") -> None:
+    def __init__(self, domain: int, name: str = "test_client", namespace: str = "") -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node(name, context=self.context)
+        self.node = Node(name, namespace=namespace, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._publishers: dict[str, Any] = {}

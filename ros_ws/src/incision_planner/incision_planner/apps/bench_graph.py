@@ -94,14 +94,15 @@ class _Watch:
 
 def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
                record: bool = False, fields: Mapping[str, Any] | None = None,
-               between: Callable[[], None] | None = None) -> dict[str, list[float]]:
+               between: Callable[[], None] | None = None, namespace: str = "") -> dict[str, list[float]]:
     """``{"planning_s": [...], "call_s": [...], <stage>: [...]}`` of ``repeats`` plans of the 60-candidate
     built-in scene (stages: :meth:`_Watch.stages`); recorded (``record``), also ``bag_closed_s`` and
     ``report_closed_s``: from the call to the recorder's statuses. ``fields``: more PlanIncision request
     fields by name (e.g. a study's: its jobs then count in ``rollouts_s``, which ends with the last study
     result, and ``scoring_s`` is negative: the ranking came before the study). ``between``: called after each
     timed plan, once it is ranked (and recorded), while the graph is up and idle: what it times runs side by
-    side with the plans (this VM's speed drifts by tens of percent over minutes)."""
+    side with the plans (this VM's speed drifts by tens of percent over minutes). ``namespace``: the graph's and
+    the client's ROS namespace ("" = root)."""
     domain = domain or (os.getpid() + 17 * workers + 7 * record) % 100 + 1
     env = {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     scene = builtin_scene()
@@ -109,10 +110,10 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
     # The planner's recording root is the run's own directory; the request names a folder inside it (bag_dir
     # policy: a request may not write outside the root).
     graph = LocalGraph(workers=workers, log_dir=logs, planner_params=[f"bag_dir:={logs}"],
-                       simulator_params=["engine:=fast"], env=env)
+                       simulator_params=["engine:=fast"], env=env, namespace=namespace)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
-    node = Node("bench_client", context=context)
+    node = Node("bench_client", namespace=namespace, context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     watch = _Watch(node)
@@ -179,19 +180,19 @@ def _vm_hwm_mb(pid: int) -> float:
     raise RuntimeError(f"no VmHWM for process {pid}")
 
 
-def peak_rss_with_cloud(cloud: np.ndarray, domain: int | None = None) -> dict[str, float]:
+def peak_rss_with_cloud(cloud: np.ndarray, domain: int | None = None, namespace: str = "") -> dict[str, float]:
     """Peak RSS (MB) of the planner and of a worker that plan a scene whose forbidden cloud is ``cloud``
     (M, 3): published as a float32 PointCloud2, validated, sent to the worker in the plan scene, and planned
-    for two candidates over 200 steps."""
+    for two candidates over 200 steps (graph and client in ``namespace``, "" = root)."""
     domain = domain or (os.getpid() + 53) % 100 + 1
     env = {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     scene = builtin_scene()
     logs = Path(tempfile.mkdtemp(prefix="bench_rss_"))
     graph = LocalGraph(workers=1, log_dir=logs, planner_params=["steps:=200"], simulator_params=["engine:=fast"],
-                       env=env)
+                       env=env, namespace=namespace)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
-    node = Node("bench_rss_client", context=context)
+    node = Node("bench_rss_client", namespace=namespace, context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     graph.start()

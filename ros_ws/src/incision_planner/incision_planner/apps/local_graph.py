@@ -2,7 +2,8 @@
 
 On the pip install there is no ``ros2 launch``; the demo, the benchmark and the integration tests use this to
 run the very executables ``ros2 run incision_planner <exe>`` would run (``install/incision_planner/lib/...``),
-each in its own process, and to stop them cleanly (SIGINT, then SIGKILL after a grace period).
+each in its own process, and to stop them cleanly (SIGINT, then SIGKILL after a grace period). A graph in a
+namespace (``namespace="/or2"``: ``-r __ns:=/or2`` for each process) has every name of its own under it.
 """
 
 from __future__ import annotations
@@ -56,6 +57,9 @@ class LocalGraph:
     env : extra environment (e.g. a private ROS_DOMAIN_ID); the current environment is inherited.
     prefix : a command every process runs under (e.g. ``ip netns exec NS``: a graph spread over network
         namespaces, as over hosts).
+    namespace : the ROS namespace of every process ("" = the root namespace), e.g. ``/or2``.
+    params_file : a YAML parameter file every process reads after config/'s (its keys pick the nodes:
+        ``/**/planner:``, ``/**:``), before the ``*_params`` overrides; "" = none.
     """
 
     workers: int = 2
@@ -65,6 +69,8 @@ class LocalGraph:
     scorer_params: Sequence[str] = ()
     env: dict[str, str] = field(default_factory=dict)
     prefix: Sequence[str] = ()
+    namespace: str = ""
+    params_file: str = ""
     processes: list[Process] = field(default_factory=list)
 
     def _start(self, exe: str, node_name: str, params: Sequence[str]) -> Process:
@@ -73,7 +79,9 @@ class LocalGraph:
         log = log_path.open("wb")
         # The same YAML files as the launch file of a full ROS install, then the caller's overrides.
         args = [*self.prefix, str(executable(exe)), "--ros-args", "-r", f"__node:={node_name}",
-                "--params-file", str(config_file(f"{exe}.yaml"))]
+                *(["-r", f"__ns:={self.namespace}"] if self.namespace else []),
+                "--params-file", str(config_file(f"{exe}.yaml")),
+                *(["--params-file", self.params_file] if self.params_file else [])]
         for param in params:
             args += ["-p", param]
         env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1", **self.env}
