@@ -105,9 +105,7 @@ class PlannerNode(Node):
         self._jobs_pub = self.create_publisher(RolloutJob, topics.JOBS, topics.STREAM)
         # Re-sends results the scorer lacks: a worker killed while delivering may have reached the planner only.
         self._results_pub = self.create_publisher(RolloutResult, topics.RESULTS, topics.RESULTS_QOS)
-        # This run's session: workers serve it (their heartbeats say so), jobs and results carry it; a replayed
-        # bag's jobs and results (another session) are nobody's.
-        self.session_id = uuid.uuid4().hex
+        self.session_id = uuid.uuid4().hex  # this run's: workers serve it, jobs and results carry it (not a bag's)
         planner_session = PlannerSession(session_id=self.session_id)
         planner_session.header.stamp = self.get_clock().now().to_msg()
         self._progress_log = ProgressLog()  # per-result lines: at most one per plan every 2 s
@@ -126,8 +124,7 @@ class PlannerNode(Node):
         self.get_logger().info(
             f"planner ready: {len(self.base_scene.candidates)} default candidates, {self.settings.steps} steps of "
             f"{self.settings.dt} s, robot {self.settings.chain.robot.model}; service and action "
-            f"{self.resolve_service_name(topics.SERVICE)}"
-        )
+            f"{self.resolve_service_name(topics.SERVICE)}")
 
     def _reconfigure(self, config: PlannerConfig) -> None:
         """Parameters set at run time (the others are read only): the request bounds and the verdicts' timeouts."""
