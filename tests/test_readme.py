@@ -34,13 +34,22 @@ def roots() -> dict[str, Path]:
     return found
 
 
+def graph_names() -> set[str]:
+    """The graph's topic, service and action names as the README writes them (relative: ``incision_planner/scores``
+    is a topic, not the package directory)."""
+    from incision_planner.ros import topics
+
+    names = {row.name for row in topics.TOPICS} | {topics.SERVICE, topics.ACTION, topics.RECORD_SERVICE}
+    return {name.lstrip("/") for name in names}
+
+
 def named_paths() -> set[str]:
-    bases = roots()
+    bases, names = roots(), graph_names()
     paths = set()
     for word in re.split(r"[\s=\"'(),;]+", code_text(README)):
         word = word.rstrip(".:")
         if "/" in word and word.split("/")[0] in bases and not re.search(r"[<>{}*$]|\.\.\.", word) \
-                and not word.startswith(GENERATED):
+                and not word.startswith(GENERATED) and word not in names:
             paths.add(word)
     return paths
 

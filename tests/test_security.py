@@ -106,13 +106,15 @@ def test_each_node_gets_its_roles_and_nothing_else(policy: ET.ElementTree) -> No
 
 def test_a_namespaced_policy_is_the_same_under_the_namespace(tmp_path: Path) -> None:
     """Issue 22: ``--namespace /or2``: the enclaves under ``/or2``, every profile in ``/or2``, every name of the
-    tables under ``/or2`` (what every rclpy node uses stays absolute), else the root policy's grants."""
+    tables under ``/or2`` (what every rclpy node uses, and the table's absolute names, stay absolute), else the
+    root policy's grants."""
     path = tmp_path / "policy.xml"
     security.main(["--workers", "3", "--output", str(path), "--namespace", "/or2/"])
     tree = ET.parse(path)
     assert {p.get("ns") for p in tree.getroot().iter("profile")} == {"/or2"}
     root_profiles = profiles(security.policy(3))
     common = set(security.NODE_PUBLISHES) | set(security.NODE_SUBSCRIBES) | set(security.NODE_SERVICES)
+    common |= {row.name for row in topics.TOPICS if row.name.startswith("/")}  # absolute by design: /diagnostics
     moved = {(enclave.removeprefix("/or2"), node): {k: {n if n in common else n.removeprefix("/or2") for n in v}
                                                     for k, v in granted.items()}
              for (enclave, node), granted in profiles(tree).items()}
