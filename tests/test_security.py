@@ -205,8 +205,8 @@ def test_every_row_has_a_publisher_and_a_reader() -> None:
 
 # ---- the keystore script, with a stand-in for the ros2 CLI ----
 
-@pytest.mark.graph
-def test_keystore_script_creates_every_enclave_with_the_policy(tmp_path: Path) -> None:
+def run_keystore_script(tmp_path: Path, *args: str) -> tuple[Path, list[str]]:
+    """scripts/sros2_keystore.sh KEYSTORE *args with a stand-in ``ros2`` that logs its calls: (keystore, calls)."""
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     log = tmp_path / "ros2.log"
@@ -216,11 +216,16 @@ def test_keystore_script_creates_every_enclave_with_the_policy(tmp_path: Path) -
     keystore = tmp_path / "sros2" / "keystore"
     env = dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ['PATH']}", PYTHON=sys.executable,
                PYTHONPATH=os.pathsep.join([str(PACKAGE), os.environ.get("PYTHONPATH", "")]))
-    subprocess.run([str(ROOT / "scripts" / "sros2_keystore.sh"), str(keystore), "4"], env=env, check=True,
+    subprocess.run([str(ROOT / "scripts" / "sros2_keystore.sh"), str(keystore), *args], env=env, check=True,
                    capture_output=True, text=True)
+    return keystore, log.read_text().splitlines()
+
+
+@pytest.mark.graph
+def test_keystore_script_creates_every_enclave_with_the_policy(tmp_path: Path) -> None:
+    keystore, lines = run_keystore_script(tmp_path, "4")
     policy_path = tmp_path / "sros2" / "policy.xml"
     expected = [e.path for e in security.enclaves(4)]
-    lines = log.read_text().splitlines()
     assert lines[0] == f"security create_keystore {keystore}"
     assert lines[1:] == [line for path in expected for line in (f"security create_enclave {keystore} {path}",
                                                                f"security create_permission {keystore} {path} "
@@ -230,21 +235,11 @@ def test_keystore_script_creates_every_enclave_with_the_policy(tmp_path: Path) -
 
 @pytest.mark.graph
 def test_keystore_script_takes_the_namespace(tmp_path: Path) -> None:
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    log = tmp_path / "ros2.log"
-    fake = bin_dir / "ros2"
-    fake.write_text(f'#!/bin/sh\necho "$@" >> {log}\n[ "$2" = create_keystore ] && mkdir -p "$3"\nexit 0\n')
-    fake.chmod(0o755)
-    keystore = tmp_path / "sros2" / "keystore"
-    env = dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ['PATH']}", PYTHON=sys.executable,
-               PYTHONPATH=os.pathsep.join([str(PACKAGE), os.environ.get("PYTHONPATH", "")]))
-    subprocess.run([str(ROOT / "scripts" / "sros2_keystore.sh"), str(keystore), "2", "/or2"], env=env, check=True,
-                   capture_output=True, text=True)
+    keystore, lines = run_keystore_script(tmp_path, "2", "/or2")
     policy_path = tmp_path / "sros2" / "policy_or2.xml"
     expected = [e.path for e in security.enclaves(2, "/or2")]
     assert all(path.startswith("/or2/incision_planner/") for path in expected)
-    assert log.read_text().splitlines()[1:] == [
+    assert lines[1:] == [
         line for path in expected for line in (f"security create_enclave {keystore} {path}",
                                                f"security create_permission {keystore} {path} {policy_path}")]
     assert profiles(ET.parse(policy_path)) == profiles(security.policy(2, "/or2"))
