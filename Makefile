@@ -142,7 +142,7 @@ scene: setup
 	    --wait-subscribers 1 --hold 1 $(IN_NAMESPACE)
 
 plan-client: setup
-	$(GRAPH_DOMAIN) $(RUN) $(call WITH_ARGS,$(CLIENT_ARGS) $(IN_NAMESPACE)) ros_ws/install/incision_planner/lib/incision_planner/plan_client
+	$(GRAPH_DOMAIN) $(RUN) $(call WITH_ARGS,$(strip $(CLIENT_ARGS) $(IN_NAMESPACE))) ros_ws/install/incision_planner/lib/incision_planner/plan_client
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log out .pytest_cache .ruff_cache

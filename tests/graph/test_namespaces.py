@@ -121,7 +121,9 @@ def test_no_name_of_one_graph_is_on_the_other(graphs: dict[str, Graph], answers)
     node = graphs["/or_a"].client.node
     names = {name for name, _ in node.get_topic_names_and_types()}
     services = {name for name, _ in node.get_service_names_and_types()}
-    ours = {topics.qualified(t.name) for t in topics.TOPICS} | {topics.qualified(s.name) for s in topics.SERVICES}
+    absolute = {t.name for t in topics.TOPICS if t.name.startswith("/")}  # shared by design: /diagnostics
+    ours = {topics.qualified(t.name) for t in topics.TOPICS if t.name not in absolute}
+    ours |= {topics.qualified(s.name) for s in topics.SERVICES}
     for ns in NAMESPACES:
         # the graph's topics, each under its namespace
         assert {topics.qualified(t.name, ns) for t in topics.TOPICS} <= names
@@ -131,7 +133,7 @@ def test_no_name_of_one_graph_is_on_the_other(graphs: dict[str, Graph], answers)
     # every name but the ecosystem's is under one of the namespaces, the same under each
     own = {ns: {n.removeprefix(ns) for n in names | services if n.startswith(f"{ns}/")} for ns in NAMESPACES}
     assert own["/or_a"] == own["/or_b"]
-    assert all(n.startswith(NAMESPACES) or n in ("/rosout", "/parameter_events") for n in names)
+    assert all(n.startswith(NAMESPACES) or n in ("/rosout", "/parameter_events", *absolute) for n in names)
 
 
 def test_each_recorder_is_in_its_namespace(graphs: dict[str, Graph], answers) -> None:

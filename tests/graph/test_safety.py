@@ -21,6 +21,7 @@ from graph_helpers import BackgroundNode, Client, graph_env, private_domain
 from incision_msgs_py.msg import PlanScene, RolloutJob, RolloutResult
 from incision_msgs_py.srv import PlanIncision
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from test_robustness import PLANNER, SCENE, SIMULATOR, STEPS, Feeder, assert_same_answer, log_count, request
 
 from incision_planner.apps.local_graph import LocalGraph, executable
@@ -166,8 +167,10 @@ def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph)
     assert played.returncode == 0, played.stderr
     live.client.spin_until(lambda: False, 2.0)  # anything the play started would be under way by now
     live.graph.check_alive()
-    recorded = set(bag_messages(bag, topics.RESULTS))
-    assert recorded and set(heard) <= recorded, f"{len(set(heard) - recorded)} result(s) not the bag's"
+    recorded = set(bag_messages(bag, topics.bag_topic(topics.RESULTS)))
+    extra = [deserialize_message(data, RolloutResult) for data in set(heard) - recorded]
+    assert recorded and not extra, "results not the bag's: " + ", ".join(
+        f"{r.plan_id} job {r.job_id} from {r.worker}" for r in extra)
     assert log_count(live.graph, ROLLOUT_LINE, "simulator_1") == rollouts
     assert log_count(live.graph, r"received /scene/", "planner") == scenes_received
     assert_same_answer(live.client.call(request(), timeout_s=300), live.baseline)
