@@ -113,8 +113,10 @@ def test_each_answer_comes_from_its_own_planner(graphs: dict[str, Graph], answer
 
 def test_each_scorer_ranks_only_its_own_plan(graphs: dict[str, Graph], answers) -> None:
     for ns, g in graphs.items():
-        assert g.scores and {s.plan_id for s in g.scores} == {answers[ns].plan_id}
-        assert max(len(s.candidates) for s in g.scores) == len(CANDIDATES[ns])
+        # interim rankings carry only the candidates scored since the last one: the complete one carries all
+        assert g.client.spin_until(lambda g=g: any(s.complete for s in g.scores), 30.0)
+        assert {s.plan_id for s in g.scores} == {answers[ns].plan_id}
+        assert len([s for s in g.scores if s.complete][-1].candidates) == len(CANDIDATES[ns])
 
 
 def test_no_name_of_one_graph_is_on_the_other(graphs: dict[str, Graph], answers) -> None:

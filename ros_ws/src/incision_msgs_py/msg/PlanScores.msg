@@ -6,4 +6,4 @@ uint32 done
 uint32 total
 int32 optimal_candidate_id             # -1 when no candidate is feasible (or none scored yet)
 incision_msgs_py/CostWeights weights   # the weights these scores were computed with
-incision_msgs_py/CandidateScore[] candidates
+incision_msgs_py/CandidateScore[] candidates  # complete: every candidate; interim: those scored since the last
