@@ -1119,3 +1119,12 @@ def test_the_typed_study_fields_are_the_plan_json_sections() -> None:
         0.25, -0.5, 0.375, 1, ["ik_failed", "feasible"])
     assert math.isnan(b.f[0]) and b.f[1] == 1.0
     assert (result.best_base_index, result.best_base_candidate_id) == (0, 1)
+
+
+def test_a_quaternion_whose_norm_is_beyond_the_float_range_normalises() -> None:
+    """Components of 1.27e308: |q| = 1.27e308 * sqrt(2) overflows, yet the unit quaternion is (0, 0, 1, 1) / sqrt(2)
+    (found by the property test above)."""
+    huge = 1.2711610061536462e308
+    msg = array_to_pose_array(np.array([[0, 0, 0, 0, 0, 0, 1.0], [0, 0, 0, 0, 0, huge, huge]]), "base")
+    out = pose_array_to_array(msg)
+    np.testing.assert_allclose(out.quaternions[1], [0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)], rtol=1e-15)

@@ -124,7 +124,10 @@ def _normalise_path(arr: NDArray[np.float64], f: str) -> NDArray[np.float64]:
     """Normalise quaternions (reject zero ones) and make them sign-continuous."""
     out = np.array(arr, dtype=np.float64)
     q = out[:, 3:]
-    q /= check_quaternions(q, f"{f}.poses")[:, None]
+    check_quaternions(q, f"{f}.poses")
+    # scaled by the largest component first: a norm above the float range (components ~1e308) stays finite
+    q /= np.abs(q).max(axis=1)[:, None]
+    q /= np.linalg.norm(q, axis=1)[:, None]
     if len(q) > 1:
         # flip q[i] when it points away from q[i-1]: the sign of pose i is the product of the signs
         # of all consecutive dot products up to i (vectorised sequential flip).
