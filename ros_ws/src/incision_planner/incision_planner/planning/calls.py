@@ -88,9 +88,9 @@ class PlanCalls(Generic[ResultT, ScoresT, AnswerT]):
 
     async def run(self, asked: PlanRequest, scene: Scene, dropped_points: int, notes: Sequence[str],
                   called_at: float, cancellation: Cancellation | None = None) -> AnswerT | Unanswered:
-        """THE plan call of a checked request on ``scene`` (the scene topics'; ``dropped_points`` and ``notes``
-        from reading them; ``called_at``: ``time.monotonic()`` at the call): a plan id, a slot, the plan, its
-        answer. ``cancellation`` stops it (an action goal's)."""
+        """THE plan call of a checked request on ``scene`` (the scene topics'; ``dropped_points`` and ``notes``:
+        what their conversion dropped and found; ``called_at``: ``time.monotonic()`` at the call): a plan id, a
+        slot, the plan, its answer. ``cancellation`` stops it (an action goal's)."""
         plan_id = f"plan_{time.strftime('%Y%m%d_%H%M%S')}_{next(self._plan_counter)}"
         if notes:
             self._log.warning(f"plan {plan_id}: {'; '.join(notes)}")
