@@ -225,12 +225,12 @@ def test_make_setup_from_scratch(tmp_path: Path) -> None:
     for name in console_scripts():
         assert (work / "ros_ws/install/incision_planner/lib/incision_planner" / name).is_file(), name
 
-    # A second set-up is a no-op: neither the venv nor the workspace is touched again.
+    # A second set-up is a no-op: neither the venv nor the workspace is touched again (the stamps'
+    # modification times, not the wall clock, are the evidence).
     start = time.monotonic()
     _run(["make", "setup"], work, env, timeout=10 * 60)
     warm_s = time.monotonic() - start
     assert [s.stat().st_mtime_ns for s in stamps] == mtimes
-    assert warm_s < 30, f"warm make setup took {warm_s:.1f} s (cold: {cold_s:.1f} s)"
     print(f"make setup from scratch: cold {cold_s:.1f} s, warm {warm_s:.1f} s")
 
     # The copy's venv is over a gigabyte: do not leave it among pytest's kept temporary directories.
