@@ -67,3 +67,16 @@ def test_bad_array_files_name_the_field_and_the_file(tmp_path: Path) -> None:
     (directory / "scene.json").write_text(json.dumps(spec))
     with pytest.raises(ValueError, match=r"forbidden\.cloud: .*missing\.npy: no such file"):
         load_scene(directory)
+
+
+def test_a_broken_scene_json_names_the_file(tmp_path: Path) -> None:
+    directory = copy_scene(tmp_path)
+    spec_path = directory / "scene.json"
+    spec = json.loads(spec_path.read_text())
+    spec_path.write_text(spec_path.read_text()[:40])  # cut mid-document, as an interrupted copy leaves it
+    with pytest.raises(ValueError, match=rf"^{spec_path}: not valid JSON \("):
+        load_scene(directory)
+    del spec["path"]
+    spec_path.write_text(json.dumps(spec))
+    with pytest.raises(ValueError, match=rf"^{spec_path}: path: missing"):
+        load_scene(directory)

@@ -172,6 +172,7 @@ def test_diagnostics_ok_then_a_stopped_worker_named(graph: tuple[LocalGraph, Cli
 
 
 @pytest.mark.parametrize(("exe", "param", "named"), [("planner", "robot:=abb_irb120", "abb_irb120"),
+                                                      ("planner", "scene_file:=/nonexistent/scene", "scene_file"),
                                                       ("simulator", "engine:=bogus", "engine")])
 def test_a_bad_value_at_start_up_is_one_line_and_exit_code_2(tmp_path: Any, exe: str, param: str,
                                                               named: str) -> None:

@@ -166,7 +166,12 @@ def load_scene(directory: str | Path) -> Scene:
     json_path = directory / "scene.json"
     if not json_path.is_file():
         raise FileNotFoundError(f"scene: no scene.json in {directory}")
-    spec = json.loads(json_path.read_text())
+    try:
+        spec = json.loads(json_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise SceneInputError(str(json_path), f"not valid JSON ({error})") from None
+    if not isinstance(spec, dict) or "path" not in spec:
+        raise SceneInputError(f"{json_path}: path", "missing (the path's poses file is required)")
     settings, weights = settings_from_json(spec)
     candidate_spec = spec.get("candidates", {})
     grid = None

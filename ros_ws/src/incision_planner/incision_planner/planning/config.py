@@ -13,7 +13,7 @@ import numpy as np
 
 from ..core.model import Scene
 from ..core.robots import robot_entry
-from ..core.scene import apply_overrides
+from ..core.scene import BUILTIN_SCENE_DIR, apply_overrides
 from .bounds import PLAN_SCENES, RequestBounds
 from .intake import IntakeRules
 from .parameters import param
@@ -96,6 +96,10 @@ class PlannerSettings:
     def intake(self) -> IntakeRules:
         """What a request may ask: the bounds and the recording policy."""
         return IntakeRules(self.bounds(), self.bag_dir, self.allow_client_bag_dirs, self.always_record)
+
+    def scene_directory(self) -> str:
+        """The scene directory the settings come from: ``scene_file``, else the built-in scene's."""
+        return self.scene_file or str(BUILTIN_SCENE_DIR)
 
     def base_scene(self, scene: Scene) -> Scene:
         """What the scene topics leave to the scene file ``scene``: its settings, weights, default candidates,

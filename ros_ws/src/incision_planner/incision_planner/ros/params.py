@@ -29,6 +29,7 @@ from rclpy.parameter import Parameter
 from ..planning.parameters import ParamInfo, info
 
 ConfigT = TypeVar("ConfigT")
+LoadedT = TypeVar("LoadedT")
 
 _INT_MIN, _INT_MAX = -(2**63), 2**63 - 1
 #: rclpy's own parameter of every node, described here too (rclpy declares it without a description)
@@ -108,6 +109,17 @@ def declare_parameters(node: Node, config_type: type[ConfigT], prefix: str = "")
         return config_type(**values)
     except (TypeError, ValueError) as error:
         raise ParameterError(f"{node.get_name()} parameters: {error}") from error
+
+
+def loaded_from(node: Node, name: str, value: str, load: Callable[[str], LoadedT]) -> LoadedT:
+    """``load(value)`` for a parameter that names a file (e.g. the planner's ``scene_file``); a file that cannot
+    be read or is invalid raises :class:`ParameterError` naming the node, the parameter, the file and the
+    reason (one line at start-up, no traceback)."""
+    try:
+        return load(value)
+    except (OSError, ValueError, KeyError, TypeError) as error:  # a missing file, bad JSON, a missing field
+        reason = f"missing field {error}" if isinstance(error, KeyError) else str(error)
+        raise ParameterError(f"{node.get_name()} parameters: {name} {value!r}: {reason}") from error
 
 
 def config_with(config: ConfigT, overrides: dict[str, Any]) -> ConfigT:

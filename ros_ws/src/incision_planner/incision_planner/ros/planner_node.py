@@ -25,7 +25,7 @@ from sensor_msgs.msg import PointCloud2
 
 from ..bag.writer import BagLimits
 from ..core.model import Outcome
-from ..core.scene import BUILTIN_SCENE_DIR, load_scene
+from ..core.scene import load_scene
 from ..core.validation import SceneInputError
 from ..planning.bounds import check_sizes
 from ..planning.calls import PlanCalls, Unanswered
@@ -48,7 +48,7 @@ from .messages import (
     scores_ranking,
     set_study_job,
 )
-from .params import declare_parameters, watch_parameters
+from .params import declare_parameters, loaded_from, watch_parameters
 from .plan_action import PlanAction
 from .plan_outputs import PlanOutputs, copy_result
 from .runtime import ProgressLog, log_at, publish_if_up, spin_node
@@ -84,7 +84,8 @@ class PlannerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("planner", **kwargs)
         self.config: PlannerConfig = declare_parameters(self, PlannerConfig)
-        self.base_scene = self.config.base_scene(load_scene(self.config.scene_file or BUILTIN_SCENE_DIR))
+        self.base_scene = self.config.base_scene(loaded_from(self, "scene_file", self.config.scene_directory(),
+                                                             load_scene))
         self.settings, self.rules = self.base_scene.settings, self.config.intake()
         self.session: Session[RolloutResult, PlanScores] = Session(self.config.session(), result_check)
         watch_parameters(self, lambda: self.config, self._reconfigure)
