@@ -3,7 +3,8 @@
 The package's third-party imports are found by an AST scan of every module under incision_planner/ and of its
 launch files (stdlib and the package itself excluded; imports inside functions count, since an optional reader
 that fails only when called is still a dependency). They map to rosdep keys through tests/rosdep_keys.py,
-the one table: a new import without a row, or a row without its ``<exec_depend>``, fails here.
+the one table: a new import without a row, or a row without its ``<exec_depend>``, fails here. And the
+distribution behind each import is installed by requirements/runtime.txt alone (the Dockerfiles install no more).
 """
 
 from __future__ import annotations
@@ -111,3 +112,78 @@ def test_maintainer_is_a_project_address() -> None:
         email = maintainer.get("email", "")
         assert email and not email.endswith(("example.com", "example.org")), f"{xml}: placeholder e-mail {email!r}"
         assert f'maintainer_email="{email}"' in setup_py
+
+
+def runtime_closure() -> set[str]:
+    """Normalised names of every distribution that installing requirements/runtime.txt installs: its pins and,
+    from the installed metadata, their requirements (with the extras a pin asks for), transitively."""
+    import re
+    from importlib import metadata
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    lines = (ROOT / "requirements" / "runtime.txt").read_text().splitlines()
+    todo = [Requirement(line.split("#")[0].strip()) for line in lines
+            if line.split("#")[0].strip() and not line.startswith("-")]
+    seen: set[str] = set()
+    while todo:
+        requirement = todo.pop()
+        name = canonicalize_name(requirement.name)
+        if name in seen and not requirement.extras:
+            continue
+        seen.add(name)
+        try:
+            requires = metadata.distribution(name).requires or []
+        except metadata.PackageNotFoundError:
+            continue
+        for text in requires:
+            child = Requirement(text)
+            markers_ok = child.marker is None or any(
+                child.marker.evaluate({"extra": extra}) for extra in (requirement.extras or {""}))
+            if markers_ok and not re.fullmatch(r"\s*", child.name):
+                todo.append(Requirement(child.name + ("[" + ",".join(child.extras) + "]" if child.extras else "")))
+    return seen
+
+
+def owners_of_module(name: str) -> set[str]:
+    """Distributions whose installed files hold module ``name`` (for wheels that install a package under a
+    prefix of their own and a .pth, e.g. pin's pinocchio, which top_level.txt does not name)."""
+    import importlib.util
+    from importlib import metadata
+
+    from packaging.utils import canonicalize_name
+
+    spec = importlib.util.find_spec(name)
+    origin = Path(spec.origin).resolve() if spec is not None and spec.origin else None
+    if origin is None:
+        return set()
+    owners = set()
+    for dist in metadata.distributions():
+        for file in dist.files or []:
+            if file.name == origin.name and Path(dist.locate_file(file)).resolve() == origin:
+                owners.add(canonicalize_name(dist.metadata["Name"]))
+    return owners
+
+
+def test_a_venv_from_the_runtime_requirements_alone_has_every_import() -> None:
+    """The Dockerfiles install requirements/runtime.txt only: every distribution that provides one of the
+    package's imports must be installed by it (pinned there or required by a pin), not only by dev.txt."""
+    from importlib import metadata
+
+    from packaging.utils import canonicalize_name
+
+    providers = metadata.packages_distributions()
+    closure = runtime_closure()
+    missing = {}
+    for name, users in package_imports().items():
+        if name in BUILD_ONLY_MODULES or name == "incision_msgs_py":  # colcon-built here; the workspace's own
+            continue
+        if all(user.startswith("launch/") for user in users):  # `ros2 launch` needs a full ROS install (no
+            continue  # launch wheels exist); the ROS image's rosdep installs launch and launch_ros
+        dists = {canonicalize_name(d) for d in providers.get(name, [])} or owners_of_module(name)
+        assert dists, f"import {name!r} (in {users[0]}): no installed distribution provides it"
+        if not dists & closure:
+            missing[name] = sorted(dists)
+    assert not missing, f"imports whose distribution only dev.txt installs: {missing}"
+    assert not {"mypy", "ruff", "hypothesis"} & closure  # dev-only tools: the closure is not everything installed
