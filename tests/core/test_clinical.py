@@ -273,24 +273,42 @@ REGISTRATION = EXAMPLE / "registration.tfm"
 VOXEL_MM = 1.5  # the test label map's voxel
 
 
-def ellipsoid_mesh(shape: tuple, subdivisions: int) -> trimesh.Trimesh:
-    """The ellipsoid (label, centre, axes, semi-axes; base frame, m) as a mesh in the example's image RAS, mm."""
+def ellipsoid_mesh(shape: tuple, subdivisions: int, space: str = "RAS") -> trimesh.Trimesh:
+    """The ellipsoid (label, centre, axes, semi-axes; base frame, m) as a mesh in the example's image RAS (or LPS:
+    x and y negated), mm."""
     _, centre, axes, semi = shape
     sphere = trimesh.creation.icosphere(subdivisions=subdivisions)
     base = centre + (np.asarray(sphere.vertices) * semi) @ axes.T
-    return trimesh.Trimesh(EX.to_image_ras(base), sphere.faces, process=False)
+    flip = LPS_TO_RAS if space == "LPS" else np.eye(3)
+    return trimesh.Trimesh(EX.to_image_ras(base) @ flip.T, sphere.faces, process=False)
+
+
+def export_stl(mesh: trimesh.Trimesh, path: Path, header: str = "") -> None:
+    """A binary STL (trimesh) whose 80-byte header is ``header`` (3D Slicer writes ``3D Slicer output. SPACE=LPS``)."""
+    data = bytearray(trimesh.exchange.stl.export_stl(mesh))
+    data[:80] = header.encode("ascii").ljust(80, b"\0")
+    path.write_bytes(bytes(data))
+
+
+def export_ply_cloud(points: np.ndarray, path: Path, comment: str = "") -> None:
+    """A PLY point cloud (trimesh) with a ``comment`` header line added, as Slicer writes ``comment SPACE=LPS``."""
+    data = trimesh.PointCloud(points).export(file_type="ply")
+    head, body = data.split(b"end_header\n", 1)
+    lines = head.split(b"\n")
+    lines.insert(2, f"comment {comment}".encode("ascii"))
+    path.write_bytes(b"\n".join(lines) + b"end_header\n" + body)
 
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The vessel as label map (1.5 mm voxels, rotated affine), STL and PLY cloud; tumour and kidney meshes; 4 ports
-    (two rows of the example's: z = 0.79 m feasible, 0.81 m through the vessel)."""
+    """The vessel as label map (1.5 mm voxels, rotated affine), STL (LPS, Slicer's SPACE=LPS header) and PLY cloud
+    (LPS, ``comment SPACE=LPS``); the tumour mesh in RAS (SPACE=RAS header), the kidney's without a header (RAS:
+    every use states it); 4 ports (two rows of the example's: z = 0.79 m feasible, 0.81 m through the vessel)."""
     out = tmp_path_factory.mktemp("clinical")
-    ellipsoid_mesh(VESSEL, 4).export(out / "vessel.stl")
-    cloud = ellipsoid_mesh(VESSEL, 6)
-    trimesh.PointCloud(cloud.vertices).export(out / "vessel.ply")
+    export_stl(ellipsoid_mesh(VESSEL, 4, "LPS"), out / "vessel.stl", "3D Slicer output. SPACE=LPS")
+    export_ply_cloud(ellipsoid_mesh(VESSEL, 6, "LPS").vertices, out / "vessel.ply", "SPACE=LPS")
     tumour = (3, EX.TUMOUR_CENTRE, np.eye(3), np.full(3, 0.01))
-    ellipsoid_mesh(tumour, 3).export(out / "tumour.stl")
+    export_stl(ellipsoid_mesh(tumour, 3), out / "tumour.stl", "3D Slicer output. SPACE=RAS")
     ellipsoid_mesh(KIDNEY, 3).export(out / "kidney.stl")
     shape = (80, 80, 80)
     centre_ras = EX.to_image_ras(VESSEL[1][None])[0]
@@ -304,6 +322,11 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     chosen = ports[[1, 2, 10, 11]]  # i = 1 and 10, j = 4 and 6
     (out / "ports.mrk.json").write_text(json.dumps(_markups("Fiducial", "LPS", chosen, None)))
     return out
+
+
+def kidney(inputs: Path) -> Source:
+    """The kidney mesh, stated RAS (its file has no SPACE= header)."""
+    return Source(inputs / "kidney.stl", frame="RAS")
 
 
 def _spec(inputs: Path, forbidden: str, **changes: object) -> BuildSpec:
@@ -340,8 +363,8 @@ def test_label_map_mesh_and_point_cloud_give_the_same_plan(inputs: Path) -> None
 def test_generated_path_on_the_organ_and_the_body_mesh(inputs: Path, tmp_path: Path) -> None:
     """No path file: a circle of radius rho + margin around the tumour centre in the kidney's tangent plane there
     (the kidney's axis n passes through the centre, so its outward normal there is n), x_e 45 deg to it."""
-    result = build_scene(_spec(inputs, "vessel.stl", path_markups=None, organ=Source(inputs / "kidney.stl"),
-                               body=Source(inputs / "kidney.stl"), path_margin=0.001))
+    result = build_scene(_spec(inputs, "vessel.stl", path_markups=None, organ=kidney(inputs),
+                               body=kidney(inputs), path_margin=0.001))
     poses = result.scene.path_poses
     offsets = poses[:, :3] - result.scene.tumour_center
     np.testing.assert_allclose(np.linalg.norm(offsets, axis=1), 0.011, atol=1e-9)
@@ -353,7 +376,7 @@ def test_generated_path_on_the_organ_and_the_body_mesh(inputs: Path, tmp_path: P
     assert scene_build(["build", "--out", str(tmp_path / "s"), "--tumour", str(inputs / "tumour.stl"),
                         "--forbidden", f"vessel={inputs / 'vessel.stl'}", "--organ", str(inputs / "kidney.stl"),
                         "--body", str(inputs / "kidney.stl"), "--registration", str(REGISTRATION),
-                        "--tumour-radius", "0.01", "--no-bag"]) == 0
+                        "--tumour-radius", "0.01", "--mesh-frame", "RAS", "--no-bag"]) == 0
     spec = json.loads((tmp_path / "s" / "scene.json").read_text())
     assert spec["body_mesh"] == "body.stl" and "generated" in spec["sources"]["path"]
     body = trimesh.load(tmp_path / "s" / "body.stl")
@@ -366,7 +389,7 @@ def test_candidates_on_the_body_surface_inside_a_region(inputs: Path) -> None:
     analytic ellipsoid) and inside the box; neighbours about the step apart."""
     _, centre, axes, semi = KIDNEY
     region = (*(centre - [0.0, 0.05, 0.05]), *(centre + [0.05, 0.05, 0.05]))  # the half x >= the centre's
-    result = build_scene(_spec(inputs, "vessel.stl", candidates_markups=None, body=Source(inputs / "kidney.stl"),
+    result = build_scene(_spec(inputs, "vessel.stl", candidates_markups=None, body=kidney(inputs),
                                candidates_on_body=0.005, candidates_region=region))
     points = result.scene.candidates.points
     assert len(points) > 10 and np.all(points[:, 0] >= centre[0]) and np.all(points[:, 0] <= region[3])
@@ -375,7 +398,7 @@ def test_candidates_on_the_body_surface_inside_a_region(inputs: Path) -> None:
     gaps = np.sort(np.linalg.norm(points[:, None] - points[None], axis=2), axis=1)[:, 1]
     assert np.median(gaps) < 0.005
     with pytest.raises(SceneInputError, match=r"candidates.region: no point of the body surface"):
-        build_scene(_spec(inputs, "vessel.stl", candidates_markups=None, body=Source(inputs / "kidney.stl"),
+        build_scene(_spec(inputs, "vessel.stl", candidates_markups=None, body=kidney(inputs),
                           candidates_on_body=0.005, candidates_region=(5, 5, 5, 6, 6, 6)))
 
 
@@ -397,14 +420,14 @@ def test_bad_files_get_errors_naming_file_field_and_reason(inputs: Path, tmp_pat
     (tmp_path / "m.json").write_text(json.dumps({"matrix": moved.tolist(), "unit": "m"}))
     with pytest.raises(SceneInputError, match=r"scene: suspected unit mismatch: .* 1000x too large"):
         build_scene(_spec(inputs, "vessel.stl", registration=tmp_path / "m.json", path_markups=None,
-                          organ=Source(inputs / "kidney.stl")))
+                          organ=kidney(inputs)))
     big = _markups("Fiducial", "RAS", read_markups(inputs / "ports.mrk.json").points * 1e3, None)  # m as mm
     (tmp_path / "big.mrk.json").write_text(json.dumps(big))
     with pytest.raises(SceneInputError, match=r"scene: suspected unit mismatch: .* 1000x too large"):
         build_scene(_spec(inputs, "vessel.stl", candidates_markups=tmp_path / "big.mrk.json"))
-    kidney = trimesh.load(inputs / "kidney.stl")
-    trimesh.Trimesh(kidney.vertices, kidney.faces[10:], process=False).export(tmp_path / "open.stl")
+    closed = trimesh.load(inputs / "kidney.stl")
+    trimesh.Trimesh(closed.vertices, closed.faces[10:], process=False).export(tmp_path / "open.stl")
     with pytest.raises(SceneInputError, match=r"organ \(open.stl\): non-manifold mesh"):
-        build_scene(_spec(inputs, "vessel.stl", path_markups=None, organ=Source(tmp_path / "open.stl")))
+        build_scene(_spec(inputs, "vessel.stl", path_markups=None, organ=Source(tmp_path / "open.stl", frame="RAS")))
     with pytest.raises(SceneInputError, match=r"spacing_mm: 2.0 mm: must be > 0 and below d_c = 2 mm"):
         build_scene(_spec(inputs, "vessel.stl", spacing_mm=2.0))

@@ -1,22 +1,31 @@
 """``incision_scene build``: a scene directory (scene.json + .npy, what ``--scene`` reads) and a scene bag from
 clinical files: label maps, meshes, point clouds, Slicer markups, a registration.
 
-    incision_scene build --out DIR --tumour FILE[:LABEL] [--forbidden FILE[:LABEL] ...] [--organ FILE[:LABEL]]
-        [--body FILE[:LABEL]] [--registration FILE] [--path-markups FILE | --path-csv FILE | --path-tilt DEG ...]
+    incision_scene build --out DIR --tumour FILE[:LABEL][@LPS|@RAS] [--forbidden [NAME=]FILE[:LABEL][@LPS|@RAS] ...]
+        [--organ ...] [--body ...] [--mesh-frame LPS|RAS] [--registration FILE [--registration-fixed lps-world|robot]]
+        [--path-markups FILE | --path-csv FILE | --path-tilt DEG ...]
         [--candidates-markups FILE | --candidates-on-body STEP [--candidates-region BOX] | --grid ...]
 
-A label is a value, a segment name (.seg.nrrd) or several joined by '+'. Writes DIR/scene.json (each file's
-frame, unit and transform under ``sources``), the arrays, DIR/body.stl (base frame, m) and DIR/scene_bag.
+A label is a value, a segment name (.seg.nrrd) or several joined by '+'. A mesh or point file (STL, OBJ, PLY,
+PCD) is taken in the frame its @LPS/@RAS suffix states, else its SPACE= header (3D Slicer 4.11+), else
+--mesh-frame; a file that states none is refused. Writes DIR/scene.json (each file's frame, unit and transform
+under ``sources``), the arrays, DIR/body.stl (base frame, m) and DIR/scene_bag, into a temporary sibling renamed
+to DIR only when all is written (a failed build leaves DIR as it was).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
+import tempfile
 from pathlib import Path
+from typing import Any
 
-from ..core.clinical.build import BuildSpec, Source, build_scene
+from ..core.clinical.build import BuildResult, BuildSpec, Source, build_scene
+from ..core.clinical.frames import REGISTRATION_FIXED
+from ..core.clinical.surfaces import FRAMES
 from ..core.scene import write_scene
 from ..core.validation import SceneInputError
 from .plan import parse_grid
@@ -29,12 +38,21 @@ def _parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
     build = commands.add_parser("build", help="build a scene directory and a scene bag from clinical files")
     build.add_argument("--out", type=Path, required=True, help="the scene directory to write")
-    build.add_argument("--tumour", required=True, help="FILE[:LABEL] label map, mesh or point cloud")
-    build.add_argument("--forbidden", action="append", default=[], metavar="[NAME=]FILE[:LABEL]",
+    build.add_argument("--tumour", required=True, help="FILE[:LABEL][@LPS|@RAS] label map, mesh or point cloud")
+    build.add_argument("--forbidden", action="append", default=[], metavar="[NAME=]FILE[:LABEL][@LPS|@RAS]",
                        help="a forbidden region (repeatable)")
-    build.add_argument("--organ", help="FILE[:LABEL] the organ the tumour is on (the generated path's plane)")
-    build.add_argument("--body", help="FILE[:LABEL] skin / abdominal wall, written as body.stl")
+    build.add_argument("--organ", help="FILE[:LABEL][@LPS|@RAS] the organ the tumour is on (the generated path's "
+                                       "plane)")
+    build.add_argument("--body", help="FILE[:LABEL][@LPS|@RAS] skin / abdominal wall, written as body.stl")
+    build.add_argument("--mesh-frame", choices=FRAMES,
+                       help="the frame of every mesh or point file (STL, OBJ, PLY, PCD) that states none: no "
+                            "@LPS/@RAS suffix and no SPACE= header (3D Slicer before 4.11 saved RAS); default: "
+                            "such a file is refused")
     build.add_argument("--registration", type=Path, help="image -> robot base: .txt 4x4, .json, ITK .tfm")
+    build.add_argument("--registration-fixed", choices=tuple(REGISTRATION_FIXED),
+                       help="an ITK .tfm's fixed space (the transform maps fixed -> image, the image LPS): "
+                            f"lps-world = {REGISTRATION_FIXED['lps-world']}, the default; "
+                            f"robot = {REGISTRATION_FIXED['robot']}")
     build.add_argument("--tumour-radius", type=float, default=0.0, help="rho in metres (0 = enclosing sphere)")
     build.add_argument("--path-markups", type=Path, help="the path as a markups curve with orientations")
     build.add_argument("--path-csv", type=Path, help="the path as base-frame poses x,y,z,qx,qy,qz,qw (m)")
@@ -71,50 +89,90 @@ def _forbidden(text: str) -> Source:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    spec = BuildSpec(
-        forbidden=tuple(_forbidden(text) for text in args.forbidden), tumour=Source.parse(args.tumour, "tumour"),
-        organ=Source.parse(args.organ, "organ") if args.organ else None,
-        body=Source.parse(args.body, "body") if args.body else None, registration=args.registration,
-        tumour_radius=args.tumour_radius, path_markups=args.path_markups, path_csv=args.path_csv,
-        path_margin=args.path_margin, path_tilt_deg=args.path_tilt, duration_s=args.duration,
-        candidates_markups=args.candidates_markups, candidates_on_body=args.candidates_on_body,
-        candidates_region=_region(args.candidates_region), grid=parse_grid(args.grid) if args.grid else None,
-        spacing_mm=args.spacing_mm, base_scene=args.base_scene, name=args.name,
-    )
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        print(f"incision_scene build: --out {out}: exists and is not a directory (a scene is a directory)",
+              file=sys.stderr)
+        return 2
     try:
+        spec = BuildSpec(
+            forbidden=tuple(_forbidden(text) for text in args.forbidden), tumour=Source.parse(args.tumour, "tumour"),
+            organ=Source.parse(args.organ, "organ") if args.organ else None,
+            body=Source.parse(args.body, "body") if args.body else None, registration=args.registration,
+            registration_fixed=args.registration_fixed, mesh_frame=args.mesh_frame,
+            tumour_radius=args.tumour_radius, path_markups=args.path_markups, path_csv=args.path_csv,
+            path_margin=args.path_margin, path_tilt_deg=args.path_tilt, duration_s=args.duration,
+            candidates_markups=args.candidates_markups, candidates_on_body=args.candidates_on_body,
+            candidates_region=_region(args.candidates_region), grid=parse_grid(args.grid) if args.grid else None,
+            spacing_mm=args.spacing_mm, base_scene=args.base_scene, name=args.name,
+        )
         with Progress("scene build", lines=1) as progress:  # a bar on a terminal; else its last line only
             result = build_scene(spec, progress)
     except (SceneInputError, ValueError, OSError) as error:
         print(f"incision_scene build: {error}", file=sys.stderr)
         return 2
-    record = dict(result.record)
-    if result.body is not None:
-        import trimesh
+    try:
+        topics = _write(out, result, bag=not args.no_bag)
+    except Exception as error:  # a disk full or unwritable, a message that cannot be encoded: one line, no scene
+        print(f"incision_scene build: --out {out}: not written ({type(error).__name__}: {error}); it is as it was",
+              file=sys.stderr)
+        return 2
+    _report(out, result)
+    if topics is not None:
+        print(f"wrote {out / 'scene_bag'}: {', '.join(topics)}")
+    return 0
 
-        args.out.mkdir(parents=True, exist_ok=True)
-        trimesh.Trimesh(*result.body, process=False).export(args.out / "body.stl")
-        record["body_mesh"] = "body.stl: robot base frame, metres"
-    extra = {"sources": record, **({"body_mesh": "body.stl"} if result.body is not None else {})}
-    scene_json = write_scene(args.out, result.scene, extra)
-    print(f"wrote {scene_json}: {len(result.scene.forbidden)} forbidden points, tumour rho "
+
+def _report(out: Path, result: BuildResult) -> None:
+    """What was written and read: each file in which frame and why, the registration and its fixed space."""
+    record = result.record
+    print(f"wrote {out / 'scene.json'}: {len(result.scene.forbidden)} forbidden points, tumour rho "
           f"{result.scene.tumour_radius:.4f} m at {[round(float(x), 4) for x in result.scene.tumour_center]}, "
           f"{len(result.scene.path_poses)} path poses, {len(result.scene.candidates)} candidates")
+    print(f"  registration: {record['registration']['source']}")
     named = [(e["name"], e) for e in record["forbidden"]] + [(k, record[k]) for k in ("tumour", "organ", "body")
                                                                 if k in record]
     for name, entry in named:
         label = f":{entry['label']}" if entry["label"] else ""
         bound = entry["marching_cubes_error_bound_mm"]
-        print(f"  {name} ({entry['file']}{label}): {entry['points']} points, sampling error "
-              f"{entry['sampling_error_mm']:.3f} mm (marching cubes <= {bound:.3f} mm)")
+        print(f"  {name} ({entry['file']}{label}, {entry['space']}: {entry['space_from']}): {entry['points']} "
+              f"points, sampling error {entry['sampling_error_mm']:.3f} mm (marching cubes <= {bound:.3f} mm)")
     for note in record["notes"]:
         print(f"  note: {note}")
-    if not args.no_bag:
-        from ..ros.scene_bag import write_scene_bag
 
-        written = write_scene_bag(args.out / "scene_bag", result.scene, json.dumps({"name": result.scene.name}),
-                                  candidates=True)
-        print(f"wrote {args.out / 'scene_bag'}: {', '.join(written)}")
-    return 0
+
+def _write(out: Path, result: BuildResult, bag: bool) -> list[str] | None:
+    """The scene directory, written into a temporary sibling of ``out`` and renamed to ``out`` once complete (an
+    earlier scene there is replaced only then); on any failure the sibling is removed and ``out`` is untouched.
+    Returns the scene bag's topics (None without a bag)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    try:
+        record: dict[str, Any] = dict(result.record)
+        if result.body is not None:
+            import trimesh
+
+            trimesh.Trimesh(*result.body, process=False).export(partial / "body.stl")
+            record["body_mesh"] = "body.stl: robot base frame, metres"
+        extra = {"sources": record, **({"body_mesh": "body.stl"} if result.body is not None else {})}
+        write_scene(partial, result.scene, extra)
+        written = None
+        if bag:
+            from ..ros.scene_bag import write_scene_bag
+
+            written = write_scene_bag(partial / "scene_bag", result.scene, json.dumps({"name": result.scene.name}),
+                                      candidates=True)
+        if out.exists():  # the earlier scene goes only once the new one is complete
+            previous = Path(tempfile.mkdtemp(prefix=f".{out.name}.previous-", dir=out.parent))
+            out.rename(previous / out.name)
+            partial.rename(out)
+            shutil.rmtree(previous, ignore_errors=True)
+        else:
+            partial.rename(out)
+        return written
+    finally:
+        if partial.exists():
+            shutil.rmtree(partial, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ from .frames import Registration, read_registration
 from .markups import read_markups
 from .path import circle_path, poses_from_frames
 from .sampling import sample_surface
-from .surfaces import Surface, read_surface
+from .surfaces import FRAMES, Surface, read_surface
 
 __all__ = ["BuildResult", "BuildSpec", "Source", "build_scene", "markups_path"]
 
@@ -39,19 +40,25 @@ MIN_SCENE_EXTENT_M = 0.005
 
 @dataclass(frozen=True)
 class Source:
-    """One input file: ``path``, the label for a label map (value, segment name, ``a+b``), a ``name``."""
+    """One input file: ``path``, the label for a label map (value, segment name, ``a+b``), a ``name``, and the
+    ``frame`` (``LPS`` / ``RAS``) its suffix states for a mesh or point file (None: the file's header says)."""
 
     path: Path
     label: str | None = None
     name: str = ""
+    frame: str | None = None
 
     @staticmethod
     def parse(text: str, name: str = "") -> Source:
-        """``FILE`` or ``FILE:LABEL`` (the label after the last colon, if the name before it is a file)."""
+        """``FILE[:LABEL][@LPS|@RAS]``: the frame from exactly one of those two suffixes (any other ``@`` is part of
+        the name), then the label after the last colon, if the name before it is a file."""
+        frame = next((f for f in FRAMES if text.endswith(f"@{f}")), None)
+        if frame is not None:
+            text = text[: -len(frame) - 1]
         head, sep, tail = text.rpartition(":")
         if sep and head and Path(head).suffix:
-            return Source(Path(head), tail, name or Path(head).name)
-        return Source(Path(text), None, name or Path(text).name)
+            return Source(Path(head), tail, name or Path(head).name, frame)
+        return Source(Path(text), None, name or Path(text).name, frame)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -62,7 +69,10 @@ class BuildSpec:
     tumour : label / mesh / points; its enclosing sphere is rho unless ``tumour_radius`` > 0.
     organ : the organ the tumour is on (the generated path's tangent plane; written as the display cloud).
     body : the skin / abdominal wall, written as ``body.stl`` for the arm-body collision check.
-    registration : image (RAS mm) -> base file, or None (identity, mm -> m).
+    registration : image (RAS mm) -> base file, or None (identity, mm -> m); ``registration_fixed``: an ITK .tfm's
+        fixed space (:data:`~.frames.REGISTRATION_FIXED`, None: ``lps-world``).
+    mesh_frame : ``LPS`` / ``RAS`` for a mesh or point file that states no frame (no suffix, no ``SPACE=``
+        header); None: such a file is refused.
     path_markups / path_csv : the path as a markups curve with orientations, or a CSV of base-frame poses (N, 7);
         neither: generated (:func:`~.path.circle_path`) at ``path_margin`` outside rho, tilted ``path_tilt_deg``.
     candidates_markups : port sites (a markups point list); else ``candidates_on_body`` > 0: points of the body
@@ -76,6 +86,8 @@ class BuildSpec:
     organ: Source | None = None
     body: Source | None = None
     registration: Path | None = None
+    registration_fixed: str | None = None
+    mesh_frame: str | None = None
     tumour_radius: float = 0.0
     path_markups: Path | None = None
     path_csv: Path | None = None
@@ -99,6 +111,15 @@ class BuildResult:
     scene: Scene
     body: tuple[NDArray[np.float64], NDArray[np.int64]] | None
     record: dict[str, Any] = field(default_factory=dict)
+
+
+@contextmanager
+def _option(option: str) -> Iterator[None]:
+    """Name the option a file came from in its reader's error: ``--tumour: t.nii.gz.affine: singular ...``."""
+    try:
+        yield
+    except SceneInputError as error:
+        raise SceneInputError(f"{option}: {error.field}", error.reason) from error
 
 
 def _to_base(surface: Surface, registration: Registration) -> Surface:
@@ -166,9 +187,12 @@ def _path(spec: BuildSpec, registration: Registration, centre: NDArray[np.float6
           organ: Any) -> tuple[NDArray[np.float64], dict[str, Any]]:
     """The tool-tip poses (P, 7) in the base frame and how they were made."""
     if spec.path_markups is not None:
-        return markups_path(spec.path_markups, registration)
+        with _option("--path-markups"):
+            return markups_path(spec.path_markups, registration)
     if spec.path_csv is not None:
-        return read_array(spec.path_csv, "path.poses", 7), {
+        with _option("--path-csv"):
+            poses = read_array(spec.path_csv, "path.poses", 7)
+        return poses, {
             "file": f"{spec.path_csv.name}: poses x, y, z, qx, qy, qz, qw, base frame, metres (no conversion)"}
     if organ is None:
         raise SceneInputError("path", "no path given: a markups curve, a pose CSV, or an organ to generate it on")
@@ -208,14 +232,17 @@ def build_scene(spec: BuildSpec, progress: Callable[[int, int, float, str], None
         if progress is not None:
             progress(steps[0], total, time.perf_counter() - started, done_what)
 
-    registration = read_registration(spec.registration)
+    with _option("--registration"):
+        registration = read_registration(spec.registration, spec.registration_fixed)
     record: dict[str, Any] = {"registration": registration.as_json(), "spacing_mm": spec.spacing_mm,
                               "forbidden": [], "frame": f"{base.frame_id}, metres"}
 
     def sampled(source: Source, what: str) -> tuple[Surface, NDArray[np.float64]]:
-        surface = read_surface(source.path, source.label)
+        with _option(f"--{what} {source.name}" if what == "forbidden" else f"--{what}"):
+            surface = read_surface(source.path, source.label, source.frame, spec.mesh_frame)
         samples = sample_surface(surface, spec.spacing_mm)
         record_entry = {"file": str(source.path.name), "label": source.label, "frame": surface.frame,
+                        "space": surface.space, "space_from": surface.space_from,
                         "transform": registration.source, "points": len(samples.points),
                         "sampling_error_mm": samples.error,
                         "marching_cubes_error_bound_mm": surface.voxel_mm / 2}
@@ -245,7 +272,8 @@ def build_scene(spec: BuildSpec, progress: Callable[[int, int, float, str], None
     step("path")
     grid = spec.grid
     if spec.candidates_markups is not None:
-        markups = read_markups(spec.candidates_markups, ("Fiducial",))
+        with _option("--candidates-markups"):
+            markups = read_markups(spec.candidates_markups, ("Fiducial",))
         candidates = Candidates.from_points(registration.apply(markups.points))
         record["candidates"] = {"file": markups.frame, "transform": registration.source}
     elif spec.candidates_on_body > 0:

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..validation import SceneInputError
-from .frames import UNIT_TO_M, to_ras
+from .frames import UNIT_TO_M, check_rotation, to_ras
 
 __all__ = ["Markups", "read_markups"]
 
@@ -42,23 +42,26 @@ def read_markups(path: str | Path, kinds: tuple[str, ...] = ()) -> Markups:
     ------
     SceneInputError
         ``"<file>.markups[0].coordinateSystem: unknown coordinate system 'XYZ' ..."``, a missing field, no control
-        points, a unit other than mm/m.
+        points, a unit other than mm/m, an ``orientation`` that is not a rotation (det 1, orthonormal to 1e-6).
     """
     path = Path(path)
     if not path.is_file():
         raise SceneInputError(f"{path}", "no such file")
     try:
         spec = json.loads(path.read_text())
-    except json.JSONDecodeError as error:
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise SceneInputError(f"{path.name}", f"not JSON: {error}") from error
-    nodes = spec.get("markups")
+    nodes = spec.get("markups") if isinstance(spec, dict) else None
     if not isinstance(nodes, list) or not nodes:
         raise SceneInputError(f"{path.name}.markups", "missing or empty")
-    index = next((i for i, n in enumerate(nodes) if not kinds or n.get("type") in kinds), None)
+    index = next((i for i, n in enumerate(nodes) if not kinds or (isinstance(n, dict) and n.get("type") in kinds)),
+                 None)
     if index is None:
-        raise SceneInputError(f"{path.name}.markups", f"no node of type {' or '.join(kinds)} "
-                                                      f"(have: {[n.get('type') for n in nodes]})")
+        have = [n.get("type") for n in nodes if isinstance(n, dict)]
+        raise SceneInputError(f"{path.name}.markups", f"no node of type {' or '.join(kinds)} (have: {have})")
     node = nodes[index]
+    if not isinstance(node, dict):
+        raise SceneInputError(f"{path.name}.markups[{index}]", "expected an object")
     field = f"{path.name}.markups[{index}]"
     if "coordinateSystem" not in node:
         raise SceneInputError(f"{field}.coordinateSystem", "missing: the file must state LPS or RAS")
@@ -76,7 +79,12 @@ def read_markups(path: str | Path, kinds: tuple[str, ...] = ()) -> Markups:
     points = to_ras(positions, system, f"{field}.coordinateSystem") * (UNIT_TO_M[unit] / UNIT_TO_M["mm"])
     orientations = None
     if all("orientation" in c for c in controls):
-        matrices = np.array([c["orientation"] for c in controls], dtype=float).reshape(-1, 3, 3)
+        try:
+            matrices = np.array([c["orientation"] for c in controls], dtype=float).reshape(-1, 3, 3)
+        except ValueError as error:
+            raise SceneInputError(f"{field}.controlPoints[].orientation", f"9 numbers per point: {error}") from error
+        for i, matrix in enumerate(matrices):  # a reflection or a scale is a damaged file, not a pose
+            check_rotation(matrix, f"{field}.controlPoints[{i}].orientation")
         # Columns are axes: each turns to RAS like a vector (F @ O); F is a proper rotation, O stays proper.
         orientations = np.einsum("ij,njk->nik", to_ras(np.eye(3), system, f"{field}.coordinateSystem"), matrices)
     return Markups(kind=str(node.get("type", "")), points=points, orientations=orientations,
