@@ -65,7 +65,7 @@ def test_an_int32_grid_is_refused_before_anything_is_made() -> None:
 
 
 def test_study_rollouts_are_bounded_for_the_plans_candidates(tmp_path: Path) -> None:
-    model = PerturbationModel(draws=10)
+    model = PerturbationModel(draws=10, trans_sigma_m=1e-3)
     # every candidate: 10 draws x 7 candidates = 70 rollouts
     with pytest.raises(RequestError, match=r"^request\.uncertainty_draws: 70 study rollouts, more than "
                                            r"max_study_draws = 69$"):
@@ -77,6 +77,16 @@ def test_study_rollouts_are_bounded_for_the_plans_candidates(tmp_path: Path) -> 
     bases = (BasePose(), BasePose(origin=(0.1, 0.0, 0.0)), BasePose(yaw=0.5))  # 3 bases x 7 candidates = 21
     with pytest.raises(RequestError, match=r"^request\.bases: 21 study rollouts, more than max_study_draws = 20$"):
         checked_request(rules(tmp_path, max_study_draws=20), seven(), None, StudySpec(bases=bases), False, "")
+
+
+def test_an_uncertainty_study_with_every_sigma_zero_is_refused(tmp_path: Path) -> None:
+    """Every sigma 0: each draw is the nominal scene, so P(feasible) would be 0 or 1 by construction."""
+    with pytest.raises(RequestError, match=r"^uncertainty: every sigma is 0, so every draw is the nominal scene; "
+                                           r"give at least one$"):
+        checked_request(rules(tmp_path), seven(), None, StudySpec(model=PerturbationModel(draws=4)), False, "")
+    for sigma in ("rot_sigma_rad", "trans_sigma_m", "forbidden_shift_sigma_m", "tumour_shift_sigma_m"):
+        model = PerturbationModel(draws=4, **{sigma: 1e-3})
+        assert checked_request(rules(tmp_path), seven(), None, StudySpec(model=model), False, "").study.model == model
 
 
 def test_bag_dir_is_checked_even_when_not_recording(tmp_path: Path) -> None:

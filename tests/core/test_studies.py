@@ -301,8 +301,11 @@ def test_cli_prints_the_studies_and_writes_them_to_plan_json_and_the_report(tmp_
     code = main(["--steps", "60", "--grid=-0.29,-0.0944,0.75:0.01:2-3:3-4", "--processes", "1", "--quiet",
                  "--uncertainty", "3", "--reg-rot-deg", "1", "--reg-trans-mm", "2", "--weight-sensitivity",
                  "--bases", "0,0,0;5,0,0", "--json", str(out), "--report", str(report)])
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert code == 0
+    assert ("uncertainty model: 3 draws per candidate, registration rotation sigma 1 deg per axis about the tumour "
+            "centre, translation sigma 2 mm, forbidden shift sigma 0 mm, tumour shift sigma 0 mm") in captured.err
     assert "robust optimum: index" in text and "nominal optimum: index" in text and "P(feasible)" in text
     assert "[1] (+5.000, +0.000, +0.000) +0.0: unreachable from here for every candidate" in text
     import json
@@ -331,6 +334,9 @@ def test_cli_rejects_a_bad_study_flag_before_simulating(capsys) -> None:
     assert "--bases" in capsys.readouterr().err
     assert main(["--uncertainty", "2", "--reg-rot-deg", "-1"]) == 2
     assert "rot_sigma_deg" in capsys.readouterr().err
+    assert main(["--uncertainty", "2"]) == 2  # every sigma 0: a study of nothing
+    assert capsys.readouterr().err == ("incision_plan: uncertainty: every sigma is 0, so every draw is the nominal "
+                                       "scene; give at least one\n")
 
 
 def test_a_candidate_excluded_by_its_own_motion_gets_no_draws() -> None:

@@ -114,11 +114,13 @@ def perturbation_model(args: argparse.Namespace) -> PerturbationModel:
             centre = tuple(float(v) for v in args.reg_centre.split(","))
         except ValueError as error:
             raise ValueError(f"--reg-centre: expected X,Y,Z, got {args.reg_centre!r}") from error
-    return PerturbationModel.clinical(  # the flags' deg and mm, converted to SI here
+    model = PerturbationModel.clinical(  # the flags' deg and mm, converted to SI here
         draws=args.uncertainty, rot_sigma_deg=args.reg_rot_deg, trans_sigma_mm=args.reg_trans_mm,
         centre=centre, forbidden_shift_sigma_mm=args.forbidden_shift_mm,  # type: ignore[arg-type]
         tumour_shift_sigma_mm=args.tumour_shift_mm, seed=args.study_seed,
     )
+    model.check_perturbs()
+    return model
 
 
 def factor_range(text: str) -> tuple[float, float]:
@@ -328,6 +330,7 @@ def _plan(args: argparse.Namespace, scene: Scene, model: PerturbationModel | Non
 
     studies: dict[str, Any] = {}
     if model is not None:
+        print(model.describe(), file=sys.stderr, flush=True)
         studies["uncertainty"] = run_uncertainty(scene, plan, model, run=run, limit=args.study_candidates).to_json()
     if factors is not None and plan.optimal_id is not None:
         studies["weight_sensitivity"] = [i.to_json() for i in weight_sensitivity(plan.candidates, plan.weights,

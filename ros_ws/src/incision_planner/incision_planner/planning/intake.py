@@ -14,7 +14,8 @@ from pathlib import Path
 
 from ..core.metrics import CostWeights
 from ..core.model import CandidateGrid, Candidates, Scene
-from .bounds import RequestBounds, check_count
+from ..core.studies.uncertainty import NO_SIGMA_FIELD, NO_SIGMA_REASON
+from .bounds import RequestBounds, RequestError, check_count
 from .recording import resolve_bag_dir
 from .study_driver import StudySpec, check_study
 
@@ -84,9 +85,12 @@ def checked_request(rules: IntakeRules, candidates: Candidates, weights: CostWei
     Raises
     ------
     RequestError
-        ``request.uncertainty_draws`` / ``request.bases`` beyond ``max_study_draws`` rollouts, or
-        ``request.bag_dir`` refused (:class:`.recording.BagDirError`), checked in that order.
+        ``uncertainty: every sigma is 0, ...`` (a study of nothing), ``request.uncertainty_draws`` /
+        ``request.bases`` beyond ``max_study_draws`` rollouts, or ``request.bag_dir`` refused
+        (:class:`.recording.BagDirError`), checked in that order.
     """
+    if study.model is not None and not study.model.perturbs:
+        raise RequestError(NO_SIGMA_FIELD, NO_SIGMA_REASON)
     check_study(study, len(candidates), rules.bounds)
     root = resolve_bag_dir(rules.bag_root, bag_dir, rules.allow_client_bag_dirs)  # checked even when not recording
     return PlanRequest(candidates=candidates, weights=weights, study=study,

@@ -158,6 +158,31 @@ class PerturbationModel:
                    centre=centre, forbidden_shift_sigma_m=forbidden_shift_sigma_mm * 1e-3,
                    tumour_shift_sigma_m=tumour_shift_sigma_mm * 1e-3, seed=seed)
 
+    @property
+    def perturbs(self) -> bool:
+        """Whether a draw can differ from the nominal scene: some sigma is above 0."""
+        return any(getattr(self, name) > 0.0 for name in _SIGMAS)
+
+    def check_perturbs(self) -> None:
+        """Refuse a study of nothing: with every sigma 0 every draw is the nominal scene (P(feasible) 0 or 1).
+
+        Raises
+        ------
+        ValueError
+            ``"uncertainty: every sigma is 0, so every draw is the nominal scene; give at least one"``.
+        """
+        if not self.perturbs:
+            raise ValueError(f"{NO_SIGMA_FIELD}: {NO_SIGMA_REASON}")
+
+    def describe(self) -> str:
+        """One line of the model in clinical units (deg, mm), as the study runs it."""
+        centre = "the tumour centre" if self.centre is None else f"{list(self.centre)} m"
+        return (f"uncertainty model: {self.draws} draws per candidate, registration rotation sigma "
+                f"{_clinical(math.degrees(self.rot_sigma_rad)):g} deg per axis about {centre}, translation sigma "
+                f"{_clinical(self.trans_sigma_m * 1e3):g} mm, forbidden shift sigma "
+                f"{_clinical(self.forbidden_shift_sigma_m * 1e3):g} mm, tumour shift sigma "
+                f"{_clinical(self.tumour_shift_sigma_m * 1e3):g} mm (per axis), seed {self.seed}")
+
     def sample(self, scene: Scene) -> tuple[Perturbation, ...]:
         """The N draws for ``scene`` (its tumour centre is the default rotation centre).
 
@@ -191,6 +216,9 @@ class PerturbationModel:
 
 
 _SIGMAS = ("rot_sigma_rad", "trans_sigma_m", "forbidden_shift_sigma_m", "tumour_shift_sigma_m")
+#: The refusal of a study whose sigmas are all 0 (field, reason), offline and on the service.
+NO_SIGMA_FIELD = "uncertainty"
+NO_SIGMA_REASON = "every sigma is 0, so every draw is the nominal scene; give at least one"
 
 
 def _clinical(value: float) -> float:
