@@ -112,6 +112,7 @@ SCENE_OUT ?= out/clinical_scene
 SCENE_BUILD_ARGS ?= --tumour $(CLINICAL_EXAMPLE)/labels.nii.gz:3 --tumour-radius 0.01 \
     --forbidden liver=$(CLINICAL_EXAMPLE)/labels.nii.gz:1 --forbidden vessel=$(CLINICAL_EXAMPLE)/labels.nii.gz:4 \
     --organ $(CLINICAL_EXAMPLE)/labels.nii.gz:2 --registration $(CLINICAL_EXAMPLE)/registration.tfm \
+    --registration-fixed lps-world \
     --path-markups $(CLINICAL_EXAMPLE)/path.mrk.json --candidates-markups $(CLINICAL_EXAMPLE)/ports.mrk.json
 scene-build: setup
 	$(RUN) $(call WITH_ARGS,$(SCENE_BUILD_ARGS)) python -m incision_planner.apps.scene_build build --out $(SCENE_OUT)

@@ -8,7 +8,7 @@ the patient frame (RAS, mm) that a hospital's files use:
   built-in path's plane normal, the tumour centre on its surface), 3 tumour (sphere, r = 1 cm), 4 vessel (a thin
   ellipsoid across the upper ports' shafts); 2 mm voxels, an affine rotated 15 deg about z and 10 deg about x.
 - ``registration.tfm``: the ITK resampling transform (robot base -> image, LPS mm, centre of rotation in
-  FixedParameters), as 3D Slicer saves it.
+  FixedParameters), as 3D Slicer saves it: its fixed space is an LPS world (``--registration-fixed lps-world``).
 - ``path.mrk.json``: the built-in path (core/data/nephrectomy/path_poses.npy) as a markups curve in LPS with
   orientations; ``ports.mrk.json``: 12 port sites of the eq 28 grid as a markups point list, in RAS.
 """

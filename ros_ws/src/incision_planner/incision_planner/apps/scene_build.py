@@ -137,6 +137,9 @@ def _report(out: Path, result: BuildResult) -> None:
         bound = entry["marching_cubes_error_bound_mm"]
         print(f"  {name} ({entry['file']}{label}, {entry['space']}: {entry['space_from']}): {entry['points']} "
               f"points, sampling error {entry['sampling_error_mm']:.3f} mm (marching cubes <= {bound:.3f} mm)")
+    for key in ("path", "candidates"):  # markups state their coordinateSystem, a CSV is base-frame poses
+        if "file" in record.get(key, {}):
+            print(f"  {key}: {record[key]['file']}")
     for note in record["notes"]:
         print(f"  note: {note}")
 
