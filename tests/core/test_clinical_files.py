@@ -334,9 +334,12 @@ def test_out_that_is_a_file_is_refused_before_any_work(tmp_path: Path, capsys: p
 def test_a_failed_build_or_bag_leaves_the_earlier_scene_as_it_was(inputs: Path, tmp_path: Path,  # noqa: F811
                                                                   monkeypatch: pytest.MonkeyPatch,
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
-    """The scene is written to a temporary sibling and renamed only when complete: a bad input, or a scene bag
-    that cannot be written (the disk full: the writer's OSError), leaves ``--out`` as it was and no sibling."""
+    """The scene is written to a temporary sibling and moved in only when complete: a bad input, or a scene bag
+    that cannot be written (the disk full: the writer's OSError), leaves ``--out`` as it was and no sibling; a
+    rebuild replaces the scene's files and leaves the user's other files in the directory."""
     out = tmp_path / "scene"
+    out.mkdir()
+    (out / "notes.txt").write_text("the surgeon's notes")
     args = ["build", "--out", str(out), "--tumour", str(inputs / "tumour.stl"), "--forbidden",
             f"vessel={inputs / 'vessel.stl'}", "--registration", str(REGISTRATION), "--tumour-radius", "0.01",
             "--path-markups", str(EXAMPLE / "path.mrk.json"), "--candidates-markups", str(inputs / "ports.mrk.json")]
@@ -359,3 +362,8 @@ def test_a_failed_build_or_bag_leaves_the_earlier_scene_as_it_was(inputs: Path, 
                     "it is as it was")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene"]  # no temporary sibling left
+    monkeypatch.undo()
+    assert scene_build([*args, "--name", "second"]) == 0
+    assert json.loads((out / "scene.json").read_text())["name"] == "second" and (out / "scene_bag").is_dir()
+    assert (out / "notes.txt").read_text() == "the surgeon's notes"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene"]

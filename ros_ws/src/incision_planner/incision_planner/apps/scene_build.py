@@ -144,10 +144,15 @@ def _report(out: Path, result: BuildResult) -> None:
         print(f"  note: {note}")
 
 
+#: What an earlier build may have left in a scene directory besides what this one writes (replaced, or removed).
+_SCENE_EXTRAS = ("body.stl", "scene_bag")
+
+
 def _write(out: Path, result: BuildResult, bag: bool) -> list[str] | None:
-    """The scene directory, written into a temporary sibling of ``out`` and renamed to ``out`` once complete (an
-    earlier scene there is replaced only then); on any failure the sibling is removed and ``out`` is untouched.
-    Returns the scene bag's topics (None without a bag)."""
+    """The scene directory, written into a temporary sibling of ``out`` and moved to ``out`` once complete (an
+    earlier scene there is replaced only then: :func:`_install`); on any failure the sibling is removed and ``out``
+    is as it was. Returns the scene bag's topics (None without a bag)."""
+    out = out.resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
     try:
@@ -165,17 +170,42 @@ def _write(out: Path, result: BuildResult, bag: bool) -> list[str] | None:
 
             written = write_scene_bag(partial / "scene_bag", result.scene, json.dumps({"name": result.scene.name}),
                                       candidates=True)
-        if out.exists():  # the earlier scene goes only once the new one is complete
-            previous = Path(tempfile.mkdtemp(prefix=f".{out.name}.previous-", dir=out.parent))
-            out.rename(previous / out.name)
-            partial.rename(out)
-            shutil.rmtree(previous, ignore_errors=True)
-        else:
-            partial.rename(out)
+        _install(partial, out)
         return written
     finally:
         if partial.exists():
             shutil.rmtree(partial, ignore_errors=True)
+
+
+def _install(partial: Path, out: Path) -> None:
+    """Move the complete scene ``partial`` to ``out``: one rename when ``out`` is new. Into an existing directory
+    entry by entry (renames on one file system): the entries it replaces are moved aside first, scene.json first
+    (so the directory is never a complete-looking mix), the new ones moved in, scene.json last; any other file in
+    ``out`` is left as it is. A failure puts the earlier entries back."""
+    if not out.exists():
+        partial.rename(out)
+        return
+    names = sorted({entry.name for entry in partial.iterdir()} | set(_SCENE_EXTRAS), key=lambda n: n != "scene.json")
+    previous = Path(tempfile.mkdtemp(prefix=f".{out.name}.previous-", dir=out.parent))
+    aside: list[str] = []
+    try:
+        for name in names:
+            if (out / name).exists():
+                (out / name).rename(previous / name)
+                aside.append(name)
+        for name in reversed(names):  # scene.json last
+            if (partial / name).exists():
+                (partial / name).rename(out / name)
+    except OSError:
+        for name in aside:  # the earlier scene back, as it was
+            if (out / name).is_dir():
+                shutil.rmtree(out / name)
+            elif (out / name).exists():
+                (out / name).unlink()
+            (previous / name).rename(out / name)
+        previous.rmdir()  # empty now; if a restore failed, the earlier entries stay there, not deleted
+        raise
+    shutil.rmtree(previous, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -161,7 +161,10 @@ def _read_nrrd(path: Path, label: str | None, stated: str | None, default: str |
     except Exception as error:  # pynrrd raises NRRDError, gzip/zlib errors, ValueError, ...
         raise SceneInputError(f"{path.name}", f"cannot read as NRRD: {_reason(error)}") from error
     given = header.get("space")
-    if given is None or str(given).lower() not in NRRD_SPACES:
+    if given is None:
+        raise SceneInputError(f"{path.name}.space", "missing: without a named space (only 'space dimension') the "
+                                                    "file has no patient frame; expected LPS, RAS or LAS")
+    if str(given).lower() not in NRRD_SPACES:
         raise SceneInputError(f"{path.name}.space", f"unknown coordinate system {given!r} (expected one of "
                                                     f"{', '.join(sorted(k for k in NRRD_SPACES if '-' in k))} or "
                                                     "their short forms RAS, LAS, LPS)")
