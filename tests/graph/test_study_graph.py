@@ -240,6 +240,10 @@ def test_refusals_name_the_request_field(graph) -> None:
     assert big.message == "request.uncertainty_draws: 104 study rollouts, more than max_study_draws = 100"
     bad = client.call(_request(reg_rot_sigma_rad=-1.0), timeout_s=120)
     assert not bad.success and bad.message.startswith("request.reg_rot_sigma_rad: must be finite and >= 0")
+    nothing = client.call(_request(reg_rot_sigma_rad=0.0, reg_trans_sigma_m=0.0, tumour_shift_sigma_m=0.0),
+                          timeout_s=120)  # a study of nothing: every draw the nominal scene
+    assert not nothing.success
+    assert nothing.message == "uncertainty: every sigma is 0, so every draw is the nominal scene; give at least one"
     from incision_msgs_py.msg import BasePose as BasePoseMsg
 
     bases = client.call(_request(bases=[BasePoseMsg(), BasePoseMsg(yaw=math.nan)]), timeout_s=120)
