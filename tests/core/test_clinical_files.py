@@ -367,3 +367,17 @@ def test_a_failed_build_or_bag_leaves_the_earlier_scene_as_it_was(inputs: Path, 
     assert json.loads((out / "scene.json").read_text())["name"] == "second" and (out / "scene_bag").is_dir()
     assert (out / "notes.txt").read_text() == "the surgeon's notes"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene"]
+
+
+def test_a_nifti_with_one_time_point_is_its_3d_label_map(tmp_path: Path) -> None:
+    """(X, Y, Z, 1), as some tools save a label map: the same surface as the (X, Y, Z) one; (X, Y, Z, 2) refused."""
+    labels = np.zeros((8, 8, 8), dtype=np.uint8)
+    labels[2:6, 3:6, 1:7] = 2
+    affine = np.diag([1.5, 2.0, 0.5, 1.0])
+    nib.save(nib.Nifti1Image(labels, affine), tmp_path / "a.nii.gz")
+    nib.save(nib.Nifti1Image(labels[..., None], affine), tmp_path / "b.nii.gz")
+    np.testing.assert_array_equal(read_surface(tmp_path / "b.nii.gz", "2").vertices,
+                                  read_surface(tmp_path / "a.nii.gz", "2").vertices)
+    nib.save(nib.Nifti1Image(np.stack([labels, labels], axis=-1), affine), tmp_path / "c.nii.gz")
+    with pytest.raises(SceneInputError, match=r"^c.nii.gz: expected a 3-D label map, got 4 dimensions \(8, 8, 8, 2\)$"):
+        read_surface(tmp_path / "c.nii.gz", "2")

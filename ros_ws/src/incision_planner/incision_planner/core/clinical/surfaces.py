@@ -140,6 +140,8 @@ def _read_nifti(path: Path, label: str | None, stated: str | None, default: str 
     except Exception as error:  # nibabel raises EOFError, gzip/zlib errors, ImageFileError, ValueError, ...
         raise SceneInputError(f"{path.name}", f"cannot read as NIfTI: {_reason(error)}") from error
     _check_affine(affine, f"{path.name}.affine (sform/qform)")
+    if data.ndim > 3 and all(size == 1 for size in data.shape[3:]):
+        data = data.reshape(data.shape[:3])  # (X, Y, Z, 1): one time point or component, the 3-D map
     frame = f"{path.name}: NIfTI voxel -> RAS mm by its affine (sform/qform)"
     mask = _mask(data, _parse_label(label, path), path, str(label))
     return _label_surface(mask, affine, frame, "RAS", "the format (NIfTI affine: RAS)")
