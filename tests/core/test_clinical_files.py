@@ -329,6 +329,9 @@ def test_out_that_is_a_file_is_refused_before_any_work(tmp_path: Path, capsys: p
     assert capsys.readouterr().err == (f"incision_scene build: --out {tmp_path / 'scene'}: exists and is not a "
                                        "directory (a scene is a directory)\n")
     assert (tmp_path / "scene").read_text() == "not a scene"
+    assert scene_build(["build", "--out", str(tmp_path / "scene" / "sub"), "--tumour", "missing.stl"]) == 2
+    assert capsys.readouterr().err == (f"incision_scene build: --out {tmp_path / 'scene' / 'sub'}: "
+                                       f"{tmp_path / 'scene'} is not a directory\n")
 
 
 def test_a_failed_build_or_bag_leaves_the_earlier_scene_as_it_was(inputs: Path, tmp_path: Path,  # noqa: F811

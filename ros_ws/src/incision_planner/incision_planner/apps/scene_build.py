@@ -94,6 +94,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"incision_scene build: --out {out}: exists and is not a directory (a scene is a directory)",
               file=sys.stderr)
         return 2
+    existing = next(parent for parent in out.absolute().parents if parent.exists())
+    if not existing.is_dir():
+        print(f"incision_scene build: --out {out}: {existing} is not a directory", file=sys.stderr)
+        return 2
     try:
         spec = BuildSpec(
             forbidden=tuple(_forbidden(text) for text in args.forbidden), tumour=Source.parse(args.tumour, "tumour"),
