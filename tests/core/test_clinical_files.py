@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import gzip
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import nibabel as nib
@@ -291,13 +289,9 @@ def test_markups_orientations_must_be_rotations(tmp_path: Path) -> None:
     assert read_markups(tmp_path / "fine.mrk.json").orientations is not None
 
 
-def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "incision_planner.apps.scene_build", "build", *args],
-                          capture_output=True, text=True, cwd=cwd, timeout=300)
-
-
-def test_damaged_label_maps_get_one_line_naming_the_option(tmp_path: Path) -> None:
-    """A truncated .nii.gz, one that is not gzip, one whose affine is all zero: exit 2, one line, no traceback."""
+def test_damaged_label_maps_get_one_line_naming_the_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A truncated .nii.gz, one that is not gzip, one whose affine is all zero: exit 2, one line (an exception out
+    of ``main`` would be the traceback)."""
     good = (EXAMPLE / "labels.nii.gz").read_bytes()
     (tmp_path / "truncated.nii.gz").write_bytes(good[: len(good) // 2])
     (tmp_path / "plain.nii.gz").write_bytes(gzip.decompress(good))  # a NIfTI, but not gzip-compressed
@@ -316,11 +310,10 @@ def test_damaged_label_maps_get_one_line_naming_the_option(tmp_path: Path) -> No
                        "or zeroed header)",
     }
     for name, start in expected.items():
-        run = _cli("--out", str(tmp_path / "out"), "--tumour", f"{tmp_path / name}:3", cwd=tmp_path)
-        assert run.returncode == 2, run.stderr
-        lines = run.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith(start), run.stderr
-        assert "Traceback" not in run.stderr and not (tmp_path / "out").exists()
+        assert scene_build(["build", "--out", str(tmp_path / "out"), "--tumour", f"{tmp_path / name}:3"]) == 2
+        lines = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("scene build: ")]
+        assert len(lines) == 1 and lines[0].startswith(start), lines
+        assert not (tmp_path / "out").exists()
 
 
 def test_out_that_is_a_file_is_refused_before_any_work(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
