@@ -29,6 +29,7 @@ rclpy = pytest.importorskip("rclpy")
 from builtin_interfaces.msg import Duration as DurationMsg  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion  # noqa: E402
+from graph_helpers import private_domain  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rosbags.highlevel import AnyReader  # noqa: E402
@@ -635,10 +636,6 @@ def test_incision_msgs_types(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- replay
-def private_domain() -> int:
-    return int(os.environ.get("INCISION_BAG_TEST_DOMAIN", 60 + os.getpid() % 40))
-
-
 @pytest.fixture
 def ros_context() -> Iterator[tuple[Any, int]]:
     domain = private_domain()

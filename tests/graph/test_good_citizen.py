@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point, Vector3
-from graph_helpers import RECORDING_ROOT, Client, graph_env
+from graph_helpers import RECORDING_ROOT, Client, graph_env, reserved_domain
 from incision_msgs_py.msg import GridSpec
 from incision_msgs_py.srv import PlanIncision
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -25,7 +25,7 @@ from incision_planner.ros import topics
 
 pytestmark = pytest.mark.graph
 
-DOMAIN = 100 + os.getpid() % 9 + 1  # 101-109
+DOMAIN = reserved_domain()
 NODES = ("/planner", "/simulator_1", "/simulator_2", "/scorer")
 #: a 2 mm grid over the paper's region: i in [5, 50], j in [5, 30] -> 46 x 26 = 1196 candidates
 BIG = CandidateGrid(step=0.002, i_range=(5, 50), j_range=(5, 30))

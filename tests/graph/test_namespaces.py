@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from graph_helpers import RECORDING_ROOT, Client, graph_env
+from graph_helpers import RECORDING_ROOT, Client, graph_env, reserved_domain
 from incision_msgs_py.msg import PlannerSession, PlanScores, RolloutResult
 from incision_msgs_py.srv import PlanIncision
 from rcl_interfaces.srv import GetParameters
@@ -27,7 +27,7 @@ from incision_planner.ros import topics
 
 pytestmark = pytest.mark.graph  # starts two local graphs
 
-DOMAIN = 96  # one domain for both graphs: only their namespaces keep them apart
+DOMAIN = reserved_domain()  # one domain for both graphs: only their namespaces keep them apart
 NAMESPACES = ("/or_a", "/or_b")
 CANDIDATES = {"/or_a": (0, 1, 2, 3), "/or_b": (20, 21, 22, 23)}  # of the built-in grid: different per graph
 PLANNER = ["steps:=200", "write_report:=false", RECORDING_ROOT]  # no report: the bag is what is checked

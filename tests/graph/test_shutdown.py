@@ -17,14 +17,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from graph_helpers import RECORDING_ROOT, Client, graph_env
+from graph_helpers import RECORDING_ROOT, Client, graph_env, reserved_domain
 from test_robustness import PLANNER, SCENE, request
 
 from incision_planner.apps.local_graph import LocalGraph, Process, executable
 
 pytestmark = pytest.mark.graph
 
-GRAPH_DOMAIN, SOLO_DOMAIN = 121, 122
+GRAPH_DOMAIN, SOLO_DOMAIN = reserved_domain(), reserved_domain()
 PLANNER_RUNS = 10
 #: the built-in grid: a plan of a few seconds, stopped at its first result
 MANY = tuple(range(60))
