@@ -341,7 +341,8 @@ def test_generated_path_on_the_organ_and_the_body_mesh(inputs: Path, tmp_path: P
     """No path file: a circle of radius rho + margin around the tumour centre in the kidney's tangent plane there
     (the kidney's axis n passes through the centre, so its outward normal there is n), x_e 45 deg to it."""
     result = build_scene(_spec(inputs, "vessel.stl", path_markups=None, organ=Source(inputs / "kidney.stl"),
-                               body=Source(inputs / "kidney.stl"), path_margin=0.001))
+                               body=Source(inputs / "kidney.stl"), path_margin=0.001, candidates_markups=None,
+                               candidates_on_body=0.01))  # candidates on the body: the placement check's rule
     poses = result.scene.path_poses
     offsets = poses[:, :3] - result.scene.tumour_center
     np.testing.assert_allclose(np.linalg.norm(offsets, axis=1), 0.011, atol=1e-9)
@@ -353,7 +354,7 @@ def test_generated_path_on_the_organ_and_the_body_mesh(inputs: Path, tmp_path: P
     assert scene_build(["build", "--out", str(tmp_path / "s"), "--tumour", str(inputs / "tumour.stl"),
                         "--forbidden", f"vessel={inputs / 'vessel.stl'}", "--organ", str(inputs / "kidney.stl"),
                         "--body", str(inputs / "kidney.stl"), "--registration", str(REGISTRATION),
-                        "--tumour-radius", "0.01", "--no-bag"]) == 0
+                        "--tumour-radius", "0.01", "--candidates-on-body", "0.01", "--no-bag"]) == 0
     spec = json.loads((tmp_path / "s" / "scene.json").read_text())
     assert spec["body_mesh"] == "body.stl" and "generated" in spec["sources"]["path"]
     body = trimesh.load(tmp_path / "s" / "body.stl")

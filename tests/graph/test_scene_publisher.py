@@ -2,7 +2,7 @@
 
 A scene built by core.clinical from small files (the vessel of the clinical example as a mesh, 4 port sites),
 written with write_scene, published by ``scene_publisher -p scene:=DIR``; a planner + 1 worker + scorer plan it
-(30 steps): the answer is the offline plan of the same scene directory.
+(30 steps): the answer is the offline plan of the same scene directory, and names the region of each violation.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from test_clinical import _spec, inputs  # noqa: F401  (the module fixture of th
 from incision_planner.apps.local_graph import LocalGraph, executable
 from incision_planner.core.clinical.build import build_scene
 from incision_planner.core.engines import rollout_engine
+from incision_planner.core.model import Outcome
 from incision_planner.core.scene import apply_overrides, load_scene, write_scene
 from incision_planner.core.search import plan_scene
 from incision_planner.ros import topics
@@ -66,3 +67,10 @@ def test_scene_publisher_publishes_a_scene_directory_that_the_graph_plans(inputs
     feasible = {c.candidate_id for c in answer.candidates if c.feasible}
     assert feasible == {r.candidate_id for r in offline.candidates if r.feasible}
     assert answer.f == pytest.approx(offline.optimal.cost.f, rel=1e-9)
+    # the scene names its region (`--forbidden vessel=...`): the scores say which region a violation touched
+    scores = {c.candidate_id: c for c in answer.candidates}
+    assert any(r.outcome is Outcome.VIOLATES_FORBIDDEN_REGION for r in offline.candidates)
+    for record in offline.candidates:
+        violates = record.outcome is Outcome.VIOLATES_FORBIDDEN_REGION
+        assert record.forbidden_region == ("vessel" if violates else "")
+        assert scores[record.candidate_id].forbidden_region == record.forbidden_region

@@ -35,3 +35,4 @@ string[] term_names
 float64[] term_values
 float64 joint_limit_margin_rad       # least distance of an arm joint to its position limit over the run, rad
 float64 joint_velocity_margin_rad_s  # least (velocity limit - |joint velocity|) of the arm joints, rad/s
+string forbidden_region              # the region (its scene name, e.g. "liver") a violation touched; "" none/unnamed

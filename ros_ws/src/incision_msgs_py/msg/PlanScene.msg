@@ -2,7 +2,7 @@
 # Everything in header.frame_id (the robot base frame), metres.
 std_msgs/Header header
 string plan_id
-sensor_msgs/PointCloud2 forbidden      # forbidden-region points (x, y, z)
+sensor_msgs/PointCloud2 forbidden      # forbidden-region points (x, y, z; optional uint32 `region`: index per point)
 geometry_msgs/Point tumour_center      # m
 float64 tumour_radius                  # rho, m; <= 0 disables F_delta
 geometry_msgs/PoseArray path           # tool-tip poses of the planned oriented path, m
@@ -22,3 +22,5 @@ string forbidden_from                  # "": `forbidden` is this plan's forbidde
                                        # a late subscriber's history holds it (planning/cloud_sharing.py)
 bool recorded                          # the plan's bag is open: every worker publishes each candidate's joint
                                        # states (latched) even before it has matched the recorder's reader
+string[] forbidden_region_names        # names[k]: the region of the forbidden points whose `region` is k (empty:
+                                       # unnamed; a cloud without `region` is one region)

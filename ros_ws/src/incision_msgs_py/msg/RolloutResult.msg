@@ -22,3 +22,5 @@ float64 elapsed_s                      # wall time of the rollout, s
 float64 joint_limit_margin_rad         # least distance of an arm joint to its position limit, rad (< 0: beyond)
 float64 joint_velocity_margin_rad_s    # least (velocity limit - |joint velocity|) of the arm joints, rad/s
 string session_id                      # the job's session, echoed
+string forbidden_region                # the region (its scene name) a REASON_VIOLATES_FORBIDDEN_REGION touched; ""
+                                       # otherwise or for an unnamed cloud

@@ -20,6 +20,7 @@ import numpy as np
 from ..core.engines import ENGINES, rollout_engine
 from ..core.metrics import parse_weight_overrides
 from ..core.model import CandidateGrid, Candidates, Scene
+from ..core.placement import common_failure
 from ..core.plan_document import plan_to_json, with_studies
 from ..core.refine import dense_grid, refine
 from ..core.robots import ROBOTS
@@ -166,10 +167,11 @@ def _fmt(value: float | None, width: int = 10) -> str:
 
 
 def format_table(plan: dict[str, Any]) -> str:
-    """The candidate table of a plan (the plan.json schema): one row per candidate, the optimum marked '*'."""
+    """The candidate table of a plan (the plan.json schema): one row per candidate, the optimum marked '*', and
+    the region a forbidden-region violation touched (when the scene names its regions)."""
     header = (
         f"{'':1} {'index':>8} {'point [m]':>26} {'outcome':>26} {'F':>10} {'F_f':>10} {'F_delta':>10} "
-        f"{'F_kappa':>10} {'k_max':>7} {'k_mean':>7} {'rcm[m]':>9} {'tip[m]':>9}"
+        f"{'F_kappa':>10} {'k_max':>7} {'k_mean':>7} {'rcm[m]':>9} {'tip[m]':>9}  region"
     )
     optimal = plan.get("optimal") or {}
     lines = [header, "-" * len(header)]
@@ -180,6 +182,7 @@ def format_table(plan: dict[str, Any]) -> str:
             f"{mark} {row['index']!s:>8} {point:>26} {row['reason']:>26} {_fmt(row['F'])} {_fmt(row['F_f'])} "
             f"{_fmt(row['F_delta'])} {_fmt(row['F_kappa'])} {_fmt(row['kappa_max'], 7)} "
             f"{_fmt(row['kappa_mean'], 7)} {_fmt(row['max_rcm_error_m'], 9)} {_fmt(row['max_tip_error_m'], 9)}"
+            + (f"  {row['forbidden_region']}" if row.get("forbidden_region") else "")
         )
     return "\n".join(lines)
 
@@ -192,6 +195,8 @@ def format_summary(plan: dict[str, Any]) -> str:
     optimal = plan.get("optimal")
     if not optimal:
         lines.append("no feasible candidate")
+        if common_failure(rows):  # every candidate failed alike: say the likeliest cause
+            lines.append(common_failure(rows))
     else:
         best = next(r for r in rows if r["candidate_id"] == optimal["candidate_id"])
         lines.append(

@@ -26,7 +26,8 @@ from .admittance import null_space_reference
 from .chain import ChainSpec, ToolChain
 from .metrics import StepSets, StepTrace
 from .model import Outcome, RolloutResult, Scene, SimulationSettings, recorded_states
-from .reference_engine import model_A, reachability_problem, solve_initial_configuration
+from .proximity import closest_points_on_segment
+from .reference_engine import model_A, reachability_problem, solve_initial_configuration, violation_text
 from .trajectory import DesiredTrajectory, NaturalCubicSpline
 
 __all__ = [
@@ -404,13 +405,12 @@ def fast_rollout(
                 f"exceed the bounds")
     elif status == fk.ST_SINGULAR:
         outcome, text = Outcome.TRACKING_DIVERGED, f"step {done}: J_e is singular (kappa = inf)"
-    elif status == fk.ST_PENETRATION:
+    region = ""
+    if status == fk.ST_PENETRATION:
         outcome = Outcome.VIOLATES_FORBIDDEN_REGION
-        distance = info[fk.I_BREAK_TIP]
-        text = (
-            f"step {done} (t = {done * settings.dt:.3f} s): link {int(info[fk.I_MIN_LINK])} is "
-            f"{distance * 1e3:.3f} mm from the forbidden region (d_c = {rep.d_c * 1e3:.3f} mm)"
-        )
+        link = int(info[fk.I_MIN_LINK])
+        region = scene.region_of(_nearest_point(scene.forbidden, seg_hist[done, link], seg_hist[done, link + 1]))
+        text = violation_text(done, settings.dt, link, float(info[fk.I_BREAK_TIP]), rep.d_c, region)
     trace = StepTrace(times=np.arange(done, dtype=np.float64) * settings.dt, link_points=seg_hist[:done], p_c=p_c)
     sets = StepSets.of_rollout(forces[:done], k_delta[:done], k_kappa[:done], trace)
     times = np.array([phi * settings.dt for phi in range(0, steps, settings.record_every)][:n_rec])
@@ -419,8 +419,15 @@ def fast_rollout(
         max_rcm_error_m=float(info[fk.I_MAX_RCM]), max_tip_error_m=float(info[fk.I_MAX_TIP]),
         max_orientation_error_rad=float(info[fk.I_MAX_ORIENT]),
         min_forbidden_distance_m=float(info[fk.I_MIN_DIST]), q0=q0, times=times,
-        joint_positions=rec_q[:n_rec].copy(), elapsed_s=time.perf_counter() - started,
+        joint_positions=rec_q[:n_rec].copy(), elapsed_s=time.perf_counter() - started, forbidden_region=region,
     )
+
+
+def _nearest_point(cloud: np.ndarray, a: np.ndarray, b: np.ndarray) -> int:
+    """The row of ``cloud`` (M, 3) nearest the segment [a, b] (the first on a tie), as the reference finds it: the
+    kernel keeps the cloud in its hierarchy's order and reports the link, so the point is found here, once per
+    violating candidate, by the reference's formula."""
+    return int(np.argmin(closest_points_on_segment(a, b, cloud)[1]))
 
 
 def fast_rollout_batch(

@@ -159,6 +159,8 @@ class RolloutResult:
     joint_limit_margin_rad : least distance of an arm joint to its position limit over the trajectory, rad
         (negative: beyond it; NaN: no trajectory).
     joint_velocity_margin_rad_s : least ``v_max - |qdot|`` of the arm joints over the trajectory, rad/s.
+    forbidden_region : the region (:meth:`Scene.region_of`) a VIOLATES_FORBIDDEN_REGION touched ("" otherwise, or
+        an unnamed cloud).
     """
 
     point: np.ndarray
@@ -176,6 +178,7 @@ class RolloutResult:
     elapsed_s: float = 0.0
     joint_limit_margin_rad: float = math.nan
     joint_velocity_margin_rad_s: float = math.nan
+    forbidden_region: str = ""
 
     @property
     def feasible(self) -> bool:
@@ -282,6 +285,8 @@ class Scene:
     tumour_cloud, kidney_cloud : (T, 3) for display only (may be empty).
     body_vertices : (V, 3) and body_faces : (F, 3) vertex indices: the patient's body (skin / abdominal wall)
         as a triangle mesh, which no arm link may enter (V = 0: no body; scene.json's ``body_mesh``).
+    forbidden_regions : (M,) int, the region index of each forbidden point, or (0,): the whole cloud is one
+        unnamed region.  region_names : the name of each region index (may be empty: unnamed regions).
     """
 
     forbidden: np.ndarray
@@ -299,6 +304,18 @@ class Scene:
     grid: CandidateGrid | None = None  # the grid the candidates come from, if they do (for a finer search)
     body_vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     body_faces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+    forbidden_regions: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    region_names: tuple[str, ...] = ()
+
+    def region_of(self, point_index: int) -> str:
+        """The name of the region forbidden point ``point_index`` belongs to: its name, ``"region K"`` for an index
+        without a name, ``""`` for a cloud that is one unnamed region (no indices, no names) or no point (-1)."""
+        if point_index < 0:
+            return ""
+        region = int(self.forbidden_regions[point_index]) if len(self.forbidden_regions) else 0
+        if region < len(self.region_names):
+            return self.region_names[region]
+        return f"region {region}" if len(self.forbidden_regions) else ""
 
     def with_candidates(self, candidates: Candidates, grid: CandidateGrid | None = None) -> Scene:
         return replace(self, candidates=candidates, grid=grid)
@@ -313,6 +330,7 @@ class CandidateRecord:
     cost : CostTerms, or None when excluded.  sets : the rollout's per-step sets (for re-scoring).
     max_rcm_error_m, max_tip_error_m, min_forbidden_distance_m, steps_done, elapsed_s : rollout summaries.
     joint_limit_margin_rad, joint_velocity_margin_rad_s : the arm's margins to its joint limits (rad, rad/s).
+    forbidden_region : the region a forbidden-region violation touched ("" otherwise, or an unnamed cloud).
     """
 
     candidate_id: int
@@ -329,6 +347,7 @@ class CandidateRecord:
     elapsed_s: float
     joint_limit_margin_rad: float = math.nan
     joint_velocity_margin_rad_s: float = math.nan
+    forbidden_region: str = ""
 
     @property
     def feasible(self) -> bool:

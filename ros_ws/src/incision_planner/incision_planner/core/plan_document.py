@@ -3,7 +3,8 @@
 A document: ``format_version`` (:data:`FORMAT_VERSION`), ``optimal`` (candidate_id, index, point, F, each F term;
 or null), ``candidates`` (one row per candidate: ids, ``index`` [i, j] or [-1, -1], ``point`` base frame m,
 ``feasible``, ``reason``, ``reason_text``, ``F`` and each F term, ``kappa_max``, ``kappa_mean``, the errors and
-distances in m, ``steps_done``, the joint-limit margins in rad and rad/s), ``excluded`` {reason: count},
+distances in m, ``steps_done``, the joint-limit margins in rad and rad/s, ``forbidden_region``: the region a
+violation touched), ``excluded`` {reason: count},
 ``settings``, ``wall_time_s``, and optional sections (``refinement``, ``plan_id``, ``weights``, ``complete``, the
 studies': :func:`with_studies`). JSON has no NaN: a value that is not finite is ``null``. The layout in full:
 the JSON Schema :data:`SCHEMA_FILE` (share/incision_planner/; ``schema/`` in the source tree), doc/design.md.
@@ -74,6 +75,8 @@ def record_to_json(record: CandidateRecord) -> dict[str, Any]:
         "steps_done": int(record.steps_done),
         "joint_limit_margin_rad": _number(record.joint_limit_margin_rad),
         "joint_velocity_margin_rad_s": _number(record.joint_velocity_margin_rad_s),
+        # the region a forbidden-region violation touched, by the scene's name (null: none, or an unnamed cloud)
+        "forbidden_region": record.forbidden_region or None,
     })
     return row
 

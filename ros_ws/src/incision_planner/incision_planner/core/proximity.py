@@ -276,6 +276,8 @@ class RepulsionResult:
         Minimum over links and cloud points of ``||p* - p_r||`` [m]; ``inf`` for an empty cloud.
     min_distance_link : int
         The link attaining ``min_distance`` (0 = shaft); -1 for an empty cloud.
+    min_distance_point : int
+        The cloud point attaining it (its row in the cloud); -1 for an empty cloud.
     penetrated : bool
         ``min_distance <= d_c``: a link touches or enters a sphere, where eq 18 is undefined.
     """
@@ -284,6 +286,7 @@ class RepulsionResult:
     min_distance: float
     min_distance_link: int
     penetrated: bool
+    min_distance_point: int = -1
 
 
 # ------------------------------------------------------------------------------------------------ clouds
@@ -420,11 +423,11 @@ def generalized_repulsive_force(
     d = np.sqrt(np.einsum("ij,ij->i", r, r))
     j_min = int(np.argmin(d))
     min_distance = float(d[j_min])
-    min_link = int(k_link[j_min])
+    min_link, min_point = int(k_link[j_min]), int(idx[j_pt[j_min]])
     if min_distance <= params.d_c:
-        return RepulsionResult(np.full(4 + m, np.nan), min_distance, min_link, True)
+        return RepulsionResult(np.full(4 + m, np.nan), min_distance, min_link, True, min_point)
     if min_distance >= params.reach:
-        return RepulsionResult(np.zeros(4 + m), min_distance, min_link, False)
+        return RepulsionResult(np.zeros(4 + m), min_distance, min_link, False, min_point)
     f = _barrier_scale(d, params)[:, None] * r  # (P, 3), eqs 18-19; zero for pairs beyond the reach
 
     # --- Eqs 20-21. G is linear in f, so sum per link first: the force F_k and S_k = sum_i (p* - p_c) f^T,
@@ -449,7 +452,7 @@ def generalized_repulsive_force(
     if m:
         wrench = np.concatenate([force_k[1:], moments[n_links + 1 :]], axis=1)  # (m, 6), about p_k
         out[4:] = np.einsum("kji,kj->i", links.link_jacobians, wrench)
-    return RepulsionResult(out, min_distance, min_link, False)
+    return RepulsionResult(out, min_distance, min_link, False, min_point)
 
 
 # --------------------------------------------------------------------------------------------------- eq 27

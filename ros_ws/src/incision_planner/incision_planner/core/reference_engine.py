@@ -140,7 +140,7 @@ def simulate_candidate(
     min_dist = math.inf
     rec_t: list[float] = []
     rec_q: list[np.ndarray] = []
-    outcome, text, done = Outcome.FEASIBLE, "", steps
+    outcome, text, done, region = Outcome.FEASIBLE, "", steps, ""
     for phi in range(steps):
         t = phi * settings.dt
         desired = trajectory.sample(t)
@@ -169,11 +169,9 @@ def simulate_candidate(
         min_dist = min(min_dist, repulsion.min_distance)
         if repulsion.penetrated:
             outcome, done = Outcome.VIOLATES_FORBIDDEN_REGION, phi
-            text = (
-                f"step {phi} (t = {t:.3f} s): link {repulsion.min_distance_link} is "
-                f"{repulsion.min_distance * 1e3:.3f} mm from the forbidden region (d_c = "
-                f"{settings.repulsion.d_c * 1e3:.3f} mm)"
-            )
+            region = scene.region_of(repulsion.min_distance_point)
+            text = violation_text(phi, settings.dt, repulsion.min_distance_link, repulsion.min_distance,
+                                  settings.repulsion.d_c, region)
             break
         forces[phi] = repulsion.generalized_force
         link_points[phi, 0] = state.segments[0, 0]  # the wrist, then each link's end point
@@ -196,8 +194,17 @@ def simulate_candidate(
         point=p_c, outcome=outcome, reason_text=text, steps_done=done, sets=sets, max_rcm_error_m=max_rcm,
         max_tip_error_m=max_tip, max_orientation_error_rad=max_orient, min_forbidden_distance_m=min_dist, q0=q0,
         times=np.asarray(rec_t), joint_positions=np.asarray(rec_q).reshape(-1, dof),
-        elapsed_s=time.perf_counter() - started,
+        elapsed_s=time.perf_counter() - started, forbidden_region=region,
     )
+
+
+def violation_text(phi: int, dt: float, link: int, distance: float, d_c: float, region: str) -> str:
+    """Both engines' reason for a forbidden-region violation at step ``phi`` (``dt`` s): link ``link`` (0: the
+    shaft) at ``distance`` m (< ``d_c`` m) from the region ``region`` ("": an unnamed cloud)."""
+    name = "shaft" if link == 0 else f"tool link {link}"
+    where = f"{region!r}" if region else "the forbidden region"
+    return (f"step {phi} (t = {phi * dt:.3f} s): link {link} ({name}) is {distance * 1e3:.3f} mm from {where} "
+            f"(d_c = {d_c * 1e3:.3f} mm)")
 
 
 def model_A(chain: ToolChain, q: np.ndarray, p_c: np.ndarray) -> np.ndarray:

@@ -48,6 +48,28 @@ def _load_cloud(directory: Path, name: str | None, what: str) -> np.ndarray:
     return read_array(directory / name, what, 3)
 
 
+def _load_regions(directory: Path, spec: Mapping[str, Any]) -> dict[str, Any]:
+    """scene.json's ``forbidden.regions`` (an ``.npy`` of one region index per forbidden point) and
+    ``forbidden.region_names`` (the name of each index), as Scene fields; both absent: one unnamed region."""
+    fields: dict[str, Any] = {}
+    if spec.get("regions"):
+        path = directory / spec["regions"]
+        try:
+            regions = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as error:
+            raise SceneInputError("forbidden.regions", f"{path}: cannot be read: {error}") from error
+        if regions.ndim != 1 or (regions.size and not np.issubdtype(regions.dtype, np.integer)):
+            raise SceneInputError("forbidden.regions", f"{path.name}: expected (M,) integers, got {regions.shape} "
+                                                       f"{regions.dtype}")
+        fields["forbidden_regions"] = regions.astype(np.int64)
+    names = spec.get("region_names", [])
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise SceneInputError("forbidden.region_names", f"expected a list of names, got {names!r:.60}")
+    if names:
+        fields["region_names"] = tuple(names)
+    return fields
+
+
 def load_body_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """scene.json's ``body_mesh``: a triangle mesh file trimesh reads (STL, OBJ, PLY, ...), base frame, metres.
 
@@ -185,10 +207,11 @@ def load_scene(directory: str | Path) -> Scene:
     path = spec["path"]
     poses = read_array(directory / path["poses"], "path.poses", 7)
     body = load_body_mesh(directory / spec["body_mesh"]) if spec.get("body_mesh") else None
-    body_arrays = {} if body is None else {"body_vertices": body[0], "body_faces": body[1]}
+    body_arrays: dict[str, Any] = {} if body is None else {"body_vertices": body[0], "body_faces": body[1]}
     return Scene(
         name=spec.get("name", directory.name), frame_id=spec.get("frame_id", "base_link"),
         forbidden=_load_cloud(directory, spec.get("forbidden", {}).get("cloud"), "forbidden.cloud"),
+        **_load_regions(directory, spec.get("forbidden", {})),
         tumour_center=centre, tumour_radius=radius,
         path_poses=poses, duration=float(path["duration_s"]), candidates=candidates, settings=settings,
         weights=weights, tumour_cloud=tumour_cloud,
@@ -346,7 +369,8 @@ def grid_to_json(grid: CandidateGrid) -> dict[str, Any]:
 def write_scene(directory: str | Path, scene: Scene, extra: Mapping[str, Any] | None = None) -> Path:
     """Write ``scene`` as a scene directory that :func:`load_scene` reads back to the same Scene.
 
-    The arrays go to ``.npy`` files (forbidden, tumour and kidney clouds, path poses), every number to
+    The arrays go to ``.npy`` files (forbidden, tumour and kidney clouds, path poses, the forbidden points' region
+    indices when the scene has them; the region names go to ``forbidden.region_names``), every number to
     ``scene.json`` (the settings by :func:`settings_to_json`, the candidates as their grid or their points, the
     tumour sphere). ``extra`` adds top-level keys (e.g. where each array came from: ``sources``); it may not
     replace the keys the loader reads.
@@ -362,6 +386,12 @@ def write_scene(directory: str | Path, scene: Scene, extra: Mapping[str, Any] | 
               "kidney_cloud.npy": scene.kidney_cloud, "path_poses.npy": scene.path_poses}
     for name, array in arrays.items():
         np.save(directory / name, np.asarray(array, dtype=np.float64))
+    forbidden: dict[str, Any] = {"cloud": "forbidden_cloud.npy"}
+    if len(scene.forbidden_regions):
+        np.save(directory / "forbidden_regions.npy", np.asarray(scene.forbidden_regions, dtype=np.int64))
+        forbidden["regions"] = "forbidden_regions.npy"
+    if scene.region_names:
+        forbidden["region_names"] = list(scene.region_names)
     candidates: dict[str, Any] = (
         {"grid": grid_to_json(scene.grid)} if scene.grid is not None
         else {"points": np.asarray(scene.candidates.points).tolist()}
@@ -370,7 +400,7 @@ def write_scene(directory: str | Path, scene: Scene, extra: Mapping[str, Any] | 
         "name": scene.name, "frame_id": scene.frame_id, "frame": f"{scene.frame_id}, metres",
         **settings_to_json(scene.settings, scene.weights),
         "candidates": candidates,
-        "forbidden": {"cloud": "forbidden_cloud.npy"},
+        "forbidden": forbidden,
         "tumour": {"center": np.asarray(scene.tumour_center).tolist(), "radius": scene.tumour_radius,
                    "cloud": "tumour_cloud.npy"},
         "kidney": {"cloud": "kidney_cloud.npy", "what": "for display only"},

@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .model import AdmittanceGains, Scene
+from .placement import check_placement
 from .validation import (
     SceneInputError,
     check_body_mesh,
@@ -139,14 +140,41 @@ def check_path_spacing(
     )
 
 
+def check_regions(scene: Scene) -> None:
+    """The forbidden points' region indices: none (one unnamed region) or one non-negative index per point, each
+    with a name when the scene names its regions.
+
+    Raises
+    ------
+    SceneInputError
+        ``"forbidden.regions: 120 region indices for 4000 points"``, ``"forbidden.regions: index -1 ..."``,
+        ``"forbidden.region_names: region 2 has no name (2 names: liver, vessel)"``.
+    """
+    regions, names = np.asarray(scene.forbidden_regions), scene.region_names
+    if not regions.size:
+        if len(names) > 1:
+            raise SceneInputError("forbidden.regions", f"{len(names)} region names but no region index per point")
+        return
+    if regions.shape != (len(scene.forbidden),):
+        raise SceneInputError("forbidden.regions", f"{regions.size} region indices for {len(scene.forbidden)} "
+                                                   "points (one per point, or none)")
+    if not np.issubdtype(regions.dtype, np.integer) or int(regions.min()) < 0:
+        raise SceneInputError("forbidden.regions", f"index {regions.min()!r}: indices are integers >= 0")
+    if names and int(regions.max()) >= len(names):
+        raise SceneInputError("forbidden.region_names", f"region {int(regions.max())} has no name ({len(names)} "
+                                                        f"names: {', '.join(names)})")
+
+
 def validate_scene(scene: Scene) -> list[str]:
     """Check a scene before it is planned (the offline plan and the service run this same function).
 
-    Checks, in this order: the forbidden cloud and the tumour cloud (finite (N, 3) arrays), the path (at least two
+    Checks, in this order: the forbidden cloud (and its region indices, :func:`check_regions`) and the tumour
+    cloud (finite (N, 3) arrays), the path (at least two
     finite poses with non-zero quaternions, spaced for the controller: :func:`check_path_spacing` with the
     scene's ``settings.dt`` and ``settings.gains``), the tumour sphere (finite), the body mesh
-    (:func:`check_body_mesh`). The candidates and their grid are
-    checked when they are built (:func:`check_candidate_points`, :func:`check_grid`).
+    (:func:`check_body_mesh`), then where the parts are (:func:`~.placement.check_placement`: a frame or unit
+    mistake). The candidates and their grid are checked when they are built (:func:`check_candidate_points`,
+    :func:`check_grid`).
 
     Parameters
     ----------
@@ -166,8 +194,9 @@ def validate_scene(scene: Scene) -> list[str]:
     notes: list[str] = []
     if not len(check_points(scene.forbidden, "forbidden")):
         notes.append("forbidden: empty cloud, no forbidden region (F_f = 0)")
+    check_regions(scene)
     check_points(scene.tumour_cloud, "tumour")
     check_path_spacing(scene.path_poses, scene.duration, scene.settings.dt, scene.settings.gains)
     check_tumour(scene.tumour_center, scene.tumour_radius)
     check_body_mesh(scene.body_vertices, scene.body_faces)
-    return notes
+    return notes + check_placement(scene)

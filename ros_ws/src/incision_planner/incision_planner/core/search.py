@@ -32,7 +32,7 @@ def record_from_rollout(
         max_rcm_error_m=result.max_rcm_error_m, max_tip_error_m=result.max_tip_error_m,
         min_forbidden_distance_m=result.min_forbidden_distance_m, steps_done=result.steps_done,
         elapsed_s=result.elapsed_s, joint_limit_margin_rad=result.joint_limit_margin_rad,
-        joint_velocity_margin_rad_s=result.joint_velocity_margin_rad_s,
+        joint_velocity_margin_rad_s=result.joint_velocity_margin_rad_s, forbidden_region=result.forbidden_region,
     )
 
 

@@ -37,6 +37,7 @@ from ..planning.intake import IntakeRules, PlanRequest, check_candidates, checke
 from ..planning.session import Ranking
 from ..planning.study_driver import StudyJob, StudySpec
 from .convert import array_to_cloud, array_to_pose_array, cloud_to_array, msgs_to_points, pose_array_to_array
+from .convert.clouds import REGION_FIELD
 
 
 def point_msg(p: Sequence[float]) -> Point:
@@ -135,15 +136,20 @@ def grid_from_msg(msg: GridSpec) -> CandidateGrid:
 def make_plan_scene(
     plan_id: str, frame_id: str, forbidden: np.ndarray, tumour_center: np.ndarray, tumour_radius: float,
     path_poses: np.ndarray, duration: float, settings: SimulationSettings, weights: CostWeights,
-    override_weights: bool, candidate_count: int, stamp: Any = None,
+    override_weights: bool, candidate_count: int, stamp: Any = None, regions: np.ndarray | None = None,
+    region_names: Sequence[str] = (),
 ) -> PlanScene:
-    """The latched scene of one plan. Clouds go as float64 so the workers see exactly the planner's numbers."""
+    """The latched scene of one plan. Clouds go as float64 so the workers see exactly the planner's numbers;
+    ``regions`` (M,) the forbidden points' region indices (the cloud's ``region`` field; None or empty: none),
+    ``region_names`` their names."""
     msg = PlanScene()
     msg.header.frame_id = frame_id
     if stamp is not None:
         msg.header.stamp = stamp
     msg.plan_id = plan_id
-    msg.forbidden = array_to_cloud(forbidden, frame_id, stamp, dtype=np.float64)
+    msg.forbidden = array_to_cloud(forbidden, frame_id, stamp, dtype=np.float64,
+                                   extra_fields=region_field(forbidden, regions))
+    msg.forbidden_region_names = list(region_names)
     msg.tumour_center = point_msg(tumour_center)
     msg.tumour_radius = float(tumour_radius)
     msg.path = array_to_pose_array(path_poses, frame_id, stamp)
@@ -155,15 +161,24 @@ def make_plan_scene(
     return msg
 
 
-def plan_scene_to_core(msg: PlanScene, forbidden: np.ndarray | None = None) -> tuple[Scene, SimulationSettings]:
+def region_field(points: np.ndarray, regions: np.ndarray | None) -> dict[str, np.ndarray] | None:
+    """The ``region`` field (uint32 per point) of a forbidden cloud of ``points`` (M, 3), or None without regions."""
+    if regions is None or not len(regions) or not len(points):
+        return None
+    return {REGION_FIELD: np.asarray(regions, dtype=np.uint32)}
+
+
+def plan_scene_to_core(msg: PlanScene, forbidden: np.ndarray | None = None,
+                       regions: np.ndarray | None = None) -> tuple[Scene, SimulationSettings]:
     """The plan's scene (with its settings, and its candidates when the message lists them) from a PlanScene,
-    and the settings alone, as a worker uses them. ``forbidden`` (M, 3) m: the cloud of the plan scene that
-    ``msg.forbidden_from`` names, for a message that carries none."""
+    and the settings alone, as a worker uses them. ``forbidden`` (M, 3) m and ``regions`` (M,) or (0,): the cloud
+    of the plan scene that ``msg.forbidden_from`` names, for a message that carries none."""
     if forbidden is None:
         if getattr(msg, "forbidden_from", ""):
             raise ValueError(f"plan_scene.forbidden_from: the cloud is that of plan {msg.forbidden_from!r}, "
                              "which was not received")
-        forbidden = cloud_to_array(msg.forbidden, "plan_scene.forbidden").points
+        cloud = cloud_to_array(msg.forbidden, "plan_scene.forbidden")
+        forbidden, regions = cloud.points, cloud.regions
     path = pose_array_to_array(msg.path, "plan_scene.path").poses
     settings = settings_from_msg(msg.settings, "plan_scene.settings")
     vertices = np.asarray(getattr(msg, "body_vertices", ()), dtype=float)  # absent from older bags: no body
@@ -176,7 +191,8 @@ def plan_scene_to_core(msg: PlanScene, forbidden: np.ndarray | None = None) -> t
         name=msg.plan_id, frame_id=msg.header.frame_id, forbidden=forbidden,
         tumour_center=point_array(msg.tumour_center), tumour_radius=msg.tumour_radius, path_poses=path,
         duration=msg.path_duration_s, settings=settings, body_vertices=vertices.reshape(-1, 3),
-        body_faces=faces.reshape(-1, 3),
+        body_faces=faces.reshape(-1, 3), region_names=tuple(getattr(msg, "forbidden_region_names", ())),
+        forbidden_regions=np.zeros(0, dtype=np.int64) if regions is None else np.asarray(regions, dtype=np.int64),
     )
     if len(msg.candidates):
         scene = scene.with_candidates(Candidates.from_points([point_array(p) for p in msg.candidates]))
@@ -332,6 +348,7 @@ def rollout_result_to_msg(job: RolloutJob, worker: str, result: RolloutResult) -
     msg.elapsed_s = result.elapsed_s
     msg.joint_limit_margin_rad = result.joint_limit_margin_rad
     msg.joint_velocity_margin_rad_s = result.joint_velocity_margin_rad_s
+    msg.forbidden_region = result.forbidden_region
     return msg
 
 
@@ -430,6 +447,7 @@ def rollout_from_result_msg(msg: RolloutResultMsg) -> RolloutResult:
         # absent from results recorded before the arm checks
         joint_limit_margin_rad=getattr(msg, "joint_limit_margin_rad", math.nan),
         joint_velocity_margin_rad_s=getattr(msg, "joint_velocity_margin_rad_s", math.nan),
+        forbidden_region=getattr(msg, "forbidden_region", ""),  # absent from results recorded before regions
     )
 
 
@@ -446,7 +464,7 @@ def record_to_score(record: CandidateRecord) -> CandidateScore:
         kappa_mean=cost.kappa_mean if cost else nan, max_rcm_error_m=record.max_rcm_error_m,
         max_tip_error_m=record.max_tip_error_m, min_forbidden_distance_m=record.min_forbidden_distance_m,
         steps_done=int(record.steps_done), joint_limit_margin_rad=record.joint_limit_margin_rad,
-        joint_velocity_margin_rad_s=record.joint_velocity_margin_rad_s,
+        joint_velocity_margin_rad_s=record.joint_velocity_margin_rad_s, forbidden_region=record.forbidden_region,
     )
     score.term_names = list(term_names())
     score.term_values = [float(terms.get(t, nan)) for t in term_names()]
@@ -470,6 +488,7 @@ def score_to_record(score: CandidateScore) -> CandidateRecord:
         min_forbidden_distance_m=score.min_forbidden_distance_m, steps_done=int(score.steps_done), elapsed_s=0.0,
         joint_limit_margin_rad=getattr(score, "joint_limit_margin_rad", math.nan),  # absent from older bags
         joint_velocity_margin_rad_s=getattr(score, "joint_velocity_margin_rad_s", math.nan),
+        forbidden_region=getattr(score, "forbidden_region", ""),
     )
 
 
@@ -533,6 +552,7 @@ __all__ = [
     "point_msg",
     "record_from_result_msg",
     "record_to_score",
+    "region_field",
     "result_problem",
     "rollout_result_to_msg",
     "score_to_record",

@@ -27,6 +27,7 @@ from visualization_msgs.msg import MarkerArray
 from ..bag.writer import UNBOUNDED, BagLimits
 from ..core.chain import ToolChain
 from ..core.model import Outcome, Scene
+from ..core.placement import common_failure
 from ..core.plan_document import plan_settings
 from ..core.urdf import chain_urdf
 from ..planning.cloud_sharing import CloudSharing
@@ -175,7 +176,8 @@ def plan_scene_msg(call: PlanCall, stamp: Any, forbidden_from: str = "") -> Plan
     s = call.scene
     msg = make_plan_scene(call.plan_id, s.frame_id, s.forbidden[:0] if forbidden_from else s.forbidden,
                           s.tumour_center, s.tumour_radius, s.path_poses, s.duration, s.settings, s.weights,
-                          call.override_weights, len(s.candidates), stamp)
+                          call.override_weights, len(s.candidates), stamp,
+                          regions=None if forbidden_from else s.forbidden_regions, region_names=s.region_names)
     msg.forbidden_from = forbidden_from
     msg.candidates = [point_msg(p) for p in s.candidates.points]
     msg.body_vertices = np.asarray(s.body_vertices, dtype=float).ravel().tolist()
@@ -231,6 +233,9 @@ def _fill_result(result: PlanResult, scores: PlanScores, frame_id: str, logger: 
         for s in scores.candidates:
             counts[Outcome(s.reason).label] = counts.get(Outcome(s.reason).label, 0) + 1
         result.message = f"no feasible candidate (excluded: {counts})"
+        alike = common_failure([{"reason": Outcome(s.reason).label, "feasible": s.feasible,
+                                 "forbidden_region": getattr(s, "forbidden_region", "")} for s in scores.candidates])
+        result.message += f"; {alike}" if alike else ""
         result.optimal_candidate_id = 0
         result.f = result.f_f = result.f_delta = result.f_kappa = math.nan
         return

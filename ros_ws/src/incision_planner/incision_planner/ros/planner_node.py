@@ -200,18 +200,19 @@ class PlannerNode(Node):
         """The scene topics and the request, checked; raises SceneInputError / ValueError naming the field."""
         with self._lock:
             msgs = dict(self._scene_msgs)
-        forbidden, tumour, path, candidates = (self.resolve_topic_name(t) for t in (
-            topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.SCENE_CANDIDATES))
+        forbidden, tumour, path, candidates, names = (self.resolve_topic_name(t) for t in (
+            topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.SCENE_CANDIDATES,
+            topics.SCENE_FORBIDDEN_REGIONS))
         missing = [t for t in (forbidden, path) if t not in msgs]
         if missing:
             raise ValueError(f"scene: no message received yet on {', '.join(missing)} (publish them latched: "
-                             f"reliable, transient local; {tumour} and {candidates} are optional)")
+                             f"reliable, transient local; {tumour}, {candidates} and {names} are optional)")
         region = None if own_candidates(request) else msgs.get(candidates)  # else the default
         check_sizes(self.rules.bounds, clouds={t: m.width * m.height for t, m in msgs.items()
                                                if isinstance(m, PointCloud2)},
                     paths={path: len(msgs[path].poses)},
                     candidates={} if region is None else {candidates: len(region.poses)})
-        inputs = (msgs[forbidden], msgs.get(tumour), msgs[path], region)
+        inputs = (msgs[forbidden], msgs.get(tumour), msgs[path], region, msgs.get(names))
         with self._lock:  # calls run concurrently
             received = self._scene_cache.get(inputs, lambda: scene_from_msgs(
                 self.base_scene, *inputs, expected_frame=self.config.frame_id or None,

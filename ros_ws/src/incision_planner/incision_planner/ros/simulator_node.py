@@ -104,9 +104,10 @@ class SimulatorNode(Node):
         self.worker = self.get_fully_qualified_name()
         self._rollout = rollout_engine(self.config.engine)
         self._scenes: OrderedDict[tuple[str, str], _PlanEntry] = OrderedDict()  # by (session id, plan id)
-        # The forbidden clouds of the plan scenes that carried one, by (session id, plan id): later plan scenes of
-        # an unchanged scene name their carrier, at most the topic's depth back (planning/cloud_sharing.py).
-        self._clouds: OrderedDict[tuple[str, str], np.ndarray] = OrderedDict()
+        # The forbidden clouds (M, 3) and their region indices (M,) or (0,) of the plan scenes that carried one, by
+        # (session id, plan id): later plan scenes of an unchanged scene name their carrier, at most the topic's
+        # depth back (planning/cloud_sharing.py).
+        self._clouds: OrderedDict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._session_id = ""  # the live planner's session ("" until it is heard of)
         self._in_flight: set[str] = set()  # its plans in flight
         self._held: list[tuple[float, RolloutJob]] = []  # (when it came, job) before its plan's announcement
@@ -148,7 +149,7 @@ class SimulatorNode(Node):
         with self._scene_ready:
             carried = self._clouds.get((msg.session_id, msg.forbidden_from)) if msg.forbidden_from else None
         try:
-            scene, settings = plan_scene_to_core(msg, carried)
+            scene, settings = plan_scene_to_core(msg, *(carried or (None, None)))
         except ValueError as error:
             self.get_logger().error(f"plan {msg.plan_id}: unusable plan scene: {error}")
             return
@@ -158,7 +159,7 @@ class SimulatorNode(Node):
                            bool(getattr(msg, "recorded", False)))  # absent from older bags' plan scenes
         with self._scene_ready:
             if not msg.forbidden_from:
-                self._clouds[(msg.session_id, msg.plan_id)] = entry.scene.forbidden
+                self._clouds[(msg.session_id, msg.plan_id)] = (entry.scene.forbidden, entry.scene.forbidden_regions)
                 while len(self._clouds) > topics.PLAN_SCENE_QOS.depth:
                     self._clouds.popitem(last=False)
             self._scenes[(msg.session_id, msg.plan_id)] = entry

@@ -21,6 +21,7 @@ from incision_msgs_py.msg import (
     PlanScene,
     PlanScores,
     RecordingStatus,
+    RegionNames,
     RolloutJob,
     RolloutResult,
     WorkerStatus,
@@ -38,6 +39,7 @@ SCENE_FORBIDDEN = "scene/forbidden"  # sensor_msgs/PointCloud2
 SCENE_TUMOUR = "scene/tumour"  # sensor_msgs/PointCloud2
 SCENE_PATH = "scene/path"  # geometry_msgs/PoseArray
 SCENE_CANDIDATES = "scene/candidates"  # geometry_msgs/PoseArray (positions used), optional
+SCENE_FORBIDDEN_REGIONS = "scene/forbidden_regions"  # incision_msgs_py/RegionNames: names of the cloud's regions
 
 # The graph's own topics.
 PLAN_SCENE = "incision_planner/plan_scene"  # incision_msgs_py/PlanScene (latched)
@@ -153,6 +155,8 @@ TOPICS: tuple[Topic, ...] = (
     Topic(SCENE_TUMOUR, PointCloud2, LATCHED, scene_input=True, publishers=(CLIENT,), subscribers=(PLANNER,)),
     Topic(SCENE_PATH, PoseArray, LATCHED, scene_input=True, publishers=(CLIENT,), subscribers=(PLANNER,)),
     Topic(SCENE_CANDIDATES, PoseArray, LATCHED, scene_input=True, publishers=(CLIENT,), subscribers=(PLANNER,)),
+    Topic(SCENE_FORBIDDEN_REGIONS, RegionNames, LATCHED, scene_input=True, publishers=(CLIENT,),
+          subscribers=(PLANNER,)),
     Topic(PLAN_SCENE, PlanScene, PLAN_SCENE_QOS, publishers=(PLANNER,), subscribers=(SIMULATOR, SCORER)),
     # The scorer reads the hand-outs too: it uses a result only from the worker its job went to.
     Topic(JOBS, RolloutJob, STREAM, publishers=(PLANNER,), subscribers=(SIMULATOR, SCORER)),

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model import CandidateGrid, Candidates, Scene
+from ..placement import placement_findings
 from ..readers import read_array
 from ..scene import enclosing_sphere, load_scene
 from ..scene_checks import validate_scene
@@ -30,11 +31,6 @@ from .sampling import sample_surface
 from .surfaces import Surface, read_surface
 
 __all__ = ["BuildResult", "BuildSpec", "Source", "build_scene", "markups_path"]
-
-#: A patient scene in the base frame spans less than this (metres); a larger one is mm read as m (1000x).
-MAX_SCENE_EXTENT_M = 5.0
-#: ... and more than this: a smaller one is m read as mm.
-MIN_SCENE_EXTENT_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -117,23 +113,6 @@ def _closed_mesh(surface: Surface, what: str, source: Source) -> Any:
                                                               "normal / inside is undefined")
     trimesh.repair.fix_normals(mesh)
     return mesh
-
-
-def _check_extent(points: NDArray[np.float64], record: dict[str, Any]) -> None:
-    extent = float(np.linalg.norm(np.ptp(points, axis=0)))
-    reach = float(np.max(np.linalg.norm(points, axis=1)))
-    record["extent_m"], record["farthest_from_base_m"] = extent, reach
-    if reach > MAX_SCENE_EXTENT_M:
-        raise SceneInputError("scene", f"suspected unit mismatch: a point is {reach:.4g} m from the robot base, more "
-                                       f"than {MAX_SCENE_EXTENT_M} m (about 1000x too large: a translation in "
-                                       "millimetres read as metres? check the registration's unit)")
-    if extent > MAX_SCENE_EXTENT_M:
-        raise SceneInputError("scene", f"suspected unit mismatch: the scene spans {extent:.4g} m in the base frame, "
-                                       f"more than {MAX_SCENE_EXTENT_M} m (about 1000x too large: millimetres read "
-                                       "as metres? check the registration's unit and the markups' coordinateUnits)")
-    if extent < MIN_SCENE_EXTENT_M:
-        raise SceneInputError("scene", f"suspected unit mismatch: the scene spans {extent:.4g} m, less than "
-                                       f"{MIN_SCENE_EXTENT_M} m (metres read as millimetres?)")
 
 
 def markups_path(path: Path, registration: Registration) -> tuple[NDArray[np.float64], dict[str, Any]]:
@@ -260,10 +239,18 @@ def build_scene(spec: BuildSpec, progress: Callable[[int, int, float, str], None
         candidates, grid = base.candidates, base.grid
         record["candidates"] = {"grid": "the base scene's candidates"}
     forbidden_points = np.vstack(forbidden) if forbidden else np.zeros((0, 3))
-    _check_extent(np.vstack([forbidden_points, tumour_points, poses[:, :3], candidates.points]), record)
+    region_names = tuple(dict.fromkeys(source.name for source in spec.forbidden))  # a repeated name: one region
+    regions = np.concatenate([np.zeros(0, np.int64)] + [
+        np.full(len(points), region_names.index(source.name), dtype=np.int64)
+        for source, points in zip(spec.forbidden, forbidden, strict=True)])
     scene = replace(base, name=spec.name, forbidden=forbidden_points, tumour_center=centre, tumour_radius=radius,
                     tumour_cloud=tumour_points, kidney_cloud=organ_points, path_poses=poses,
-                    duration=spec.duration_s, candidates=candidates, grid=grid)
-    record["notes"] = validate_scene(scene)
+                    duration=spec.duration_s, candidates=candidates, grid=grid,
+                    forbidden_regions=regions, region_names=region_names)
+    # Checked with the body, which the scene directory keeps as a file: the placement check measures the
+    # candidates against it (a mirrored mesh), raising before anything is written.
+    checked = scene if body is None else replace(scene, body_vertices=body[0], body_faces=body[1])
+    record["notes"] = validate_scene(checked)
+    record["placement"] = placement_findings(checked).measures
     step("checked")
     return BuildResult(scene=scene, body=body, record=record)

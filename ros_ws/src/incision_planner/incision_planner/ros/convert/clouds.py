@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import array
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -24,7 +24,12 @@ from sensor_msgs.msg import PointCloud2, PointField
 from ...core.validation import SceneInputError
 from .fields import is_real, make_header, read_bytes, read_flag, read_frame_id, read_uint
 
-__all__ = ["DATATYPE_NAMES", "CloudArray", "array_to_cloud", "cloud_to_array"]
+__all__ = ["DATATYPE_NAMES", "REGION_FIELD", "CloudArray", "array_to_cloud", "cloud_to_array"]
+
+#: The optional per-point field of a forbidden cloud: the index of the region (``liver``, ``vessel``) each point
+#: belongs to, an integer PointField (UINT8 ... UINT32, or a signed type with values >= 0). A cloud without it is
+#: one unnamed region. The names of the indices travel beside the cloud (``scene/forbidden_regions``, PlanScene).
+REGION_FIELD = "region"
 
 #: PointField datatype constant -> name, for messages.
 DATATYPE_NAMES: dict[int, str] = {
@@ -50,6 +55,8 @@ _DATATYPE_TO_NUMPY: dict[int, np.dtype] = {
 }
 _NUMPY_TO_DATATYPE: dict[np.dtype, int] = {v: k for k, v in _DATATYPE_TO_NUMPY.items()}
 _XYZ_DATATYPES = (PointField.FLOAT32, PointField.FLOAT64)
+_INTEGER_DATATYPES = (PointField.INT8, PointField.UINT8, PointField.INT16, PointField.UINT16, PointField.INT32,
+                      PointField.UINT32)
 _XYZ = ("x", "y", "z")
 
 
@@ -72,11 +79,14 @@ class CloudArray:
         ``header.frame_id`` of the message ("" if unset).
     dropped_nonfinite : int
         How many points had a NaN/Inf coordinate and were dropped.
+    regions : array, shape (M,) or (0,), int64
+        The :data:`REGION_FIELD` of each kept point; empty when the cloud has no such field (one unnamed region).
     """
 
     points: NDArray[np.float64]
     frame_id: str
     dropped_nonfinite: int = 0
+    regions: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -95,7 +105,8 @@ def cloud_to_array(msg: PointCloud2, field_name: str = "cloud") -> CloudArray:
     little- or big-endian (``is_bigendian``); unorganised (``height == 1``) or organised
     (``height > 1``, e.g. a depth camera); padding at the end of each point and of each row
     (``row_step >= width * point_step``). A cloud with no points and no data is a valid empty
-    cloud whatever its fields say (an empty forbidden region, F_f = 0).
+    cloud whatever its fields say (an empty forbidden region, F_f = 0). An optional integer field
+    :data:`REGION_FIELD` gives each point's region index (:attr:`CloudArray.regions`).
 
     Parameters
     ----------
@@ -167,6 +178,8 @@ def cloud_to_array(msg: PointCloud2, field_name: str = "cloud") -> CloudArray:
             )
         xyz[axis] = (offset, dtype)
 
+    region = _region_layout(fields, names, point_step, big_endian, f)
+
     if row_step < width * point_step:
         raise SceneInputError(
             f"{f}.row_step",
@@ -196,6 +209,13 @@ def cloud_to_array(msg: PointCloud2, field_name: str = "cloud") -> CloudArray:
                     (height, width), dtype=dtype, buffer=data, offset=offset, strides=(row_step, point_step)
                 )
         points = points.astype(np.float64, copy=False)
+    regions = np.zeros(0, dtype=np.int64)
+    if region is not None:
+        regions = np.ndarray((height, width), dtype=region[1], buffer=data, offset=region[0],
+                             strides=(row_step, point_step)).astype(np.int64).ravel()
+        if regions.size and int(regions.min()) < 0:
+            raise SceneInputError(f"{f}.fields ({REGION_FIELD!r})", f"region index {int(regions.min())}: indices "
+                                                                   "are >= 0")
     finite = np.isfinite(points)
     if finite.all():
         dropped = 0
@@ -203,7 +223,33 @@ def cloud_to_array(msg: PointCloud2, field_name: str = "cloud") -> CloudArray:
         keep = finite[:, 0] & finite[:, 1] & finite[:, 2]
         dropped = int(n - np.count_nonzero(keep))
         points = points[keep]
-    return CloudArray(points=points, frame_id=frame_id, dropped_nonfinite=dropped)
+        regions = regions[keep] if regions.size else regions
+    return CloudArray(points=points, frame_id=frame_id, dropped_nonfinite=dropped, regions=regions)
+
+
+def _region_layout(fields: Sequence[Any], names: Sequence[Any], point_step: int, big_endian: bool,
+                   f: str) -> tuple[int, np.dtype] | None:
+    """(offset, dtype) of the optional :data:`REGION_FIELD` of a cloud, None when it has none; a
+    SceneInputError names a region field that is not one integer inside the point."""
+    idx = [i for i, n in enumerate(names) if n == REGION_FIELD]
+    if not idx:
+        return None
+    path = f"{f}.fields[{idx[0]}] ({REGION_FIELD!r})"
+    if len(idx) > 1:
+        raise SceneInputError(f"{f}.fields", f"{len(idx)} fields named {REGION_FIELD!r}")
+    pf = fields[idx[0]]
+    datatype = getattr(pf, "datatype", None)
+    if not isinstance(datatype, int | np.integer) or int(datatype) not in _INTEGER_DATATYPES:
+        raise SceneInputError(f"{path}.datatype", f"{datatype!r:.20} ({_datatype_name(datatype)}) is not an integer "
+                                                  "type (INT8 ... UINT32)")
+    if read_uint(getattr(pf, "count", None), f"{path}.count") != 1:
+        raise SceneInputError(f"{path}.count", f"{pf.count}, expected 1")
+    offset = read_uint(getattr(pf, "offset", None), f"{path}.offset")
+    dtype = _DATATYPE_TO_NUMPY[int(datatype)].newbyteorder(">" if big_endian else "<")
+    if point_step < offset + dtype.itemsize:
+        raise SceneInputError(f"{f}.point_step", f"{point_step} < offset + size of {REGION_FIELD!r} ({offset} + "
+                                                 f"{dtype.itemsize})")
+    return offset, dtype
 
 
 def array_to_cloud(

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseArray
+from incision_msgs_py.msg import RegionNames
 from sensor_msgs.msg import PointCloud2
 
 from ...core.model import Candidates, Scene
@@ -21,6 +22,7 @@ from ...core.scene import enclosing_sphere
 from ...core.scene_checks import validate_scene
 from ...core.validation import check_frames, check_same_frame
 from .clouds import cloud_to_array
+from .fields import read_frame_id
 from .poses import pose_array_to_array
 
 __all__ = ["ReceivedScene", "SceneCache", "scene_from_msgs"]
@@ -54,6 +56,7 @@ def scene_from_msgs(
     tumour: PointCloud2 | None,
     path: PoseArray,
     candidates: PoseArray | None = None,
+    region_names: RegionNames | None = None,
     *,
     expected_frame: str | None = None,
     tumour_radius: float = 0.0,
@@ -73,6 +76,8 @@ def scene_from_msgs(
         Planned path (error prefix ``"path"``).
     candidates : geometry_msgs.msg.PoseArray, optional
         Candidate region: its positions replace the base candidates (error prefix ``"candidates"``).
+    region_names : incision_msgs_py.msg.RegionNames, optional
+        The names of the forbidden cloud's regions (its ``region`` field; error prefix ``"forbidden_regions"``).
     expected_frame : str, optional
         Frame all topics must be in; see :func:`~...core.validation.check_frames`.
     tumour_radius : float
@@ -93,6 +98,9 @@ def scene_from_msgs(
     frames = {"forbidden": forbidden_arr.frame_id, "path": path_arr.frame_id}
     if tumour_arr is not None:
         frames["tumour"] = tumour_arr.frame_id
+    if region_names is not None:
+        frames["forbidden_regions"] = read_frame_id(region_names, "forbidden_regions")
+    names = tuple(str(n) for n in getattr(region_names, "names", ()))
     frame = check_frames(frames, expected_frame)
 
     tumour_points = tumour_arr.points if tumour_arr is not None else np.zeros((0, 3))
@@ -105,6 +113,7 @@ def scene_from_msgs(
     scene = replace(
         base, frame_id=frame, forbidden=forbidden_arr.points, tumour_center=centre, tumour_radius=radius,
         path_poses=path_arr.poses, tumour_cloud=tumour_points, kidney_cloud=np.zeros((0, 3)),
+        forbidden_regions=forbidden_arr.regions, region_names=names,
     )
 
     for name, cloud in (("forbidden", forbidden_arr), ("tumour", tumour_arr)):
