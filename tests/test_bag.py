@@ -819,7 +819,8 @@ def test_plan_bags_keep_the_scene_inputs_under_their_own_names() -> None:
     from incision_planner.ros.replay_node import parse_args
 
     inputs = {t.name for t in topics.SCENE_INPUTS}
-    assert inputs == {"scene/forbidden", "scene/tumour", "scene/path", "scene/candidates"}  # relative
+    assert inputs == {"scene/forbidden", "scene/tumour", "scene/path", "scene/candidates",
+                      "scene/forbidden_regions"}  # relative
     for namespace in ("/", "/or2", "/site/or2"):
         prefix = namespace.rstrip("/")
         for topic in topics.RECORDED:

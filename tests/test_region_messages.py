@@ -105,6 +105,6 @@ def test_the_planner_s_intake_runs_the_placement_check() -> None:
     moved = replace(scene, forbidden=scene.forbidden + offset, tumour_cloud=scene.tumour_cloud + offset,
                     path_poses=poses)
     msgs = dict(scene_messages(moved, None))
-    with pytest.raises(SceneInputError, match=r"^scene looks misplaced: the path is \d+ mm from the arm's shoulder, "
-                                              r"beyond its reach of 1138 mm"):
+    with pytest.raises(SceneInputError, match=r"^path: scene looks misplaced: the path is \d+ mm from the arm's "
+                                              r"shoulder, beyond its reach of 1138 mm"):
         scene_from_msgs(scene, msgs[topics.SCENE_FORBIDDEN], msgs[topics.SCENE_TUMOUR], msgs[topics.SCENE_PATH])

@@ -24,6 +24,7 @@ from incision_planner.core.placement import (
     check_placement,
     common_failure,
     placement_findings,
+    with_mesh_hint,
 )
 from incision_planner.core.robots import KUKA_LWR4_DH_D
 from incision_planner.core.scene import builtin_scene, load_scene, write_scene
@@ -100,9 +101,9 @@ def test_a_mirrored_body_mesh_is_an_error_naming_the_cause(scene, tmp_path) -> N
     assert expected_mm > BODY_SURFACE_TOLERANCE_M * 1e3  # every candidate is off the mirrored wall
     with pytest.raises(SceneInputError) as error:
         check_placement(mirrored)
-    assert str(error.value) == (f"scene looks mirrored: candidates are {expected_mm:.0f} mm from the body surface "
-                                "(tolerance 5 mm); check the registration's fixed frame or the mesh frame (a mesh "
-                                "in LPS read as RAS?)")
+    assert str(error.value) == (f"candidates: scene looks mirrored: candidates are {expected_mm:.0f} mm from the "
+                                "body surface (tolerance 5 mm); check the registration's fixed frame or the mesh "
+                                "frame (a mesh in LPS read as RAS?)")
     # the offline plan refuses it before a rollout, with the same line
     directory = tmp_path / "mirrored"
     trimesh.Trimesh(mirrored.body_vertices, mirrored.body_faces, process=False).export(tmp_path / "body.stl")
@@ -113,6 +114,21 @@ def test_a_mirrored_body_mesh_is_an_error_naming_the_cause(scene, tmp_path) -> N
                           "--steps", "10", "--engine", "fast"], capture_output=True, text=True, timeout=300, env=env)
     assert run.returncode == 2, run.stderr
     assert run.stderr.strip().splitlines()[-1] == f"incision_plan: {error.value}"
+
+
+def test_a_mirrored_mesh_is_named_when_its_flip_holds_the_candidates(scene) -> None:
+    """The builder knows the registration: read back with x and y flipped in the image, the mirrored wall holds
+    every candidate again (the flip is its own inverse), so the mesh's frame is named as the cause."""
+    mirrored = _with_body(scene, _mirrored(np.asarray(_box().vertices)))
+    with pytest.raises(SceneInputError) as error:
+        check_placement(mirrored)
+    hinted = with_mesh_hint(error.value, mirrored, _mirrored)
+    assert str(hinted) == (f"{error.value}; read with its x and y flipped (LPS <-> RAS) the body mesh holds every "
+                           "candidate (within 0 mm): the mesh is in the other patient frame than it was read in")
+    shifted = _with_body(scene, np.asarray(_box().vertices) + [0.0, 0.0, 0.5])  # misplaced, not mirrored
+    with pytest.raises(SceneInputError) as other:
+        check_placement(shifted)
+    assert with_mesh_hint(other.value, shifted, _mirrored) is other.value
 
 
 def test_some_candidates_off_the_body_are_a_warning(scene) -> None:
@@ -173,17 +189,17 @@ def test_regions_out_of_the_tool_s_reach(scene) -> None:
                                       f"{spleen_mm:.0f} mm; reach 272 mm): they can never constrain the plan; check "
                                       "their frame"]
     moved = replace(scene, forbidden=scene.forbidden + np.array([0.0, 0.6, 0.0]))
-    with pytest.raises(SceneInputError, match=r"^scene looks mirrored: the forbidden regions are out of the tool's "
-                                              r"reach of the path \('the forbidden region' \d+ mm; reach 272 mm: none "
-                                              r"can ever constrain the plan\)"):
+    with pytest.raises(SceneInputError, match=r"^forbidden: scene looks mirrored: the forbidden regions are out of "
+                                              r"the tool's reach of the path \('the forbidden region' \d+ mm; "
+                                              r"reach 272 mm: none can ever constrain the plan\)"):
         check_placement(moved)
 
 
 def test_a_tumour_out_of_the_tool_s_reach_and_a_path_out_of_the_arm_s(scene) -> None:
     tumour = replace(scene, tumour_center=scene.tumour_center + np.array([0.0, 0.0, 0.5]))
     gap_mm = (np.linalg.norm(scene.path_poses[:, :3] - tumour.tumour_center, axis=1).min() - scene.tumour_radius) * 1e3
-    with pytest.raises(SceneInputError, match=rf"^scene looks misplaced: the tumour is {gap_mm:.0f} mm from the path, "
-                                              r"beyond the tool's reach of 270 mm"):
+    with pytest.raises(SceneInputError, match=rf"^tumour: scene looks misplaced: the tumour is {gap_mm:.0f} mm from "
+                                              r"the path, beyond the tool's reach of 270 mm"):
         check_placement(tumour)
     # the KUKA LWR4+'s reach of the tip from its shoulder: d3 + d5 + d7 of its DH table, the shaft, the two links
     reach_mm = (KUKA_LWR4_DH_D[2] + KUKA_LWR4_DH_D[4] + KUKA_LWR4_DH_D[6] + 0.25 + 0.02) * 1e3
@@ -195,8 +211,9 @@ def test_a_tumour_out_of_the_tool_s_reach_and_a_path_out_of_the_arm_s(scene) -> 
                       tumour_cloud=scene.tumour_cloud + offset, tumour_center=scene.tumour_center + offset,
                       kidney_cloud=scene.kidney_cloud + offset,
                       candidates=Candidates.from_points(scene.candidates.points + offset))
-    with pytest.raises(SceneInputError, match=rf"^scene looks misplaced: the path is \d+ mm from the arm's shoulder, "
-                                              rf"beyond its reach of {reach_mm:.0f} mm \(from the robot model\)"):
+    with pytest.raises(SceneInputError, match=rf"^path: scene looks misplaced: the path is \d+ mm from the arm's "
+                                              rf"shoulder, beyond its reach of {reach_mm:.0f} mm \(from the robot "
+                                              r"model\)"):
         check_placement(shifted)
     assert placement_findings(scene).measures["arm_reach_m"] == pytest.approx(reach_mm * 1e-3, abs=1e-12)
 

@@ -10,8 +10,8 @@ rules and their tolerances: doc/design.md (The placement check). Base frame, met
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
 
@@ -30,6 +30,7 @@ __all__ = [
     "check_placement",
     "common_failure",
     "placement_findings",
+    "with_mesh_hint",
 ]
 
 #: A patient scene in the base frame spans less than this (metres); a larger one is mm read as m (1000x) ...
@@ -47,9 +48,9 @@ _MIRRORED_HINT = "check the registration's fixed frame or the mesh frame (a mesh
 
 @dataclass(frozen=True)
 class Placement:
-    """What the check found: ``errors`` (the scene cannot be right: (headline, reason) pairs, e.g. ("scene looks
-    mirrored", "candidates are 580 mm from ...")), ``warnings`` (a part is suspect) and the ``measures`` (m) they
-    come from, for scene.json's record."""
+    """What the check found: ``errors`` (the scene cannot be right: (field, reason) pairs naming the part, e.g.
+    ("candidates", "scene looks mirrored: candidates are 580 mm from ...")), ``warnings`` (a part is suspect) and
+    the ``measures`` (m) they come from, for scene.json's record."""
 
     errors: tuple[tuple[str, str], ...] = ()
     warnings: tuple[str, ...] = ()
@@ -139,25 +140,26 @@ def placement_findings(scene: Scene) -> Placement:
     farthest = float(np.max(np.linalg.norm(path - np.asarray(shoulder), axis=1)))
     measures["path_from_shoulder_m"], measures["arm_reach_m"] = farthest, arm_reach + links
     if farthest > arm_reach + links:
-        errors.append(("scene looks misplaced", f"the path is {_mm(farthest)} from the arm's shoulder, beyond its "
-                       f"reach of {_mm(arm_reach + links)} (from the robot model); check the registration's "
-                       "translation and unit, and the robot base"))
+        errors.append(("path", f"scene looks misplaced: the path is {_mm(farthest)} from the arm's shoulder, "
+                               f"beyond its reach of {_mm(arm_reach + links)} (from the robot model); check the "
+                               "registration's translation and unit, and the robot base"))
 
     if scene.tumour_radius > 0:
         gap = float(np.min(np.linalg.norm(path - np.asarray(scene.tumour_center), axis=1))) - scene.tumour_radius
         measures["tumour_from_path_m"], measures["tool_reach_m"] = gap, tool_reach
         if gap > tool_reach:
-            errors.append(("scene looks misplaced", f"the tumour is {_mm(gap)} from the path, beyond the tool's reach "
-                           f"of {_mm(tool_reach)} (shaft + links: no link can press it); check the frames of the "
-                           "tumour and of the path (the markups' coordinateSystem, the registration)"))
+            errors.append(("tumour", f"scene looks misplaced: the tumour is {_mm(gap)} from the path, beyond the "
+                                     f"tool's reach of {_mm(tool_reach)} (shaft + links: no link can press it); check "
+                                     "the frames of the tumour and of the path (the markups' coordinateSystem, the "
+                                     "registration)"))
 
     if len(scene.body_faces) and len(candidates):
         off = _body_distances(scene)
         measures["candidates_from_body_m"] = [float(off.min()), float(off.max())]
         far = off > BODY_SURFACE_TOLERANCE_M
         if far.all():
-            errors.append(("scene looks mirrored", f"candidates are {_mm(float(off.min()))} from the body surface "
-                           f"(tolerance {_mm(BODY_SURFACE_TOLERANCE_M)}); {_MIRRORED_HINT}"))
+            errors.append(("candidates", f"scene looks mirrored: candidates are {_mm(float(off.min()))} from the "
+                                         f"body surface (tolerance {_mm(BODY_SURFACE_TOLERANCE_M)}); {_MIRRORED_HINT}"))
         elif far.any():
             warnings.append(f"placement: {int(far.sum())} of {len(off)} candidates are more than "
                             f"{_mm(BODY_SURFACE_TOLERANCE_M)} from the body surface (up to {_mm(float(off.max()))}): "
@@ -170,8 +172,9 @@ def placement_findings(scene: Scene) -> Placement:
         far_regions = {name: d for name, d in distances.items() if d > reach}
         text = ", ".join(f"{name!r} {_mm(d)}" for name, d in far_regions.items())
         if len(far_regions) == len(distances):
-            errors.append(("scene looks mirrored", f"the forbidden regions are out of the tool's reach of the path "
-                           f"({text}; reach {_mm(reach)}: none can ever constrain the plan); {_MIRRORED_HINT}"))
+            errors.append(("forbidden", f"scene looks mirrored: the forbidden regions are out of the tool's reach of "
+                                        f"the path ({text}; reach {_mm(reach)}: none can ever constrain the plan); "
+                                        f"{_MIRRORED_HINT}"))
         elif far_regions:
             warnings.append(f"placement: forbidden region(s) out of the tool's reach of the path ({text}; reach "
                             f"{_mm(reach)}): they can never constrain the plan; check their frame")
@@ -179,12 +182,28 @@ def placement_findings(scene: Scene) -> Placement:
 
 
 def check_placement(scene: Scene) -> list[str]:
-    """The warnings of :func:`placement_findings`; its first error raised as a SceneInputError, whose text is
-    ``"scene looks mirrored: candidates are 580 mm from the body surface (tolerance 5 mm); check ..."``."""
+    """The warnings of :func:`placement_findings`; its first error raised as a SceneInputError naming the part,
+    e.g. ``"candidates: scene looks mirrored: candidates are 580 mm from the body surface (tolerance 5 mm); ..."``."""
     found = placement_findings(scene)
     if found.errors:
         raise SceneInputError(*found.errors[0])
     return list(found.warnings)
+
+
+def with_mesh_hint(error: SceneInputError, scene: Scene,
+                   flipped: Callable[[NDArray[np.float64]], NDArray[np.float64]]) -> SceneInputError:
+    """``error`` (of :func:`check_placement`), told which file is mirrored when it can be: if the body mesh read in
+    the other patient frame (``flipped``: base-frame vertices (V, 3) -> the same file's vertices had its x and y
+    been read with the other sign, LPS <-> RAS, then registered) holds every candidate, the mesh's frame is the
+    cause. Any other error comes back as it is."""
+    if error.field != "candidates" or not error.reason.startswith("scene looks mirrored") or not len(scene.body_faces):
+        return error
+    off = _body_distances(replace(scene, body_vertices=flipped(np.asarray(scene.body_vertices, dtype=float))))
+    if off.max() > BODY_SURFACE_TOLERANCE_M:
+        return error
+    return SceneInputError(error.field, f"{error.reason}; read with its x and y flipped (LPS <-> RAS) the body mesh "
+                                        f"holds every candidate (within {_mm(float(off.max()))}): the mesh is in the "
+                                        "other patient frame than it was read in")
 
 
 #: The likeliest cause of every candidate failing for one reason (an Outcome label).

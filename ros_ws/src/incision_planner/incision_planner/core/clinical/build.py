@@ -19,12 +19,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model import CandidateGrid, Candidates, Scene
-from ..placement import placement_findings
+from ..placement import placement_findings, with_mesh_hint
 from ..readers import read_array
 from ..scene import enclosing_sphere, load_scene
 from ..scene_checks import validate_scene
 from ..validation import SceneInputError
-from .frames import Registration, read_registration
+from .frames import LPS_TO_RAS, Registration, read_registration
 from .markups import read_markups
 from .path import circle_path, poses_from_frames
 from .sampling import sample_surface
@@ -250,7 +250,14 @@ def build_scene(spec: BuildSpec, progress: Callable[[int, int, float, str], None
     # Checked with the body, which the scene directory keeps as a file: the placement check measures the
     # candidates against it (a mirrored mesh), raising before anything is written.
     checked = scene if body is None else replace(scene, body_vertices=body[0], body_faces=body[1])
-    record["notes"] = validate_scene(checked)
+    try:
+        record["notes"] = validate_scene(checked)
+    except SceneInputError as error:  # a mirrored body: say so when the mesh's own frame is the cause
+        def flipped(vertices: NDArray[np.float64]) -> NDArray[np.float64]:  # base -> RAS mm, x and y flipped, back
+            ras_mm = (vertices - registration.translation_m) @ registration.rotation * 1e3
+            return registration.apply(ras_mm @ LPS_TO_RAS.T)
+
+        raise with_mesh_hint(error, checked, flipped) from None
     record["placement"] = placement_findings(checked).measures
     step("checked")
     return BuildResult(scene=scene, body=body, record=record)
