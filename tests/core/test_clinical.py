@@ -396,12 +396,14 @@ def test_bad_files_get_errors_naming_file_field_and_reason(inputs: Path, tmp_pat
     moved = np.eye(4)
     moved[:3, 3] = EX.T_REG_MM
     (tmp_path / "m.json").write_text(json.dumps({"matrix": moved.tolist(), "unit": "m"}))
-    with pytest.raises(SceneInputError, match=r"scene: suspected unit mismatch: .* 1000x too large"):
+    with pytest.raises(SceneInputError, match=r"(forbidden|tumour|path|candidates): suspected unit mismatch: .* 1000x "
+                                              r"too large"):
         build_scene(_spec(inputs, "vessel.stl", registration=tmp_path / "m.json", path_markups=None,
                           organ=Source(inputs / "kidney.stl")))
     big = _markups("Fiducial", "RAS", read_markups(inputs / "ports.mrk.json").points * 1e3, None)  # m as mm
     (tmp_path / "big.mrk.json").write_text(json.dumps(big))
-    with pytest.raises(SceneInputError, match=r"scene: suspected unit mismatch: .* 1000x too large"):
+    with pytest.raises(SceneInputError, match=r"candidates: suspected unit mismatch: a point of the candidates .* "
+                                              r"1000x too large"):
         build_scene(_spec(inputs, "vessel.stl", candidates_markups=tmp_path / "big.mrk.json"))
     kidney = trimesh.load(inputs / "kidney.stl")
     trimesh.Trimesh(kidney.vertices, kidney.faces[10:], process=False).export(tmp_path / "open.stl")

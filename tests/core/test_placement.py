@@ -152,11 +152,14 @@ def _scaled(scene: Scene, factor: float) -> Scene:
 
 def test_millimetres_read_as_metres_is_an_error_naming_the_cause(scene, tmp_path) -> None:
     big = _scaled(scene, 1000.0)
-    farthest = float(np.max(np.linalg.norm(np.vstack([big.path_poses[:, :3], big.candidates.points, big.forbidden,
-                                                      big.tumour_cloud]), axis=1)))
-    with pytest.raises(SceneInputError, match=rf"^scene: suspected unit mismatch: a point is {farthest:.4g} m from "
-                                              r"the robot base, more than 5.0 m \(about 1000x too large: a "
-                                              r"translation in millimetres read as metres\?"):
+    # the farthest point of the scaled scene and its part (1000x the built-in scene's)
+    parts = {"path": big.path_poses[:, :3], "candidates": big.candidates.points, "forbidden": big.forbidden,
+             "tumour": big.tumour_cloud}
+    far = {name: np.linalg.norm(points, axis=1).max() for name, points in parts.items()}
+    part = max(far, key=far.__getitem__)
+    with pytest.raises(SceneInputError, match=rf"^{part}: suspected unit mismatch: a point of the {part} is "
+                                              rf"{far[part]:.4g} m from the robot base, more than 5.0 m \(about 1000x "
+                                              r"too large: a translation in millimetres read as metres\?"):
         check_placement(big)
     with pytest.raises(SceneInputError, match=r"^scene: suspected unit mismatch: the scene spans .* less than 0.005 m "
                                               r"\(metres read as millimetres\?\)"):
@@ -172,7 +175,8 @@ def test_the_builder_refuses_a_registration_in_millimetres_read_as_metres(tmp_pa
                      tumour=Source.parse(str(EXAMPLE / "labels.nii.gz:3"), "tumour"), tumour_radius=0.01,
                      registration=tmp_path / "mm_as_m.json", path_csv=None,
                      organ=Source.parse(str(EXAMPLE / "labels.nii.gz:2"), "organ"))
-    with pytest.raises(SceneInputError, match=r"^scene: suspected unit mismatch: .*about 1000x too large"):
+    with pytest.raises(SceneInputError, match=r"^(forbidden|tumour|path|candidates): suspected unit mismatch: "
+                                              r".*about 1000x too large"):
         build_scene(spec)
 
 
@@ -253,3 +257,15 @@ def test_a_plan_whose_every_candidate_failed_alike_says_why() -> None:
     assert common_failure([{"reason": "feasible", "feasible": True}]) == ""
     assert common_failure([{"reason": "arm_body_collision", "feasible": False}] * 2).startswith(
         "every candidate (2) failed for one reason, arm_body_collision: the body mesh is likely in another frame")
+
+
+def test_the_offline_summary_says_why_every_candidate_failed() -> None:
+    from incision_planner.apps.plan import format_summary
+
+    rows = [{"candidate_id": k, "reason": "unreachable", "feasible": False, "forbidden_region": None,
+             "max_rcm_error_m": None} for k in range(4)]
+    lines = format_summary({"candidates": rows, "optimal": None, "excluded": {"unreachable": 4},
+                            "wall_time_s": 1.0}).splitlines()
+    assert lines[1:3] == ["no feasible candidate", "every candidate (4) failed for one reason, unreachable: the scene "
+                          "is likely out of the arm's workspace (check the registration's translation and unit, and "
+                          "the robot base)"]

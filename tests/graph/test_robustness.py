@@ -254,6 +254,16 @@ BAD_SCENES = {
                  "path.poses[0].position.z", "non-finite"),
     "poses_too_far_apart": (topics.SCENE_PATH, lambda: _path(_jump()), "path.poses[100]",
                             "too far apart for the step size"),
+    # the placement check (issue 24): a part where a frame mistake puts it, named with the likely cause
+    "tumour_out_of_the_tool_s_reach": (topics.SCENE_TUMOUR, lambda: array_to_cloud(
+        SCENE.tumour_cloud + [0.0, 0.0, 0.5], SCENE.frame_id, dtype=np.float64), "tumour",
+        "scene looks misplaced: the tumour is"),
+    "forbidden_cloud_out_of_the_tool_s_reach": (topics.SCENE_FORBIDDEN, lambda: array_to_cloud(
+        SCENE.forbidden + [0.0, 0.6, 0.0], SCENE.frame_id, dtype=np.float64), "forbidden",
+        "scene looks mirrored: the forbidden regions are out of the tool's reach of the path"),
+    "region_field_not_an_integer": (topics.SCENE_FORBIDDEN, lambda: array_to_cloud(
+        SCENE.forbidden, SCENE.frame_id, extra_fields={"region": np.zeros(len(SCENE.forbidden), np.float32)}),
+        "forbidden.fields[3] ('region').datatype", "is not an integer type"),
 }
 
 

@@ -97,14 +97,20 @@ def _region_distances(scene: Scene, path: NDArray[np.float64]) -> dict[str, floa
     return {scene.region_of(0) or "the forbidden region": float(nearest.min())}
 
 
-def _unit_errors(points: NDArray[np.float64], measures: dict[str, Any]) -> list[tuple[str, str]]:
+def _unit_errors(parts: Mapping[str, NDArray[np.float64]], measures: dict[str, Any]) -> list[tuple[str, str]]:
+    """The size checks over the scene's ``parts`` (name -> (N, 3) points): the farthest point's part is named."""
+    points = np.vstack(list(parts.values()))
     extent = float(np.linalg.norm(np.ptp(points, axis=0)))
-    farthest = float(np.max(np.linalg.norm(points, axis=1)))
+    far = {name: float(np.max(np.linalg.norm(p, axis=1))) for name, p in parts.items() if len(p)}
+    if not far:
+        return []
+    part = max(far, key=lambda name: far[name])
+    farthest = far[part]
     measures["extent_m"], measures["farthest_from_base_m"] = extent, farthest
     if farthest > MAX_SCENE_EXTENT_M:
-        return [("scene", f"suspected unit mismatch: a point is {farthest:.4g} m from the robot base, more than "
-                          f"{MAX_SCENE_EXTENT_M} m (about 1000x too large: a translation in millimetres read as "
-                          "metres? check the registration's unit)")]
+        return [(part, f"suspected unit mismatch: a point of the {part} is {farthest:.4g} m from the robot base, "
+                       f"more than {MAX_SCENE_EXTENT_M} m (about 1000x too large: a translation in millimetres read "
+                       "as metres? check the registration's unit)")]
     if extent > MAX_SCENE_EXTENT_M:
         return [("scene", f"suspected unit mismatch: the scene spans {extent:.4g} m in the base frame, more than "
                           f"{MAX_SCENE_EXTENT_M} m (about 1000x too large: millimetres read as metres? check the "
@@ -128,9 +134,9 @@ def placement_findings(scene: Scene) -> Placement:
     path = np.asarray(scene.path_poses, dtype=float)[:, :3]
     candidates = np.asarray(scene.candidates.points, dtype=float)
     measures: dict[str, Any] = {}
-    parts = [path, candidates, np.asarray(scene.forbidden, dtype=float).reshape(-1, 3),
-             np.asarray(scene.tumour_cloud, dtype=float).reshape(-1, 3)]
-    errors = _unit_errors(np.vstack(parts), measures)
+    parts = {"path": path, "candidates": candidates, "forbidden": np.asarray(scene.forbidden, float).reshape(-1, 3),
+             "tumour": np.asarray(scene.tumour_cloud, dtype=float).reshape(-1, 3)}
+    errors = _unit_errors(parts, measures)
     if errors or not len(path):
         return Placement(tuple(errors), (), measures)
     warnings: list[str] = []

@@ -119,6 +119,10 @@ def scene_from_msgs(
     for name, cloud in (("forbidden", forbidden_arr), ("tumour", tumour_arr)):
         if cloud is not None and cloud.dropped_nonfinite:
             notes.append(f"{name}: dropped {cloud.dropped_nonfinite} non-finite point(s), {len(cloud)} left")
+    if candidates is not None:  # before the checks: the placement check measures these candidates
+        region = pose_array_to_array(candidates, "candidates", min_poses=1)
+        check_same_frame("candidates", region.frame_id, frame)
+        scene = scene.with_candidates(Candidates.from_points(region.poses[:, :3]))
     notes += validate_scene(scene)
     if tumour_arr is None:
         notes.append("tumour: no tumour cloud, F_delta disabled")
@@ -126,11 +130,6 @@ def scene_from_msgs(
         notes.append("tumour: empty tumour cloud, F_delta disabled")
     if path_arr.normalized:
         notes.append(f"path: normalised {path_arr.normalized} non-unit quaternion(s)")
-
-    if candidates is not None:
-        region = pose_array_to_array(candidates, "candidates", min_poses=1)
-        check_same_frame("candidates", region.frame_id, frame)
-        scene = scene.with_candidates(Candidates.from_points(region.poses[:, :3]))
     dropped = forbidden_arr.dropped_nonfinite + (tumour_arr.dropped_nonfinite if tumour_arr is not None else 0)
     return ReceivedScene(scene, tuple(notes), dropped)
 
