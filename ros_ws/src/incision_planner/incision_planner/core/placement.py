@@ -39,8 +39,8 @@ MAX_SCENE_EXTENT_M = 5.0
 MIN_SCENE_EXTENT_M = 0.005
 #: Port sites lie on the skin: a candidate farther than this from the body surface is not on it. Markups placed
 #: on a CT's skin are within a voxel or two (1-2 mm) of the segmented surface, the surface within half a voxel of
-#: the boundary; 5 mm leaves room for both and for a few mm of skin movement, and is far below the tens of
-#: centimetres a mirrored or misplaced mesh is off by.
+#: the boundary; 5 mm leaves room for both and for a few mm of skin movement, and is below the centimetres to
+#: decimetres a mirrored or misplaced mesh is off by (12 mm at least for the mirrored wall of the tests).
 BODY_SURFACE_TOLERANCE_M = 0.005
 
 _MIRRORED_HINT = "check the registration's fixed frame or the mesh frame (a mesh in LPS read as RAS?)"
