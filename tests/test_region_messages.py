@@ -58,6 +58,9 @@ def _named_scene():
 
 def test_the_scene_topics_carry_the_regions_and_their_names() -> None:
     """scene_messages (the scene publisher's and the scene bag's) -> scene_from_msgs (the planner's intake)."""
+    assert [t.name for t in topics.SCENE_INPUTS] == [  # the order the planner unpacks them in
+        topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.SCENE_CANDIDATES,
+        topics.SCENE_FORBIDDEN_REGIONS]
     scene = _named_scene()
     msgs = dict(scene_messages(scene, None, candidates=False))
     assert isinstance(msgs[topics.SCENE_FORBIDDEN_REGIONS], RegionNames)

@@ -7,9 +7,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -17,6 +14,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from incision_planner.apps.plan import main as plan_main
 from incision_planner.core.clinical.build import BuildSpec, Source, build_scene
 from incision_planner.core.model import Candidates, Scene
 from incision_planner.core.placement import (
@@ -92,7 +90,7 @@ def test_a_correct_scene_gets_no_finding(scene) -> None:
     assert validate_scene(scene) == []
 
 
-def test_a_mirrored_body_mesh_is_an_error_naming_the_cause(scene, tmp_path) -> None:
+def test_a_mirrored_body_mesh_is_an_error_naming_the_cause(scene, tmp_path, capsys) -> None:
     """The wall's mesh written in LPS and read as RAS: the candidates are the mirrored box's distance from it
     (an isometry: the distance of the mirror image of each candidate to the box itself)."""
     mirrored = _with_body(scene, _mirrored(np.asarray(_box().vertices)))
@@ -109,11 +107,8 @@ def test_a_mirrored_body_mesh_is_an_error_naming_the_cause(scene, tmp_path) -> N
     trimesh.Trimesh(mirrored.body_vertices, mirrored.body_faces, process=False).export(tmp_path / "body.stl")
     write_scene(directory, mirrored, {"body_mesh": "body.stl"})
     (tmp_path / "body.stl").rename(directory / "body.stl")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PKG_SRC), os.environ.get("PYTHONPATH", "")]))
-    run = subprocess.run([sys.executable, "-m", "incision_planner.apps.plan", "--scene", str(directory),
-                          "--steps", "10", "--engine", "fast"], capture_output=True, text=True, timeout=300, env=env)
-    assert run.returncode == 2, run.stderr
-    assert run.stderr.strip().splitlines()[-1] == f"incision_plan: {error.value}"
+    assert plan_main(["--scene", str(directory), "--steps", "10", "--engine", "fast"]) == 2  # in-process
+    assert capsys.readouterr().err.strip().splitlines()[-1] == f"incision_plan: {error.value}"
 
 
 def test_a_mirrored_mesh_is_named_when_its_flip_holds_the_candidates(scene) -> None:

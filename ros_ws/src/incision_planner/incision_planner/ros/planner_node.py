@@ -200,9 +200,7 @@ class PlannerNode(Node):
         """The scene topics and the request, checked; raises SceneInputError / ValueError naming the field."""
         with self._lock:
             msgs = dict(self._scene_msgs)
-        forbidden, tumour, path, candidates, names = (self.resolve_topic_name(t) for t in (
-            topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.SCENE_CANDIDATES,
-            topics.SCENE_FORBIDDEN_REGIONS))
+        forbidden, tumour, path, candidates, names = (self.resolve_topic_name(t.name) for t in topics.SCENE_INPUTS)
         missing = [t for t in (forbidden, path) if t not in msgs]
         if missing:
             raise ValueError(f"scene: no message received yet on {', '.join(missing)} (publish them latched: "

@@ -182,6 +182,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic(DIAGNOSTICS, DiagnosticArray, HEARTBEAT, publishers=(PLANNER, SIMULATOR, SCORER), subscribers=(VIEWER,),
           recorded=False),
 )
+# In this order (the planner unpacks them so): forbidden, tumour, path, candidates, forbidden_regions.
 SCENE_INPUTS: tuple[Topic, ...] = tuple(t for t in TOPICS if t.scene_input)
 
 # In a plan's bag the scene inputs are kept under this prefix (``/incision_planner/input/scene/forbidden`` in the
