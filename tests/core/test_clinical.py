@@ -364,7 +364,8 @@ def test_generated_path_on_the_organ_and_the_body_mesh(inputs: Path, tmp_path: P
     """No path file: a circle of radius rho + margin around the tumour centre in the kidney's tangent plane there
     (the kidney's axis n passes through the centre, so its outward normal there is n), x_e 45 deg to it."""
     result = build_scene(_spec(inputs, "vessel.stl", path_markups=None, organ=kidney(inputs),
-                               body=kidney(inputs), path_margin=0.001))
+                               body=kidney(inputs), path_margin=0.001, candidates_markups=None,
+                               candidates_on_body=0.01))  # candidates on the body: the placement check's rule
     poses = result.scene.path_poses
     offsets = poses[:, :3] - result.scene.tumour_center
     np.testing.assert_allclose(np.linalg.norm(offsets, axis=1), 0.011, atol=1e-9)
@@ -376,7 +377,8 @@ def test_generated_path_on_the_organ_and_the_body_mesh(inputs: Path, tmp_path: P
     assert scene_build(["build", "--out", str(tmp_path / "s"), "--tumour", str(inputs / "tumour.stl"),
                         "--forbidden", f"vessel={inputs / 'vessel.stl'}", "--organ", str(inputs / "kidney.stl"),
                         "--body", str(inputs / "kidney.stl"), "--registration", str(REGISTRATION),
-                        "--tumour-radius", "0.01", "--mesh-frame", "RAS", "--no-bag"]) == 0
+                        "--tumour-radius", "0.01", "--mesh-frame", "RAS", "--candidates-on-body", "0.01",
+                        "--no-bag"]) == 0
     spec = json.loads((tmp_path / "s" / "scene.json").read_text())
     assert spec["body_mesh"] == "body.stl" and "generated" in spec["sources"]["path"]
     body = trimesh.load(tmp_path / "s" / "body.stl")
@@ -418,12 +420,14 @@ def test_bad_files_get_errors_naming_file_field_and_reason(inputs: Path, tmp_pat
     moved = np.eye(4)
     moved[:3, 3] = EX.T_REG_MM
     (tmp_path / "m.json").write_text(json.dumps({"matrix": moved.tolist(), "unit": "m"}))
-    with pytest.raises(SceneInputError, match=r"scene: suspected unit mismatch: .* 1000x too large"):
+    with pytest.raises(SceneInputError, match=r"(forbidden|tumour|path|candidates): suspected unit mismatch: .* 1000x "
+                                              r"too large"):
         build_scene(_spec(inputs, "vessel.stl", registration=tmp_path / "m.json", path_markups=None,
                           organ=kidney(inputs)))
     big = _markups("Fiducial", "RAS", read_markups(inputs / "ports.mrk.json").points * 1e3, None)  # m as mm
     (tmp_path / "big.mrk.json").write_text(json.dumps(big))
-    with pytest.raises(SceneInputError, match=r"scene: suspected unit mismatch: .* 1000x too large"):
+    with pytest.raises(SceneInputError, match=r"candidates: suspected unit mismatch: a point of the candidates .* "
+                                              r"1000x too large"):
         build_scene(_spec(inputs, "vessel.stl", candidates_markups=tmp_path / "big.mrk.json"))
     closed = trimesh.load(inputs / "kidney.stl")
     trimesh.Trimesh(closed.vertices, closed.faces[10:], process=False).export(tmp_path / "open.stl")
