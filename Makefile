@@ -139,7 +139,7 @@ graph: setup
 
 scene: setup
 	$(GRAPH_DOMAIN) $(RUN) ros_ws/install/incision_planner/lib/incision_planner/replay bags/nephrectomy_scene \
-	    --wait-subscribers 1 --hold 1 $(IN_NAMESPACE)
+	    --wait-scene 60 $(IN_NAMESPACE)
 
 plan-client: setup
 	$(GRAPH_DOMAIN) $(RUN) $(call WITH_ARGS,$(strip $(CLIENT_ARGS) $(IN_NAMESPACE))) ros_ws/install/incision_planner/lib/incision_planner/plan_client

@@ -1,8 +1,9 @@
 """The main job on the built-in nephrectomy scene, through the ROS graph (what `make demo` runs).
 
 Starts planner + 2 simulators + scorer (the installed executables, config/ YAML), replays bags/nephrectomy_scene
-into them, calls PlanIncision with recording on, prints the optimum and the table, writes OUT/plan.json and the
-bag under OUT/bag/, and stops every process. ``--scene DIR`` plans any scene directory instead (published by the
+into them (the replay holds its publishers until the planner's scene status shows the scene), calls PlanIncision
+with recording on, prints the optimum and the table, writes OUT/plan.json and the bag as OUT/bag/plan_<...>/, and
+stops every process. ``--scene DIR`` plans any scene directory instead (published by the
 scene publisher node); ``--namespace /or2`` runs the graph and its clients in that ROS namespace.
 
     scripts/with_ros_env.sh python scripts/demo.py OUT [--workers 2] [--steps N] [--engine fast|reference]
@@ -21,23 +22,13 @@ from pathlib import Path
 
 from incision_planner.apps.local_graph import LocalGraph, executable
 from incision_planner.bag.reader import bag_info
-from incision_planner.ros import topics
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENE_BAG = ROOT / "bags" / "nephrectomy_scene"
 
 
-def wait_for_scene(planner_log: Path, timeout_s: float, namespace: str = "") -> None:
-    """Until the planner's log shows it received the required scene topics (a large cloud takes a moment); it
-    logs their names on the graph (in ``namespace``)."""
-    wanted = {topics.qualified(t, namespace or "/") for t in (topics.SCENE_FORBIDDEN, topics.SCENE_PATH)}
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        text = planner_log.read_text(errors="replace") if planner_log.exists() else ""
-        if all(f"received {topic}" in text for topic in wanted):
-            return
-        time.sleep(0.5)
-    raise SystemExit(f"demo: the planner did not receive {', '.join(sorted(wanted))} within {timeout_s} s")
+#: s; how long the scene hand-over may take (the planner's scene status confirms it), and the call's wait for it
+SCENE_WAIT_S = 180
 
 
 def main() -> int:
@@ -70,16 +61,17 @@ def main() -> int:
             # Latched: the planner gets the scene whenever it subscribes; the publisher lives until the end.
             publisher = subprocess.Popen([str(executable("scene_publisher")), "--ros-args", "-p",
                                           f"scene:={args.scene.resolve()}", *in_namespace])
-            wait_for_scene(out / "logs" / "planner.log", timeout_s=180, namespace=args.namespace)
         else:
-            # Replay the recorded scene: it waits until the planner has subscribed, then publishes (latched).
-            subprocess.run([str(executable("replay")), str(SCENE_BAG), "--wait-subscribers", "1", "--hold", "1",
-                            *(["--ros-args", *in_namespace] if in_namespace else [])], check=True, timeout=120)
+            # Replay the recorded scene (latched); it holds its publishers until the planner reports the scene.
+            subprocess.run([str(executable("replay")), str(SCENE_BAG), "--wait-scene", str(SCENE_WAIT_S),
+                            *(["--ros-args", *in_namespace] if in_namespace else [])], check=True,
+                           timeout=SCENE_WAIT_S + 60)
         graph.check_alive()
         ready = time.monotonic()
+        # The recording root is OUT/bag (the planner's bag_dir): no --bag-dir, the bag is OUT/bag/plan_<...>
         client = subprocess.run(
-            [str(executable("plan_client")), "--json", str(out / "plan.json"), "--record",
-             "--bag-dir", str(out / "bag"), "--wait-service", "60", "--wait-bag",
+            [str(executable("plan_client")), "--json", str(out / "plan.json"), "--record", "--wait-service", "60",
+             "--wait-scene", str(SCENE_WAIT_S), "--wait-bag",
              *(["--ros-args", *in_namespace] if in_namespace else [])],
             timeout=3600,
         )
@@ -96,8 +88,10 @@ def main() -> int:
           f"{plan.get('call_s', nan):.2f} s; bag closed: {plan.get('bag_closed_s', nan):.2f} s and report written: "
           f"{plan.get('report_closed_s', nan):.2f} s after the request")
     if plan.get("bag_path"):
-        info = bag_info(plan["bag_path"])
-        print(f"bag {plan['bag_path']}: {info.size_bytes / 1e6:.2f} MB, {info.message_count} messages")
+        bag = Path(plan["bag_path"])
+        shown = bag.relative_to(Path.cwd()) if bag.is_relative_to(Path.cwd()) else bag
+        info = bag_info(bag)
+        print(f"bag {shown}: {info.size_bytes / 1e6:.2f} MB, {info.message_count} messages")
         for record in info.topics:
             print(f"  {record.name:45s} {record.type_name:40s} {record.message_count:6d}")
     print(f"processes stopped: {codes}")

@@ -36,7 +36,8 @@ DIMENSIONLESS = {"a", "k1", "k2", "d1", "d2", "w_x", "w_tau", "w_a", "w_delta", 
 # The string fields: identifiers, names, labels, paths, messages, and the two documented JSON extras.
 TEXT_FIELDS = {"plan_id", "message", "reason_text", "bag_path", "bag_dir", "model", "urdf_path", "flange_frame",
                "worker", "session_id", "forbidden_from", "report_path", "names", "term_names", "set_names",
-               "joint_axes", "plans", "weight", "reason", "settings_json", "studies_json"}
+               "joint_axes", "plans", "weight", "reason", "settings_json", "studies_json",
+               "topic", "topics", "type", "types", "frame_ids", "missing"}
 JSON_EXTRAS = {"settings_json", "studies_json"}
 UNIT_WORDS = re.compile(r"(?<![\w/])(m|s|rad|rad/s|m/s|metres|seconds|radians|SI)(?![\w/])")
 NUMBER_LIST = re.compile(r"\w+:\w+:\w+|\w+,\w+,\w+|\[\s*,|;\.\.\.")

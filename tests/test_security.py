@@ -136,7 +136,7 @@ def test_bad_role_and_worker_count_are_refused() -> None:
 # ---- the roles against the nodes' code ----
 
 NODE_MODULES = {  # ros/diagnostics.py: each of them publishes /diagnostics through it
-    topics.PLANNER: ("ros/planner_node.py", "ros/plan_outputs.py", "ros/diagnostics.py"),
+    topics.PLANNER: ("ros/planner_node.py", "ros/plan_outputs.py", "ros/scene_inputs.py", "ros/diagnostics.py"),
     topics.SIMULATOR: ("ros/simulator_node.py", "ros/diagnostics.py"),
     topics.SCORER: ("ros/scorer_node.py", "ros/diagnostics.py"),
 }

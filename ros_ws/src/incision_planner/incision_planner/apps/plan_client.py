@@ -2,13 +2,15 @@
 
     plan_client [--json PATH] [--record] [--bag-dir DIR] [--grid X,Y,Z:STEP:I0-I1:J0-J1] [--weight w_x=5]
     plan_client [--json PATH] [--record] [--bag-dir DIR] [--grid X,Y,Z:STEP:I0-I1:J0-J1] [--weight w_x=5]
-                [--wait-service S] [--timeout S] [--wait-bag] [--action]
+                [--wait-service S] [--wait-scene S] [--timeout S] [--wait-bag] [--action]
                 [--uncertainty N --reg-rot-deg D --reg-trans-mm MM ... --weight-sensitivity --bases GRID]
 
 ``--action`` sends the call as a goal of the PlanIncision action instead: the plan's progress is printed as it
 comes, and Ctrl-C (SIGINT) cancels the goal (the planner stops the plan and frees its workers) and prints what
-was cancelled. The studies' flags are the offline plan's (``incision_plan --help``). ``--ros-args -r __ns:=/or2``
-calls the graph in ``/or2`` (the names resolve in the client's namespace).
+was cancelled. ``--wait-scene S`` calls once the planner's scene status says it holds the required scene topics
+(at most S s; else exit status 2 naming what is missing). The studies' flags are the offline plan's
+(``incision_plan --help``). ``--ros-args -r __ns:=/or2`` calls the graph in ``/or2`` (the names resolve in the
+client's namespace).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from ..core.studies.bases import base_grid
 from ..ros import topics
 from ..ros.messages import base_pose_to_msg, plan_json_from_scores, weights_to_msg
 from ..ros.plan_outputs import copy_fields
+from ..ros.scene_status import SceneStatusWatch
 from .plan import (
     add_study_arguments,
     factor_range,
@@ -117,6 +120,18 @@ def call(node: Node, request: PlanIncision.Request, wait_service_s: float, timeo
     if not future.done():
         raise TimeoutError(f"no answer from {name} within {timeout_s:g} s")
     return future.result(), sent
+
+
+def wait_for_scene(node: Node, timeout_s: float) -> None:
+    """Until the planner's scene status says it holds the required scene topics. Raises TimeoutError naming what
+    is missing."""
+    watch = SceneStatusWatch(node)
+    deadline = time.monotonic() + timeout_s
+    while watch.lacks() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    lacking = watch.lacks()
+    if lacking:
+        raise TimeoutError(f"the planner holds no complete scene after {timeout_s:g} s: {'; '.join(lacking)}")
 
 
 def spin_until(node: Node, future: Future, timeout_s: float, what: str) -> Any:
@@ -200,6 +215,8 @@ def main(args: list[str] | None = None) -> int:
                         "write --grid=... when X is negative")
     parser.add_argument("--weight", action="append", default=[], help="weight override, e.g. w_x=5")
     parser.add_argument("--wait-service", type=float, default=30.0, help="seconds to wait for the service")
+    parser.add_argument("--wait-scene", type=float, default=None, metavar="S",
+                        help="call once the planner reports the required scene topics held (at most S s)")
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the answer")
     parser.add_argument("--wait-bag", action="store_true",
                         help="after a recorded plan's answer, wait until its bag and report are closed")
@@ -217,6 +234,8 @@ def main(args: list[str] | None = None) -> int:
     node = Node("plan_client")
     cancelled = False
     try:
+        if options.wait_scene is not None:
+            wait_for_scene(node, options.wait_scene)
         if options.action:
             response, status, sent = send_goal(node, request, options.wait_service, options.timeout)
             cancelled = status == GoalStatus.STATUS_CANCELED

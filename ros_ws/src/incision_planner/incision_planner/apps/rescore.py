@@ -11,9 +11,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
+from ..bag.errors import BagError
 from ..bag.reader import bag_info, read_messages
 from ..core.metrics import CostWeights, parse_weight_overrides
 from ..core.model import CandidateRecord
@@ -76,8 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         base = rescore_bag(args.bag, plan_id=args.plan_id)
         weights = parse_weight_overrides(args.weight, CostWeights(**base["weights"]))
         plan = rescore_bag(args.bag, weights, plan_id=args.plan_id)
-    except (ValueError, OSError) as error:
-        print(f"rescore: {error}")
+    except (BagError, ValueError, OSError) as error:  # a cut bag: BagError naming the bag and its repair
+        print(f"rescore: {error}", file=sys.stderr)
         return 2
     print(format_table(plan))
     print(format_summary({**plan, "wall_time_s": 0.0}).rsplit("\n", 1)[0])

@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
-__all__ = ["BagError", "BagLimitError", "CdrError", "TypeNotFoundError"]
+__all__ = ["BagError", "BagLimitError", "CdrError", "TypeNotFoundError", "repair_command"]
+
+#: The command that repairs a torn bag (``bag/recover.py``; it needs no ROS installation).
+RECOVER_COMMAND = "python -m incision_planner.bag.recover"
+
+
+def repair_command(bag: object) -> str:
+    """The command line that repairs the torn bag ``bag`` (a directory or its .mcap file), as a user types it."""
+    return f"{RECOVER_COMMAND} {bag}"
 
 
 class BagError(Exception):

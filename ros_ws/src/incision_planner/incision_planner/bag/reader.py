@@ -29,7 +29,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import breakup_chunk
 
-from .errors import BagError, TypeNotFoundError
+from .errors import BagError, TypeNotFoundError, repair_command
 from .qos import parse_qos_profiles
 from .schema import normalize_type_name
 from .writer import BagWriter, TopicRecord
@@ -302,8 +302,8 @@ def _iter_file(file: Path, topics: list[str] | None, allow_truncated: bool) -> I
         return
     if not allow_truncated:
         raise BagError(
-            f"bag file {file} is incomplete (no summary/footer: the writer did not close it); "
-            "repair it with incision_planner.bag.reader.recover() or read with allow_truncated=True"
+            f"bag file {file} is incomplete (no summary/footer: its writer was killed, or the file was cut); "
+            f"repair it with `{repair_command(file.parent)}` (writes {file.parent}_recovered)"
         )
     wanted = set(topics) if topics is not None else None
     found = [

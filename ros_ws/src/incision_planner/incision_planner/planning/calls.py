@@ -45,8 +45,9 @@ class Logger(Protocol):
 class CallOutputs(Protocol[AnswerT]):
     """What a plan leaves behind (ros/plan_outputs.PlanOutputs)."""
 
-    async def start(self, call: PlanCall) -> tuple[str, list[str]]:
-        """Open its bag (if recorded) and publish its scene: (bag path or "", the call's notes)."""
+    async def start(self, call: PlanCall, cancellation: Cancellation | None = None) -> tuple[str, list[str]]:
+        """Open its bag (if recorded) and publish its scene: (bag path or "", the call's notes); a
+        ``cancellation`` ends the wait for the bag."""
 
     def answer(self, call: PlanCall, scores: Any, error: str, notes: list[str], elapsed_s: float,
                studies: StudyAnswer | None, bag_path: str) -> AnswerT:
@@ -135,7 +136,7 @@ class PlanCalls(Generic[ResultT, ScoresT, AnswerT]):
 
     async def _run_plan(self, call: PlanCall, cancellation: Cancellation | None) -> AnswerT:
         plan_id, scene, log = call.plan_id, call.scene, self._log
-        bag_path, notes = await self.outputs.start(call)
+        bag_path, notes = await self.outputs.start(call, cancellation)
         finished = self._future()
         self.session.start(plan_id, scene.candidates, self._steps, time.monotonic(), finished.set_result,
                            tuple(notes))

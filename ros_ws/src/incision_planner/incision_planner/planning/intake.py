@@ -56,12 +56,15 @@ class PlanRequest:
     weights : the request's cost weights when it overrides them, else None (the scene's).
     study : the studies it asks for.
     bag_dir : where its bag goes (absolute, inside the recording root); None when the plan is not recorded.
+    scene_inputs : the scene messages the call's scene was built from, as received (the node's values, opaque
+        here): the plan's bag records them.
     """
 
     candidates: Candidates
     weights: CostWeights | None
     study: StudySpec
     bag_dir: Path | None
+    scene_inputs: tuple[object, ...] = ()
 
     def call(self, plan_id: str, scene: Scene, dropped_points: int, notes: tuple[str, ...] | list[str],
              called_at: float) -> PlanCall:
@@ -72,7 +75,7 @@ class PlanRequest:
             plan_id=plan_id, override_weights=self.weights is not None, notes=tuple(notes), called_at=called_at,
             scene=replace(scene, candidates=self.candidates, weights=weights, name=f"plan {plan_id}"),
             dropped_points=dropped_points, bag=None if self.bag_dir is None else self.bag_dir / plan_id,
-            study=self.study,
+            study=self.study, scene_inputs=self.scene_inputs,
         )
 
 
@@ -106,6 +109,7 @@ class PlanCall:
     called_at : ``time.monotonic()`` when the call arrived, s (the answer's planning time counts from it).
     bag : the plan's bag directory; None when the plan is not recorded.
     study : the studies the call asks for (none by default), run after the ranking.
+    scene_inputs : the scene messages as received (:class:`PlanRequest`), for the plan's bag.
     """
 
     plan_id: str
@@ -116,3 +120,4 @@ class PlanCall:
     called_at: float
     bag: Path | None
     study: StudySpec = field(default_factory=StudySpec)
+    scene_inputs: tuple[object, ...] = ()

@@ -11,6 +11,7 @@ import json
 import math
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar
 
@@ -30,13 +31,14 @@ from ..core.model import Outcome, Scene
 from ..core.plan_document import plan_settings
 from ..core.urdf import chain_urdf
 from ..planning.cloud_sharing import CloudSharing
-from ..planning.goals import eta_s
+from ..planning.goals import Cancellation, eta_s
 from ..planning.intake import PlanCall
 from ..planning.session import Received
 from ..planning.study_driver import StudyAnswer
 from . import topics
 from .messages import make_plan_scene, point_msg, set_typed_studies, settings_to_msg, weights_to_msg
 from .recording.process import RecorderProcess, recorder_service
+from .scene_inputs import HeldInput, serialized_input
 from .visualization import scene_markers
 
 ResponseT = TypeVar("ResponseT")
@@ -72,33 +74,45 @@ class PlanOutputs:
         self._result = node.create_publisher(PlanResult, topics.PLAN_RESULT, topics.LATCHED)
         self._description = node.create_publisher(String, topics.ROBOT_DESCRIPTION, topics.LATCHED)
         self._description.publish(String(data=chain_urdf(chain)))
-        # In the planner's namespace, with its remapping rules (its command line: the planner's process is its own)
-        self.recorder = RecorderProcess(node.get_name(), write_report, bag_limits, node.get_namespace(), sys.argv)
         group = ReentrantCallbackGroup()
         self._record = node.create_client(RecordPlan, recorder_service(node.get_name()), callback_group=group)
         self._recorded: set[str] = set()  # plans whose bag is open, until their result is published
+        self._open_bags: dict[str, str] = {}  # plan id -> bag path, until the recorder says the bag is closed
         self._closed = False  # the node is going away (close): nothing more is published
+        # A recorder that dies is noticed at once: its bags are said torn (the planner speaks for it)
+        self._recording_pub = node.create_publisher(RecordingStatus, topics.RECORDING, topics.PLAN_SCENE_QOS)
+        # In the planner's namespace, with its remapping rules (its command line: the planner's process is its own)
+        self.recorder = RecorderProcess(node.get_name(), write_report, bag_limits, node.get_namespace(), sys.argv,
+                                        on_exit=self._recorder_exited)
 
         def on_status(msg: RecordingStatus) -> None:
+            if msg.bag_closed:
+                self._open_bags.pop(msg.plan_id, None)
             if msg.message:
                 on_recording_error(msg.plan_id, msg.message)
 
         node.create_subscription(RecordingStatus, topics.RECORDING, on_status, topics.PLAN_SCENE_QOS,
                                  callback_group=group)
 
-    async def start(self, call: PlanCall) -> tuple[str, list[str]]:
-        """Have the recorder open the plan's bag if it is recorded, then publish its scene and markers. Returns
-        the bag's path ("" when not recorded) and the call's notes, with why the plan is not recorded if its bag
-        failed."""
+    async def start(self, call: PlanCall, cancellation: Cancellation | None = None) -> tuple[str, list[str]]:
+        """Have the recorder open the plan's bag if it is recorded (with the scene inputs the plan planned with),
+        then publish its scene and markers. Returns the bag's path ("" when not recorded) and the call's notes,
+        with why the plan is not recorded if its bag failed. A ``cancellation`` ends the wait for the recorder."""
         notes, bag_path = list(call.notes), ""
         if call.bag is not None:
-            error = await self._ask_recorder(RecordPlan.Request(plan_id=call.plan_id, bag_path=str(call.bag)))
+            abort = threading.Event()
+            if cancellation is not None:
+                cancellation.bind(lambda _why: abort.set() or False)  # the plan's own stage stops it next
+            scene = [serialized_input(h) for h in call.scene_inputs if isinstance(h, HeldInput)]
+            error = await self._ask_recorder(RecordPlan.Request(plan_id=call.plan_id, bag_path=str(call.bag),
+                                                                scene=scene), abort)
             if error:
                 notes.append(f"not recorded: {error}")
                 self._log.error(f"plan {call.plan_id}: not recorded: {error}")
             else:
                 bag_path = str(call.bag)
                 self._recorded.add(call.plan_id)
+                self._open_bags[call.plan_id] = bag_path
         self._in_flight(call.plan_id, True)  # before its jobs: workers run only the jobs of plans in flight
         s = call.scene
         with self._plan_scene_lock:
@@ -111,13 +125,52 @@ class PlanOutputs:
                                                   s.path_poses))
         return bag_path, notes
 
-    async def _ask_recorder(self, request: RecordPlan.Request, timeout_s: float = 120.0) -> str:
+    async def _ask_recorder(self, request: RecordPlan.Request, abort: threading.Event | None = None,
+                            timeout_s: float = 120.0) -> str:
         """Call the recorder's service (it may still be starting): "" or why it failed."""
-        if not self._record.service_is_ready() and not await off_executor(
-                lambda: self._record.wait_for_service(timeout_sec=timeout_s)):
-            return f"the recorder ({self.recorder.node_name}) is not running"
-        response = await self._record.call_async(request)
-        return "" if response.success else str(response.message)
+        return str(await off_executor(lambda: self._request_recorder(request, abort or threading.Event(),
+                                                                     timeout_s)))
+
+    #: s; a request the recorder has not answered in this long is sent again (a recorder that was restarted may
+    #: not have had its service matched yet; opening the same plan's bag twice is answered as once)
+    RESEND_S = 5.0
+
+    def _request_recorder(self, request: RecordPlan.Request, abort: threading.Event, timeout_s: float) -> str:
+        """:meth:`_ask_recorder` in a thread of its own: waits for the service while the recorder's process is
+        up (a recorder that died is known at once: its exit), and at most ``timeout_s``."""
+        name = self.recorder.node_name
+        self.recorder.ensure_running()
+        deadline = time.monotonic() + timeout_s
+        pending: Future | None = None
+        sent = 0.0
+        while time.monotonic() < deadline:
+            if abort.is_set():
+                return "the call was cancelled while the recorder started"
+            if not self.recorder.running():
+                return self.recorder.last_exit or f"the recorder ({name}) is not running"
+            if pending is not None and pending.done():
+                response = pending.result()
+                return "" if response is not None and response.success else str(getattr(response, "message", ""))
+            if self._record.service_is_ready() and (pending is None or time.monotonic() - sent > self.RESEND_S):
+                if pending is not None:
+                    self._record.remove_pending_request(pending)
+                pending, sent = self._record.call_async(request), time.monotonic()
+            time.sleep(0.02)
+        return f"the recorder ({name}) did not answer within {timeout_s:g} s"
+
+    def _recorder_exited(self, reason: str) -> None:
+        """The recorder's process ended unasked (its watching thread): every bag it held open is torn. Says so
+        for each on :data:`topics.RECORDING` (the plans in flight then note it in their answers)."""
+        self._log.error(f"{reason}; {'restarted' if self.recorder.running() else 'down until it is next needed'}")
+        for plan_id, bag_path in list(self._open_bags.items()):
+            self._open_bags.pop(plan_id, None)
+            status = RecordingStatus(plan_id=plan_id, bag_path=bag_path, bag_closed=True, bag_complete=False,
+                                     report_closed=True, message=(
+                                         f"recording stopped: {reason}; its bag {bag_path} is torn: repair it "
+                                         f"with `python -m incision_planner.bag.recover {bag_path}`"))
+            status.header.stamp = self._node.get_clock().now().to_msg()
+            if not self._closed and self._node.context.ok():
+                self._recording_pub.publish(status)
 
     def ended(self, plan_id: str) -> None:
         """The plan is over (answered): its jobs, if played again from a bag, are nobody's."""
@@ -166,7 +219,8 @@ class PlanOutputs:
         """Close the bag of a plan that ended in an internal error, if it has one."""
         if plan_id in self._recorded:
             self._recorded.discard(plan_id)
-            await self._ask_recorder(RecordPlan.Request(plan_id=plan_id, close=True))
+            if plan_id in self._open_bags:  # (a bag of a recorder that died is closed already, torn)
+                await self._ask_recorder(RecordPlan.Request(plan_id=plan_id, close=True), timeout_s=5.0)
 
 
 def plan_scene_msg(call: PlanCall, stamp: Any, forbidden_from: str = "") -> PlanScene:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import threading
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from incision_msgs_py.msg import PlannerSession, PlanScores, RolloutJob, RolloutResult, WorkerStatus
@@ -52,6 +52,7 @@ from .params import declare_parameters, watch_parameters
 from .plan_action import PlanAction
 from .plan_outputs import PlanOutputs, copy_result
 from .runtime import ProgressLog, log_at, publish_if_up, spin_node
+from .scene_inputs import SceneInputs
 
 
 @dataclass(frozen=True)
@@ -89,13 +90,10 @@ class PlannerNode(Node):
         self.session: Session[RolloutResult, PlanScores] = Session(self.config.session(), result_check)
         watch_parameters(self, lambda: self.config, self._reconfigure)
         self._lock = threading.Lock()
-        self._scene_msgs: dict[str, Any] = {}
         self._scene_cache = SceneCache()  # an unchanged scene: one copy of its clouds for every plan
 
         inputs, graph = MutuallyExclusiveCallbackGroup(), ReentrantCallbackGroup()
-        for topic in topics.SCENE_INPUTS:
-            self.create_subscription(topic.type, topic.name, self._scene_callback(self.resolve_topic_name(
-                topic.name)), topic.qos, callback_group=inputs)  # held (and named in messages) as on the graph
+        self.scene_inputs = SceneInputs(self, inputs)  # as received: the plans' bags record them
         for msg_type, topic, callback, qos in (
             (WorkerStatus, topics.WORKER_STATUS, self._on_worker_status, topics.HEARTBEAT),
             (RolloutResult, topics.RESULTS, self._on_result, topics.RESULTS_QOS),
@@ -131,14 +129,6 @@ class PlannerNode(Node):
         self.config, self.rules, self.session.config = config, config.intake(), config.session()
 
     # ------------------------------------------------------------------ inputs: fed to the session
-    def _scene_callback(self, topic: str) -> Any:
-        def receive(msg: Any) -> None:
-            with self._lock:
-                self._scene_msgs[topic] = msg
-            self.get_logger().info(f"received {topic}")
-
-        return receive
-
     def _on_worker_status(self, msg: WorkerStatus) -> None:
         if msg.session_id == self.session_id:  # a worker that has heard of this session (else: not ours yet)
             self.session.heartbeat(msg.worker, time.monotonic(), idle=not msg.busy and msg.queued == 0)
@@ -198,8 +188,8 @@ class PlannerNode(Node):
     # ------------------------------------------------------------------ the call
     def _intake(self, request: PlanIncision.Request) -> tuple[PlanRequest, ReceivedScene]:
         """The scene topics and the request, checked; raises SceneInputError / ValueError naming the field."""
-        with self._lock:
-            msgs = dict(self._scene_msgs)
+        held = self.scene_inputs.snapshot()
+        msgs = {topic: h.msg for topic, h in held.items()}
         forbidden, tumour, path, candidates = (self.resolve_topic_name(t) for t in (
             topics.SCENE_FORBIDDEN, topics.SCENE_TUMOUR, topics.SCENE_PATH, topics.SCENE_CANDIDATES))
         missing = [t for t in (forbidden, path) if t not in msgs]
@@ -216,7 +206,8 @@ class PlannerNode(Node):
             received = self._scene_cache.get(inputs, lambda: scene_from_msgs(
                 self.base_scene, *inputs, expected_frame=self.config.frame_id or None,
                 tumour_radius=self.config.tumour_radius))
-        return request_from_msg(request, received.scene.candidates, self.rules), received
+        asked = request_from_msg(request, received.scene.candidates, self.rules)
+        return replace(asked, scene_inputs=tuple(held.values())), received
 
     async def _on_plan(self, request: PlanIncision.Request, response: PlanIncision.Response) -> Any:
         return await self._plan(request, response)

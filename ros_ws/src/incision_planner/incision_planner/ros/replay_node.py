@@ -1,11 +1,13 @@
 """``replay``: a node that replays a rosbag2-layout MCAP bag onto ROS 2 topics.
 
     replay BAG [--rate R] [--topics T [T ...] | --scene] [--wait-subscribers N] [--wait-timeout S]
-               [--loop] [--hold S]
+               [--loop] [--hold S] [--wait-scene S]
 
 The recorded CDR bytes are published raw, in log-time order, at their recorded timing / ``--rate``, with their
 recorded QoS; it waits for ``--wait-subscribers`` matched subscriptions per topic (at most ``--wait-timeout`` s),
-``--hold`` keeps the publishers alive after the last message. ``--scene`` plays only the scene inputs under their
+``--hold`` keeps the publishers alive after the last message, ``--wait-scene`` until the planner's scene status
+shows every scene message played (at most S s; else exit status 1 naming what it lacks). ``--scene`` plays only
+the scene inputs under their
 live names (a scene bag's ``/scene/*``, a plan bag's ``/incision_planner/input/scene/*``). A topic of the topic
 table plays under its relative name in the replayer's namespace, whatever namespace it was recorded in
 (``-r __ns:=/or2`` plays a root bag into ``/or2``); any other topic under its recorded name. QoS and timeline:
@@ -26,13 +28,16 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.utilities import remove_ros_args
 
-from ..bag.errors import BagError
+from ..bag.cdr import exact_cdr
+from ..bag.errors import BagError, repair_command
 from ..bag.reader import bag_info, message_class
 from ..bag.replay import replay_qos, timeline
 from ..bag.writer import TopicRecord
 from .runtime import init, stop_requested
+from .scene_status import InputKey, SceneStatusWatch, input_key
 from .topics import relative_of, scene_input_of
 
 __all__ = ["BagReplayer", "ReplayOptions", "main", "parse_args", "qos_profile_for"]
@@ -52,14 +57,19 @@ class ReplayOptions:
     wait_timeout_s: float = 10.0
     loop: bool = False
     hold_s: float = 0.0
+    wait_scene_s: float | None = None  # hold until the planner's scene status shows the scene (None: don't)
 
     def __post_init__(self) -> None:
         if not self.rate > 0.0:
             raise ValueError(f"--rate must be > 0, got {self.rate}")
         if self.wait_subscribers < 0:
             raise ValueError(f"--wait-subscribers must be >= 0, got {self.wait_subscribers}")
-        if self.wait_timeout_s < 0 or self.hold_s < 0:
-            raise ValueError("--wait-timeout and --hold must be >= 0")
+        if self.wait_timeout_s < 0 or self.hold_s < 0 or (self.wait_scene_s or 0.0) < 0:
+            raise ValueError("--wait-timeout, --hold and --wait-scene must be >= 0")
+
+
+class SceneNotConfirmed(Exception):
+    """The planner's scene status did not show the scene played (``--wait-scene``): what it lacks."""
 
 
 def qos_profile_for(topic: TopicRecord) -> QoSProfile:
@@ -97,7 +107,8 @@ class BagReplayer(Node):
         self.options = options
         info = bag_info(options.bag)
         if not info.complete:
-            raise BagError(f"bag {options.bag} is incomplete; repair it with recover() first")
+            raise BagError(f"bag {options.bag} is incomplete (its writer was killed, or the file was cut); repair it "
+                           f"with `{repair_command(options.bag)}` and replay {options.bag}_recovered")
         wanted = set(options.topics) if options.topics is not None else None
         if wanted is not None:
             missing = sorted(wanted - {t.name for t in info.topics})
@@ -110,11 +121,16 @@ class BagReplayer(Node):
         if not self.topics:
             raise BagError(f"bag {options.bag} has no messages on the requested topics")
         self.publishers_by_topic: dict[str, Publisher] = {}  # by the bag's topic name
+        self._live: dict[str, str] = {}  # the bag's topic name -> its live name (resolved) when a scene input
         for name, topic in self.topics.items():
             cls = message_class(topic.type_name)
             live = (scene_input_of(name) if options.scene else relative_of(name)) or name  # see the docstring
             self.publishers_by_topic[name] = self.create_publisher(cls, live, qos_profile_for(topic))
+            if scene_input_of(live) == live:
+                self._live[name] = self.resolve_topic_name(live)
         self.published = 0
+        self.scene_played: dict[str, InputKey] = {}  # live scene topic -> the key of its last message played
+        self._scene_watch = SceneStatusWatch(self) if options.wait_scene_s is not None else None
 
     # ------------------------------------------------------------------
     def _ok(self) -> bool:
@@ -165,6 +181,9 @@ class BagReplayer(Node):
                 break
             self.publishers_by_topic[topic].publish(data)
             count += 1
+            if topic in self._live and self._scene_watch is not None:
+                msg = deserialize_message(data, message_class(self.topics[topic].type_name))
+                self.scene_played[self._live[topic]] = input_key(msg, exact_cdr(msg, data))
         self.published += count
         return count
 
@@ -178,7 +197,24 @@ class BagReplayer(Node):
                 break
         if self.options.hold_s > 0:
             self._sleep_until(time.monotonic() + self.options.hold_s)
+        self.wait_for_planner()
         return self.published
+
+    def wait_for_planner(self) -> None:
+        """With ``wait_scene_s``: keep the publishers until the planner's scene status shows every scene message
+        played. Raises SceneNotConfirmed naming what it lacks after ``wait_scene_s``."""
+        if self._scene_watch is None or not self.scene_played:
+            return
+        deadline = time.monotonic() + (self.options.wait_scene_s or 0.0)
+        while self._ok():
+            lacking = self._scene_watch.lacks(self.scene_played)
+            if not lacking:
+                self.get_logger().info(f"the planner holds the scene: {', '.join(sorted(self.scene_played))}")
+                return
+            if time.monotonic() >= deadline:
+                raise SceneNotConfirmed(f"the planner did not report the scene within {self.options.wait_scene_s:g} "
+                                        f"s: {'; '.join(lacking)}")
+            rclpy.spin_once(self, timeout_sec=_POLL_S)
 
 
 def parse_args(argv: Sequence[str]) -> ReplayOptions:
@@ -203,6 +239,11 @@ def parse_args(argv: Sequence[str]) -> ReplayOptions:
         "--hold", type=float, default=0.0, metavar="S",
         help="keep publishers alive S seconds after the last message (latched topics)",
     )
+    parser.add_argument(
+        "--wait-scene", type=float, default=None, metavar="S",
+        help="after playing, keep the publishers until the planner's scene status shows the scene messages "
+             "played (at most S s; then exit 1 naming what it lacks)",
+    )
     ns = parser.parse_args(list(argv))
     try:
         return ReplayOptions(
@@ -214,6 +255,7 @@ def parse_args(argv: Sequence[str]) -> ReplayOptions:
             wait_timeout_s=ns.wait_timeout,
             loop=ns.loop,
             hold_s=ns.hold,
+            wait_scene_s=ns.wait_scene,
         )
     except ValueError as exc:
         parser.error(str(exc))
@@ -232,7 +274,7 @@ def main(args: list[str] | None = None) -> int:
         node.run()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except BagError as exc:
+    except (BagError, SceneNotConfirmed) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         status = 1
     finally:

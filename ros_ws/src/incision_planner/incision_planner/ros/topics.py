@@ -23,6 +23,7 @@ from incision_msgs_py.msg import (
     RecordingStatus,
     RolloutJob,
     RolloutResult,
+    SceneStatus,
     WorkerStatus,
 )
 from incision_msgs_py.srv import PlanIncision, RecordPlan
@@ -69,6 +70,9 @@ ACTION = SERVICE  # incision_msgs_py/action/PlanIncision
 # (:func:`.recording.process.recorder_service`), in the planner's namespace.
 RECORDING = "incision_planner/recording"  # incision_msgs_py/RecordingStatus
 RECORD_SERVICE = "planner_recorder/record"  # incision_msgs_py/srv/RecordPlan of the default planner's recorder
+# The scene the planner holds (latched, whenever a scene topic arrives): what a scene publisher waits for before it
+# leaves, and plan_client --wait-scene before it calls (ros/scene_inputs.py). Never recorded (a control row).
+SCENE_STATUS = "incision_planner/scene_status"  # incision_msgs_py/SceneStatus
 
 
 def service_qos(depth: int) -> QoSProfile:
@@ -173,8 +177,10 @@ TOPICS: tuple[Topic, ...] = (
     # Control topics, never recorded.
     Topic(PLANNER_SESSION, PlannerSession, LATCHED, publishers=(PLANNER,), subscribers=(SIMULATOR, SCORER),
           recorded=False),
-    Topic(RECORDING, RecordingStatus, PLAN_SCENE_QOS, publishers=(RECORDER,), subscribers=(PLANNER, CLIENT),
+    # The planner speaks for a recorder that died: the bags it held are closed (torn) and say so.
+    Topic(RECORDING, RecordingStatus, PLAN_SCENE_QOS, publishers=(RECORDER, PLANNER), subscribers=(PLANNER, CLIENT),
           recorded=False),
+    Topic(SCENE_STATUS, SceneStatus, LATCHED, publishers=(PLANNER,), subscribers=(CLIENT, VIEWER), recorded=False),
     Topic(DIAGNOSTICS, DiagnosticArray, HEARTBEAT, publishers=(PLANNER, SIMULATOR, SCORER), subscribers=(VIEWER,),
           recorded=False),
 )

@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from incision_msgs_py.msg import PlanResult, PlanScene, RecordingStatus, RolloutResult
+from incision_msgs_py.msg import PlanResult, PlanScene, RecordingStatus, RolloutResult, SerializedInput
 from incision_msgs_py.srv import RecordPlan
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -53,7 +54,8 @@ _JOINT_STATE_STREAMS = {t.name for t in RECORDED if t.stream and t.type is Joint
 _WHILE_RECORDING = {t.name for t in RECORDED if t.stream or t.qos.durability == DurabilityPolicy.VOLATILE}
 # State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
 _LATCHED_TOPICS = {t.name for t in RECORDED if t.qos.durability == topics.LATCHED.durability and t.qos.depth <= 16}
-_SCENE_AND_ROBOT = {t.name for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIPTION}  # a bag starts with them
+_SCENES = {t.name for t in topics.SCENE_INPUTS}
+_SCENE_AND_ROBOT = _SCENES | {topics.ROBOT_DESCRIPTION}  # a bag starts with them
 # Topics whose messages name their plan in a ``plan_id`` right after the header (read from the bytes).
 _PLAN_ID_AFTER_HEADER = {t.name for t in RECORDED if starts_with_header_and_string(t.type, "plan_id")}
 
@@ -98,6 +100,7 @@ class _Recording:
     last_owned_tick: int = 0  # ... and the close timer's tick count then
     answered_at: float | None = None  # ... when its PlanResult arrived
     scene: PlanScene | None = None
+    tumour: bytes | None = None  # the tumour cloud's CDR the plan planned with (its report's), if any
     result: PlanResult | None = None
     optimum: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns -> joint positions (n + m,) rad
     candidates: set[int] = field(default_factory=set)  # the candidate ids of the rollout results written
@@ -228,15 +231,20 @@ class RecorderNode(Node):
                 self._close(request.plan_id, complete=False, message="")
             response.success = True
             return response
+        if request.plan_id in self._plans and str(self._plans[request.plan_id].bag.path) == request.bag_path:
+            response.success = True  # the same request again (the planner resends one left unanswered)
+            return response
         try:
-            self.start(request.plan_id, Path(request.bag_path))
+            self.start(request.plan_id, Path(request.bag_path), handed_scene(request.scene))
             response.success = True
         except (BagError, OSError) as error:
             response.success, response.message = False, str(error)
         return response
 
-    def start(self, plan_id: str, path: Path) -> None:
-        """Open the plan's bag and write the scene it uses. Raises BagError if the bag cannot be created."""
+    def start(self, plan_id: str, path: Path, scene: dict[str, tuple[bytes, int]] | None = None) -> None:
+        """Open the plan's bag and write the scene it uses: ``scene`` (scene topic (relative) -> (exact CDR,
+        receive time ns), as the planner received it) or, when None, this recorder's own latched copies. Raises
+        BagError if the bag cannot be created."""
         bag = BagWriter(path, limits=self.config.limits())
         try:
             for topic in RECORDED:
@@ -249,10 +257,19 @@ class RecorderNode(Node):
         self._plans[plan_id] = _Recording(bag=bag, last_owned=time.monotonic())
         self._subscribe_while_recording()
         self._close_timer.reset()
-        for topic, (data, stamp) in sorted(self._last_latched.items(), key=lambda item: item[1][1]):
-            if topic in _SCENE_AND_ROBOT and plan_id in self._plans:
-                self._write(plan_id, topic, trim_cdr(data, self._types[topic]), stamp)
+        for topic, (data, stamp) in sorted(self._scene_of(scene).items(), key=lambda item: item[1][1]):
+            if plan_id in self._plans:
+                self._write(plan_id, topic, data, stamp)
+        if plan_id in self._plans and scene is not None:
+            self._plans[plan_id].tumour = scene.get(topics.SCENE_TUMOUR, (None, 0))[0]
         self.get_logger().info(f"plan {plan_id}: recording to {path}")
+
+    def _scene_of(self, handed: dict[str, tuple[bytes, int]] | None) -> dict[str, tuple[bytes, int]]:
+        """What a new bag starts with: the robot description and the scene inputs (``handed`` by the planner, else
+        the latched copies this recorder holds), each as (exact CDR, receive time ns), by topic (relative)."""
+        kept = {topic: (trim_cdr(data, self._types[topic]), stamp) for topic, (data, stamp) in
+                self._last_latched.items() if topic in _SCENE_AND_ROBOT and (handed is None or topic not in _SCENES)}
+        return {**kept, **(handed or {})}
 
     def _close_finished(self) -> None:
         """Close the bags of the plans whose result is in and whose traffic has drained (the timer). Drained: no
@@ -317,9 +334,9 @@ class RecorderNode(Node):
         scene, settings = plan_scene_to_core(recording.scene)
         scene = replace(scene, name=f"plan {scene.name}", weights=weights_from_msg(recording.scene.weights,
                                                                                    "plan_scene.weights"))
-        tumour = self._last_latched.get(topics.SCENE_TUMOUR)
+        tumour = recording.tumour or self._last_latched.get(topics.SCENE_TUMOUR, (None, 0))[0]
         if tumour is not None:
-            scene = replace(scene, tumour_cloud=cloud_to_array(deserialize_message(tumour[0], PointCloud2),
+            scene = replace(scene, tumour_cloud=cloud_to_array(deserialize_message(tumour, PointCloud2),
                                                                topics.SCENE_TUMOUR).points)
         stamps = sorted(recording.optimum)
         trajectory = Trajectory(times=np.array(stamps, dtype=float) * 1e-9,
@@ -338,6 +355,17 @@ class RecorderNode(Node):
             self._close(plan_id, complete=False, message="")
         for thread in self._reports:
             thread.join(timeout=30.0)
+
+
+def handed_scene(inputs: Sequence[SerializedInput]) -> dict[str, tuple[bytes, int]] | None:
+    """The scene inputs of a RecordPlan request by topic (relative, whatever namespace they were received in):
+    (CDR bytes, receive time ns). None when the request hands none (the recorder's own copies are recorded)."""
+    handed = {}
+    for item in inputs:
+        topic = topics.scene_input_of(item.topic)
+        if topic is not None:
+            handed[topic] = (bytes(item.data), item.received.sec * 1_000_000_000 + item.received.nanosec)
+    return handed if inputs else None
 
 
 def main(args: list[str] | None = None) -> None:

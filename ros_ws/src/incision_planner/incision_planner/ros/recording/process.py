@@ -11,7 +11,9 @@ import os
 import signal
 import subprocess
 import sys
-from collections.abc import Sequence
+import threading
+import time
+from collections.abc import Callable, Sequence
 
 from ...bag.writer import UNBOUNDED, BagLimits
 from ..security import enclave_path
@@ -51,9 +53,23 @@ def inherited_remaps(argv: Sequence[str], planner_name: str) -> list[str]:
     return rules
 
 
+def exit_reason(returncode: int) -> str:
+    """A child's exit status in words: ``exited with status 1``, ``was killed by signal SIGKILL``."""
+    if returncode < 0:
+        try:
+            return f"was killed by signal {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"was killed by signal {-returncode}"
+    return f"exited with status {returncode}"
+
+
 class RecorderProcess:
     """The planner's recorder, a child process: stopped with the planner (SIGTERM, then SIGKILL), and killed by
     the kernel if the planner dies (PR_SET_PDEATHSIG), so a killed planner leaves a bag torn as it was.
+
+    Its exit is noticed at once (a thread waits for it): ``on_exit(reason)`` is called, and a recorder that had
+    run for ``restart_after_s`` is started again (one that dies sooner is left down: :meth:`ensure_running`
+    starts it when it is next needed).
 
     Parameters
     ----------
@@ -61,23 +77,57 @@ class RecorderProcess:
     namespace : the planner's namespace, the recorder's too.
     write_report : the recorder draws each plan's report.   limits : every bag's disk bounds.
     argv : the planner's command line, whose remapping rules the recorder takes over (:func:`inherited_remaps`).
+    on_exit : called (from the watching thread) with why the recorder ended, when it ends unasked.
     """
 
     def __init__(self, planner_name: str, write_report: bool, limits: BagLimits = UNBOUNDED, namespace: str = "/",
-                 argv: Sequence[str] = ()) -> None:
+                 argv: Sequence[str] = (), on_exit: Callable[[str], None] = lambda reason: None,
+                 restart_after_s: float = 2.0) -> None:
         self.node_name = f"{planner_name}_recorder"
         self.namespace = namespace
-        self.popen = subprocess.Popen(
-            [sys.executable, "-m", NODE_MODULE, "--ros-args", "-r", f"__node:={self.node_name}",
-             "-r", f"__ns:={namespace}", *inherited_remaps(argv, planner_name),
-             "-p", f"write_report:={'true' if write_report else 'false'}",
-             "-p", f"max_bag_bytes:={limits.max_bytes}", "-p", f"min_free_bytes:={limits.min_free_bytes}",
-             *_enclave_args(namespace)],
-            preexec_fn=_die_with_parent, env=os.environ.copy())
+        self._command = [
+            sys.executable, "-m", NODE_MODULE, "--ros-args", "-r", f"__node:={self.node_name}",
+            "-r", f"__ns:={namespace}", *inherited_remaps(argv, planner_name),
+            "-p", f"write_report:={'true' if write_report else 'false'}",
+            "-p", f"max_bag_bytes:={limits.max_bytes}", "-p", f"min_free_bytes:={limits.min_free_bytes}",
+            *_enclave_args(namespace)]
+        self._on_exit, self._restart_after_s = on_exit, restart_after_s
+        self._lock = threading.Lock()
+        self._closing = False
+        self.last_exit = ""  # why the last recorder process ended ("" while none has)
+        self.popen = self._spawn()
+
+    def _spawn(self) -> subprocess.Popen[bytes]:
+        popen = subprocess.Popen(self._command, preexec_fn=_die_with_parent, env=os.environ.copy())
+        threading.Thread(target=self._watch, args=(popen, time.monotonic()), name="recorder-watch",
+                         daemon=True).start()
+        return popen
+
+    def _watch(self, popen: subprocess.Popen[bytes], started: float) -> None:
+        returncode = popen.wait()
+        with self._lock:
+            if self._closing or popen is not self.popen:
+                return
+            self.last_exit = reason = f"the recorder ({self.node_name}) {exit_reason(returncode)}"
+            if time.monotonic() - started >= self._restart_after_s:
+                self.popen = self._spawn()
+        self._on_exit(reason)
+
+    def running(self) -> bool:
+        """Whether the recorder's process is up (it may still be starting)."""
+        return self.popen.poll() is None
+
+    def ensure_running(self) -> None:
+        """Start the recorder again if it is down (a recorder that died soon after its start)."""
+        with self._lock:
+            if not self._closing and self.popen.poll() is not None:
+                self.popen = self._spawn()
 
     def close_all(self, timeout_s: float = 60.0) -> None:
         """Stop the recorder: it closes the bags still open and finishes the reports being drawn. SIGTERM, not
         SIGINT: a recorder still starting (no bag open yet) ends at once, without a KeyboardInterrupt traceback."""
+        with self._lock:
+            self._closing = True
         if self.popen.poll() is None:
             self.popen.send_signal(signal.SIGTERM)
             try:
