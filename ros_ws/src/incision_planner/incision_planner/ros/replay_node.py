@@ -38,11 +38,12 @@ from ..bag.replay import replay_qos, timeline
 from ..bag.writer import TopicRecord
 from .runtime import init, stop_requested
 from .scene_status import InputKey, SceneStatusWatch, input_key
-from .topics import relative_of, scene_input_of
+from .topics import SCENE_INPUTS, relative_of, scene_input_of
 
 __all__ = ["BagReplayer", "ReplayOptions", "main", "parse_args", "qos_profile_for"]
 
 _POLL_S = 0.02
+_SCENE_INPUTS = frozenset(t.name for t in SCENE_INPUTS)
 
 
 @dataclass(frozen=True)
@@ -126,7 +127,7 @@ class BagReplayer(Node):
             cls = message_class(topic.type_name)
             live = (scene_input_of(name) if options.scene else relative_of(name)) or name  # see the docstring
             self.publishers_by_topic[name] = self.create_publisher(cls, live, qos_profile_for(topic))
-            if scene_input_of(live) == live:
+            if live in _SCENE_INPUTS:
                 self._live[name] = self.resolve_topic_name(live)
         self.published = 0
         self.scene_played: dict[str, InputKey] = {}  # live scene topic -> the key of its last message played
