@@ -47,6 +47,6 @@ def planner_health(planner: Any) -> list[Status]:
     """The planner node's statuses (``planner``: a :class:`.planner_node.PlannerNode`)."""
     session, config = planner.session, planner.config
     return planner_statuses(planner.get_fully_qualified_name(), session.slots.running, session.slots.waiting,
-                            session.slots.size, planner.outputs.recorder.popen.poll() is None,
+                            session.slots.size, planner.outputs.recorder.running(),
                             free_bytes(config.bag_dir), config.min_free_bytes,
                             session.heartbeat_ages(time.monotonic()), config.worker_timeout_s)

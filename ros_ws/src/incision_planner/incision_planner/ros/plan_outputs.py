@@ -146,7 +146,7 @@ class PlanOutputs:
         while time.monotonic() < deadline:
             if abort.is_set():
                 return "the call was cancelled while the recorder started"
-            if not self.recorder.running():
+            if not self.recorder.running() and not self.recorder.wait_running(1.0):
                 return self.recorder.last_exit or f"the recorder ({name}) is not running"
             if pending is not None and pending.done():
                 response = pending.result()
@@ -158,10 +158,10 @@ class PlanOutputs:
             time.sleep(0.02)
         return f"the recorder ({name}) did not answer within {timeout_s:g} s"
 
-    def _recorder_exited(self, reason: str) -> None:
+    def _recorder_exited(self, reason: str, restart: bool) -> None:
         """The recorder's process ended unasked (its watching thread): every bag it held open is torn. Says so
         for each on :data:`topics.RECORDING` (the plans in flight then note it in their answers)."""
-        self._log.error(f"{reason}; {'restarted' if self.recorder.running() else 'down until it is next needed'}")
+        self._log.error(f"{reason}; {'restarting it' if restart else 'it is started again when next needed'}")
         for plan_id, bag_path in list(self._open_bags.items()):
             self._open_bags.pop(plan_id, None)
             status = RecordingStatus(plan_id=plan_id, bag_path=bag_path, bag_closed=True, bag_complete=False,

@@ -67,9 +67,9 @@ class RecorderProcess:
     """The planner's recorder, a child process: stopped with the planner (SIGTERM, then SIGKILL), and killed by
     the kernel if the planner dies (PR_SET_PDEATHSIG), so a killed planner leaves a bag torn as it was.
 
-    Its exit is noticed at once (a thread waits for it): ``on_exit(reason)`` is called, and a recorder that had
-    run for ``restart_after_s`` is started again (one that dies sooner is left down: :meth:`ensure_running`
-    starts it when it is next needed).
+    Its exit is noticed at once (a thread of its own starts it and waits for it): ``on_exit(reason, restart)`` is
+    called, and a recorder that had run for ``restart_after_s`` is started again (``restart``); one that dies
+    sooner is left down until :meth:`ensure_running` asks for it (a recorded call).
 
     Parameters
     ----------
@@ -77,11 +77,12 @@ class RecorderProcess:
     namespace : the planner's namespace, the recorder's too.
     write_report : the recorder draws each plan's report.   limits : every bag's disk bounds.
     argv : the planner's command line, whose remapping rules the recorder takes over (:func:`inherited_remaps`).
-    on_exit : called (from the watching thread) with why the recorder ended, when it ends unasked.
+    on_exit : called (from that thread) with why the recorder ended and whether it is started again, when it ends
+        unasked.
     """
 
     def __init__(self, planner_name: str, write_report: bool, limits: BagLimits = UNBOUNDED, namespace: str = "/",
-                 argv: Sequence[str] = (), on_exit: Callable[[str], None] = lambda reason: None,
+                 argv: Sequence[str] = (), on_exit: Callable[[str, bool], None] = lambda reason, restart: None,
                  restart_after_s: float = 2.0) -> None:
         self.node_name = f"{planner_name}_recorder"
         self.namespace = namespace
@@ -92,43 +93,61 @@ class RecorderProcess:
             "-p", f"max_bag_bytes:={limits.max_bytes}", "-p", f"min_free_bytes:={limits.min_free_bytes}",
             *_enclave_args(namespace)]
         self._on_exit, self._restart_after_s = on_exit, restart_after_s
-        self._lock = threading.Lock()
+        self._lock = threading.Condition()
         self._closing = False
+        self._wanted = False  # a recorder that died soon after its start is wanted again (ensure_running)
         self.last_exit = ""  # why the last recorder process ended ("" while none has)
-        self.popen = self._spawn()
-
-    def _spawn(self) -> subprocess.Popen[bytes]:
-        popen = subprocess.Popen(self._command, preexec_fn=_die_with_parent, env=os.environ.copy())
-        threading.Thread(target=self._watch, args=(popen, time.monotonic()), name="recorder-watch",
-                         daemon=True).start()
-        return popen
-
-    def _watch(self, popen: subprocess.Popen[bytes], started: float) -> None:
-        returncode = popen.wait()
+        self.popen: subprocess.Popen[bytes] | None = None
+        threading.Thread(target=self._supervise, name="recorder", daemon=True).start()
         with self._lock:
-            if self._closing or popen is not self.popen:
-                return
-            self.last_exit = reason = f"the recorder ({self.node_name}) {exit_reason(returncode)}"
-            if time.monotonic() - started >= self._restart_after_s:
-                self.popen = self._spawn()
-        self._on_exit(reason)
+            self._lock.wait_for(lambda: self.popen is not None)
+
+    def _supervise(self) -> None:
+        """Start the recorder and wait for its exit, again and again: one thread for the planner's life, since
+        the child's PR_SET_PDEATHSIG fires when the *thread* that started it ends."""
+        while True:
+            with self._lock:
+                if self._closing:
+                    return
+                popen = subprocess.Popen(self._command, preexec_fn=_die_with_parent, env=os.environ.copy())
+                self.popen, self._wanted = popen, False
+                self._lock.notify_all()
+            started = time.monotonic()
+            returncode = popen.wait()
+            with self._lock:
+                if self._closing:
+                    return
+                self.last_exit = reason = f"the recorder ({self.node_name}) {exit_reason(returncode)}"
+            restart = time.monotonic() - started >= self._restart_after_s  # else it cannot even start: when needed
+            self._on_exit(reason, restart)
+            if not restart:
+                with self._lock:
+                    self._lock.wait_for(lambda: self._wanted or self._closing)
 
     def running(self) -> bool:
         """Whether the recorder's process is up (it may still be starting)."""
-        return self.popen.poll() is None
+        return self.popen is not None and self.popen.poll() is None
 
-    def ensure_running(self) -> None:
-        """Start the recorder again if it is down (a recorder that died soon after its start)."""
+    def ensure_running(self, timeout_s: float = 5.0) -> bool:
+        """Have the recorder started again if it is down (one that died soon after its start); whether it runs."""
         with self._lock:
-            if not self._closing and self.popen.poll() is not None:
-                self.popen = self._spawn()
+            if not self._closing and not self.running():
+                self._wanted = True
+                self._lock.notify_all()
+            return self._lock.wait_for(lambda: self.running() or self._closing, timeout=timeout_s) and self.running()
+
+    def wait_running(self, timeout_s: float) -> bool:
+        """Whether the recorder runs within ``timeout_s`` (restarted on its own after an exit), without asking."""
+        with self._lock:
+            return self._lock.wait_for(self.running, timeout=timeout_s)
 
     def close_all(self, timeout_s: float = 60.0) -> None:
         """Stop the recorder: it closes the bags still open and finishes the reports being drawn. SIGTERM, not
         SIGINT: a recorder still starting (no bag open yet) ends at once, without a KeyboardInterrupt traceback."""
         with self._lock:
             self._closing = True
-        if self.popen.poll() is None:
+            self._lock.notify_all()
+        if self.popen is not None and self.popen.poll() is None:
             self.popen.send_signal(signal.SIGTERM)
             try:
                 self.popen.wait(timeout=timeout_s)
