@@ -101,6 +101,7 @@ class _Recording:
     answered_at: float | None = None  # ... when its PlanResult arrived
     scene: PlanScene | None = None
     tumour: bytes | None = None  # the tumour cloud's CDR the plan planned with (its report's), if any
+    scene_handed: bool = False  # its scene inputs are the planner's (written at the start), not this recorder's
     result: PlanResult | None = None
     optimum: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns -> joint positions (n + m,) rad
     candidates: set[int] = field(default_factory=set)  # the candidate ids of the rollout results written
@@ -185,7 +186,8 @@ class RecorderNode(Node):
             exact = bytes(data)
             owner = string_after_header(exact) if topic in _PLAN_ID_AFTER_HEADER else None
         for plan_id in [p for p in self._plans if not owner or owner == p]:
-            self._write(plan_id, topic, exact, now)
+            if not (topic in _SCENES and self._plans[plan_id].scene_handed):  # (then the plan's own: at its start)
+                self._write(plan_id, topic, exact, now)
         recording = self._plans.get(owner) if owner else None
         if recording is None or topic == topics.WORKER_STATUS:  # heartbeats never stop: not plan traffic
             return
@@ -262,6 +264,7 @@ class RecorderNode(Node):
                 self._write(plan_id, topic, data, stamp)
         if plan_id in self._plans and scene is not None:
             self._plans[plan_id].tumour = scene.get(topics.SCENE_TUMOUR, (None, 0))[0]
+            self._plans[plan_id].scene_handed = True
         self.get_logger().info(f"plan {plan_id}: recording to {path}")
 
     def _scene_of(self, handed: dict[str, tuple[bytes, int]] | None) -> dict[str, tuple[bytes, int]]:
