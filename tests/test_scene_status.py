@@ -13,7 +13,7 @@ from incision_planner.ros.convert import array_to_cloud, array_to_pose_array
 from incision_planner.ros.recording.node import handed_scene
 from incision_planner.ros.recording.process import exit_reason
 from incision_planner.ros.scene_inputs import HeldInput, scene_status, serialized_input
-from incision_planner.ros.scene_status import input_key
+from incision_planner.ros.scene_status import input_key, input_size
 
 STAMP = Time(sec=1_767_225_600, nanosec=250)
 
@@ -67,3 +67,14 @@ def test_a_recorders_exit_in_words() -> None:
     assert exit_reason(-signal.SIGKILL) == "was killed by signal SIGKILL"
     assert exit_reason(3) == "exited with status 3"
     assert exit_reason(0) == "exited with status 0"
+
+
+def test_the_size_of_any_scene_input_is_its_points_or_its_first_list() -> None:
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from std_msgs.msg import Header
+
+    assert input_size(array_to_cloud(np.zeros((6, 3)), "base_link", STAMP, height=2)) == 6  # 2 rows of 3
+    assert input_size(array_to_pose_array(np.zeros((5, 7)), "base_link", STAMP)) == 5
+    # a message of another kind (the forbidden regions' names, a status list): its first list's entries
+    assert input_size(DiagnosticArray(status=[DiagnosticStatus(), DiagnosticStatus()])) == 2
+    assert input_size(Header()) == 0

@@ -5,7 +5,7 @@
 std_msgs/Header header                 # stamp: when published; frame_id: the frame every held topic shares ("" if none, or they differ)
 string[] topics                        # the scene topics held, as on the graph (/scene/forbidden, /or2/scene/path)
 string[] types                         # their message types (sensor_msgs/msg/PointCloud2, geometry_msgs/msg/PoseArray)
-uint32[] sizes                         # points of a cloud (width x height), poses of a pose array
+uint32[] sizes                         # points of a cloud (width x height), else entries of its first list (poses, names)
 uint64[] bytes                         # the serialized message's length (CDR, exact), bytes
 builtin_interfaces/Time[] stamps       # each message's header stamp
 string[] frame_ids                     # each message's header frame_id

@@ -14,7 +14,7 @@ from sensor_msgs.msg import PointCloud2
 
 from . import topics
 
-__all__ = ["InputKey", "SceneStatusWatch", "input_key"]
+__all__ = ["InputKey", "SceneStatusWatch", "input_key", "input_size"]
 
 
 class InputKey(NamedTuple):
@@ -31,10 +31,20 @@ def _ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def input_size(msg: Any) -> int:
+    """A scene message's size: the points of a cloud (width x height), else the length of its first list (the
+    poses of a pose array, the names of a list of names); 0 without one."""
+    if isinstance(msg, PointCloud2):
+        return int(msg.width * msg.height)
+    for name, kind in msg.get_fields_and_field_types().items():
+        if kind.startswith("sequence<"):
+            return len(getattr(msg, name))
+    return 0
+
+
 def input_key(msg: Any, data: bytes) -> InputKey:
-    """The key of scene message ``msg`` (a PointCloud2 or a PoseArray) whose exact CDR is ``data``."""
-    size = msg.width * msg.height if isinstance(msg, PointCloud2) else len(msg.poses)
-    return InputKey(int(size), len(data), _ns(msg.header.stamp), msg.header.frame_id)
+    """The key of scene message ``msg`` (any scene input: it has a header) whose exact CDR is ``data``."""
+    return InputKey(input_size(msg), len(data), _ns(msg.header.stamp), msg.header.frame_id)
 
 
 class SceneStatusWatch:
