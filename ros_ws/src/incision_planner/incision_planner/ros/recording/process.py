@@ -11,7 +11,9 @@ import os
 import signal
 import subprocess
 import sys
-from collections.abc import Sequence
+import threading
+import time
+from collections.abc import Callable, Sequence
 
 from ...bag.writer import UNBOUNDED, BagLimits
 from ..security import enclave_path
@@ -51,9 +53,23 @@ def inherited_remaps(argv: Sequence[str], planner_name: str) -> list[str]:
     return rules
 
 
+def exit_reason(returncode: int) -> str:
+    """A child's exit status in words: ``exited with status 1``, ``was killed by signal SIGKILL``."""
+    if returncode < 0:
+        try:
+            return f"was killed by signal {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"was killed by signal {-returncode}"
+    return f"exited with status {returncode}"
+
+
 class RecorderProcess:
     """The planner's recorder, a child process: stopped with the planner (SIGTERM, then SIGKILL), and killed by
     the kernel if the planner dies (PR_SET_PDEATHSIG), so a killed planner leaves a bag torn as it was.
+
+    Its exit is noticed at once (a thread of its own starts it and waits for it): ``on_exit(reason, restart)`` is
+    called, and a recorder that had run for ``restart_after_s`` is started again (``restart``); one that dies
+    sooner is left down until :meth:`ensure_running` asks for it (a recorded call).
 
     Parameters
     ----------
@@ -61,24 +77,77 @@ class RecorderProcess:
     namespace : the planner's namespace, the recorder's too.
     write_report : the recorder draws each plan's report.   limits : every bag's disk bounds.
     argv : the planner's command line, whose remapping rules the recorder takes over (:func:`inherited_remaps`).
+    on_exit : called (from that thread) with why the recorder ended and whether it is started again, when it ends
+        unasked.
     """
 
     def __init__(self, planner_name: str, write_report: bool, limits: BagLimits = UNBOUNDED, namespace: str = "/",
-                 argv: Sequence[str] = ()) -> None:
+                 argv: Sequence[str] = (), on_exit: Callable[[str, bool], None] = lambda reason, restart: None,
+                 restart_after_s: float = 2.0) -> None:
         self.node_name = f"{planner_name}_recorder"
         self.namespace = namespace
-        self.popen = subprocess.Popen(
-            [sys.executable, "-m", NODE_MODULE, "--ros-args", "-r", f"__node:={self.node_name}",
-             "-r", f"__ns:={namespace}", *inherited_remaps(argv, planner_name),
-             "-p", f"write_report:={'true' if write_report else 'false'}",
-             "-p", f"max_bag_bytes:={limits.max_bytes}", "-p", f"min_free_bytes:={limits.min_free_bytes}",
-             *_enclave_args(namespace)],
-            preexec_fn=_die_with_parent, env=os.environ.copy())
+        self._command = [
+            sys.executable, "-m", NODE_MODULE, "--ros-args", "-r", f"__node:={self.node_name}",
+            "-r", f"__ns:={namespace}", *inherited_remaps(argv, planner_name),
+            "-p", f"write_report:={'true' if write_report else 'false'}",
+            "-p", f"max_bag_bytes:={limits.max_bytes}", "-p", f"min_free_bytes:={limits.min_free_bytes}",
+            *_enclave_args(namespace)]
+        self._on_exit, self._restart_after_s = on_exit, restart_after_s
+        self._lock = threading.Condition()
+        self._closing = False
+        self._wanted = False  # a recorder that died soon after its start is wanted again (ensure_running)
+        self.last_exit = ""  # why the last recorder process ended ("" while none has)
+        self.popen: subprocess.Popen[bytes] | None = None
+        threading.Thread(target=self._supervise, name="recorder", daemon=True).start()
+        with self._lock:
+            self._lock.wait_for(lambda: self.popen is not None)
+
+    def _supervise(self) -> None:
+        """Start the recorder and wait for its exit, again and again: one thread for the planner's life, since
+        the child's PR_SET_PDEATHSIG fires when the *thread* that started it ends."""
+        while True:
+            with self._lock:
+                if self._closing:
+                    return
+                popen = subprocess.Popen(self._command, preexec_fn=_die_with_parent, env=os.environ.copy())
+                self.popen, self._wanted = popen, False
+                self._lock.notify_all()
+            started = time.monotonic()
+            returncode = popen.wait()
+            with self._lock:
+                if self._closing:
+                    return
+                self.last_exit = reason = f"the recorder ({self.node_name}) {exit_reason(returncode)}"
+            restart = time.monotonic() - started >= self._restart_after_s  # else it cannot even start: when needed
+            self._on_exit(reason, restart)
+            if not restart:
+                with self._lock:
+                    self._lock.wait_for(lambda: self._wanted or self._closing)
+
+    def running(self) -> bool:
+        """Whether the recorder's process is up (it may still be starting)."""
+        return self.popen is not None and self.popen.poll() is None
+
+    def ensure_running(self, timeout_s: float = 5.0) -> bool:
+        """Have the recorder started again if it is down (one that died soon after its start); whether it runs."""
+        with self._lock:
+            if not self._closing and not self.running():
+                self._wanted = True
+                self._lock.notify_all()
+            return self._lock.wait_for(lambda: self.running() or self._closing, timeout=timeout_s) and self.running()
+
+    def wait_running(self, timeout_s: float) -> bool:
+        """Whether the recorder runs within ``timeout_s`` (restarted on its own after an exit), without asking."""
+        with self._lock:
+            return self._lock.wait_for(self.running, timeout=timeout_s)
 
     def close_all(self, timeout_s: float = 60.0) -> None:
         """Stop the recorder: it closes the bags still open and finishes the reports being drawn. SIGTERM, not
         SIGINT: a recorder still starting (no bag open yet) ends at once, without a KeyboardInterrupt traceback."""
-        if self.popen.poll() is None:
+        with self._lock:
+            self._closing = True
+            self._lock.notify_all()
+        if self.popen is not None and self.popen.poll() is None:
             self.popen.send_signal(signal.SIGTERM)
             try:
                 self.popen.wait(timeout=timeout_s)
