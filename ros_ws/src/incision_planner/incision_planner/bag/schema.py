@@ -4,7 +4,9 @@ rosbag2 (``rosbag2_storage_mcap``) stores per type a schema whose text is the ty
 by every dependency, recursively, each introduced by a line of 80 ``=`` and then ``MSG: pkg/Type``. The
 files are found as ``<prefix>/share/<pkg>/msg/<Type>.msg`` for each prefix of ``AMENT_PREFIX_PATH``; the
 ``RIHS01_...`` type hash is in the ``<Type>.json`` beside it. When only an ``.idl`` exists, the IDL layout
-(``ros2idl``, ``IDL: pkg/msg/Type`` headers) is used instead, as rosbag2 does.
+(``ros2idl``, ``IDL: pkg/msg/Type`` headers) is used instead, as rosbag2 does. A type a bag needs whose package
+is not installed (:data:`BUILTIN_DEFINITIONS`: ``tf2_msgs/msg/TFMessage``) takes its ``.msg`` text and hash from
+here; an installed package wins.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 from .errors import TypeNotFoundError
 
 __all__ = [
+    "BUILTIN_DEFINITIONS",
     "MessageSchema",
     "find_interface_file",
     "message_schema",
@@ -36,6 +39,16 @@ _PRIMITIVES = frozenset(
         "int32", "uint32", "int64", "uint64", "string", "wstring",
     }
 )
+#: Definitions (.msg text, RIHS01 type hash) of the types a plan bag holds whose packages may be absent: Jazzy's
+#: tf2_msgs/msg/TFMessage.msg, and the hash rosidl computes for it (tests/test_bag_tf.py checks it against an
+#: independent implementation). Their dependencies come from the ament index as usual.
+BUILTIN_DEFINITIONS: dict[str, tuple[str, str]] = {
+    "tf2_msgs/msg/TFMessage": (
+        "geometry_msgs/TransformStamped[] transforms\n",
+        "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087",
+    ),
+}
+
 _TYPE_NAME = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:(msg|srv|action)/)?([A-Za-z][A-Za-z0-9_]*)$")
 _IDL_INCLUDE = re.compile(r'^#include\s+[<"]([A-Za-z0-9_/]+)\.idl[>"]', re.MULTILINE)
 
@@ -122,7 +135,8 @@ def type_hash(type_name: str) -> str:
     canonical = normalize_type_name(type_name)
     path = find_interface_file(canonical, ".json")
     if path is None:
-        return ""
+        builtin = BUILTIN_DEFINITIONS.get(canonical)
+        return builtin[1] if builtin and find_interface_file(canonical, ".msg") is None else ""
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
@@ -173,9 +187,13 @@ def _full_text(root: str, suffix: str, kind: str, missing: str, dependencies: Ca
         if depth > 50:
             raise TypeNotFoundError(f"dependency recursion too deep resolving {root}")
         path = find_interface_file(type_name, suffix)
-        if path is None:
+        builtin = BUILTIN_DEFINITIONS.get(normalize_type_name(type_name)) if suffix == ".msg" else None
+        if path is not None:
+            text = _read(path)
+        elif builtin is not None:
+            text = builtin[0]
+        else:
             raise _not_found(type_name, missing)
-        text = _read(path)
         result = text
         for dep in dependencies(text, type_name):
             if dep not in seen:
@@ -199,7 +217,7 @@ def _idl_full_text(root: str) -> str:
 @lru_cache(maxsize=256)
 def _cached_schema(canonical: str, prefixes: str) -> MessageSchema:  # prefixes: cache key only
     del prefixes
-    if find_interface_file(canonical, ".msg") is not None:
+    if find_interface_file(canonical, ".msg") is not None or canonical in BUILTIN_DEFINITIONS:
         encoding, text = "ros2msg", _msg_full_text(canonical)
     elif find_interface_file(canonical, ".idl") is not None:
         encoding, text = "ros2idl", _idl_full_text(canonical)
