@@ -53,6 +53,8 @@ IMPORTS: dict[str, str] = {
 # Runtime dependencies that are not imports: key -> what needs it.
 RESOURCES: dict[str, str] = {
     "python3-example-robot-data-pip": "the Panda URDF, found on sys.path by core/robots.py",
+    # bag/schema.py carries TFMessage's definition for the bags' /tf when the package is absent (no wheel)
+    "tf2_msgs": "the tf2_msgs/msg/TFMessage type of a plan bag's /tf and /tf_static (ros2 bag play, RViz)",
 }
 
 # Runtime requirements of requirements/runtime.txt (pip distribution names, PEP 503-normalised) -> the

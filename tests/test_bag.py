@@ -823,6 +823,8 @@ def test_plan_bags_keep_the_scene_inputs_under_their_own_names() -> None:
             name = topics.bag_topic(topic.name, namespace)
             if topic.name in inputs:
                 assert name == f"{prefix}/incision_planner/input/{topic.name}"
+            elif topic.name.startswith("/"):  # ROS's own absolute names (/tf): the same in every namespace
+                assert name == topic.name
             else:
                 assert name == f"{prefix}/{topic.name}"
             assert topics.scene_input_of(name) == (topic.name if topic.name in inputs else None)
@@ -835,7 +837,9 @@ def test_plan_bags_keep_the_scene_inputs_under_their_own_names() -> None:
     # in the root namespace, the names of before namespaces (old bags replay unchanged)
     assert topics.bag_topic(topics.SCENE_PATH) == "/incision_planner/input/scene/path"
     assert topics.bag_topic(topics.ROBOT_DESCRIPTION) == "/robot_description"
-    assert topics.relative_of("/tf") is None and topics.qualified("/tf", "/or2") == "/tf"
+    # an absolute row (a plan bag's /tf) is itself in every namespace; a name of no row is None
+    assert topics.relative_of("/tf") == "/tf" and topics.qualified("/tf", "/or2") == "/tf"
+    assert topics.relative_of("/rosout") is None and topics.relative_of("/or2/tf") is None
     assert parse_args(["bag", "--scene"]).scene and parse_args(["bag"]).scene is False
     with pytest.raises(SystemExit):
         parse_args(["bag", "--scene", "--topics", "/scene/path"])

@@ -199,7 +199,13 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
     optimum, best = results_by_job[60], results_by_job[response.optimal_candidate_id]
     assert (optimum.candidate_id, optimum.worker) == (response.optimal_candidate_id, best.worker)
     assert optimum.elapsed_s == best.elapsed_s and list(optimum.set_values) == list(best.set_values)
-    assert trajectories["optimum"] == trajectories[f"{response.plan_id}/candidate_{response.optimal_candidate_id}"]
+    # the optimum's rows again (positions and simulated times), in the slot after the last candidate's
+    best_rows = trajectories[f"{response.plan_id}/candidate_{response.optimal_candidate_id}"]
+    assert [q for _, q in trajectories["optimum"]] == [q for _, q in best_rows]
+    assert [t - trajectories["optimum"][0][0] for t, _ in trajectories["optimum"]] == [
+        t - best_rows[0][0] for t, _ in best_rows]
+    slot = STEPS * round(DT * 1e9)
+    assert trajectories["optimum"][0][0] - best_rows[0][0] == (60 - response.optimal_candidate_id) * slot
     # the scorer's last markers: a sphere at every candidate, the optimum cyan, the excluded ones red
     spheres = {m.id: m for m in last_markers.markers if m.ns == f"candidates/{response.plan_id}"}
     assert sorted(spheres) == list(range(60))
@@ -239,6 +245,77 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
         assert per_topic.get(name, 0) == entry["message_count"] == counts.get(name, 0)
 
 
+def test_the_bag_animates_the_arm_as_the_workers_computed_it(first_graph, first_answer) -> None:
+    """Issue 23: each rollout's JointState rows in the bag are what its worker sent the recorder (counts, names,
+    values bit-equal), the bag's /tf is pinocchio's forward kinematics of the bag's own URDF at each JointState's
+    stamp (to 1e-9 m), and no frame's stamps or log times go backwards."""
+    import pinocchio as pin
+    from incision_msgs_py.msg import RolloutTrajectory
+
+    response, _ = first_answer
+    _, client = first_graph
+    sent: dict[str, RolloutTrajectory] = {}  # the workers' latched history: the plan's 61 trajectories
+    client.node.create_subscription(RolloutTrajectory, topics.ROLLOUT_TRAJECTORIES,
+                                    lambda m: sent.setdefault(m.header.frame_id, m), topics.TRAJECTORIES_QOS)
+    assert client.spin_until(lambda: sum(f.startswith(response.plan_id + "/") for f in sent) == 61, 60.0)
+    states: dict[str, list] = {}  # frame -> [(stamp, log time, names, positions)]
+    tf_at: dict[int, list] = {}  # stamp -> transforms
+    tf_log: list[tuple[int, int]] = []  # (stamp, log time) of every /tf message
+    statics, urdf = [], ""
+    with AnyReader([Path(response.bag_path)]) as reader:
+        for connection, log_time, raw in reader.messages():
+            if connection.topic in (topics.bag_topic(topics.ROLLOUT_JOINT_STATES),
+                                    topics.bag_topic(topics.OPTIMAL_JOINT_STATES)):
+                msg = reader.deserialize(raw, connection.msgtype)
+                states.setdefault(msg.header.frame_id, []).append(
+                    (stamp_ns(msg), log_time, list(msg.name), np.array(msg.position)))
+            elif connection.topic in (topics.TF, topics.TF_STATIC):
+                msg = reader.deserialize(raw, connection.msgtype)
+                assert connection.msgtype == "tf2_msgs/msg/TFMessage"
+                if connection.topic == topics.TF_STATIC:
+                    statics += list(msg.transforms)
+                    continue
+                (stamp,) = {stamp_ns(t) for t in msg.transforms}
+                tf_at.setdefault(stamp, []).append(list(msg.transforms))
+                tf_log.append((stamp, log_time))
+            elif connection.topic == topics.bag_topic(topics.ROBOT_DESCRIPTION):
+                urdf = reader.deserialize(raw, connection.msgtype).data
+    assert set(states) == {f for f, m in sent.items() if len(m.stamps_ns)}
+    for frame, trajectory in sent.items():
+        if not frame.startswith(response.plan_id + "/"):
+            continue
+        rows = states.get(frame, [])
+        q = np.asarray(trajectory.positions, dtype=float).reshape(len(trajectory.stamps_ns), -1)
+        assert len(rows) == len(q), frame
+        assert all(names == list(trajectory.joint_names) for _, _, names, _ in rows), frame
+        assert np.array_equal(np.array([p for *_, p in rows]).reshape(q.shape), q), frame
+        stamps, logs = [r[0] for r in rows], [r[1] for r in rows]
+        assert stamps == logs and all(np.diff(stamps) > 0), frame  # stamped and logged alike, never backwards
+    assert len(statics) == 1 and statics[0].child_frame_id == "tool_tip"
+    assert [s for s, _ in tf_log] == [t for _, t in tf_log] and all(np.diff([s for s, _ in tf_log]) > 0)
+    model = pin.buildModelFromXML(urdf)
+    data = model.createData()
+    checked = 0
+    for rows in states.values():
+        for stamp, _, _, position in rows:
+            (transforms,) = tf_at[stamp]  # one /tf per JointState, at its stamp
+            edges = {t.child_frame_id: t for t in transforms + statics}
+            pin.forwardKinematics(model, data, position)
+            pin.updateFramePlacements(model, data)
+            for link in edges:
+                placement, at = pin.SE3.Identity(), link
+                while at != "base_link":
+                    t = edges[at]
+                    r, v = t.transform.rotation, t.transform.translation
+                    placement = pin.SE3(pin.Quaternion(r.w, r.x, r.y, r.z).matrix(), np.array([v.x, v.y, v.z])) \
+                        * placement
+                    at = t.header.frame_id
+                want = data.oMf[model.getFrameId(link)].translation
+                np.testing.assert_allclose(placement.translation, want, rtol=0, atol=1e-9)
+            checked += 1
+    assert checked == sum(len(rows) for rows in states.values()) == len(tf_log)
+
+
 def stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
@@ -276,7 +353,7 @@ def test_a_later_recorded_plan_holds_every_state_and_exact_messages(first_graph,
     assert response.success, response.message
     closed = client.wait_for_recording(response.plan_id)
     assert closed.bag_complete, closed.message
-    types = {topics.bag_topic(t.name): t.type for t in topics.RECORDED}
+    types = {topics.bag_topic(t.name): t.type for t in topics.RECORDED}  # /tf: a type name (no tf2_msgs here)
     trimmed = {topics.bag_topic(t) for t in (topics.ROLLOUT_JOINT_STATES, topics.OPTIMAL_JOINT_STATES,
                                              topics.PLAN_SCENE, topics.PLAN_RESULT, topics.ROBOT_DESCRIPTION)} | {
         topics.bag_topic(t.name) for t in topics.SCENE_INPUTS}
@@ -284,8 +361,10 @@ def test_a_later_recorded_plan_holds_every_state_and_exact_messages(first_graph,
     results = {}
     with AnyReader([Path(response.bag_path)]) as reader:
         for connection, _, raw in reader.messages():
-            msg = deserialize_message(raw, types[connection.topic])
             reader.deserialize(raw, connection.msgtype)  # rosbags' size check: at most 3 bytes past the message
+            if isinstance(types[connection.topic], str):  # /tf: its exact CDR is tests/test_bag_tf.py's
+                continue
+            msg = deserialize_message(raw, types[connection.topic])
             # The bytes outside the padding are those of a fresh serialization of the same message.
             exact = serialize_exact(msg)
             assert exact_cdr(msg, raw) == exact, connection.topic

@@ -128,7 +128,7 @@ def test_no_name_of_one_graph_is_on_the_other(graphs: dict[str, Graph], answers)
     ours |= {topics.qualified(s.name) for s in topics.SERVICES}
     for ns in NAMESPACES:
         # the graph's topics, each under its namespace
-        assert {topics.qualified(t.name, ns) for t in topics.TOPICS} <= names
+        assert {topics.qualified(t.name, ns) for t in topics.TOPICS if t.name not in topics.BAG_ONLY} <= names
         assert topics.qualified(topics.SERVICE, ns) in services
         assert f"{ns}/planner_recorder/record" in services
     assert not ours & (names | services), "a graph name in the root namespace"

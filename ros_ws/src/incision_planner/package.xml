@@ -19,6 +19,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <!-- a plan bag's /tf and /tf_static (bag/schema.py carries the type's definition where it is absent) -->
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>rosidl_parser</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>

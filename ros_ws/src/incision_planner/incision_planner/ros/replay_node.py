@@ -28,7 +28,7 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
-from ..bag.errors import BagError
+from ..bag.errors import BagError, TypeNotFoundError
 from ..bag.reader import bag_info, message_class
 from ..bag.replay import replay_qos, timeline
 from ..bag.writer import TopicRecord
@@ -110,10 +110,17 @@ class BagReplayer(Node):
         if not self.topics:
             raise BagError(f"bag {options.bag} has no messages on the requested topics")
         self.publishers_by_topic: dict[str, Publisher] = {}  # by the bag's topic name
-        for name, topic in self.topics.items():
-            cls = message_class(topic.type_name)
+        for name, topic in list(self.topics.items()):
+            try:
+                cls = message_class(topic.type_name)
+            except TypeNotFoundError as error:  # a plan bag's /tf where tf2_msgs is not installed: the rest plays
+                self.get_logger().warning(f"{name} not played: {error}")
+                del self.topics[name]
+                continue
             live = (scene_input_of(name) if options.scene else relative_of(name)) or name  # see the docstring
             self.publishers_by_topic[name] = self.create_publisher(cls, live, qos_profile_for(topic))
+        if not self.topics:
+            raise BagError(f"bag {options.bag}: no requested topic's message type is installed")
         self.published = 0
 
     # ------------------------------------------------------------------

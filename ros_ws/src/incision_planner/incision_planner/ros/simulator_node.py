@@ -1,7 +1,8 @@
 """Simulator worker: runs the core rollout for each job addressed to it (run several of them).
 
-For each job: the rollout (fast engine by default), its decimated joint trajectory as ``sensor_msgs/JointState``
-and the candidate's metric sets as ``RolloutResult``. A ``publish_optimum`` job publishes the trajectory as the
+For each job: the rollout (fast engine by default), its decimated joint trajectory (to viewers as
+``sensor_msgs/JointState``, to a recorded plan's recorder as one ``RolloutTrajectory``) and the candidate's metric
+sets as ``RolloutResult``. A ``publish_optimum`` job publishes the trajectory as the
 plan's optimum, with the tool's trace as markers, from the rollout it kept (the last ``_KEPT_ROLLOUTS`` feasible
 ones) or run again. Heartbeats name the planner session it serves; only that session's plans in flight are run, so
 a replayed plan bag makes no worker simulate. Rollouts run on a plain thread, so the executor keeps serving.
@@ -9,6 +10,7 @@ a replayed plan bag makes no worker simulate. Rollouts run on a plain thread, so
 
 from __future__ import annotations
 
+import array
 import math
 import queue
 import threading
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from incision_msgs_py.msg import PlannerSession, PlanScene, RolloutJob, RolloutResult, WorkerStatus
+from incision_msgs_py.msg import PlannerSession, PlanScene, RolloutJob, RolloutResult, RolloutTrajectory, WorkerStatus
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from sensor_msgs.msg import JointState
@@ -122,6 +124,8 @@ class SimulatorNode(Node):
         self._optimal_joints = self.create_publisher(JointState, topics.OPTIMAL_JOINT_STATES,
                                                      topics.JOINT_STATES_QOS)
         self._trace_markers = self.create_publisher(MarkerArray, topics.TRACE_MARKERS, topics.LATCHED)
+        self._trajectories = self.create_publisher(RolloutTrajectory, topics.ROLLOUT_TRAJECTORIES,
+                                                   topics.TRAJECTORIES_QOS)
         self._status = self.create_publisher(WorkerStatus, topics.WORKER_STATUS, topics.HEARTBEAT)
         self.create_subscription(PlanScene, topics.PLAN_SCENE, self._on_plan_scene, topics.PLAN_SCENE_QOS)
         self.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
@@ -279,23 +283,27 @@ class SimulatorNode(Node):
 
     def _publish_outputs(self, job: RolloutJob, entry: _PlanEntry, point: np.ndarray,
                          result: model.RolloutResult) -> None:
-        """The rollout's joint trajectory (the optimum's with its trace markers, a candidate's to its readers)."""
+        """The rollout's joint trajectory: the optimum's with its trace markers, a candidate's to its viewers, and
+        either, for a recorded plan, to the recorder as one message (it expands it into the bag)."""
         names = entry.chain.joint_names
-        if job.publish_optimum:  # for RViz / Foxglove (with /robot_description) and the plan's report
-            self._publish_trajectory(self._optimal_joints, f"{job.plan_id}/optimum", names, result.times,
-                                     result.joint_positions)
+        frame = f"{job.plan_id}/optimum" if job.publish_optimum else f"{job.plan_id}/candidate_{job.candidate_id}"
+        if job.publish_optimum:  # for RViz / Foxglove (with /robot_description)
+            self._publish_trajectory(self._optimal_joints, frame, names, result.times, result.joint_positions)
             if len(result.joint_positions):
                 self._trace_markers.publish(trace_markers(entry.frame_id, entry.chain, result.joint_positions,
                                                           point))
-        elif self.config.publish_joint_states and not (job.perturbed or job.at_base) \
-                and (entry.recorded or self._joints.get_subscription_count() > 0):
-            # Not a study job's: a draw moves the anatomy, never the robot, so its joint states are the
-            # nominal candidate's again; a study's bag holds every job's result, not B x K trajectories.
-            # Only to a reader (a viewer) or for a recorded plan: ~30k states a plan cost CPU to publish and
-            # to take. A recorded plan's always: this writer may match the recorder's reader only after its
-            # first rollouts (discovery is not symmetric), and the latched history hands them over then.
-            self._publish_trajectory(self._joints, f"{job.plan_id}/candidate_{job.candidate_id}", names,
-                                     result.times, result.joint_positions)
+        elif not self.config.publish_joint_states or job.perturbed or job.at_base:
+            # A draw moves the anatomy, never the robot, so its joint states are the nominal candidate's again;
+            # a study's bag holds every job's result, not B x K trajectories.
+            return
+        elif self._joints.get_subscription_count() > 0:  # only to a viewer: ~30k states a plan cost CPU
+            self._publish_trajectory(self._joints, frame, names, result.times, result.joint_positions)
+        if entry.recorded:
+            # One message per rollout (latched history: this writer may match the recorder's reader only after
+            # its first rollouts); the recorder writes the bag's JointState rows and /tf from it.
+            self._trajectories.publish(trajectory_msg(job, frame, names, result.times, result.joint_positions,
+                                                      entry.settings.steps * entry.settings.dt,
+                                                      self.get_clock().now().to_msg()))
 
     @staticmethod
     def _publish_trajectory(publisher: Publisher, frame: str, names: list[str], times: np.ndarray,
@@ -304,8 +312,7 @@ class SimulatorNode(Node):
         (K, n + m) rad; the frame names the plan and the candidate (``<plan_id>/candidate_<k>``) or the
         optimum (``<plan_id>/optimum``). Published serialized (the CDR built with numpy), ten times cheaper
         than rclpy's conversion of message objects (doc/design.md, Measurements)."""
-        stamps_ns = np.round(np.asarray(times, dtype=float) * 1e9).astype(np.int64)
-        for data in joint_state_cdrs(frame, names, stamps_ns, joints):
+        for data in joint_state_cdrs(frame, names, stamps_ns(times), joints):
             publisher.publish(data)
 
     def stop(self) -> None:
@@ -317,6 +324,23 @@ class SimulatorNode(Node):
                 break
         self._jobs.put(None)
         self._thread.join(timeout=60.0)
+
+
+def stamps_ns(times: np.ndarray) -> np.ndarray:
+    """A trajectory's times (K,) s as the integer ns (K,) of its stamps."""
+    return np.round(np.asarray(times, dtype=float) * 1e9).astype(np.int64)
+
+
+def trajectory_msg(job: RolloutJob, frame: str, names: list[str], times: np.ndarray, joints: np.ndarray,
+                   duration_s: float, stamp: Any) -> RolloutTrajectory:
+    """A rollout's trajectory as one RolloutTrajectory: times (K,) s, joints (K, len(names)) rad, flattened row by
+    row (the arrays go in as ``array.array``: no per-element conversion); duration_s: steps x dt, s."""
+    msg = RolloutTrajectory(plan_id=job.plan_id, candidate_id=job.candidate_id, optimum=job.publish_optimum,
+                            duration_s=float(duration_s), joint_names=list(names))
+    msg.header.stamp, msg.header.frame_id = stamp, frame
+    msg.stamps_ns = array.array("q", stamps_ns(times).tobytes())
+    msg.positions = array.array("d", np.ascontiguousarray(joints, dtype=float).reshape(-1).tobytes())
+    return msg
 
 
 def main(args: list[str] | None = None) -> None:

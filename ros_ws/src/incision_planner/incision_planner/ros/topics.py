@@ -23,6 +23,7 @@ from incision_msgs_py.msg import (
     RecordingStatus,
     RolloutJob,
     RolloutResult,
+    RolloutTrajectory,
     WorkerStatus,
 )
 from incision_msgs_py.srv import PlanIncision, RecordPlan
@@ -53,6 +54,17 @@ ROBOT_DESCRIPTION = "robot_description"  # std_msgs/String (latched): URDF of ro
 SCENE_MARKERS = "incision_planner/scene_markers"  # visualization_msgs/MarkerArray (latched)
 TRACE_MARKERS = "incision_planner/trace_markers"  # visualization_msgs/MarkerArray (latched): optimum's trace
 OPTIMAL_JOINT_STATES = "incision_planner/optimal_joint_states"  # sensor_msgs/JointState: optimum's rollout
+# A recorded plan's rollouts, one message each (worker -> recorder), which the recorder expands into the bag's
+# two JointState streams and its /tf.
+ROLLOUT_TRAJECTORIES = "incision_planner/rollout_trajectories"  # incision_msgs_py/RolloutTrajectory
+
+# The robot's transforms in a plan's bag (ROS's own topics, absolute): written by the recorder from the
+# trajectories (the arm's links per row of the JointState streams; the fixed links once), played by
+# `ros2 bag play` or the viewing launch file to RViz / Foxglove. tf2_msgs has no wheel here: the row names its
+# type, and bag/schema.py carries its definition.
+TF = "/tf"
+TF_STATIC = "/tf_static"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 
 # The nodes' health (diagnostic_msgs/DiagnosticArray, 1 Hz): ROS's own topic, absolute whatever the namespace.
 DIAGNOSTICS = "/diagnostics"
@@ -100,6 +112,11 @@ RESULTS_QOS = _reliable(256, latched=True)
 # 5k/s), and a state overwritten before it is acknowledged is lost to it.
 JOINT_STATES_QOS = _reliable(50000, latched=True)
 HEARTBEAT = _reliable(10, latched=False)
+# A rollout's trajectory: one message per rollout (~40 kB for 500 rows), latched history for the recorder, which
+# may match a worker late; as deep as the results, which it follows.
+TRAJECTORIES_QOS = RESULTS_QOS
+# tf2's own profiles: /tf reliable, volatile, depth 100; /tf_static latched.
+TF_QOS = _reliable(100, latched=False)
 
 # The roles of the graph's processes: who publishes and who subscribes each row (the SROS2 permissions of
 # ros/security.py are generated from these columns). The recorder subscribes to every recorded row besides.
@@ -115,18 +132,22 @@ ROLES = (PLANNER, SIMULATOR, SCORER, CLIENT, VIEWER, RECORDER)
 class Topic(NamedTuple):
     """One row of the topic table.
 
-    name : the topic.  type : its message class.  qos : the profile its publishers offer.
+    name : the topic.  type : its message class (or, for a type without a Python package here, its name
+        ``pkg/msg/Type``: :func:`type_name`).  qos : the profile its publishers offer.
     scene_input : a scene topic the planning station publishes and the planner reads.
     stream : a high-rate stream (the recorder subscribes to it only while a plan is being recorded).
     publishers, subscribers : the roles (:data:`ROLES`) whose nodes publish / subscribe to it.
     view : what a viewer plays from a plan's bag (RViz, Foxglove): read by no node of the graph but as the
         plan's own output, so playing these into a live graph changes no plan (:data:`VIEW_TOPICS`).
     recorded : in a plan's bag (every row but the graph's control topics: the planner session, which no bag
-        may replay, and the recorder's own status, published once the bag is closed).
+        may replay, and the recorder's own status, published once the bag is closed; and the trajectories,
+        which the bag holds expanded).
+    expanded : in a plan's bag, written by the recorder from the workers' trajectories
+        (:data:`ROLLOUT_TRAJECTORIES`) rather than as received: it does not subscribe to these.
     """
 
     name: str
-    type: type
+    type: type | str
     qos: QoSProfile
     scene_input: bool = False
     stream: bool = False
@@ -134,6 +155,7 @@ class Topic(NamedTuple):
     subscribers: tuple[str, ...] = ()
     view: bool = False
     recorded: bool = True
+    expanded: bool = False
 
 
 class Service(NamedTuple):
@@ -159,7 +181,7 @@ TOPICS: tuple[Topic, ...] = (
     # The planner re-sends results the scorer is missing.
     Topic(RESULTS, RolloutResult, RESULTS_QOS, publishers=(SIMULATOR, PLANNER), subscribers=(PLANNER, SCORER)),
     Topic(ROLLOUT_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True, publishers=(SIMULATOR,),
-          subscribers=(VIEWER,), view=True),
+          subscribers=(VIEWER,), view=True, expanded=True),
     Topic(WORKER_STATUS, WorkerStatus, HEARTBEAT, publishers=(SIMULATOR,), subscribers=(PLANNER,)),
     Topic(SCORES, PlanScores, PLAN_SCENE_QOS, publishers=(SCORER,), subscribers=(PLANNER, VIEWER)),
     Topic(MARKERS, MarkerArray, LATCHED, publishers=(SCORER,), subscribers=(VIEWER,), view=True),
@@ -169,7 +191,13 @@ TOPICS: tuple[Topic, ...] = (
     Topic(SCENE_MARKERS, MarkerArray, LATCHED, publishers=(PLANNER,), subscribers=(VIEWER,), view=True),
     Topic(TRACE_MARKERS, MarkerArray, LATCHED, publishers=(SIMULATOR,), subscribers=(VIEWER,), view=True),
     Topic(OPTIMAL_JOINT_STATES, JointState, JOINT_STATES_QOS, stream=True, publishers=(SIMULATOR,),
-          subscribers=(VIEWER,), view=True),
+          subscribers=(VIEWER,), view=True, expanded=True),
+    # Played from a plan's bag (the planning station's player) to the viewers; on the live graph nobody publishes
+    # them (no second publisher of a played bag's /tf).
+    Topic(TF, TF_MESSAGE, TF_QOS, publishers=(CLIENT,), subscribers=(VIEWER,), view=True, expanded=True),
+    Topic(TF_STATIC, TF_MESSAGE, LATCHED, publishers=(CLIENT,), subscribers=(VIEWER,), view=True, expanded=True),
+    Topic(ROLLOUT_TRAJECTORIES, RolloutTrajectory, TRAJECTORIES_QOS, stream=True, publishers=(SIMULATOR,),
+          subscribers=(RECORDER,), recorded=False),
     # Control topics, never recorded.
     Topic(PLANNER_SESSION, PlannerSession, LATCHED, publishers=(PLANNER,), subscribers=(SIMULATOR, SCORER),
           recorded=False),
@@ -179,6 +207,8 @@ TOPICS: tuple[Topic, ...] = (
           recorded=False),
 )
 SCENE_INPUTS: tuple[Topic, ...] = tuple(t for t in TOPICS if t.scene_input)
+# Rows no node of the live graph publishes or reads: a plan bag's transforms, played to viewers.
+BAG_ONLY: frozenset[str] = frozenset({TF, TF_STATIC})
 
 # In a plan's bag the scene inputs are kept under this prefix (``/incision_planner/input/scene/forbidden`` in the
 # root namespace, ``/or2/incision_planner/input/scene/forbidden`` in ``/or2``): the bag still holds the scene
@@ -186,6 +216,14 @@ SCENE_INPUTS: tuple[Topic, ...] = tuple(t for t in TOPICS if t.scene_input)
 # ``replay BAG --scene`` (or ``ros2 bag play --remap``) publishes them under their names.
 RECORDED_INPUT_PREFIX = "incision_planner/input"
 _SCENE_INPUT_NAMES = frozenset(t.name for t in SCENE_INPUTS)
+
+
+def type_name(row: Topic) -> str:
+    """``pkg/msg/Type`` of a row's type (its class, or the name it gives)."""
+    if isinstance(row.type, str):
+        return row.type
+    module = row.type.__module__.split(".")
+    return f"{module[0]}/{module[1]}/{row.type.__name__}"
 
 
 def qualified(name: str, namespace: str = "/") -> str:
@@ -207,10 +245,14 @@ def bag_topic(name: str, namespace: str = "/") -> str:
 
 def relative_of(bag_name: str) -> str | None:
     """The relative name (:func:`recorded_name` of a row, or a scene input) that a bag's topic carries, whatever
-    namespace the bag was recorded in (``/or2/incision_planner/jobs`` -> ``incision_planner/jobs``), or None for
-    a topic not of this table. The longest name the bag's topic ends with wins (the recorded inputs)."""
+    namespace the bag was recorded in (``/or2/incision_planner/jobs`` -> ``incision_planner/jobs``; an absolute row
+    as it is: ``/tf``), or None for a topic not of this table. The longest name the bag's topic ends with wins
+    (the recorded inputs)."""
     for name in _KNOWN_RELATIVE:
-        if bag_name == f"/{name}" or bag_name.endswith(f"/{name}"):
+        if name.startswith("/"):  # an absolute row (/tf): the same name in every namespace
+            if bag_name == name:
+                return name
+        elif bag_name == f"/{name}" or bag_name.endswith(f"/{name}"):
             return name
     return None
 

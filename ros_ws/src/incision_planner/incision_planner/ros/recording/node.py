@@ -5,9 +5,10 @@ caller once the plan is scored; the recorder drains the plan's traffic, closes t
 every candidate's rollout result are in and the plan has been quiet for ``quiet_s`` (else cut short
 ``result_wait_s`` after the PlanResult), then writes the report, and says so on :data:`topics.RECORDING`.
 Messages are written as they travelled (raw subscriptions), under their names on the graph (``/or2/...`` in
-namespace ``/or2``); the JointState streams, the plan scene and the result cut to their exact CDR length. The
-latest message of each latched scene topic is kept; the streams and the volatile topics are subscribed only while
-a bag is open. Why each of these: ``doc/design.md`` (The recorder).
+namespace ``/or2``); the plan scene and the result cut to their exact CDR length. The workers' trajectories (one
+message per rollout) are expanded here into the JointState streams and ``/tf`` (:mod:`.expand`). The latest
+message of each latched scene topic is kept; the streams and the volatile topics are subscribed only while a bag
+is open. Why each of these: ``doc/design.md`` (The recorder).
 """
 
 from __future__ import annotations
@@ -24,38 +25,42 @@ from incision_msgs_py.srv import RecordPlan
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState, PointCloud2
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
 
 from ...bag.cdr import (
     exact_cdr,
-    exact_joint_state,
     serialize_exact,
     starts_with_header_and_string,
     string_after_header,
     trim_cdr,
 )
-from ...bag.errors import BagError
-from ...bag.writer import BagLimits, BagWriter, message_type_name
+from ...bag.errors import BagError, CdrError
+from ...bag.writer import BagLimits, BagWriter
 from ...planning.parameters import param
 from .. import topics
 from ..convert import cloud_to_array
 from ..messages import plan_scene_to_core, weights_from_msg
 from ..params import declare_parameters
 from ..runtime import spin_node
+from .expand import PlanTimeline, TrajectoryExpander
 from .report import Trajectory, write_plan_report
 
 # Everything a plan's bag holds: the topic table.
 RECORDED = topics.RECORDED
-# High-rate streams: their owner is read from the bytes (no deserializing).
-_JOINT_STATE_STREAMS = {t.name for t in RECORDED if t.stream and t.type is JointState}
-# Subscribed only while a bag is open (see the module's docstring): the JointState streams, and every volatile
+# What the recorder subscribes to: the recorded rows it writes as received, and the trajectories it expands into
+# the others.
+_SUBSCRIBED = tuple(t for t in RECORDED if not t.expanded) + tuple(
+    t for t in topics.TOPICS if t.name == topics.ROLLOUT_TRAJECTORIES)
+# Subscribed only while a bag is open (see the module's docstring): the trajectories, and every volatile
 # topic (jobs, progress, heartbeats), whose messages before a bag opens no bag could hold anyway.
-_WHILE_RECORDING = {t.name for t in RECORDED if t.stream or t.qos.durability == DurabilityPolicy.VOLATILE}
+_WHILE_RECORDING = {t.name for t in _SUBSCRIBED if t.stream or t.qos.durability == DurabilityPolicy.VOLATILE}
 # State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
 _LATCHED_TOPICS = {t.name for t in RECORDED if t.qos.durability == topics.LATCHED.durability and t.qos.depth <= 16}
 _SCENE_AND_ROBOT = {t.name for t in topics.SCENE_INPUTS} | {topics.ROBOT_DESCRIPTION}  # a bag starts with them
 # Topics whose messages name their plan in a ``plan_id`` right after the header (read from the bytes).
-_PLAN_ID_AFTER_HEADER = {t.name for t in RECORDED if starts_with_header_and_string(t.type, "plan_id")}
+_PLAN_ID_AFTER_HEADER = {t.name for t in _SUBSCRIBED if isinstance(t.type, type)
+                         and starts_with_header_and_string(t.type, "plan_id")}
 
 
 @dataclass(frozen=True)
@@ -94,12 +99,13 @@ class _Recording:
     """One plan's open bag and what its report needs (the plan's own messages, deserialized)."""
 
     bag: BagWriter
+    expander: TrajectoryExpander  # the plan's trajectories -> its JointState streams and /tf
     last_owned: float  # time.monotonic() when a message naming the plan last arrived, s
     last_owned_tick: int = 0  # ... and the close timer's tick count then
     answered_at: float | None = None  # ... when its PlanResult arrived
     scene: PlanScene | None = None
     result: PlanResult | None = None
-    optimum: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns -> joint positions (n + m,) rad
+    optimum: dict[int, np.ndarray] = field(default_factory=dict)  # simulated ns -> joint positions (n + m,) rad
     candidates: set[int] = field(default_factory=set)  # the candidate ids of the rollout results written
 
     def missing_results(self) -> list[int]:
@@ -118,16 +124,16 @@ class RecorderNode(Node):
         self._last_latched: dict[str, tuple[bytes, int]] = {}
         # The forbidden clouds of the last plan scenes that carried one, by (session id, plan id), oldest first.
         self._clouds: dict[tuple[str, str], PointCloud2] = {}
-        self._types = {t.name: t.type for t in RECORDED}
-        self._qos = {t.name: t.qos for t in RECORDED}
+        self._types = {t.name: t.type for t in _SUBSCRIBED if isinstance(t.type, type)}  # (none is a name)
+        self._qos = {t.name: t.qos for t in _SUBSCRIBED}
         # Each row's name in the bag: fully qualified as on the graph (this node's namespace and remapping rules)
         self._bag_names = {t.name: self.resolve_topic_name(topics.recorded_name(t.name)) for t in RECORDED}
         self._reports: list[threading.Thread] = []
         self._recording_subscriptions: list[tuple[str, Any]] = []
         self._ticks = 0
-        for topic in RECORDED:
+        for topic in _SUBSCRIBED:
             if topic.name not in _WHILE_RECORDING:
-                self._subscribe(topic.name, topic.type)
+                self._subscribe(topic.name, self._types[topic.name])
         self._status = self.create_publisher(RecordingStatus, topics.RECORDING, topics.PLAN_SCENE_QOS)
         self.create_service(RecordPlan, "~/record", self._on_record)
         # The close check runs only while a bag is open: each tick of an idle 20 Hz timer cost a wake-up of the
@@ -150,8 +156,8 @@ class RecorderNode(Node):
         shows."""
         if self._recording_subscriptions:
             return
-        self._recording_subscriptions = [(t.name, self._subscribe(t.name, t.type, volatile=True))
-                                      for t in RECORDED if t.name in _WHILE_RECORDING]
+        self._recording_subscriptions = [(t.name, self._subscribe(t.name, self._types[t.name], volatile=True))
+                                      for t in _SUBSCRIBED if t.name in _WHILE_RECORDING]
         deadline = time.monotonic() + self.config.match_wait_s
         while time.monotonic() < deadline and any(sub.get_publisher_count() < self.count_publishers(name)
                                                   for name, sub in self._recording_subscriptions):
@@ -167,12 +173,12 @@ class RecorderNode(Node):
             filled = self._fill_cloud(scene)
         if not self._plans:
             return
+        if topic == topics.ROLLOUT_TRAJECTORIES:  # the bulk of a plan: written expanded
+            self._expand(bytes(data))
+            return
         msg: Any = None
-        frame_id = ""
-        if topic in _JOINT_STATE_STREAMS:  # the bulk of a plan: its owner and exact bytes without deserializing
-            exact, frame_id = exact_joint_state(data)
-            owner: str | None = frame_id.split("/", 1)[0]
-        elif scene is not None:  # a bag's plan scene holds its cloud, whichever plan scene carried it
+        owner: str | None
+        if scene is not None:  # a bag's plan scene holds its cloud, whichever plan scene carried it
             msg, owner = scene, scene.plan_id
             exact = serialize_exact(scene) if filled else exact_cdr(scene, data)
         elif topic == topics.PLAN_RESULT:  # one per plan, and the report's: read
@@ -193,10 +199,33 @@ class RecorderNode(Node):
             recording.scene = msg
         elif topic == topics.RESULTS:  # a bag is complete with every candidate's result (see _close_finished)
             recording.candidates.add(deserialize_message(exact, RolloutResult).candidate_id)
-        elif topic == topics.OPTIMAL_JOINT_STATES and frame_id.endswith("/optimum"):
-            state = deserialize_message(exact, JointState)
-            recording.optimum[state.header.stamp.sec * 1_000_000_000 + state.header.stamp.nanosec] = np.array(
-                state.position, dtype=float)
+
+    def _expand(self, data: bytes) -> None:
+        """A worker's trajectory: its rows into its plan's bag as JointStates and /tf (:mod:`.expand`)."""
+        try:
+            plan_id = string_after_header(data)
+        except CdrError as error:
+            self.get_logger().error(f"a trajectory not recorded: {error}")
+            return
+        recording = self._plans.get(plan_id)
+        if recording is None:
+            return
+        description = self._last_latched.get(topics.ROBOT_DESCRIPTION)
+        urdf = deserialize_message(description[0], String).data if description else ""
+        count = recording.scene.candidate_count if recording.scene is not None else 0
+        try:
+            trajectory, messages = recording.expander.expand(data, urdf, count)
+        except ValueError as error:
+            self.get_logger().error(f"plan {plan_id}: a trajectory not recorded: {error}")
+            return
+        for message in messages:
+            if plan_id not in self._plans:  # a write failed: the bag was closed (its status says why)
+                return
+            self._write(plan_id, message.topic, message.data, message.log_time_ns)
+        recording.last_owned, recording.last_owned_tick = time.monotonic(), self._ticks
+        if trajectory.optimum:  # the report's trajectory, in simulated time
+            q = np.frombuffer(trajectory.positions, dtype=float).reshape(len(trajectory.stamps_ns), -1)
+            recording.optimum = {int(t): row for t, row in zip(trajectory.stamps_ns, q, strict=True)}
 
     def _fill_cloud(self, scene: PlanScene) -> bool:
         """Give ``scene`` (just received, this recorder's own copy) its forbidden cloud if it names the plan scene
@@ -240,13 +269,14 @@ class RecorderNode(Node):
         bag = BagWriter(path, limits=self.config.limits())
         try:
             for topic in RECORDED:
-                bag.add_topic(self._bag_names[topic.name], message_type_name(topic.type),
+                bag.add_topic(self._bag_names[topic.name], topics.type_name(topic),
                               latched=topic.name in _LATCHED_TOPICS)
             bag.set_custom_data("plan_id", plan_id)
         except BagError:
             bag.close()
             raise
-        self._plans[plan_id] = _Recording(bag=bag, last_owned=time.monotonic())
+        self._plans[plan_id] = _Recording(bag=bag, expander=TrajectoryExpander(PlanTimeline(time.time_ns())),
+                                          last_owned=time.monotonic())
         self._subscribe_while_recording()
         self._close_timer.reset()
         for topic, (data, stamp) in sorted(self._last_latched.items(), key=lambda item: item[1][1]):
