@@ -17,7 +17,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml", "schema/plan.schema.json"]),  # plan.json's JSON Schema
-        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+        # The nodes' parameters, and the viewers' RViz config and Foxglove layout of a plan bag.
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.rviz") + glob("config/*.json"))),
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.py"))),
     ],
     # Runtime dependencies (rclpy, numpy, pin, ...) are pinned in requirements/ at the repository root (or
