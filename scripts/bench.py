@@ -320,7 +320,14 @@ def bench_plans(scene: Scene, repeats: int, reference_us_per_step: float) -> dic
             "(dispatch_s), -> last accepted result (rollouts_s), -> the scorer's complete ranking (scoring_s), "
             "-> the answer (optimum_and_answer_s: the optimum's re-run, which publishes its trajectory, then its "
             "result)")
-        notes["recorded"] = bench_graph.medians(bench_graph.plan_times(2, record=True))
+        recorded_runs = bench_graph.plan_times(2, record=True)
+        notes["recorded"] = bench_graph.medians(recorded_runs)
+        notes["recorded_runs"] = recorded_runs
+        notes["recorded_note"] = (
+            "bag_closed_s, report_closed_s: from the call to the recorder's statuses; bag_checked_complete: the "
+            "closed status said complete and the bag, read after it, holds every trajectory the workers sent the "
+            "recorder (as the bench client heard them) as JointState rows, names and positions bit-equal "
+            "(1.0 in every run, else 0.0)")
     return {"plan_s": result, **notes}
 
 
@@ -526,9 +533,16 @@ def _speed_targets(fast_us: float, plans: dict[str, Any], dense_grid_s: float) -
     """Issue 12's targets (None where the graph was not measured)."""
     recorded, plan_s = plans.get("recorded"), plans["plan_s"]
     ratio = plan_s.get("ros_2_workers_over_fast_batch_2_threads")  # side by side (bench_plans)
+    runs = plans.get("recorded_runs") or {}
     return {
         "recorded_call_over_planning_le_1.3": None if recorded is None else
         recorded["call_s"] / recorded["planning_s"] <= 1.3,
+        # issue 23: the bag and the report close with the answer, the bag checked complete after its closed status
+        "recorded_bag_closed_le_1.5x_planning_plus_1_s": None if recorded is None else
+        recorded["bag_closed_s"] <= 1.5 * recorded["planning_s"] + 1.0
+        and min(runs.get("bag_checked_complete", [0.0])) == 1.0,
+        "recorded_report_closed_le_2.5x_planning_plus_2_s": None if recorded is None else
+        recorded["report_closed_s"] <= 2.5 * recorded["planning_s"] + 2.0,
         "ros_2_workers_over_fast_batch_2_threads_le_1.5": None if ratio is None else ratio <= 1.5,
         "fast_le_5_us_per_step": fast_us <= 5.0,
         "dense_grid_le_20_s": dense_grid_s <= 20.0,

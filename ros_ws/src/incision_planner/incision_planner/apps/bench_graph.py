@@ -3,7 +3,8 @@
 Starts the graph in a private domain, publishes the built-in scene, makes one untimed call (the workers load
 their compiled kernels and the DDS endpoints match), then times ``repeats`` calls: the planning time the planner
 reports (from the request's arrival to its answer), the call as the client sees it, the stages of the plan as
-its messages mark them, and for a recorded plan the time until its bag and its report are closed.
+its messages mark them, and for a recorded plan the time until its bag and its report are closed, with the bag
+checked after its closed status: every rollout's JointState rows as its worker sent them.
 """
 
 from __future__ import annotations
@@ -18,11 +19,12 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from incision_msgs_py.msg import PlanProgress, PlanScores, RecordingStatus, RolloutJob
+from incision_msgs_py.msg import PlanProgress, PlanScores, RecordingStatus, RolloutJob, RolloutTrajectory
 from incision_msgs_py.srv import PlanIncision
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from ..bag.reader import read_bag
 from ..core.scene import builtin_scene
 from ..ros import topics
 from ..ros.convert import array_to_cloud, array_to_pose_array
@@ -61,14 +63,22 @@ class _Watch:
         self.all_results: dict[str, float] = {}
         self.ranked: dict[str, float] = {}
         self.bag_closed: dict[str, float] = {}
+        self.bag_complete: dict[str, bool] = {}
         self.report_closed: dict[str, float] = {}
+        # what the workers sent the recorder, by plan and frame: the oracle of the bag's JointStates
+        self.trajectories: dict[str, dict[str, RolloutTrajectory]] = {}
         node.create_subscription(RolloutJob, topics.JOBS, self._on_job, topics.STREAM)
+        node.create_subscription(RolloutTrajectory, topics.ROLLOUT_TRAJECTORIES, self._on_trajectory,
+                                 topics.TRAJECTORIES_QOS)
         node.create_subscription(PlanProgress, topics.PROGRESS, self._on_progress, topics.STREAM)
         node.create_subscription(PlanScores, topics.SCORES, self._on_scores, topics.PLAN_SCENE_QOS)
         node.create_subscription(RecordingStatus, topics.RECORDING, self._on_recording, topics.PLAN_SCENE_QOS)
 
     def _on_job(self, msg: RolloutJob) -> None:
         self.first_job.setdefault(msg.plan_id, time.monotonic())
+
+    def _on_trajectory(self, msg: RolloutTrajectory) -> None:
+        self.trajectories.setdefault(msg.plan_id, {})[msg.header.frame_id] = msg
 
     def _on_progress(self, msg: PlanProgress) -> None:
         if msg.done >= msg.total:
@@ -81,6 +91,7 @@ class _Watch:
     def _on_recording(self, msg: RecordingStatus) -> None:
         if msg.bag_closed:
             self.bag_closed.setdefault(msg.plan_id, time.monotonic())
+            self.bag_complete.setdefault(msg.plan_id, msg.bag_complete)
         if msg.report_closed:
             self.report_closed.setdefault(msg.plan_id, time.monotonic())
 
@@ -92,12 +103,46 @@ class _Watch:
                 "optimum_and_answer_s": answered - ranked}
 
 
+def bag_trajectories_differ(bag: Path, sent: Mapping[str, RolloutTrajectory]) -> str:
+    """"" when the plan bag holds each trajectory a worker sent (``sent``, by frame ``<plan_id>/candidate_<k>``
+    or ``<plan_id>/optimum``) as one JointState per row: names and positions bit-equal, stamps at the row's
+    simulated time after a common offset; and no other frame. Else what differs."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    rows: dict[str, list[JointState]] = {}
+    for message in read_bag(bag, [topics.bag_topic(topics.ROLLOUT_JOINT_STATES),
+                                  topics.bag_topic(topics.OPTIMAL_JOINT_STATES)]):
+        state = deserialize_message(message.data, JointState)
+        rows.setdefault(state.header.frame_id, []).append(state)
+    if set(rows) - set(sent):
+        return f"JointStates of frames no worker sent: {sorted(set(rows) - set(sent))[:5]}"
+    for frame, trajectory in sent.items():
+        got = rows.get(frame, [])
+        stamps = np.asarray(trajectory.stamps_ns, dtype=np.int64)
+        if len(got) != len(stamps):
+            return f"{frame}: {len(got)} JointStates in the bag, the worker sent {len(stamps)} rows"
+        if not got:
+            continue
+        positions = np.asarray(trajectory.positions, dtype=float).reshape(len(stamps), -1)
+        at = np.array([s.header.stamp.sec * 1_000_000_000 + s.header.stamp.nanosec for s in got])
+        if any(list(s.name) != list(trajectory.joint_names) for s in got):
+            return f"{frame}: the bag's joint names differ from the worker's"
+        if not np.array_equal(np.array([s.position for s in got]), positions):
+            return f"{frame}: the bag's joint positions differ from the worker's"
+        if not np.array_equal(at - at[0], stamps - stamps[0]):
+            return f"{frame}: the bag's stamps are not the worker's simulated times after one offset"
+    return ""
+
+
 def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
                record: bool = False, fields: Mapping[str, Any] | None = None,
                between: Callable[[], None] | None = None, namespace: str = "") -> dict[str, list[float]]:
     """``{"planning_s": [...], "call_s": [...], <stage>: [...]}`` of ``repeats`` plans of the 60-candidate
     built-in scene (stages: :meth:`_Watch.stages`); recorded (``record``), also ``bag_closed_s`` and
-    ``report_closed_s``: from the call to the recorder's statuses. ``fields``: more PlanIncision request
+    ``report_closed_s``: from the call to the recorder's statuses, and ``bag_checked_complete`` (1.0: the closed
+    status said complete and :func:`bag_trajectories_differ` found nothing against what the workers sent, else
+    0.0). ``fields``: more PlanIncision request
     fields by name (e.g. a study's: its jobs then count in ``rollouts_s``, which ends with the last study
     result, and ``scoring_s`` is negative: the ranking came before the study). ``between``: called after each
     timed plan, once it is ranked (and recorded), while the graph is up and idle: what it times runs side by
@@ -154,6 +199,11 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
                 spin_until(lambda: response.plan_id in watch.report_closed, "the bag and report closed")  # noqa: B023
                 measured["bag_closed_s"] = watch.bag_closed[response.plan_id] - started
                 measured["report_closed_s"] = watch.report_closed[response.plan_id] - started
+                sent = watch.trajectories.get(response.plan_id, {})
+                differs = bag_trajectories_differ(Path(response.bag_path), sent) if sent else "no trajectory heard"
+                if differs or not watch.bag_complete[response.plan_id]:
+                    print(f"bench: the bag {response.bag_path} is not complete: {differs or 'its status says so'}")
+                measured["bag_checked_complete"] = float(watch.bag_complete[response.plan_id] and not differs)
             if attempt:  # the first call is the warm-up
                 for key, value in measured.items():
                     times.setdefault(key, []).append(value)
