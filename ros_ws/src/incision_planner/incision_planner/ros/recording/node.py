@@ -124,7 +124,8 @@ class RecorderNode(Node):
         self._last_latched: dict[str, tuple[bytes, int]] = {}
         # The forbidden clouds of the last plan scenes that carried one, by (session id, plan id), oldest first.
         self._clouds: dict[tuple[str, str], PointCloud2] = {}
-        self._types = {t.name: t.type for t in _SUBSCRIBED if isinstance(t.type, type)}  # (none is a name)
+        # every subscribed row has a message class (the rows given by type name are the recorder's own: /tf)
+        self._types = {t.name: t.type for t in _SUBSCRIBED if isinstance(t.type, type)}
         self._qos = {t.name: t.qos for t in _SUBSCRIBED}
         # Each row's name in the bag: fully qualified as on the graph (this node's namespace and remapping rules)
         self._bag_names = {t.name: self.resolve_topic_name(topics.recorded_name(t.name)) for t in RECORDED}
