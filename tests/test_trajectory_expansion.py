@@ -145,3 +145,20 @@ def test_a_malformed_trajectory_is_named() -> None:
     msg.positions = msg.positions[:-1]
     with pytest.raises(ValueError, match=r"plan plan_7 trajectory plan_7/candidate_4: 26 positions for 3 stamps of 9"):
         TrajectoryExpander(PlanTimeline(T0)).expand(bytes(serialize_message(msg)), URDF, 5)
+
+
+def test_a_bag_is_complete_with_every_result_and_a_successful_plan_s_optimum_trajectory() -> None:
+    from incision_msgs_py.msg import CandidateScore, PlanResult
+
+    from incision_planner.ros.recording.node import _Recording
+
+    recording = _Recording(bag=None, expander=TrajectoryExpander(PlanTimeline(T0)), last_owned=0.0)  # no bag needed
+    recording.result = PlanResult(success=True, candidates=[CandidateScore(candidate_id=k) for k in (0, 1, 2)])
+    recording.candidates = {1}
+    assert recording.lacks() == "the rollout results of candidates [0, 2] and the optimum's trajectory"
+    recording.candidates |= {0, 2}
+    assert recording.lacks() == "the optimum's trajectory"
+    recording.optimum_written = True
+    assert recording.lacks() == ""
+    recording.optimum_written, recording.result.success = False, False  # a failed plan has no optimum to wait for
+    assert recording.lacks() == ""

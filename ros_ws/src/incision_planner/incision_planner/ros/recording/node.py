@@ -1,9 +1,10 @@
 """Records plans' traffic to MCAP bags (rosbag2 layout): a node in a process of its own, which the planner starts.
 
 The planner asks it to open a plan's bag (``<node>/record``, RecordPlan) before the plan starts and answers its
-caller once the plan is scored; the recorder drains the plan's traffic, closes the bag once its PlanResult and
-every candidate's rollout result are in and the plan has been quiet for ``quiet_s`` (else cut short
-``result_wait_s`` after the PlanResult), then writes the report, and says so on :data:`topics.RECORDING`.
+caller once the plan is scored; the recorder drains the plan's traffic, closes the bag once its PlanResult,
+every candidate's rollout result (and a successful plan's optimum trajectory) are in and the plan has been quiet
+for ``quiet_s`` (else cut short ``result_wait_s`` after the PlanResult), then writes the report, and says so on
+:data:`topics.RECORDING`.
 Messages are written as they travelled (raw subscriptions), under their names on the graph (``/or2/...`` in
 namespace ``/or2``); the plan scene and the result cut to their exact CDR length. The workers' trajectories (one
 message per rollout) are expanded here into the JointState streams and ``/tf`` (:mod:`.expand`). The latest
@@ -72,8 +73,8 @@ class RecorderConfig:
     max_wait_s : ... or, cut short (``bag_complete`` false), this long after its PlanResult while its messages
         still arrive, s (generous: on a loaded machine the recorder may trail a plan by minutes).
     match_wait_s : at most this long, a bag's opening waits for its stream readers to match the workers, s.
-    result_wait_s : a drained bag that still lacks a candidate's rollout result is cut short this long after its
-        PlanResult, s.
+    result_wait_s : a drained bag that still lacks a candidate's rollout result (or the optimum's trajectory) is cut
+        short this long after its PlanResult, s.
     max_bag_bytes, min_free_bytes : every bag's disk bounds (:class:`..bag.writer.BagLimits`, 0 = none): reaching
         one stops that plan's recording, and its status says so (the planner's parameters of the same names).
     """
@@ -107,11 +108,22 @@ class _Recording:
     result: PlanResult | None = None
     optimum: dict[int, np.ndarray] = field(default_factory=dict)  # simulated ns -> joint positions (n + m,) rad
     candidates: set[int] = field(default_factory=set)  # the candidate ids of the rollout results written
+    optimum_written: bool = False  # the optimum's trajectory is in
 
     def missing_results(self) -> list[int]:
         """The candidates of the plan's result whose rollout result the bag does not hold (yet)."""
         assert self.result is not None
         return sorted({score.candidate_id for score in self.result.candidates} - self.candidates)
+
+    def lacks(self) -> str:
+        """What the bag still lacks of its plan ("": nothing): the rollout results of the candidates of its result,
+        and a successful plan's optimum trajectory (its worker sends it just before the optimum's result)."""
+        assert self.result is not None
+        missing = self.missing_results()
+        parts = [f"the rollout results of candidates {missing[:10]}"] if missing else []
+        if self.result.success and not self.optimum_written:
+            parts.append("the optimum's trajectory")
+        return " and ".join(parts)
 
 
 class RecorderNode(Node):
@@ -225,6 +237,7 @@ class RecorderNode(Node):
             self._write(plan_id, message.topic, message.data, message.log_time_ns)
         recording.last_owned, recording.last_owned_tick = time.monotonic(), self._ticks
         if trajectory.optimum:  # the report's trajectory, in simulated time
+            recording.optimum_written = True
             q = np.frombuffer(trajectory.positions, dtype=float).reshape(len(trajectory.stamps_ns), -1)
             recording.optimum = {int(t): row for t, row in zip(trajectory.stamps_ns, q, strict=True)}
 
@@ -295,14 +308,13 @@ class RecorderNode(Node):
             if recording.answered_at is None:
                 continue
             quiet = now - recording.last_owned >= self.config.quiet_s and self._ticks - recording.last_owned_tick >= 3
-            missing = recording.missing_results()
-            if quiet and not missing:
+            lacking = recording.lacks()
+            if quiet and not lacking:
                 self._close(plan_id, complete=True, message="")
             elif quiet and now - recording.answered_at >= self.config.result_wait_s:
                 # The worker's latched results come once the recorder has matched it (a worker discovered late)
                 self._close(plan_id, complete=False, message=(
-                    f"the bag lacks the rollout results of candidates {missing[:10]} "
-                    f"{self.config.result_wait_s:g} s after the plan's result"))
+                    f"the bag lacks {lacking} {self.config.result_wait_s:g} s after the plan's result"))
             elif now - recording.answered_at >= self.config.max_wait_s:  # still behind: say the bag is cut short
                 self._close(plan_id, complete=False, message=(
                     f"recording stopped {self.config.max_wait_s:g} s after the plan's result with its traffic still "
