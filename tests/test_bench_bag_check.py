@@ -65,7 +65,7 @@ def test_a_missing_row_a_changed_value_and_a_shifted_stamp_are_named(tmp_path) -
     assert bag_trajectories_differ(tmp_path / "bag", changed) == (
         "p/optimum: the bag's joint positions differ from the worker's")
     shifted = {**sent, "p/candidate_0": copy(sent["p/candidate_0"])}
-    shifted["p/candidate_0"].stamps_ns = array.array("q", [0, 500_000_000, 1_000_000_000, 1_500_000_001])
+    shifted["p/candidate_0"].times_s = array.array("d", [0.0, 0.5, 1.0, 1.500000001])
     assert bag_trajectories_differ(tmp_path / "bag", shifted) == (
         "p/candidate_0: the bag's stamps are not the worker's simulated times after one offset")
     assert bag_trajectories_differ(tmp_path / "bag", {"p/optimum": sent["p/optimum"]}).startswith(

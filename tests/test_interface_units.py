@@ -26,7 +26,7 @@ SPATIAL_TYPES = {"geometry_msgs/Point", "geometry_msgs/Vector3", "geometry_msgs/
 # Float fields with a physical unit that their name does not carry.
 PHYSICAL = {"step", "dt", "tumour_radius", "shaft_length", "link_lengths", "dh_d", "dh_a", "dh_alpha", "d_c", "d_0",
             "tip_error_bound", "rcm_error_bound", "wrist_rpy", "base_xyz", "base_rpy", "mount_xyz", "seed_q", "yaw",
-            "base_yaw", "body_vertices"}
+            "base_yaw", "body_vertices", "positions"}
 # Float fields without a unit (weights, costs, gains of the paper's equations, probabilities, factors).
 DIMENSIONLESS = {"a", "k1", "k2", "d1", "d2", "w_x", "w_tau", "w_a", "w_delta", "values", "f", "f_f", "f_delta",
                  "f_kappa", "kappa_max", "kappa_mean", "term_values", "set_values", "k_rep", "ik_tolerance",
@@ -36,7 +36,7 @@ DIMENSIONLESS = {"a", "k1", "k2", "d1", "d2", "w_x", "w_tau", "w_a", "w_delta", 
 # The string fields: identifiers, names, labels, paths, messages, and the two documented JSON extras.
 TEXT_FIELDS = {"plan_id", "message", "reason_text", "bag_path", "bag_dir", "model", "urdf_path", "flange_frame",
                "worker", "session_id", "forbidden_from", "report_path", "names", "term_names", "set_names",
-               "joint_axes", "plans", "weight", "reason", "settings_json", "studies_json"}
+               "joint_axes", "joint_names", "plans", "weight", "reason", "settings_json", "studies_json"}
 JSON_EXTRAS = {"settings_json", "studies_json"}
 UNIT_WORDS = re.compile(r"(?<![\w/])(m|s|rad|rad/s|m/s|metres|seconds|radians|SI)(?![\w/])")
 NUMBER_LIST = re.compile(r"\w+:\w+:\w+|\w+,\w+,\w+|\[\s*,|;\.\.\.")

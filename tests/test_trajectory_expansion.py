@@ -143,7 +143,7 @@ def test_a_malformed_trajectory_is_named() -> None:
     msg = trajectory_msg(job, "plan_7/candidate_4", NAMES, np.arange(3) * 0.1, np.zeros((3, len(NAMES))), SLOT_S,
                          Time())
     msg.positions = msg.positions[:-1]
-    with pytest.raises(ValueError, match=r"plan plan_7 trajectory plan_7/candidate_4: 26 positions for 3 stamps of 9"):
+    with pytest.raises(ValueError, match=r"plan plan_7 trajectory plan_7/candidate_4: 26 positions for 3 rows of 9"):
         TrajectoryExpander(PlanTimeline(T0)).expand(bytes(serialize_message(msg)), URDF, 5)
 
 

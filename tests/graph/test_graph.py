@@ -280,12 +280,12 @@ def test_the_bag_animates_the_arm_as_the_workers_computed_it(first_graph, first_
                 tf_log.append((stamp, log_time))
             elif connection.topic == topics.bag_topic(topics.ROBOT_DESCRIPTION):
                 urdf = reader.deserialize(raw, connection.msgtype).data
-    assert set(states) == {f for f, m in sent.items() if len(m.stamps_ns)}
+    assert set(states) == {f for f, m in sent.items() if len(m.times_s)}
     for frame, trajectory in sent.items():
         if not frame.startswith(response.plan_id + "/"):
             continue
         rows = states.get(frame, [])
-        q = np.asarray(trajectory.positions, dtype=float).reshape(len(trajectory.stamps_ns), -1)
+        q = np.asarray(trajectory.positions, dtype=float).reshape(len(trajectory.times_s), -1)
         assert len(rows) == len(q), frame
         assert all(names == list(trajectory.joint_names) for _, _, names, _ in rows), frame
         assert np.array_equal(np.array([p for *_, p in rows]).reshape(q.shape), q), frame

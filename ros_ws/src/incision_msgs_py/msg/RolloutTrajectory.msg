@@ -9,5 +9,5 @@ uint32 candidate_id
 bool optimum                # the plan's optimum, published once more after the ranking (optimal_joint_states)
 float64 duration_s          # the rollout's full simulated length, steps x dt, s: every row is stamped before it
 string[] joint_names        # n + m: the arm's joints, then the tool's (the JointState names)
-int64[] stamps_ns           # (K,) simulated time of each row from the path's start, ns; K = 0: no rollout
-float64[] positions         # (K * (n + m),) rad, row-major: row k's joints at [k (n + m), (k + 1) (n + m))
+float64[] times_s           # (K,) simulated time of each row from the path's start, s; K = 0: no rollout
+float64[] positions         # (K * (n + m),) joint positions, rad, row-major: row k's at [k (n + m), (k + 1) (n + m))

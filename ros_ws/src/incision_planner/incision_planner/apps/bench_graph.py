@@ -24,6 +24,7 @@ from incision_msgs_py.srv import PlanIncision
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from ..bag.cdr import stamps_of
 from ..bag.reader import read_bag
 from ..core.scene import builtin_scene
 from ..ros import topics
@@ -119,7 +120,7 @@ def bag_trajectories_differ(bag: Path, sent: Mapping[str, RolloutTrajectory]) ->
         return f"JointStates of frames no worker sent: {sorted(set(rows) - set(sent))[:5]}"
     for frame, trajectory in sent.items():
         got = rows.get(frame, [])
-        stamps = np.asarray(trajectory.stamps_ns, dtype=np.int64)
+        stamps = stamps_of(trajectory.times_s)
         if len(got) != len(stamps):
             return f"{frame}: {len(got)} JointStates in the bag, the worker sent {len(stamps)} rows"
         if not got:

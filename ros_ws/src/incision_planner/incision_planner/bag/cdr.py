@@ -27,8 +27,8 @@ from rosidl_parser.definition import (
 
 from .errors import CdrError
 
-__all__ = ["cdr_size", "exact_joint_state", "joint_state_cdrs", "serialize_exact", "starts_with_header_and_string",
-           "string_after_header", "trim_cdr"]
+__all__ = ["cdr_size", "exact_joint_state", "joint_state_cdrs", "serialize_exact", "stamps_of",
+           "starts_with_header_and_string", "string_after_header", "trim_cdr"]
 
 _ENCAPSULATION_HEADER_SIZE = 4
 _CDR_LE = b"\x00\x01"
@@ -274,6 +274,11 @@ def _cdr_string(text: str, pos: int) -> tuple[bytes, int]:
     pad = -pos % 4
     data = text.encode("utf-8") + b"\x00"
     return bytes(pad) + _U32.pack(len(data)) + data, pos + pad + 4 + len(data)
+
+
+def stamps_of(times: np.ndarray) -> np.ndarray:
+    """A trajectory's times (K,) s as the integer ns (K,) of its JointState stamps (rounded to the nearest ns)."""
+    return np.round(np.asarray(times, dtype=float) * 1e9).astype(np.int64)
 
 
 def joint_state_cdrs(frame_id: str, names: Sequence[str], stamps_ns: np.ndarray, positions: np.ndarray

@@ -26,7 +26,7 @@ from rclpy.publisher import Publisher
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from ..bag.cdr import joint_state_cdrs
+from ..bag.cdr import joint_state_cdrs, stamps_of
 from ..core import model
 from ..core.chain import ToolChain
 from ..core.engines import ENGINES, rollout_engine
@@ -312,7 +312,7 @@ class SimulatorNode(Node):
         (K, n + m) rad; the frame names the plan and the candidate (``<plan_id>/candidate_<k>``) or the
         optimum (``<plan_id>/optimum``). Published serialized (the CDR built with numpy), ten times cheaper
         than rclpy's conversion of message objects (doc/design.md, Measurements)."""
-        for data in joint_state_cdrs(frame, names, stamps_ns(times), joints):
+        for data in joint_state_cdrs(frame, names, stamps_of(times), joints):
             publisher.publish(data)
 
     def stop(self) -> None:
@@ -326,11 +326,6 @@ class SimulatorNode(Node):
         self._thread.join(timeout=60.0)
 
 
-def stamps_ns(times: np.ndarray) -> np.ndarray:
-    """A trajectory's times (K,) s as the integer ns (K,) of its stamps."""
-    return np.round(np.asarray(times, dtype=float) * 1e9).astype(np.int64)
-
-
 def trajectory_msg(job: RolloutJob, frame: str, names: list[str], times: np.ndarray, joints: np.ndarray,
                    duration_s: float, stamp: Any) -> RolloutTrajectory:
     """A rollout's trajectory as one RolloutTrajectory: times (K,) s, joints (K, len(names)) rad, flattened row by
@@ -338,7 +333,7 @@ def trajectory_msg(job: RolloutJob, frame: str, names: list[str], times: np.ndar
     msg = RolloutTrajectory(plan_id=job.plan_id, candidate_id=job.candidate_id, optimum=job.publish_optimum,
                             duration_s=float(duration_s), joint_names=list(names))
     msg.header.stamp, msg.header.frame_id = stamp, frame
-    msg.stamps_ns = array.array("q", stamps_ns(times).tobytes())
+    msg.times_s = array.array("d", np.ascontiguousarray(times, dtype=float).tobytes())
     msg.positions = array.array("d", np.ascontiguousarray(joints, dtype=float).reshape(-1).tobytes())
     return msg
 

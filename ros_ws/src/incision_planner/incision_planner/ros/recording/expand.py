@@ -11,7 +11,7 @@ import numpy as np
 from incision_msgs_py.msg import RolloutTrajectory
 from rclpy.serialization import deserialize_message
 
-from ...bag.cdr import joint_state_cdrs
+from ...bag.cdr import joint_state_cdrs, stamps_of
 from ...bag.tf import JointTree, tf_message_cdrs
 from .. import topics
 
@@ -66,13 +66,15 @@ class TrajectoryExpander:
         /tf_static (the first time) and one /tf per row. Raises ValueError for a malformed trajectory or URDF."""
         msg = deserialize_message(data, RolloutTrajectory)
         names = list(msg.joint_names)
-        stamps = np.frombuffer(msg.stamps_ns, dtype=np.int64) if len(msg.stamps_ns) else np.zeros(0, np.int64)
+        times = np.frombuffer(msg.times_s, dtype=float) if len(msg.times_s) else np.zeros(0)
         positions = np.frombuffer(msg.positions, dtype=float) if len(msg.positions) else np.zeros(0)
-        if len(positions) != len(stamps) * len(names):
+        if len(positions) != len(times) * len(names):
             raise ValueError(f"plan {msg.plan_id} trajectory {msg.header.frame_id}: {len(positions)} positions for "
-                             f"{len(stamps)} stamps of {len(names)} joints")
-        if len(stamps) and (np.any(np.diff(stamps) < 0) or stamps[0] < 0):
-            raise ValueError(f"plan {msg.plan_id} trajectory {msg.header.frame_id}: stamps_ns go backwards")
+                             f"{len(times)} rows of {len(names)} joints")
+        if not np.all(np.isfinite(times)) or (len(times) and (np.any(np.diff(times) < 0) or times[0] < 0)):
+            raise ValueError(f"plan {msg.plan_id} trajectory {msg.header.frame_id}: times_s not finite, from 0 on, "
+                             "in order")
+        stamps = stamps_of(times)  # the worker's JointState stamps of the same rows
         slot_ns = max(round(msg.duration_s * 1e9), int(stamps[-1]) + 1 if len(stamps) else 0)
         at = self.timeline.offset_ns(msg.candidate_id, msg.optimum, slot_ns, candidate_count) + stamps
         q = positions.reshape(len(stamps), len(names))

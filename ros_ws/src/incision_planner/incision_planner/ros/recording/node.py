@@ -32,6 +32,7 @@ from std_msgs.msg import String
 from ...bag.cdr import (
     exact_cdr,
     serialize_exact,
+    stamps_of,
     starts_with_header_and_string,
     string_after_header,
     trim_cdr,
@@ -238,8 +239,8 @@ class RecorderNode(Node):
         recording.last_owned, recording.last_owned_tick = time.monotonic(), self._ticks
         if trajectory.optimum:  # the report's trajectory, in simulated time
             recording.optimum_written = True
-            q = np.frombuffer(trajectory.positions, dtype=float).reshape(len(trajectory.stamps_ns), -1)
-            recording.optimum = {int(t): row for t, row in zip(trajectory.stamps_ns, q, strict=True)}
+            q = np.frombuffer(trajectory.positions, dtype=float).reshape(len(trajectory.times_s), -1)
+            recording.optimum = {int(t): row for t, row in zip(stamps_of(trajectory.times_s), q, strict=True)}
 
     def _fill_cloud(self, scene: PlanScene) -> bool:
         """Give ``scene`` (just received, this recorder's own copy) its forbidden cloud if it names the plan scene
