@@ -32,7 +32,7 @@ from rclpy.serialization import deserialize_message
 from rclpy.utilities import remove_ros_args
 
 from ..bag.cdr import exact_cdr
-from ..bag.errors import BagError, repair_command
+from ..bag.errors import BagError, TypeNotFoundError, repair_command
 from ..bag.reader import bag_info, message_class
 from ..bag.replay import replay_qos, timeline
 from ..bag.writer import TopicRecord
@@ -123,12 +123,19 @@ class BagReplayer(Node):
             raise BagError(f"bag {options.bag} has no messages on the requested topics")
         self.publishers_by_topic: dict[str, Publisher] = {}  # by the bag's topic name
         self._live: dict[str, str] = {}  # the bag's topic name -> its live name (resolved) when a scene input
-        for name, topic in self.topics.items():
-            cls = message_class(topic.type_name)
+        for name, topic in list(self.topics.items()):
+            try:
+                cls = message_class(topic.type_name)
+            except TypeNotFoundError as error:  # a plan bag's /tf where tf2_msgs is not installed: the rest plays
+                self.get_logger().warning(f"{name} not played: {error}")
+                del self.topics[name]
+                continue
             live = (scene_input_of(name) if options.scene else relative_of(name)) or name  # see the docstring
             self.publishers_by_topic[name] = self.create_publisher(cls, live, qos_profile_for(topic))
             if live in _SCENE_INPUTS:
                 self._live[name] = self.resolve_topic_name(live)
+        if not self.topics:
+            raise BagError(f"bag {options.bag}: no requested topic's message type is installed")
         self.published = 0
         self.scene_played: dict[str, InputKey] = {}  # live scene topic -> the key of its last message played
         self._scene_watch = SceneStatusWatch(self) if options.wait_scene_s is not None else None
