@@ -117,7 +117,10 @@ class Impostor(BackgroundNode):
 @pytest.mark.graph
 def test_results_for_jobs_a_worker_was_not_given_are_ignored(live: SafetyGraph) -> None:
     """Issue 14: the impostor's results (for jobs handed to the real worker) reach the planner and the scorer
-    first; both ignore them, and the answer equals the clean run."""
+    first; both ignore them, and the answer equals the clean run. The impostor's results are feasible with zero
+    forces, better than any real rollout: had the scorer ranked one, the optimum would differ. (How many the
+    scorer logs as not given depends on the order it hears the job and the result in, which it does not
+    control: a result heard before the plan is held, and one for a candidate already scored is dropped.)"""
     impostor = Impostor(live.domain)
     try:
         assert live.client.spin_until(lambda: impostor.jobs.get_publisher_count() >= 1
@@ -128,8 +131,6 @@ def test_results_for_jobs_a_worker_was_not_given_are_ignored(live: SafetyGraph) 
         impostor.close()
     assert_same_answer(response, live.baseline)
     assert log_count(live.graph, r"result of '/impostor' for job \d+, which it was not given: ignored") >= 4
-    assert log_count(live.graph, r"result of '/impostor' for candidate \d+, whose job it was not given", "scorer") \
-        >= 4
 
 
 def bag_messages(bag: Path, topic: str) -> list[bytes]:
