@@ -136,9 +136,10 @@ def test_sigterm_of_the_recorder_mid_plan_closes_its_bag_and_the_planner_goes_on
     live.plan_in_flight()
     (recorder,) = children(planner.popen.pid)
     os.kill(recorder[0], signal.SIGTERM)
-    stat = Path(f"/proc/{recorder[0]}/stat")
-    wait_for(lambda: stat.read_text().rsplit(")", 1)[1].split()[0] == "Z", 60, "the recorder's exit")
-    assert int(stat.read_text().rsplit(")", 1)[1].split()[-1]) == 0  # exit_code (a wait status): exit 0
+    # The planner waits on its recorder (a thread of its own reaps it at once) and logs how it ended.
+    ended = re.compile(r"the recorder \(\S+\) (exited with status -?\d+|was killed by signal \w+)")
+    wait_for(lambda: ended.search(live.log("planner")) is not None, 60, "the planner noticing the recorder's exit")
+    assert ended.search(live.log("planner")).group(1) == "exited with status 0", live.log("planner")[-2000:]
     assert planner.alive()
     planner.popen.send_signal(signal.SIGTERM)
     assert_clean_exit(planner, live.log("planner"), "planner after its recorder")
