@@ -271,11 +271,14 @@ class Context(dict[str, str]):
         return self
 
 
-def load_launch_file(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
+def load_launch_file(monkeypatch: pytest.MonkeyPatch, path: Path = LAUNCH_FILE,
+                     extra_actions: tuple[str, ...] = ("SetEnvironmentVariable",)) -> types.ModuleType:
+    """The launch file ``path`` imported with the launch API replaced by recorders (no ROS install needed);
+    ``extra_actions``: the ``launch.actions`` it uses besides DeclareLaunchArgument and OpaqueFunction."""
     stubs = {
         "launch": {"LaunchDescription": Recorded},
         "launch.actions": {"DeclareLaunchArgument": Recorded, "OpaqueFunction": Recorded,
-                           "SetEnvironmentVariable": Recorded},
+                           **{action: Recorded for action in extra_actions}},
         "launch.substitutions": {"LaunchConfiguration": Configuration},
         "launch_ros": {},
         "launch_ros.actions": {"Node": Recorded},
@@ -286,7 +289,7 @@ def load_launch_file(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
         module = types.ModuleType(name)
         module.__dict__.update(attributes)
         monkeypatch.setitem(sys.modules, name, module)
-    spec = importlib.util.spec_from_file_location("planner_launch", LAUNCH_FILE)
+    spec = importlib.util.spec_from_file_location(path.stem.replace(".", "_"), path)
     assert spec and spec.loader
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -4,16 +4,13 @@ topic table has them, latched ones read Transient Local."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-import types
 from pathlib import Path
 
 import pytest
 import yaml
 from incision_msgs_py.msg import CandidateScore, PlanResult
-from test_security import Configuration, Context, Recorded
+from test_security import Context, Recorded, load_launch_file
 
 from incision_planner.ros import topics
 
@@ -26,23 +23,7 @@ MARKER_TOPICS = {topics.bag_topic(t.name) for t in topics.TOPICS
 
 
 def launched(monkeypatch: pytest.MonkeyPatch, **arguments: str) -> list[Recorded]:
-    stubs = {
-        "launch": {"LaunchDescription": Recorded},
-        "launch.actions": {"DeclareLaunchArgument": Recorded, "OpaqueFunction": Recorded, "ExecuteProcess": Recorded},
-        "launch.substitutions": {"LaunchConfiguration": Configuration},
-        "launch_ros": {},
-        "launch_ros.actions": {"Node": Recorded},
-        "ament_index_python": {},
-        "ament_index_python.packages": {"get_package_share_directory": lambda package: f"/share/{package}"},
-    }
-    for name, attributes in stubs.items():
-        module = types.ModuleType(name)
-        module.__dict__.update(attributes)
-        monkeypatch.setitem(sys.modules, name, module)
-    spec = importlib.util.spec_from_file_location("view_bag_launch", LAUNCH_FILE)
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_launch_file(monkeypatch, LAUNCH_FILE, ("ExecuteProcess",))
     (entities,) = module.generate_launch_description().args
     defaults = {a.args[0]: a.kwargs["default_value"] for a in entities if "default_value" in a.kwargs}
     (opaque,) = [a for a in entities if "function" in a.kwargs]

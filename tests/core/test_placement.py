@@ -5,7 +5,6 @@ clamped offset), the reach from the robot's DH table."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -36,15 +35,7 @@ SHARED_SCENES = Path("/work/shared/scenes")
 RAS_LPS = np.diag([-1.0, -1.0, 1.0])  # LPS <-> RAS: x and y flipped
 
 
-def _example_module():
-    spec = importlib.util.spec_from_file_location("make_clinical_example", ROOT / "scripts/make_clinical_example.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-EX = _example_module()
+from test_clinical import EX  # noqa: E402  (the shipped example's generator: its analytic truth)
 
 # The abdominal wall for the built-in scene: a box whose face x = -0.29 m holds the eq 28 grid (the candidates),
 # the patient (tumour, path, organs) behind it, at x < -0.29.
