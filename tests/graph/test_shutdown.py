@@ -17,10 +17,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from graph_helpers import RECORDING_ROOT, Client, graph_env, reserved_domain
+import rclpy
+from graph_helpers import RECORDING_ROOT, Client, graph_env, private_domain, reserved_domain
+from incision_msgs_py.msg import PlannerSession, RolloutJob
+from rclpy.parameter import Parameter
 from test_robustness import PLANNER, SCENE, request
 
 from incision_planner.apps.local_graph import LocalGraph, Process, executable
+from incision_planner.ros.simulator_node import SimulatorNode
 
 pytestmark = pytest.mark.graph
 
@@ -191,3 +195,22 @@ def test_sigterm_of_the_replay_and_the_scene_publisher_exits_0(tmp_path: Path, n
     popen, log = run_until(args, ready, tmp_path)
     popen.send_signal(signal.SIGTERM)
     assert_clean_exit(popen, log.read_text(errors="replace"), node)
+
+
+def test_a_worker_stopped_while_a_job_waits_for_its_plan_scene_stops_at_once() -> None:
+    """A job of a plan in flight whose plan scene never comes holds the rollouts thread for scene_wait_s (an hour
+    here); stop() wakes it: the thread ends within stop()'s own join (else it is still alive afterwards)."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=private_domain())
+    node = SimulatorNode(context=context, parameter_overrides=[Parameter("scene_wait_s", value=3600.0),
+                                                               Parameter("engine", value="reference")])
+    try:
+        node._on_planner_session(PlannerSession(session_id="s", plans=["p"]))
+        node._on_job(RolloutJob(plan_id="p", session_id="s", worker=node.worker, job_id=1))
+        wait_for(lambda: node._busy, 30.0, "the rollouts thread never took the job")
+        time.sleep(0.2)  # inside its wait for the scene
+        node.stop()
+        assert not node._thread.is_alive(), "the rollouts thread still waits for the plan scene after stop()"
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

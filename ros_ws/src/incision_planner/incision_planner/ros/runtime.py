@@ -7,6 +7,7 @@ context shut down, so no callback ever publishes or takes on a context that is g
 
 from __future__ import annotations
 
+import faulthandler
 import math
 import signal
 import sys
@@ -33,6 +34,9 @@ NodeT = TypeVar("NodeT", bound=Node)
 #: how often (s) a spinning executor looks at the stop flag (a Python signal handler runs only between
 #: bytecodes, never inside the executor's wait)
 STOP_POLL_S = 0.1
+#: a stop that takes longer than this (s) writes every thread's stack to stderr (the node's log): what a
+#: supervisor's SIGKILL after its grace period would otherwise leave unexplained. The process goes on.
+STOP_STACKS_AFTER_S = 5.0
 _stop = threading.Event()
 
 
@@ -88,6 +92,8 @@ def spin_node(args: list[str] | None, make_node: Callable[[], NodeT], threads: i
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # not cancelled: a stop that hangs after this function (in the interpreter's exit) is shown as well
+        faulthandler.dump_traceback_later(STOP_STACKS_AFTER_S, exit=False)
         if executor is not None:
             # callbacks handed to the thread pool may still run: let them finish before the node they use is
             # destroyed (rclpy's MultiThreadedExecutor does not wait for them), then stop the executor

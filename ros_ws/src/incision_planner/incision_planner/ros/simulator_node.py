@@ -47,7 +47,7 @@ from .messages import (
     rollout_result_to_msg,
 )
 from .params import declare_parameters, watch_parameters
-from .runtime import ProgressLog, spin_node
+from .runtime import ProgressLog, publish_if_up, spin_node
 from .visualization import trace_markers
 
 #: Jobs held until their plan is announced in flight (a job may overtake the announcement: another topic), at
@@ -114,6 +114,7 @@ class SimulatorNode(Node):
         self._in_flight: set[str] = set()  # its plans in flight
         self._held: list[tuple[float, RolloutJob]] = []  # (when it came, job) before its plan's announcement
         self._scene_ready = threading.Condition()
+        self._stopping = False  # set by stop() under _scene_ready: a job waiting for its scene gives up at once
         self._jobs: queue.Queue[RolloutJob | None] = queue.Queue()
         self._busy = False
         self._progress_log = ProgressLog()  # per-job lines: at most one every 2 s
@@ -212,7 +213,7 @@ class SimulatorNode(Node):
         with self._scene_ready:
             while key not in self._scenes:
                 left = deadline - time.monotonic()
-                if left <= 0:
+                if left <= 0 or self._stopping:
                     return None
                 self._scene_ready.wait(left)
             self._scenes.move_to_end(key)  # least recently used goes first
@@ -243,9 +244,11 @@ class SimulatorNode(Node):
             self._busy = True
             entry = self._scene_for(job)
             if entry is None:
-                why = f"no plan scene for plan {job.plan_id} within scene_wait_s = {self.config.scene_wait_s:g} s"
+                why = ("the worker stopped before the plan scene came" if self._stopping else
+                       f"no plan scene for plan {job.plan_id} within scene_wait_s = {self.config.scene_wait_s:g} s")
                 self.get_logger().warning(f"plan {job.plan_id}: {why}, job {job.job_id} given back")
-                self._results.publish(failed_result_msg(job, self.worker, why))  # re-run where the scene is
+                # re-run where the scene is (or by another worker)
+                publish_if_up(self, self._results, failed_result_msg(job, self.worker, why))
                 self._busy = False
                 continue
             point = point_array(job.point)
@@ -317,7 +320,11 @@ class SimulatorNode(Node):
             publisher.publish(data)
 
     def stop(self) -> None:
-        """Drop the queued jobs and wait for the rollout under way (its result still goes out) to end."""
+        """Drop the queued jobs, give back a job waiting for its plan scene, and wait for the rollout under way (its
+        result still goes out) to end."""
+        with self._scene_ready:
+            self._stopping = True
+            self._scene_ready.notify_all()
         while True:
             try:
                 self._jobs.get_nowait()
