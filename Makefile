@@ -75,11 +75,11 @@ $(BUILD_STAMP): $(VENV_STAMP) $(WS_SOURCE_LIST) $(WS_SOURCES) scripts/build_ws.s
 	$(WARM_FAST_ENGINE)
 	touch $@
 
-# Compile the fast engine's numba kernels into their caches once, for the installed package (the nodes) and
-# the source tree (pytest imports it), so no node or test pays the ~20 s compile on its first rollout.
-WARM_FAST_ENGINE = $(RUN) python -c 'from incision_planner.core.fast import warm_up; warm_up()' && \
-	$(RUN) python -c 'import sys; sys.path.insert(0, "ros_ws/src/incision_planner"); \
-	    from incision_planner.core.fast import warm_up; warm_up()'
+# Compile the fast engine's numba kernels once into their cache (keyed on the kernels' content, not their path:
+# core/kernels/cache.py), then load them from the source tree (pytest imports it) to show it shares the cache, so
+# no node or test pays the compile on its first rollout.
+WARM_FAST_ENGINE = $(RUN) python -m incision_planner.core.kernels && \
+	cd ros_ws/src/incision_planner && $(abspath scripts/with_ros_env.sh) python -m incision_planner.core.kernels
 
 # Forces a colcon build even when nothing changed.
 build: $(VENV_STAMP)

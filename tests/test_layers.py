@@ -76,10 +76,10 @@ def test_the_checker_sees_a_violation(tmp_path: Path) -> None:
 # (importer, imported) -> why that edge is left out of the cycle check. Only an optional heavy import, made
 # in a function, may be listed; each entry needs its reason. Empty: the package has none that closes a cycle.
 ALLOWED_CYCLE_EDGES: dict[tuple[str, str], str] = {}
-# Line budgets: a module past them is split (`core/fast_kernels.py` is owned by another issue).
+# Line budgets: a module past them is split.
 MAX_LINES = {"ros/planner_node.py": 250}
 CORE_MAX_LINES = 600
-CORE_OVER_BUDGET = {"core/fast_kernels.py"}
+CORE_OVER_BUDGET: set[str] = set()
 
 
 def module_name(path: Path, root: Path) -> str:

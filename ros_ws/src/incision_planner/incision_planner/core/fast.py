@@ -1,7 +1,7 @@
 """Fast rollout engine: the reference rollout (``reference_engine.simulate_candidate``) compiled, same results.
 
 The per-step loop (model, metrics, exclusion rules, integration) runs in one numba function
-(:func:`.fast_kernels.rollout`) on preallocated work arrays, in the reference's order; what runs once per
+(:func:`.kernels.rollout`) on preallocated work arrays, in the reference's order; what runs once per
 candidate (reachability, the initial IK, ``Z0``) stays in Python and is the reference's. Kinematics come from
 the Pinocchio model read once into arrays; time derivatives are analytic; kappa from the two extreme eigenvalues
 of ``J_e J_e^T``; the forbidden cloud is culled exactly. Arrays in the base frame, metres, radians, seconds.
@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import fast_kernels as fk
+from . import kernels as fk
 from .admittance import null_space_reference
 from .chain import ChainSpec, ToolChain
 from .metrics import StepSets, StepTrace
@@ -285,7 +285,7 @@ _WORK_SIZES = 4  # (chain, cloud) sizes whose work arrays a thread keeps
 def _work_for(n: int, m: int, cap: int) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...], np.ndarray,
                                                   np.ndarray]:
     """This thread's work arrays of the compiled rollout, ``(W, RW, buf_p, buf_d)``, made once per thread and
-    size and reset to their fresh state (:func:`.fast_kernels.reset_workspace`): the kernel allocates nothing,
+    size and reset to their fresh state (:func:`.kernels.reset_workspace`): the kernel allocates nothing,
     and a candidate does not fault in the cull buffers' pages again (``buf_p`` (m + 1, 3, cap), ``buf_d``
     (m + 1, cap): every entry the rollout reads it has written, so they are not reset)."""
     cache: dict[tuple[int, int, int], tuple[tuple[np.ndarray, ...], ...]] = _WORK.__dict__.setdefault("sizes", {})
