@@ -42,6 +42,9 @@ from incision_planner.core.model import Candidates, Scene, SimulationSettings  #
 from incision_planner.core.scene import builtin_scene  # noqa: E402
 from incision_planner.core.search import plan_scene  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "scripts"))
+from bench_engine import bench_engine  # noqa: E402
+
 # Candidates timed side by side with the reference: a feasible one far from the liver (exact-nearest
 # fallback), two with strong repulsion, and two excluded for the forbidden region (stop at ~3000 steps).
 SIDE_BY_SIDE = (0, 17, 23, 40, 41, 29)
@@ -49,6 +52,9 @@ SCALING_CANDIDATES = (0, 5, 11, 17, 23, 29, 34, 40, 46, 52)
 # The commit whose fast engine issue 12 measured at 6.5-7.7 us per candidate-step (on the issue's machine).
 ISSUE_BASELINE_COMMIT = "caf4c76"
 ISSUE_BASELINE_US_PER_STEP = "6.5-7.7"
+# Issue 25's targets: bench.json key -> its bound (ratios measured side by side in this run; seconds)
+ENGINE_TARGETS = {"engine_cpu_per_step_over_caf4c76": 0.35, "dense_grid_over_caf4c76": 0.35,
+                  "study_rollout_over_plan_rollout": 1.1, "first_call_s_installed": 3.0, "first_call_s_source": 3.0}
 
 
 # --------------------------------------------------------------------------------------------- helpers
@@ -132,8 +138,9 @@ def bench_compile() -> dict[str, float]:
     """First-call compile time with an empty numba cache, then the load time from that cache."""
     code = "from incision_planner.core import fast; print(fast.warm_up())"
     with tempfile.TemporaryDirectory() as cache:
-        cold = float(_run_python(code, {"NUMBA_CACHE_DIR": cache}))
-        cached = float(_run_python(code, {"NUMBA_CACHE_DIR": cache}))
+        empty = {"NUMBA_CACHE_DIR": cache, "INCISION_PLANNER_KERNEL_CACHE": cache}
+        cold = float(_run_python(code, empty))
+        cached = float(_run_python(code, empty))
     return {"first_call_compile_s": cold, "first_call_from_cache_s": cached}
 
 
@@ -584,6 +591,9 @@ def main(argv: list[str] | None = None) -> int:
     issue_baseline = bench_issue_baseline(scene, repeats)
     log(f"  baseline {issue_baseline['fast_us_per_step_issue_baseline']} us/step, "
         f"ratio {issue_baseline['fast_us_per_step_ratio_to_issue_baseline']}")
+    log(f"the engine against commit {ISSUE_BASELINE_COMMIT}'s: CPU per step of whole grids, first calls, studies ...")
+    engine = bench_engine(scene.candidates.points, dense_grid(scene).points, repeats, log)
+    log("  " + ", ".join(f"{k} {engine.get(k)}" for k in ENGINE_TARGETS))
     log("plans of the 60 candidates ...")
     plans = bench_plans(scene, repeats, side["reference_us_per_step"])
     log(f"  {plans['plan_s']}")
@@ -613,6 +623,7 @@ def main(argv: list[str] | None = None) -> int:
         "fast_us_per_step": fast_us,
         "speedup": ref_us / fast_us,
         **issue_baseline,
+        **engine,
         **plans,
         **dense,
         **study,
@@ -634,6 +645,8 @@ def main(argv: list[str] | None = None) -> int:
             "f_terms_within_1e-6": max(v for k, v in equivalence.items() if k.startswith("max_rel")) <= 1e-6,
             **_graph_targets(plans["plan_s"], rss),
             **_speed_targets(fast_us, plans, dense["dense_grid_s"]),
+            **{f"{key}_le_{bound:g}": None if engine.get(key) is None else engine[key] <= bound
+               for key, bound in ENGINE_TARGETS.items()},
         },
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
                     "cpus": len(os.sched_getaffinity(0)), "repeats": repeats,
@@ -652,6 +665,7 @@ def main(argv: list[str] | None = None) -> int:
         (f"fast us/step, commit {ISSUE_BASELINE_COMMIT} (today / it)",
          f"{issue_baseline['fast_us_per_step_issue_baseline'] or float('nan'):.2f} "
          f"({issue_baseline['fast_us_per_step_ratio_to_issue_baseline'] or float('nan'):.2f})"),
+        *[(key[:44], f"{engine.get(key) or float('nan'):.3f}") for key in ENGINE_TARGETS],
         ("plan of 60: reference s (extrapolated)", f"{plans['plan_s']['reference']:.0f}"),
         ("plan of 60: fast s, 1 process", f"{plans['plan_s']['fast']:.2f}"),
         ("plan of 60: fast s, 2 processes", f"{plans['plan_s']['fast_2_processes']:.2f}"),

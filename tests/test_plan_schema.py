@@ -17,6 +17,7 @@ from incision_planner.core.plan_document import FORMAT_VERSION, SCHEMA_FILE, loa
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
 from incision_planner.core.studies.bases import BasePose, run_bases
+from incision_planner.core.studies.convergence import run_convergence
 from incision_planner.core.studies.uncertainty import PerturbationModel, run_uncertainty
 from incision_planner.core.studies.weights import weight_sensitivity
 
@@ -36,7 +37,7 @@ def test_the_schema_is_draft_2020_12_and_installed_with_the_package() -> None:
 
 @pytest.fixture(scope="module")
 def studied_plan():
-    """A 2 x 2 grid of the built-in scene, 40 steps, with the three studies, as incision-plan writes them."""
+    """A 2 x 2 grid of the built-in scene, 40 steps, with the four studies, as incision-plan writes them."""
     scene = builtin_scene()
     grid = replace(scene.grid, i_range=(2, 3), j_range=(3, 4))
     scene = replace(scene.with_candidates(grid.candidates(), grid), settings=replace(scene.settings, steps=40))
@@ -49,7 +50,8 @@ def studied_plan():
     studies = {"uncertainty": run_uncertainty(scene, plan, model, run=run).to_json(),
                "weight_sensitivity": [i.to_json() for i in weight_sensitivity(plan.candidates, plan.weights,
                                                                               (0.1, 10.0))],
-               "bases": run_bases(scene, (BasePose(), BasePose(origin=(3.0, 0.0, 0.0), yaw=0.5)), run=run).to_json()}
+               "bases": run_bases(scene, (BasePose(), BasePose(origin=(3.0, 0.0, 0.0), yaw=0.5)), run=run).to_json(),
+               "convergence": run_convergence(scene, plan, run=run, limit=2).to_json()}
     return plan, with_studies(plan_to_json(plan), **studies)
 
 

@@ -28,6 +28,7 @@ from ..core.scene import BUILTIN_SCENE_DIR, apply_overrides, load_scene
 from ..core.scene_checks import validate_scene
 from ..core.search import default_processes, plan_scene, run_rollouts
 from ..core.studies.bases import BasePose, base_grid, run_bases
+from ..core.studies.convergence import CONVERGENCE_CANDIDATES, run_convergence
 from ..core.studies.uncertainty import PerturbationModel, run_uncertainty
 from ..core.studies.weights import check_factor_range, weight_sensitivity
 from .progress import Progress
@@ -97,6 +98,9 @@ def add_study_arguments(parser: argparse.ArgumentParser) -> None:
                        f"change; default {STUDY_CANDIDATES})")
     study.add_argument("--weight-sensitivity", nargs="?", const="0.1:10", metavar="LOW:HIGH",
                        help="weight intervals over which the optimum holds, factors LOW..HIGH (default 0.1:10)")
+    study.add_argument("--check-convergence", nargs="?", type=int, const=CONVERGENCE_CANDIDATES, default=0,
+                       metavar="K", help="re-run the K best candidates at dt/2 and say whether the optimum, the "
+                       f"runner-up order and the weight-interval ends hold (default K {CONVERGENCE_CANDIDATES})")
     study.add_argument("--bases", metavar="FILE|GRID",
                        help="base placement: X0:X1:NX,Y0:Y1:NY[,Z[,YAW_DEG]], x,y,z[,yaw_deg];... or a file of "
                        "such lines (planning frame, m, deg)")
@@ -281,6 +285,25 @@ def format_bases(study: dict[str, Any], plan: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def format_convergence(check: dict[str, Any]) -> str:
+    """The convergence check (its plan.json section): the verdict, then F at dt and dt/2 per candidate."""
+    def kept(key: str) -> str:
+        return "kept" if check[key] else "CHANGED"
+
+    lines = [f"convergence at dt/2 = {check['half_dt_s']:g} s, best {len(check['candidates'])}: the decision "
+             f"{'holds' if check['holds'] else 'does NOT hold'} (optimum {kept('optimum_holds')}, order "
+             f"{kept('order_holds')}, outcomes {kept('outcomes_hold')}, weight-interval runners-up "
+             f"{kept('intervals_hold')}); F moved by at most {100 * (check['max_relative_f_change'] or 0):.3f} %"]
+    for cid, a, b, change in zip(check["candidates"], check["f_dt"], check["f_half_dt"], check["relative_f_change"],
+                                 strict=True):
+        lines.append(f"  candidate {cid}: F {_fmt(a)} at dt, {_fmt(b)} at dt/2"
+                     + ("" if change is None else f" ({100 * change:.3f} %)"))
+    for end in check["weight_interval_ends"]:
+        lines.append(f"  {end['weight']}: x{end['low_factor_dt']:.4g}..x{end['high_factor_dt']:.4g} at dt, "
+                     f"x{end['low_factor_half_dt']:.4g}..x{end['high_factor_half_dt']:.4g} at dt/2")
+    return "\n".join(lines)
+
+
 def print_studies(studies: dict[str, Any], plan: dict[str, Any]) -> None:
     """The studies' lines (the plan.json sections ``uncertainty``, ``weight_sensitivity``, ``bases``), as the
     offline plan and plan_client print them."""
@@ -290,6 +313,8 @@ def print_studies(studies: dict[str, Any], plan: dict[str, Any]) -> None:
         print(format_weight_intervals(studies["weight_sensitivity"], plan))
     if "bases" in studies:
         print(format_bases(studies["bases"], plan))
+    if "convergence" in studies:
+        print(format_convergence(studies["convergence"]))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -301,8 +326,11 @@ def main(argv: list[str] | None = None) -> int:
         model = perturbation_model(args) if args.uncertainty else None
         factors = factor_range(args.weight_sensitivity) if args.weight_sensitivity else None
         bases = base_grid(read_bases(args.bases)) if args.bases else None
-        if args.refine and (model or bases):
-            raise ValueError("--refine: not with --uncertainty or --bases (their draws are of the grid's candidates)")
+        if args.refine and (model or bases or args.check_convergence):
+            raise ValueError("--refine: not with --uncertainty, --bases or --check-convergence (they re-run the "
+                             "grid's candidates)")
+        if args.check_convergence < 0:
+            raise ValueError(f"--check-convergence: K must be >= 1, got {args.check_convergence}")
     except (ValueError, FileNotFoundError) as error:
         print(f"incision_plan: {error}", file=sys.stderr)
         return 2
@@ -342,6 +370,11 @@ def _plan(args: argparse.Namespace, scene: Scene, model: PerturbationModel | Non
                                                                                   factors)]
     if bases is not None:
         studies["bases"] = run_bases(scene, bases, run=run).to_json()
+    if args.check_convergence and plan.optimal_id is not None:
+        print(f"convergence: the best {args.check_convergence} again at dt/2 = {scene.settings.dt / 2:g} s",
+              file=sys.stderr, flush=True)
+        studies["convergence"] = run_convergence(scene, plan, run=run, limit=args.check_convergence,
+                                                 factor_range=factors or (0.1, 10.0)).to_json()
     progress.close()
     if studies:
         plan_json = with_studies(plan_json, **studies)

@@ -108,7 +108,7 @@ def plan_to_json(plan: PlanRanking) -> dict[str, Any]:
     return plan_document(plan.candidates, plan.optimal_id, plan.settings, plan.wall_time_s)
 
 
-STUDY_KEYS = ("uncertainty", "weight_sensitivity", "bases")
+STUDY_KEYS = ("uncertainty", "weight_sensitivity", "bases", "convergence")
 
 
 def with_studies(document: Mapping[str, Any], **studies: Any) -> dict[str, Any]:
@@ -119,7 +119,9 @@ def with_studies(document: Mapping[str, Any], **studies: Any) -> dict[str, Any]:
     worst_min_distance_m, F_nominal}], perturbations: [...], draws: [{candidate_id, draw, reason, F,
     min_forbidden_distance_m}]}``; ``weight_sensitivity``: ``[{weight, value, factor_range, low_factor,
     high_factor, low_runner_up, high_runner_up}]``; ``bases``: ``{best, unreachable_bases, bases: [{base,
-    unreachable, optimal_candidate_id, F: [...], reason: [...]}]}``.
+    unreachable, optimal_candidate_id, F: [...], reason: [...]}]}``; ``convergence``: the best K re-run at dt/2
+    (``core.studies.convergence.ConvergenceCheck.to_json``: ``{dt_s, candidates, f_dt, f_half_dt, optimum_holds,
+    order_holds, outcomes_hold, intervals_hold, holds, max_relative_f_change, weight_interval_ends, ...}``).
 
     Raises
     ------
