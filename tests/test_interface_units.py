@@ -32,7 +32,7 @@ DIMENSIONLESS = {"a", "k1", "k2", "d1", "d2", "w_x", "w_tau", "w_a", "w_delta", 
                  "f_kappa", "kappa_max", "kappa_mean", "term_values", "set_values", "k_rep", "ik_tolerance",
                  "robust_p_feasible", "nominal_p_feasible", "p_feasible", "f_mean", "f_p90", "f_worst", "f_nominal",
                  "value", "factor_range_low", "factor_range_high", "low_factor", "high_factor", "weight_factor_low",
-                 "weight_factor_high"}
+                 "weight_factor_high", "convergence_max_relative_f_change"}
 # The string fields: identifiers, names, labels, paths, messages, and the two documented JSON extras.
 TEXT_FIELDS = {"plan_id", "message", "reason_text", "bag_path", "bag_dir", "model", "urdf_path", "flange_frame",
                "worker", "session_id", "forbidden_from", "report_path", "names", "term_names", "set_names",

@@ -49,7 +49,7 @@ def test_the_jobs_are_the_best_feasible_at_half_the_step(small_plan) -> None:
     feasible = sorted((r.cost.f, r.candidate_id) for r in plan.candidates if r.cost is not None)
     assert [cid for cid, _, _ in jobs] == [cid for _, cid in feasible[:3]] == best_feasible(plan, 3)
     assert all(job.settings.dt == scene.settings.dt / 2 for _, job, _ in jobs)
-    with pytest.raises(ValueError, match="convergence.candidates"):
+    with pytest.raises(ValueError, match=r"convergence\.candidates"):
         convergence_jobs(scene, plan, 0)
 
 

@@ -26,6 +26,7 @@ from incision_planner.core.plan_document import plan_to_json, with_studies
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
 from incision_planner.core.studies.bases import base_grid, run_bases
+from incision_planner.core.studies.convergence import run_convergence
 from incision_planner.core.studies.uncertainty import PerturbationModel, run_uncertainty
 from incision_planner.core.studies.weights import weight_sensitivity
 from incision_planner.ros import topics
@@ -248,6 +249,33 @@ def test_refusals_name_the_request_field(graph) -> None:
 
     bases = client.call(_request(bases=[BasePoseMsg(), BasePoseMsg(yaw=math.nan)]), timeout_s=120)
     assert not bases.success and bases.message.startswith("request.bases[1]: base.yaw: must be finite")
+
+
+def test_the_convergence_check_through_the_graph_is_the_offline_one(graph, offline) -> None:
+    """``check_convergence`` = 3 alone: the workers re-run the 3 best at dt/2 (RolloutJob.dt_divisor) and the
+    answer is the offline check of the same plan: the same candidates, outcomes and verdicts, F to the last bits;
+    the typed fields say what the JSON says."""
+    _, client, published = graph
+    plan, _ = offline
+    received = scene_from_msgs(_scene(), published[topics.SCENE_FORBIDDEN], published[topics.SCENE_TUMOUR],
+                               published[topics.SCENE_PATH]).scene
+    want = run_convergence(received, plan, run=lambda jobs: run_rollouts(jobs, rollout=rollout_engine("fast"),
+                                                                          processes=1), limit=3).to_json()
+    response = client.call(_request(uncertainty_draws=0, weight_sensitivity=False, bases=[], check_convergence=3),
+                           timeout_s=600)
+    assert response.success, response.message
+    got = json.loads(response.studies_json)["convergence"]
+    assert set(json.loads(response.studies_json)) == {"convergence"}
+    for key in ("candidates", "outcomes_half_dt", "optimum_holds", "order_holds", "outcomes_hold", "intervals_hold",
+                "holds", "dt_s", "half_dt_s"):
+        assert got[key] == want[key], key
+    for key in ("f_dt", "f_half_dt", "relative_f_change"):
+        for g, w in zip(got[key], want[key], strict=True):
+            _assert_close(g, w)
+    assert response.convergence_holds == int(want["holds"])
+    assert response.convergence_max_relative_f_change == pytest.approx(want["max_relative_f_change"], rel=1e-6)
+    unchecked = client.call(_request(uncertainty_draws=0, weight_sensitivity=False, bases=[]), timeout_s=600)
+    assert unchecked.convergence_holds == -1 and math.isnan(unchecked.convergence_max_relative_f_change)
 
 
 def test_plan_client_with_the_clinical_flags_writes_the_study_in_the_plan_schema(graph, offline, tmp_path) -> None:

@@ -33,3 +33,7 @@ incision_msgs_py/WeightInterval[] weight_intervals  # weight sensitivity: one pe
 incision_msgs_py/BaseScore[] base_scores       # base placement: one per requested base (empty: not asked)
 int32 best_base_index                  # the base of the least F over every (base, candidate) pair (-1: none)
 int32 best_base_candidate_id           # and its candidate (-1: none)
+int8 convergence_holds                 # the convergence check (check_convergence): 1 the optimum, the runner-up
+                                       # order, the outcomes and the weight intervals' runners-up hold at dt/2,
+                                       # 0 they do not, -1 not checked (details: studies_json "convergence")
+float64 convergence_max_relative_f_change  # max |F(dt/2) - F(dt)| / F(dt) over the checked candidates (NaN: none)

@@ -27,3 +27,6 @@ string session_id                      # the planner session that handed it out 
 bool at_base                           # false: the robot at the plan's own base (every other job)
 geometry_msgs/Point base_origin        # m, planning frame
 float64 base_yaw                       # rad, about z
+# A job of the convergence check (incision_planner core/studies/convergence.py): the worker runs the plan scene
+# at dt / dt_divisor for dt_divisor x N steps (the same duration), recording every dt_divisor x record_every-th state.
+uint32 dt_divisor                      # 0 or 1: the plan scene's dt (every other job); 2: half of it

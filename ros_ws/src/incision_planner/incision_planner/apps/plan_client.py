@@ -90,6 +90,8 @@ def set_study_request(request: PlanIncision.Request, args: argparse.Namespace) -
         request.weight_factor_low, request.weight_factor_high = factor_range(args.weight_sensitivity)
     if args.bases:
         request.bases = [base_pose_to_msg(b) for b in base_grid(read_bases(args.bases))]
+    if args.check_convergence:
+        request.check_convergence = args.check_convergence
 
 
 def response_to_plan_json(response: PlanIncision.Response) -> dict[str, Any]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Generic, NamedTuple, Protocol, TypeVar
@@ -258,12 +258,14 @@ class _PlanState(Generic[ResultT, ScoresT]):
 @dataclass
 class _Study(Generic[ResultT]):
     """A plan's study jobs: a dispatcher entry of their own (``key``), job ``i`` of which is the plan's job
-    ``first_job_id + i`` at candidate ``candidate_ids[i]``; results by ``i``; a verdict once, when it ends."""
+    ``first_job_id + i`` at candidate ``candidate_ids[i]``; results by ``i``; a verdict once, when it ends.
+    ``steps[i]``: the steps of job ``i``'s feasible rollout (empty: the plan's steps for every job)."""
 
     key: str
     first_job_id: int
     candidate_ids: list[int]
     on_finish: Callable[[Verdict], None]
+    steps: list[int] = field(default_factory=list)
     results: dict[int, ResultT] = field(default_factory=dict)
     verdict: Verdict | None = None
 
@@ -463,10 +465,13 @@ class Session(Generic[ResultT, ScoresT]):
                 plan.study_expected = jobs
 
     def start_study(self, plan_id: str, candidate_ids: list[int], indices: np.ndarray, points: np.ndarray,
-                    now: float, on_finish: Callable[[Verdict], None]) -> None:
+                    now: float, on_finish: Callable[[Verdict], None], steps: Sequence[int] = ()) -> None:
         """Queue a ranked plan's study jobs: job ``i`` at candidate ``candidate_ids[i]``, index ``indices[i]``
-        (J, 2), incision ``points[i]`` (J, 3) in its job's base frame, m. ``on_finish`` is called once: DONE when
-        every job has its result, else the failure (:meth:`tick`). With no job, DONE at once."""
+        (J, 2), incision ``points[i]`` (J, 3) in its job's base frame, m; ``steps[i]`` the steps of its feasible
+        rollout (empty: the plan's). ``on_finish`` is called once: DONE when every job has its result, else the
+        failure (:meth:`tick`). With no job, DONE at once."""
+        if steps and len(steps) != len(candidate_ids):
+            raise ValueError(f"plan {plan_id!r}: {len(steps)} step counts for {len(candidate_ids)} study jobs")
         finished = None
         with self._lock:
             plan = self._plans.get(plan_id)
@@ -475,7 +480,8 @@ class Session(Generic[ResultT, ScoresT]):
             if plan.study is not None:
                 raise ValueError(f"plan {plan_id!r}: its study started already")
             plan.study = _Study(key=f"{plan_id}/study", first_job_id=len(plan.candidates) + 1,
-                                candidate_ids=list(candidate_ids), on_finish=on_finish)
+                                candidate_ids=list(candidate_ids), on_finish=on_finish,
+                                steps=[int(s) for s in steps])
             plan.study_expected = len(candidate_ids)
             if candidate_ids:
                 self.dispatcher.add_plan(plan.study.key, np.asarray(points, dtype=float).reshape(-1, 3),
@@ -512,7 +518,7 @@ class Session(Generic[ResultT, ScoresT]):
                 return Received(Intake.UNKNOWN_JOB)
             if result.worker not in job.handed_to:
                 return Received(Intake.NOT_GIVEN)
-            problem = self._check(result, plan.steps, job.point)
+            problem = self._check(result, study.steps[i] if study.steps else plan.steps, job.point)
             if problem:
                 self.dispatcher.reject(study.key, i, result.worker, f"{result.worker}: {problem}")
                 return Received(Intake.MALFORMED, problem)

@@ -19,6 +19,7 @@ import numpy as np
 from ..core.metrics import CostWeights
 from ..core.model import CandidateRecord, PlanRanking, RolloutResult, Scene
 from ..core.studies.bases import BasePose, base_jobs, bases_from_rollouts
+from ..core.studies.convergence import convergence_from_rollouts, convergence_jobs
 from ..core.studies.uncertainty import (
     Perturbation,
     PerturbationModel,
@@ -43,16 +44,18 @@ class StudySpec:
     candidates only (0: every candidate the anatomy can change; :func:`..core.studies.contenders`).
     factor_range : (low, high) factors of the weight-sensitivity study, None for none.
     bases : the base poses of the base-placement study (planning frame), empty for none.
+    convergence : re-run this many of the best candidates at dt/2 (0: no convergence check).
     """
 
     model: PerturbationModel | None = None
     limit: int = 0
     factor_range: tuple[float, float] | None = None
     bases: tuple[BasePose, ...] = ()
+    convergence: int = 0
 
     @property
     def asked(self) -> bool:
-        return self.model is not None or self.factor_range is not None or bool(self.bases)
+        return self.model is not None or self.factor_range is not None or bool(self.bases) or self.convergence > 0
 
     def draw_rollouts(self, candidates: int) -> int:
         """The most (candidate, draw) rollouts the uncertainty study may run for ``candidates`` candidates."""
@@ -61,8 +64,8 @@ class StudySpec:
         return self.model.draws * (min(self.limit, candidates) if self.limit > 0 else candidates)
 
     def rollouts(self, candidates: int) -> int:
-        """The most study rollouts of the call: its draws and its (base, candidate) pairs."""
-        return self.draw_rollouts(candidates) + len(self.bases) * candidates
+        """The most study rollouts of the call: its draws, its (base, candidate) pairs and its dt/2 re-runs."""
+        return self.draw_rollouts(candidates) + len(self.bases) * candidates + min(self.convergence, candidates)
 
 
 def check_study(spec: StudySpec, candidates: int, bounds: RequestBounds) -> None:
@@ -85,6 +88,7 @@ class StudyJob:
 
     draw, perturbation : the uncertainty draw (-1 and None for a base job).
     base_number, base : the base study's base (-1 and None for a draw).
+    dt_divisor : 2 for a re-run of the convergence check at dt/2 (1: the plan's dt).
     """
 
     candidate_id: int
@@ -94,11 +98,13 @@ class StudyJob:
     perturbation: Perturbation | None = None
     base_number: int = -1
     base: BasePose | None = None
+    dt_divisor: int = 1
 
 
 @dataclass(frozen=True)
 class StudyRun:
-    """A call's study jobs, uncertainty draws first (draw-major, as offline) then (base, candidate) pairs."""
+    """A call's study jobs, uncertainty draws first (draw-major, as offline), then (base, candidate) pairs, then
+    the convergence check's dt/2 re-runs (best first)."""
 
     spec: StudySpec
     plan: PlanRanking
@@ -131,6 +137,9 @@ def study_jobs(spec: StudySpec, scene: Scene, plan: PlanRanking) -> StudyRun:
     for b, k, _, point in base_jobs(scene, spec.bases):
         jobs.append(StudyJob(k, (int(indices[k][0]), int(indices[k][1])), np.asarray(point, float),
                              base_number=b, base=spec.bases[b]))
+    if spec.convergence > 0 and plan.optimal_id is not None:
+        for k, _, point in convergence_jobs(scene, plan, spec.convergence):
+            jobs.append(StudyJob(k, (int(indices[k][0]), int(indices[k][1])), point, dt_divisor=2))
     return StudyRun(spec=spec, plan=plan, perturbations=perturbations, studied=studied, jobs=tuple(jobs))
 
 
@@ -158,6 +167,11 @@ def study_answer(run: StudyRun, scene: Scene, outcomes: Sequence[RolloutResult])
         at_bases = [outcomes[i] for i, job in enumerate(run.jobs) if job.base is not None]
         studies["bases"] = bases_from_rollouts(replace(scene, weights=plan.weights), spec.bases,
                                                at_bases).to_json()
+    halved = [i for i, job in enumerate(run.jobs) if job.dt_divisor == 2]
+    if spec.convergence > 0 and halved:
+        studies["convergence"] = convergence_from_rollouts(
+            plan, scene, [run.jobs[i].candidate_id for i in halved], [outcomes[i] for i in halved],
+            spec.factor_range or (0.1, 10.0)).to_json()
     return StudyAnswer(studies=studies, uncertainty=uncertainty)
 
 
@@ -205,7 +219,8 @@ class StudyDriver(Generic[ResultT]):
             self._session.start_study(call.plan_id, [j.candidate_id for j in run.jobs],
                                       np.array([j.index for j in run.jobs], dtype=int).reshape(-1, 2),
                                       np.array([j.point for j in run.jobs], dtype=float).reshape(-1, 3),
-                                      now, on_finish)
+                                      now, on_finish,
+                                      steps=[call.scene.settings.steps * j.dt_divisor for j in run.jobs])
         except BaseException:
             del self._runs[call.plan_id]
             raise

@@ -246,7 +246,17 @@ def set_study_job(job: RolloutJob, spec: StudyJob | None) -> bool:
         set_job_perturbation(job, spec.draw, spec.perturbation)
     if spec.base is not None:
         set_job_base(job, spec.base)
+    job.dt_divisor = int(spec.dt_divisor)
     return True
+
+
+def job_dt_divisor(job: RolloutJob) -> int:
+    """1 for a job at the plan scene's dt, 2 for the convergence check's dt/2 (0 and absent fields, as in jobs
+    recorded before the check, mean 1); ValueError for another divisor."""
+    divisor = int(getattr(job, "dt_divisor", 0)) or 1
+    if divisor not in (1, 2):
+        raise ValueError(f"job.dt_divisor: must be 0, 1 or 2, got {divisor}")
+    return divisor
 
 
 def job_base(job: RolloutJob) -> BasePose | None:
@@ -304,7 +314,8 @@ def study_from_request(request: Any) -> StudySpec:
         for core_name, field in _STUDY_FIELDS.items():
             text = text.replace(core_name, field)
         raise ValueError(text) from error
-    return StudySpec(model=model, limit=int(request.study_candidates), factor_range=factors, bases=bases)
+    return StudySpec(model=model, limit=int(request.study_candidates), factor_range=factors, bases=bases,
+                     convergence=int(getattr(request, "check_convergence", 0)))
 
 
 def own_candidates(request: Any) -> bool:
@@ -527,6 +538,10 @@ def set_typed_studies(result: Any, studies: Mapping[str, Any]) -> None:
     best = bases.get("best")
     result.best_base_index = _id(best["base_index"]) if best else -1
     result.best_base_candidate_id = _id(best["candidate_id"]) if best else -1
+    convergence = studies.get("convergence")
+    result.convergence_holds = -1 if convergence is None else int(bool(convergence["holds"]))
+    result.convergence_max_relative_f_change = (math.nan if convergence is None else
+                                                _number(convergence["max_relative_f_change"]))
 
 
 def plan_json_from_scores(

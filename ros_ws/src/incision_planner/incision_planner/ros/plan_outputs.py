@@ -246,7 +246,8 @@ def plan_result(call: PlanCall, scores: PlanScores | None, error: str, notes: Se
     s = call.scene
     result = PlanResult(plan_id=call.plan_id, planning_time_s=elapsed_s, dropped_points=call.dropped_points,
                         robust_candidate_id=-1, robust_p_feasible=math.nan, nominal_p_feasible=math.nan,
-                        best_base_index=-1, best_base_candidate_id=-1)
+                        best_base_index=-1, best_base_candidate_id=-1, convergence_holds=-1,
+                        convergence_max_relative_f_change=math.nan)
     result.settings_json = json.dumps(plan_settings(s))
     result.settings, result.weights = settings_to_msg(s.settings), weights_to_msg(s.weights)
     result.header.stamp = stamp

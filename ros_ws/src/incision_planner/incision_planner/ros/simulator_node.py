@@ -33,6 +33,7 @@ from ..core.engines import ENGINES, rollout_engine
 from ..core.model import Scene, SimulationSettings
 from ..core.scene import share_clouds
 from ..core.studies.bases import scene_in_base
+from ..core.studies.convergence import halved_step
 from ..core.studies.uncertainty import apply_perturbation
 from ..planning.diagnostics import worker_status
 from ..planning.parameters import param
@@ -41,6 +42,7 @@ from .diagnostics import publish_diagnostics
 from .messages import (
     failed_result_msg,
     job_base,
+    job_dt_divisor,
     job_perturbation,
     plan_scene_to_core,
     point_array,
@@ -257,10 +259,12 @@ class SimulatorNode(Node):
                 scene = entry.scene if perturbation is None else apply_perturbation(entry.scene, perturbation)
                 base = job_base(job)  # a base study's job: the scene seen from that base (the point is in it)
                 scene = scene if base is None else scene_in_base(scene, base)
+                halved = job_dt_divisor(job) == 2  # the convergence check: the plan scene at dt/2
+                settings = halved_step(entry.settings) if halved else entry.settings
                 key = (job.session_id, job.plan_id, job.candidate_id)
-                nominal = perturbation is None and base is None
+                nominal = perturbation is None and base is None and not halved
                 kept = self._kept.pop(key, None) if job.publish_optimum and nominal else None
-                result = kept if kept is not None else self._rollout(scene, point, entry.settings)
+                result = kept if kept is not None else self._rollout(scene, point, settings)
                 if nominal and not job.publish_optimum and result.feasible:  # only a feasible one can be the optimum
                     self._kept[key] = result
                     while len(self._kept) > _KEPT_ROLLOUTS:
@@ -296,7 +300,8 @@ class SimulatorNode(Node):
             if len(result.joint_positions):
                 self._trace_markers.publish(trace_markers(entry.frame_id, entry.chain, result.joint_positions,
                                                           point))
-        elif not self.config.publish_joint_states or job.perturbed or job.at_base:
+        elif (not self.config.publish_joint_states or job.perturbed or job.at_base
+              or getattr(job, "dt_divisor", 0) > 1):
             # A draw moves the anatomy, never the robot, so its joint states are the nominal candidate's again;
             # a study's bag holds every job's result, not B x K trajectories.
             return
