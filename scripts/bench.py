@@ -43,14 +43,14 @@ from incision_planner.core.scene import builtin_scene  # noqa: E402
 from incision_planner.core.search import plan_scene  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "scripts"))
-from bench_engine import bench_engine  # noqa: E402
+from bench_engine import BASELINE_COMMIT, archive_baseline, bench_engine  # noqa: E402
 
 # Candidates timed side by side with the reference: a feasible one far from the liver (exact-nearest
 # fallback), two with strong repulsion, and two excluded for the forbidden region (stop at ~3000 steps).
 SIDE_BY_SIDE = (0, 17, 23, 40, 41, 29)
 SCALING_CANDIDATES = (0, 5, 11, 17, 23, 29, 34, 40, 46, 52)
 # The commit whose fast engine issue 12 measured at 6.5-7.7 us per candidate-step (on the issue's machine).
-ISSUE_BASELINE_COMMIT = "caf4c76"
+ISSUE_BASELINE_COMMIT = BASELINE_COMMIT
 ISSUE_BASELINE_US_PER_STEP = "6.5-7.7"
 # Issue 25's targets: bench.json key -> its bound (ratios measured side by side in this run; seconds)
 ENGINE_TARGETS = {"engine_cpu_per_step_over_caf4c76": 0.35, "dense_grid_over_caf4c76": 0.35,
@@ -178,23 +178,6 @@ for _ in sys.stdin:
 """
 
 
-def _archive_baseline(dest: Path) -> str:
-    """Extract the package of ``ISSUE_BASELINE_COMMIT`` into ``dest``; '' when done, else why not."""
-    try:
-        found = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{ISSUE_BASELINE_COMMIT}^{{commit}}"],
-                               capture_output=True, check=False)
-    except OSError as error:
-        return f"git is not available ({error})"
-    if found.returncode != 0:
-        return f"commit {ISSUE_BASELINE_COMMIT} is not in this clone (a shallow clone?)"
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", ISSUE_BASELINE_COMMIT, "ros_ws/src/incision_planner"],
-                             capture_output=True, check=False)
-    if archive.returncode != 0:
-        return f"git archive {ISSUE_BASELINE_COMMIT} failed: {archive.stderr.decode(errors='replace').strip()}"
-    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive.stdout, check=True)
-    return ""
-
-
 def bench_issue_baseline(scene: Scene, repeats: int) -> dict[str, Any]:
     """Today's fast engine against the issue-era one (``ISSUE_BASELINE_COMMIT``), same candidates, interleaved.
 
@@ -209,7 +192,7 @@ def bench_issue_baseline(scene: Scene, repeats: int) -> dict[str, Any]:
             f"for it on its machine), same candidates {list(SIDE_BY_SIDE)}, interleaved with today's engine; "
             f"the ratio is today / baseline on this machine")
     with tempfile.TemporaryDirectory() as tmp:
-        why_not = _archive_baseline(Path(tmp))
+        why_not = archive_baseline(Path(tmp))
         if why_not:
             return {"fast_us_per_step_issue_baseline": None, "fast_us_per_step_ratio_to_issue_baseline": None,
                     "issue_baseline": {"commit": ISSUE_BASELINE_COMMIT, "note": f"skipped: {why_not}"}}

@@ -120,8 +120,11 @@ class PassTimer:
 
 def archive_baseline(dest: Path) -> str:
     """Extract the package of :data:`BASELINE_COMMIT` into ``dest``; '' when done, else why not."""
-    found = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{BASELINE_COMMIT}^{{commit}}"],
-                           capture_output=True, check=False)
+    try:
+        found = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{BASELINE_COMMIT}^{{commit}}"],
+                               capture_output=True, check=False)
+    except OSError as error:
+        return f"git is not available ({error})"
     if found.returncode != 0:
         return f"commit {BASELINE_COMMIT} is not in this clone (a shallow clone?)"
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", BASELINE_COMMIT, "ros_ws/src/incision_planner"],
