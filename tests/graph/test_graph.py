@@ -245,6 +245,37 @@ def test_the_bag_holds_what_was_published(first_answer) -> None:
         assert per_topic.get(name, 0) == entry["message_count"] == counts.get(name, 0)
 
 
+def test_foxglove_s_ros2_decoder_reads_every_message_of_the_bag(first_answer) -> None:
+    """Foxglove's own ROS 2 decoder of MCAP (mcap_ros2, from each channel's ros2msg schema text) decodes every
+    message of the plan bag, topic by topic as many as rosbags reads, and its /tf transforms are rosbags'."""
+    from mcap_ros2.decoder import DecoderFactory
+
+    response, _ = first_answer
+    bag = Path(response.bag_path)
+    counts: dict[str, int] = {}
+    tf: list[tuple[str, str, float, float, float]] = []
+    for file in sorted(bag.glob("*.mcap")):
+        with file.open("rb") as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            for schema, channel, _, decoded in reader.iter_decoded_messages():
+                assert schema is not None and schema.encoding == "ros2msg", channel.topic
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                if channel.topic == topics.TF:
+                    tf += [(t.header.frame_id, t.child_frame_id, t.transform.translation.x,
+                            t.transform.translation.y, t.transform.translation.z) for t in decoded.transforms]
+    want: dict[str, int] = {}
+    want_tf: list[tuple[str, str, float, float, float]] = []
+    with AnyReader([bag]) as reader:
+        for connection, _, raw in reader.messages():
+            want[connection.topic] = want.get(connection.topic, 0) + 1
+            if connection.topic == topics.TF:
+                msg = reader.deserialize(raw, connection.msgtype)
+                want_tf += [(t.header.frame_id, t.child_frame_id, t.transform.translation.x,
+                             t.transform.translation.y, t.transform.translation.z) for t in msg.transforms]
+    assert counts == want
+    assert tf and tf == want_tf
+
+
 def test_the_bag_animates_the_arm_as_the_workers_computed_it(first_graph, first_answer) -> None:
     """Issue 23: each rollout's JointState rows in the bag are what its worker sent the recorder (counts, names,
     values bit-equal), the bag's /tf is pinocchio's forward kinematics of the bag's own URDF at each JointState's
