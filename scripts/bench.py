@@ -43,7 +43,7 @@ from incision_planner.core.scene import builtin_scene  # noqa: E402
 from incision_planner.core.search import plan_scene  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "scripts"))
-from bench_engine import BASELINE_COMMIT, archive_baseline, bench_engine  # noqa: E402
+from bench_engine import BASELINE_COMMIT, baseline_tree, bench_engine  # noqa: E402
 
 # Candidates timed side by side with the reference: a feasible one far from the liver (exact-nearest
 # fallback), two with strong repulsion, and two excluded for the forbidden region (stop at ~3000 steps).
@@ -191,32 +191,32 @@ def bench_issue_baseline(scene: Scene, repeats: int) -> dict[str, Any]:
     note = (f"fast engine of commit {ISSUE_BASELINE_COMMIT} (issue 12 measured {ISSUE_BASELINE_US_PER_STEP} us/step "
             f"for it on its machine), same candidates {list(SIDE_BY_SIDE)}, interleaved with today's engine; "
             f"the ratio is today / baseline on this machine")
-    with tempfile.TemporaryDirectory() as tmp:
-        why_not = archive_baseline(Path(tmp))
-        if why_not:
-            return {"fast_us_per_step_issue_baseline": None, "fast_us_per_step_ratio_to_issue_baseline": None,
-                    "issue_baseline": {"commit": ISSUE_BASELINE_COMMIT, "note": f"skipped: {why_not}"}}
-        package = str(Path(tmp) / "ros_ws" / "src" / "incision_planner")
-        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba_cache"),
-                   PYTHONPATH=os.pathsep.join([package, os.environ.get("PYTHONPATH", "")]))
-        timer = subprocess.Popen(
-            [sys.executable, "-c", _BASELINE_TIMER, package, ",".join(map(str, SIDE_BY_SIDE))],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=tmp)
-        assert timer.stdin is not None and timer.stdout is not None
-        try:
-            if timer.stdout.readline().strip() != "ready":
-                raise RuntimeError(f"the {ISSUE_BASELINE_COMMIT} engine did not start (exit {timer.wait()})")
-            base_runs, today_runs = [], []
-            for _ in range(repeats):
-                timer.stdin.write("run\n")
-                timer.stdin.flush()
-                base_steps, base_us = timer.stdout.readline().split()
-                base_runs.append(float(base_us))
-                t_today, today_steps = time_rollouts(fast.fast_rollout, scene, points, scene.settings)
-                today_runs.append(t_today / today_steps * 1e6)
-        finally:
-            timer.stdin.close()
-            timer.wait(timeout=60)
+    tree, why_not = baseline_tree()
+    tmp = str(tree)  # shared with bench_engine's section: its kernels compile once
+    if why_not:
+        return {"fast_us_per_step_issue_baseline": None, "fast_us_per_step_ratio_to_issue_baseline": None,
+                "issue_baseline": {"commit": ISSUE_BASELINE_COMMIT, "note": f"skipped: {why_not}"}}
+    package = str(Path(tmp) / "ros_ws" / "src" / "incision_planner")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba_cache"),
+               PYTHONPATH=os.pathsep.join([package, os.environ.get("PYTHONPATH", "")]))
+    timer = subprocess.Popen(
+        [sys.executable, "-c", _BASELINE_TIMER, package, ",".join(map(str, SIDE_BY_SIDE))],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=tmp)
+    assert timer.stdin is not None and timer.stdout is not None
+    try:
+        if timer.stdout.readline().strip() != "ready":
+            raise RuntimeError(f"the {ISSUE_BASELINE_COMMIT} engine did not start (exit {timer.wait()})")
+        base_runs, today_runs = [], []
+        for _ in range(repeats):
+            timer.stdin.write("run\n")
+            timer.stdin.flush()
+            base_steps, base_us = timer.stdout.readline().split()
+            base_runs.append(float(base_us))
+            t_today, today_steps = time_rollouts(fast.fast_rollout, scene, points, scene.settings)
+            today_runs.append(t_today / today_steps * 1e6)
+    finally:
+        timer.stdin.close()
+        timer.wait(timeout=60)
     baseline, today = _median(base_runs), _median(today_runs)
     return {"fast_us_per_step_issue_baseline": baseline, "fast_us_per_step_ratio_to_issue_baseline": today / baseline,
             "issue_baseline": {"commit": ISSUE_BASELINE_COMMIT, "note": note, "candidates": list(SIDE_BY_SIDE),

@@ -135,18 +135,29 @@ def archive_baseline(dest: Path) -> str:
     return ""
 
 
+_BASELINE: dict[str, Any] = {}  # the archived tree, made once per process (its kernels compile once)
+
+
+def baseline_tree() -> tuple[Path, str]:
+    """The directory holding :data:`BASELINE_COMMIT`'s ``ros_ws/src/incision_planner`` (and its numba cache,
+    ``numba_cache``), extracted once per process and removed at its exit; ``(path, "")``, or ``(path, why not)``."""
+    if not _BASELINE:
+        _BASELINE["tmp"] = tempfile.TemporaryDirectory()  # cleaned up when the process exits
+        _BASELINE["why_not"] = archive_baseline(Path(_BASELINE["tmp"].name))
+    return Path(_BASELINE["tmp"].name), _BASELINE["why_not"]
+
+
 def side_by_side(grids: dict[str, np.ndarray], repeats: int) -> dict[str, Any]:
     """Interleaved passes (caf4c76, then today) over each grid's points (K, 3): per grid the runs and the
     medians of CPU per candidate-step (us) and wall (s)."""
-    with tempfile.TemporaryDirectory() as tmp_name:
-        tmp = Path(tmp_name)
-        why_not = archive_baseline(tmp)
-        if why_not:
-            return {"note": f"skipped: {why_not}"}
-        baseline_env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / "numba_cache"))  # compiled there, once
+    tmp, why_not = baseline_tree()
+    if why_not:
+        return {"note": f"skipped: {why_not}"}
+    baseline_env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / "numba_cache"))  # compiled there, once
+    with tempfile.TemporaryDirectory() as points_dir:
         rows: dict[str, Any] = {}
         for name, points in grids.items():
-            points_file = tmp / f"{name}.npy"
+            points_file = Path(points_dir) / f"{name}.npy"
             np.save(points_file, points)
             timers = {"caf4c76": PassTimer(tmp / "ros_ws" / "src" / "incision_planner", points_file, baseline_env,
                                            tmp),
