@@ -29,6 +29,9 @@ EPS = 2.220446049250313e-16
 # rather than to ``shape[0]`` so that LLVM unrolls and vectorises the loops (the same operations in the same
 # order, so the same results): measured, isotropy_warm 4.1 -> 1.9 us per call.
 TASK = 6
+# Candidates advanced together by the lane kernels (:mod:`.lanes`): the trailing axis of their arrays; loops over
+# it are innermost and run to this constant (4 doubles: one AVX2 register).
+LANES = 4
 
 #: Compiler options of every kernel, measured on the built-in scene (interleaved runs of 6 candidates): 11.9-19.9
 #: against 12.8-23.1 us per step, 7-25% less in each pair.

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .options import LANES
+
 
 def make_workspace(n: int, m: int) -> tuple[np.ndarray, ...]:
     """Work arrays of :func:`eval_step` for an arm of ``n`` joints and a tool of ``m`` joints."""
@@ -23,6 +25,32 @@ def make_workspace(n: int, m: int) -> tuple[np.ndarray, ...]:
         f((6, r + m)), f((6, 6)), f(6), f(max(nj, r + m)),  # Jl S6 rhs u
         f((nj, 3)), f((nj, 3)), f((nj, 3)), f(6), f((3, 3)), f(3),  # od w zd vec Rt eq
         f(2), f(r), f(r), f(3 * r + 3 + 16),  # h1 h2 nu1 tmp
+    )
+
+
+def make_lane_workspace(n: int, m: int) -> tuple[np.ndarray, ...]:
+    """Work arrays of :func:`.lanes.eval_step_lanes`: those of :func:`make_workspace` with a trailing lane axis
+    (``LANES``), the eigenbases starting at the identity in every lane, then the lane kernel's own scratch
+    (singular values, ``A_dot Z^T``, ``R_w``, per-lane scalars, rotations, flags). Reset with
+    :func:`reset_workspace` from a fresh copy to restart every lane's warm start."""
+    nj = n + m
+    r = n - 2
+    L = LANES
+
+    def f(*shape: int) -> np.ndarray:
+        return np.zeros((*shape, L))
+
+    bases = np.repeat(np.eye(r)[:, :, None], L, axis=2)
+    return (
+        f(nj, 3), f(nj, 3), f(nj, 3, 3), f(m + 2, 3), f(3, 3),  # o z Rb pts R_e
+        f(6, nj), f(6, nj),  # Je Jed
+        f(2, n), f(2, n), f(2, 2), f(n, 2), f(r, 2),  # A Ad G Ap ZAp
+        f(r, n), f(r, r), bases, f(r, r),  # M K Wv Bk
+        f(r, n), f(r, n), f(r, max(r, n)), f(r, r),  # Zm Zd X Om
+        f(6, r + m), f(6, 6), f(6), f(max(nj, r + m)),  # Jl S6 rhs u
+        f(nj, 3), f(nj, 3), f(nj, 3), f(6), f(3, 3), f(3),  # od w zd vec Rt eq
+        f(2), f(r), f(r), f(r), f(2, r), f(3, 3), f(20), f(2),  # h1 h2 nu1 sv T2 Rw sc cs
+        np.zeros(L, np.int64),  # flags
     )
 
 
