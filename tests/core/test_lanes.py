@@ -22,6 +22,7 @@ from incision_planner.core.scene import builtin_scene
 from incision_planner.core.trajectory import DesiredTrajectory
 
 RTOL = 1e-10
+ERROR_FLOOR = 1e-3  # m or rad: the errors' scale below which 1e-10 relative is finer than their own rounding
 STEPS = 90  # rollout steps recorded per candidate
 WINDOW = 50  # consecutive steps the lanes are compared over (the warm starts carried through)
 STARTS = (0, 13, 27, 40)  # each lane's first step: the lanes sit at different phases of the path
@@ -134,9 +135,10 @@ def _run_scalar(setup, rec, start):
     return tuple(np.stack(x) for x in zip(*outs, strict=True))
 
 
-def _assert_close(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
-    """Relative agreement per step: the largest difference over the vector's largest entry."""
-    scale = np.max(np.abs(expected), axis=-1)
+def _assert_close(actual: np.ndarray, expected: np.ndarray, what: str, floor: float = 0.0) -> None:
+    """Relative agreement per step: the largest difference over the vector's largest entry (at least ``floor``:
+    an error of 1e-13 m is a difference of positions ~1 m, whose rounding alone is ~1e-16 m)."""
+    scale = np.maximum(np.max(np.abs(expected), axis=-1), floor)
     assert np.all(scale > 0.0), what
     rel = np.max(np.abs(actual - expected), axis=-1) / scale
     assert np.max(rel) <= RTOL, f"{what}: {np.max(rel):.3g} relative at step {int(np.argmax(rel))}"
@@ -150,7 +152,7 @@ def test_lanes_match_the_scalar_kernel(setup, recorded) -> None:
         _assert_close(qdd[:, :, lane], s_qdd, f"lane {lane} qddot")
         _assert_close(axis[:, :, lane], s_axis, f"lane {lane} shaft axis")
         for i, name in enumerate(("RCM error", "tip error", "orientation error")):
-            _assert_close(err[:, i, lane][:, None], s_err[:, i][:, None], f"lane {lane} {name}")
+            _assert_close(err[:, i, lane][:, None], s_err[:, i][:, None], f"lane {lane} {name}", ERROR_FLOOR)
 
 
 @pytest.fixture(scope="module")
