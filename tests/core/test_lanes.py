@@ -109,8 +109,9 @@ def _lane_inputs(recorded, lanes, starts, k, table):
     return q, qd, des
 
 
-def _run_lanes(setup, recorded, lanes, starts):
-    """eval_step_lanes over WINDOW consecutive steps from a fresh lane workspace: (qddot, errors, axis) per step."""
+def _run_lanes(setup, recorded, lanes, starts, poisoned: int | None = None):
+    """eval_step_lanes over WINDOW consecutive steps from a fresh lane workspace: (qddot, errors, axis) per step
+    (lane ``poisoned``, if given, gets NaN joint positions from the window's middle on)."""
     _, _, _, arrays, table, gains = setup
     W = make_lane_workspace(arrays.n, arrays.m)
     reset_workspace(W, make_lane_workspace(arrays.n, arrays.m))
@@ -120,6 +121,8 @@ def _run_lanes(setup, recorded, lanes, starts):
     qdd, err, axis = np.zeros((WINDOW, nj, LANES)), np.zeros((WINDOW, 3, LANES)), np.zeros((WINDOW, 3, LANES))
     for k in range(WINDOW):
         q, qd, des = _lane_inputs(recorded, lanes, starts, k, table)
+        if poisoned is not None and k >= WINDOW // 2:
+            q[:, poisoned] = np.nan
         eval_step_lanes(q, qd, des, p_c, Z0, gains, arrays.jR, arrays.jt, arrays.jax, arrays.jtype, arrays.n,
                         arrays.frame_R, arrays.frame_t, W, qdd[k], err[k], axis[k])
     return qdd, err, axis
@@ -169,3 +172,16 @@ def test_a_copied_lane_is_bit_identical(copied, setup, recorded) -> None:
         assert np.array_equal(x[..., 3], x[..., 0])
     s_qdd, _, _ = _run_scalar(setup, recorded[0], STARTS[0])
     _assert_close(qdd[:, :, 3], s_qdd, "copied lane qddot")
+
+
+def test_a_non_finite_lane_leaves_the_others_alone(setup, recorded) -> None:
+    """A lane whose state turns NaN (a diverged candidate, before it is masked) gives NaN qddot, and the other
+    lanes' outputs are bit for bit those of the run without it (the Jacobi's extra sweeps are identities there)."""
+    lanes = tuple(range(LANES))
+    clean = _run_lanes(setup, recorded, lanes, STARTS)
+    poisoned = _run_lanes(setup, recorded, lanes, STARTS, poisoned=LANES - 1)
+    half = WINDOW // 2
+    assert np.all(np.isnan(poisoned[0][half:, :, LANES - 1]))
+    for x, y in zip(clean, poisoned, strict=True):
+        assert np.array_equal(x[..., : LANES - 1], y[..., : LANES - 1])
+        assert np.array_equal(x[:half], y[:half])
