@@ -30,7 +30,7 @@ STARTS = (0, 13, 27, 40)  # each lane's first step: the lanes sit at different p
 
 @dataclass
 class Recorded:
-    """One candidate's rollout: states (q, qd) at steps 0..STEPS-1, the desired table, Z0 and the point."""
+    """One candidate's rollout: its point, Z0 and the states (q, qd) at steps 0..STEPS-1."""
 
     p_c: np.ndarray
     Z0: np.ndarray
