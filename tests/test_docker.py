@@ -32,7 +32,8 @@ CONSTRAINTS = ROOT / "requirements" / "constraints.txt"
 # Build tools the ROS image takes from the ROS distribution (apt) instead of PyPI, and the apt package.
 FROM_APT = {"catkin-pkg": "python3-catkin-pkg", "colcon-common-extensions": "python3-colcon-common-extensions"}
 # Test and lint tools: the ROS image is a runtime image, the suite runs in the pip image.
-DEV_ONLY = {"pytest", "hypothesis", "ruff", "mypy", "types-pyyaml", "rosbags", "jsonschema"}  # lint and test tools
+# lint and test tools
+DEV_ONLY = {"pytest", "hypothesis", "ruff", "mypy", "types-pyyaml", "rosbags", "mcap-ros2-support", "jsonschema"}
 VENV = "/opt/incision/venv"
 # package.xml dependencies that ros:jazzy-ros-base ships (REP 2001 ros_core / ros_base).
 IN_ROS_BASE = {"rclpy", "builtin_interfaces", "rosidl_default_runtime", "ament_cmake", "python3-pytest"}
