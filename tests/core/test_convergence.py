@@ -12,26 +12,29 @@ from dataclasses import replace
 
 import pytest
 
-from incision_planner.core.engines import reference_rollout
+from incision_planner.core.fast import fast_rollout
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.search import plan_scene, run_rollouts
 from incision_planner.core.studies.convergence import (
     best_feasible,
+    checked_candidates,
     convergence_from_rollouts,
     convergence_jobs,
     halved_step,
     run_convergence,
 )
+from incision_planner.core.studies.weights import weight_sensitivity
 
 
 @pytest.fixture(scope="module")
 def small_plan():
-    """A 2 x 3 corner of the built-in grid, 60 steps (reference engine): six feasible candidates."""
+    """A 2 x 3 corner of the built-in grid around its optimum, the whole path (fast engine): six feasible candidates,
+    where w_tau's interval ends at another candidate."""
     scene = builtin_scene()
     grid = replace(scene.grid, i_range=(2, 3), j_range=(2, 4))
-    scene = replace(scene.with_candidates(grid.candidates(), grid), settings=replace(scene.settings, steps=60))
-    plan = plan_scene(scene, rollout=reference_rollout, processes=1)
-    rollouts = run_rollouts([(scene, p) for p in scene.candidates.points], rollout=reference_rollout, processes=1)
+    scene = scene.with_candidates(grid.candidates(), grid)
+    plan = plan_scene(scene, rollout=fast_rollout, processes=1)
+    rollouts = run_rollouts([(scene, p) for p in scene.candidates.points], rollout=fast_rollout, processes=1)
     return scene, plan, rollouts
 
 
@@ -43,11 +46,18 @@ def test_half_the_step_keeps_the_duration_and_the_recorded_times() -> None:
     assert half.dt * half.record_every == settings.dt * settings.record_every
 
 
-def test_the_jobs_are_the_best_feasible_at_half_the_step(small_plan) -> None:
+def test_the_jobs_are_the_best_feasible_and_the_interval_runners_up_at_half_the_step(small_plan) -> None:
     scene, plan, _ = small_plan
-    jobs = convergence_jobs(scene, plan, 3)
+    factors = (0.1, 10.0)
+    jobs = convergence_jobs(scene, plan, 1, factors)
     feasible = sorted((r.cost.f, r.candidate_id) for r in plan.candidates if r.cost is not None)
-    assert [cid for cid, _, _ in jobs] == [cid for _, cid in feasible[:3]] == best_feasible(plan, 3)
+    ids = [cid for cid, _, _ in jobs]
+    runners_up = {c for i in weight_sensitivity(plan.candidates, plan.weights, factors)
+                  for c in (i.low_runner_up, i.high_runner_up)} - {None}
+    assert runners_up, "the small plan's intervals end at another candidate"
+    assert set(ids) == {feasible[0][1]} | runners_up == set(checked_candidates(plan, 1, factors))
+    assert ids == [cid for _, cid in feasible if cid in set(ids)]  # best F at dt first
+    assert [cid for _, cid in feasible[:3]] == best_feasible(plan, 3)
     assert all(job.settings.dt == scene.settings.dt / 2 for _, job, _ in jobs)
     with pytest.raises(ValueError, match=r"convergence\.candidates"):
         convergence_jobs(scene, plan, 0)
@@ -82,8 +92,10 @@ def test_the_check_runs_the_jobs_it_names(small_plan) -> None:
 
     def run(jobs):
         asked.extend(jobs)
-        return run_rollouts(jobs, rollout=reference_rollout, processes=1)
+        return run_rollouts(jobs, rollout=fast_rollout, processes=1)
 
     check = run_convergence(scene, plan, run=run, limit=2)
-    assert len(asked) == 2 and all(s.settings.steps == 2 * scene.settings.steps for s, _ in asked)
-    assert list(check.candidates) == best_feasible(plan, 2)
+    assert len(asked) == len(checked_candidates(plan, 2))
+    assert all(s.settings.steps == 2 * scene.settings.steps for s, _ in asked)
+    assert list(check.candidates) == checked_candidates(plan, 2)
+    assert list(check.candidates)[:2] == best_feasible(plan, 2)

@@ -64,8 +64,14 @@ class StudySpec:
         return self.model.draws * (min(self.limit, candidates) if self.limit > 0 else candidates)
 
     def rollouts(self, candidates: int) -> int:
-        """The most study rollouts of the call: its draws, its (base, candidate) pairs and its dt/2 re-runs."""
-        return self.draw_rollouts(candidates) + len(self.bases) * candidates + min(self.convergence, candidates)
+        """The study rollouts the call expects: its most draws, its (base, candidate) pairs and its dt/2 re-runs
+        (:meth:`convergence_rollouts`)."""
+        return self.draw_rollouts(candidates) + len(self.bases) * candidates + self.convergence_rollouts(candidates)
+
+    def convergence_rollouts(self, candidates: int) -> int:
+        """The dt/2 re-runs the call expects: the ``convergence`` best (the weight intervals' runners-up among the
+        others are known once the plan is ranked: the study's start counts them exactly)."""
+        return min(self.convergence, candidates)
 
 
 def check_study(spec: StudySpec, candidates: int, bounds: RequestBounds) -> None:
@@ -138,7 +144,7 @@ def study_jobs(spec: StudySpec, scene: Scene, plan: PlanRanking) -> StudyRun:
         jobs.append(StudyJob(k, (int(indices[k][0]), int(indices[k][1])), np.asarray(point, float),
                              base_number=b, base=spec.bases[b]))
     if spec.convergence > 0 and plan.optimal_id is not None:
-        for k, _, point in convergence_jobs(scene, plan, spec.convergence):
+        for k, _, point in convergence_jobs(scene, plan, spec.convergence, spec.factor_range or (0.1, 10.0)):
             jobs.append(StudyJob(k, (int(indices[k][0]), int(indices[k][1])), point, dt_divisor=2))
     return StudyRun(spec=spec, plan=plan, perturbations=perturbations, studied=studied, jobs=tuple(jobs))
 

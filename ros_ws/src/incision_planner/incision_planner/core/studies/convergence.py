@@ -42,24 +42,38 @@ def best_feasible(plan: PlanRanking, limit: int) -> list[int]:
     return [r.candidate_id for r in feasible[:limit]]
 
 
-def convergence_jobs(scene: Scene, plan: PlanRanking, limit: int = CONVERGENCE_CANDIDATES
-                     ) -> list[tuple[int, Scene, np.ndarray]]:
-    """(candidate id, the scene at dt/2, the point (3,)) of the ``limit`` best feasible candidates, best first."""
+def checked_candidates(plan: PlanRanking, limit: int, factor_range: tuple[float, float] = (0.1, 10.0)) -> list[int]:
+    """The candidates the check re-runs, best F at dt first: the ``limit`` best feasible ones and every runner-up
+    that ends a weight interval at dt (so that each interval's end is compared between two candidates both at
+    dt/2, not one at dt/2 against one at dt)."""
     if limit < 1:
         raise ValueError(f"convergence.candidates: must be >= 1, got {limit}")
+    ids = best_feasible(plan, limit)
+    if ids:
+        for interval in weight_sensitivity(plan.candidates, plan.weights, factor_range):
+            ids += [c for c in (interval.low_runner_up, interval.high_runner_up) if c is not None and c not in ids]
+    f_of = {r.candidate_id: r.cost.f for r in plan.candidates if r.cost is not None}
+    return sorted(ids, key=lambda c: (f_of[c], c))
+
+
+def convergence_jobs(scene: Scene, plan: PlanRanking, limit: int = CONVERGENCE_CANDIDATES,
+                     factor_range: tuple[float, float] = (0.1, 10.0)) -> list[tuple[int, Scene, np.ndarray]]:
+    """(candidate id, the scene at dt/2, the point (3,)) of :func:`checked_candidates`, best first."""
     half = replace(scene, settings=halved_step(scene.settings))
-    return [(cid, half, np.asarray(scene.candidates.points[cid], float)) for cid in best_feasible(plan, limit)]
+    return [(cid, half, np.asarray(scene.candidates.points[cid], float))
+            for cid in checked_candidates(plan, limit, factor_range)]
 
 
 @dataclass(frozen=True)
 class ConvergenceCheck:
-    """The plan at dt against its best candidates at dt/2.
+    """The plan at dt against its best candidates (and its weight intervals' runners-up) at dt/2.
 
     candidates : their ids, best first at dt.   f_dt, f_half_dt : their F at dt and dt/2 (NaN: not feasible
     at dt/2).   optimum_holds : the optimum at dt is the least F at dt/2 (and feasible there).
     order_holds : the candidates keep their order at dt/2.   outcomes_hold : each stays feasible.
     max_relative_f_change : max |F(dt/2) - F(dt)| / |F(dt)|.   intervals_dt / intervals_half_dt : the weight
-    intervals over the plan's records, then with these candidates' records at dt/2 (the others as at dt).
+    intervals over the plan's records, then with these candidates' records at dt/2 (the others as at dt: every
+    candidate that ends an interval at dt is among these).
     """
 
     dt: float
@@ -151,6 +165,6 @@ def run_convergence(scene: Scene, plan: PlanRanking, *, run: Callable[[list[tupl
                     list[RolloutResult]], limit: int = CONVERGENCE_CANDIDATES,
                     factor_range: tuple[float, float] = (0.1, 10.0)) -> ConvergenceCheck:
     """Re-run the ``limit`` best feasible candidates of ``plan`` at dt/2 with ``run`` and compare."""
-    jobs = convergence_jobs(scene, plan, limit)
+    jobs = convergence_jobs(scene, plan, limit, factor_range)
     outcomes = run([(job_scene, point) for _, job_scene, point in jobs])
     return convergence_from_rollouts(plan, scene, [cid for cid, _, _ in jobs], outcomes, factor_range)
