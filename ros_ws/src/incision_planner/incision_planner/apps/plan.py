@@ -290,8 +290,8 @@ def format_convergence(check: dict[str, Any]) -> str:
     def kept(key: str) -> str:
         return "kept" if check[key] else "CHANGED"
 
-    lines = [f"convergence at dt/2 = {check['half_dt_s']:g} s, best {len(check['candidates'])}: the decision "
-             f"{'holds' if check['holds'] else 'does NOT hold'} (optimum {kept('optimum_holds')}, order "
+    lines = [f"convergence at dt/2 = {check['half_dt_s']:g} s over {len(check['candidates'])} candidates: the "
+             f"decision {'holds' if check['holds'] else 'does NOT hold'} (optimum {kept('optimum_holds')}, order "
              f"{kept('order_holds')}, outcomes {kept('outcomes_hold')}, weight-interval runners-up "
              f"{kept('intervals_hold')}); F moved by at most {100 * (check['max_relative_f_change'] or 0):.3f} %"]
     for cid, a, b, change in zip(check["candidates"], check["f_dt"], check["f_half_dt"], check["relative_f_change"],
@@ -371,8 +371,8 @@ def _plan(args: argparse.Namespace, scene: Scene, model: PerturbationModel | Non
     if bases is not None:
         studies["bases"] = run_bases(scene, bases, run=run).to_json()
     if args.check_convergence and plan.optimal_id is not None:
-        print(f"convergence: the best {args.check_convergence} again at dt/2 = {scene.settings.dt / 2:g} s",
-              file=sys.stderr, flush=True)
+        print(f"convergence: the best {args.check_convergence} (and the weight intervals' runners-up) again at "
+              f"dt/2 = {scene.settings.dt / 2:g} s", file=sys.stderr, flush=True)
         studies["convergence"] = run_convergence(scene, plan, run=run, limit=args.check_convergence,
                                                  factor_range=factors or (0.1, 10.0)).to_json()
     progress.close()

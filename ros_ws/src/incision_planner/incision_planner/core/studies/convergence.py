@@ -124,7 +124,7 @@ class ConvergenceCheck:
                  f"order {'kept' if self.order_holds else 'changed'}",
                  f"outcomes {'kept' if self.outcomes_hold else 'changed'}",
                  f"weight-interval runners-up {'kept' if self.intervals_hold else 'changed'}"]
-        return (f"convergence at dt/2 = {self.dt / 2:g} s over the best {len(self.candidates)}: the decision "
+        return (f"convergence at dt/2 = {self.dt / 2:g} s over {len(self.candidates)} candidates: the decision "
                 f"{verdict} ({', '.join(parts)}); F moved by at most {100 * self.max_relative_f_change:.3f} %")
 
 
