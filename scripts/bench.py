@@ -16,7 +16,6 @@ import importlib.util
 import json
 import os
 import platform
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -44,6 +43,7 @@ from incision_planner.core.search import plan_scene  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "scripts"))
 from bench_engine import BASELINE_COMMIT, baseline_tree, bench_engine  # noqa: E402
+from bench_engine import median as _median  # noqa: E402
 
 # Candidates timed side by side with the reference: a feasible one far from the liver (exact-nearest
 # fallback), two with strong repulsion, and two excluded for the forbidden region (stop at ~3000 steps).
@@ -58,10 +58,6 @@ ENGINE_TARGETS = {"engine_cpu_per_step_over_caf4c76": 0.35, "dense_grid_over_caf
 
 
 # --------------------------------------------------------------------------------------------- helpers
-def _median(values: list[float]) -> float:
-    return float(statistics.median(values))
-
-
 def densified_cloud(liver: np.ndarray, size: int, seed: int = 0) -> np.ndarray:
     """A cloud of ``size`` points on the surface of ``liver`` (N, 3): a random subset when smaller, else the
     liver points plus random points of the triangles (point, two of its 6 nearest neighbours), 0.1 mm jitter.

@@ -90,7 +90,8 @@ print(json.dumps({"s": time.perf_counter() - started, "file": fast.__file__}))
 """
 
 
-def _median(values: list[float]) -> float:
+def median(values: list[float]) -> float:
+    """The median of ``values`` as a float (bench.json's figures)."""
     return float(statistics.median(values))
 
 
@@ -172,8 +173,8 @@ def side_by_side(grids: dict[str, np.ndarray], repeats: int) -> dict[str, Any]:
                     timer.close()
             row: dict[str, Any] = {"candidates": len(points), "processes": PROCESSES, "runs": runs}
             for key, got in runs.items():
-                row[f"{key}_cpu_us_per_step"] = _median([r["cpu_s"] / r["steps"] * 1e6 for r in got])
-                row[f"{key}_wall_s"] = _median([r["wall_s"] for r in got])
+                row[f"{key}_cpu_us_per_step"] = median([r["cpu_s"] / r["steps"] * 1e6 for r in got])
+                row[f"{key}_wall_s"] = median([r["wall_s"] for r in got])
                 row[f"{key}_steps"] = int(got[0]["steps"])
             rows[name] = row
     return rows
@@ -225,7 +226,7 @@ def study_rollout_ratio(repeats: int) -> dict[str, Any]:
         per_plan.append((planned - started) / full_rollouts)
         per_study.append((studied - planned) / counted["rollouts"])
         ratios.append(per_study[-1] / per_plan[-1])
-    return {"study_rollout_over_plan_rollout": _median(ratios),
+    return {"study_rollout_over_plan_rollout": median(ratios),
             "study_rollouts": {"per_study_rollout_s": per_study, "per_full_plan_rollout_s": per_plan,
                                "study_rollouts": counted["rollouts"], "study_steps": counted["steps"],
                                "candidates": STUDY_CANDIDATES, "draws": model.draws, "processes": 1}}

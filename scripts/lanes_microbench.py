@@ -27,16 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ros_ws" / "src" / 
 
 from incision_planner.core import fast
 from incision_planner.core import kernels as fk
-from incision_planner.core.admittance import null_space_reference
 from incision_planner.core.kernels.lanes import LANES, eval_step_lanes
 from incision_planner.core.kernels.workspace import make_lane_workspace
-from incision_planner.core.reference_engine import (
-    model_A,
-    reachability_problem,
-    solve_initial_configuration,
-)
 from incision_planner.core.scene import builtin_scene
-from incision_planner.core.trajectory import DesiredTrajectory
 
 
 @njit
@@ -62,40 +55,11 @@ def lanes_driver(calls, q, qd, des, p_c, Z0, gains, jR, jt, jax, jtype, n, frame
 
 
 def rollout_states(step: int) -> tuple:
-    """Four candidates of the built-in scene (far apart on the grid), each at ``step`` of its rollout."""
+    """Four candidates of the built-in scene (far apart on the grid), each at ``step`` of its rollout:
+    the chain's arrays, the desired table, the gains and per candidate ``(q, qd, p_c, Z0)``."""
     scene = builtin_scene()
-    settings = scene.settings
-    chain = settings.chain.build()
-    arrays = fast.chain_arrays(chain)
-    trajectory = DesiredTrajectory(np.asarray(scene.path_poses, dtype=float), scene.duration)
-    table = fast.desired_table(trajectory, settings.dt, step + 1)
-    g = settings.gains
-    gains = np.array([g.a, g.k1, g.k2, g.d1, g.d2])
-    points = np.asarray(scene.candidates.points, dtype=float)
-    spread = np.argsort(np.arange(len(points)) % (len(points) // LANES), kind="stable")
-    states = []
-    for p_c in points[spread]:
-        p_c = p_c.copy()
-        if reachability_problem(chain, p_c, scene.path_poses[0][:3]):
-            continue
-        q, _, failure = solve_initial_configuration(chain, p_c, np.asarray(scene.path_poses[0], dtype=float),
-                                                    np.asarray(settings.seed_q, dtype=float),
-                                                    settings.ik_tolerance, settings.ik_max_iterations)
-        if failure:
-            continue
-        Z0 = np.ascontiguousarray(null_space_reference(model_A(chain, q, p_c)))
-        W = fk.make_workspace(arrays.n, arrays.m)
-        qd = np.zeros(q.size)
-        out = np.zeros(q.size)
-        for phi in range(step):
-            fk.eval_step(q, qd, table, phi, p_c, Z0, gains, arrays.jR, arrays.jt, arrays.jax, arrays.jtype,
-                         arrays.n, arrays.frame_R, arrays.frame_t, W, out)
-            qd = qd + out * settings.dt
-            q = q + qd * settings.dt
-        states.append((q, qd, p_c, Z0))
-        if len(states) == LANES:
-            break
-    return arrays, table, gains, states
+    arrays, table, gains, states = fast.scalar_states(scene, scene.settings, LANES, step + 1)
+    return arrays, table, gains, [(qs[step], qds[step], p_c, Z0) for p_c, Z0, qs, qds in states]
 
 
 def main() -> int:

@@ -14,12 +14,9 @@ import pytest
 
 from incision_planner.core import fast
 from incision_planner.core import kernels as fk
-from incision_planner.core.admittance import null_space_reference
 from incision_planner.core.kernels.lanes import LANES, eval_step_lanes
 from incision_planner.core.kernels.workspace import make_lane_workspace, reset_workspace
-from incision_planner.core.reference_engine import model_A, reachability_problem, solve_initial_configuration
 from incision_planner.core.scene import builtin_scene
-from incision_planner.core.trajectory import DesiredTrajectory
 
 RTOL = 1e-10
 ERROR_FLOOR = 1e-3  # m or rad: the errors' scale below which 1e-10 relative is finer than their own rounding
@@ -42,13 +39,8 @@ class Recorded:
 def setup():
     scene = builtin_scene()
     settings = replace(scene.settings, steps=STEPS, record_every=1)
-    chain = settings.chain.build()
-    arrays = fast.chain_arrays(chain)
-    trajectory = DesiredTrajectory(np.asarray(scene.path_poses, dtype=float), scene.duration)
-    table = fast.desired_table(trajectory, settings.dt, STEPS)
-    g = settings.gains
-    gains = np.array([g.a, g.k1, g.k2, g.d1, g.d2])
-    return scene, settings, chain, arrays, table, gains
+    arrays, table, gains, states = fast.scalar_states(scene, settings, LANES, STEPS)
+    return scene, settings, states, arrays, table, gains
 
 
 def _scalar(arrays, gains, table, phi, q, qd, p_c, Z0, W):
@@ -61,34 +53,10 @@ def _scalar(arrays, gains, table, phi, q, qd, p_c, Z0, W):
 @pytest.fixture(scope="module")
 def recorded(setup) -> list[Recorded]:
     """Four candidates far apart on the grid that pass reachability and IK, each stepped STEPS steps by the
-    scalar kernel."""
-    scene, settings, chain, arrays, table, gains = setup
-    rollouts: list[Recorded] = []
-    points = np.asarray(scene.candidates.points, dtype=float)
-    spread = np.argsort(np.arange(len(points)) % (len(points) // LANES), kind="stable")  # far apart first
-    for point in points[spread]:
-        p_c = np.asarray(point, dtype=float).copy()
-        if reachability_problem(chain, p_c, scene.path_poses[0][:3]):
-            continue
-        q, _, failure = solve_initial_configuration(chain, p_c, np.asarray(scene.path_poses[0], dtype=float),
-                                                    np.asarray(settings.seed_q, dtype=float),
-                                                    settings.ik_tolerance, settings.ik_max_iterations)
-        if failure:
-            continue
-        Z0 = np.ascontiguousarray(null_space_reference(model_A(chain, q, p_c)))
-        W = fk.make_workspace(arrays.n, arrays.m)
-        qs, qds = np.zeros((STEPS, q.size)), np.zeros((STEPS, q.size))
-        qd = np.zeros(q.size)
-        for phi in range(STEPS):
-            qs[phi], qds[phi] = q, qd
-            qdd, _, _ = _scalar(arrays, gains, table, phi, q, qd, p_c, Z0, W)
-            qd = qd + qdd * settings.dt  # semi-implicit Euler, as the rollout
-            q = q + qd * settings.dt
-        rollouts.append(Recorded(p_c=p_c, Z0=Z0, q=qs, qd=qds))
-        if len(rollouts) == LANES:
-            break
-    assert len(rollouts) == LANES
-    return rollouts
+    scalar kernel (fast.scalar_states)."""
+    states = setup[2]
+    assert len(states) == LANES
+    return [Recorded(p_c=p_c, Z0=Z0, q=qs, qd=qds) for p_c, Z0, qs, qds in states]
 
 
 def test_states_are_the_rollouts(setup, recorded) -> None:

@@ -354,17 +354,10 @@ def fast_rollout(
     trajectory, table = _trajectory_for(scene, settings.dt, steps)
     dof = chain.dof
 
-    unreachable = reachability_problem(chain, p_c, trajectory.poses[0, :3])
-    if unreachable:
-        return _excluded(p_c, Outcome.UNREACHABLE, unreachable, dof, started)
-    q, _, failure = solve_initial_configuration(
-        chain, p_c, trajectory.poses[0], np.asarray(settings.seed_q, dtype=float), settings.ik_tolerance,
-        settings.ik_max_iterations,
-    )
-    if failure:
-        return _excluded(p_c, Outcome.IK_FAILED, failure, dof, started)
-    q0 = q.copy()
-    Z0 = np.ascontiguousarray(null_space_reference(model_A(chain, q, p_c)))
+    start = initial_state(chain, p_c, trajectory.poses[0], settings)
+    if isinstance(start[0], Outcome):
+        return _excluded(p_c, start[0], str(start[1]), dof, started)
+    q0, Z0 = start
     cloud = _cloud_for(scene.forbidden)
 
     n, m = arrays.n, arrays.m
@@ -421,6 +414,23 @@ def fast_rollout(
         min_forbidden_distance_m=float(info[fk.I_MIN_DIST]), q0=q0, times=times,
         joint_positions=rec_q[:n_rec].copy(), elapsed_s=time.perf_counter() - started, forbidden_region=region,
     )
+
+
+def initial_state(chain: ToolChain, p_c: np.ndarray, first_pose: np.ndarray, settings: SimulationSettings
+                  ) -> tuple[np.ndarray, np.ndarray] | tuple[Outcome, str]:
+    """What runs once per candidate before the loop, as the reference runs it: ``(q0 (n + m,) rad, Z0 (n - 2, n))``
+    at the path's ``first_pose`` (7,) for the incision ``p_c`` (3,), base frame; or ``(outcome, why)`` when the
+    candidate is unreachable or its IK fails."""
+    unreachable = reachability_problem(chain, p_c, first_pose[:3])
+    if unreachable:
+        return Outcome.UNREACHABLE, unreachable
+    q, _, failure = solve_initial_configuration(
+        chain, p_c, np.asarray(first_pose, dtype=float), np.asarray(settings.seed_q, dtype=float),
+        settings.ik_tolerance, settings.ik_max_iterations,
+    )
+    if failure:
+        return Outcome.IK_FAILED, failure
+    return q.copy(), np.ascontiguousarray(null_space_reference(model_A(chain, q, p_c)))
 
 
 def _nearest_point(cloud: np.ndarray, a: np.ndarray, b: np.ndarray) -> int:
@@ -498,6 +508,38 @@ def step_arrays(
     return {"qddot": out, "J_e": W[5].copy(), "J_e_dot": W[6].copy(), "A": W[7].copy(), "A_dot": W[8].copy(),
             "Z": W[16].copy(), "Z_dot": W[17].copy(), "J_l": W[20].copy(), "rcm": rcm, "tip": tip,
             "orient": orient}
+
+
+def scalar_states(scene: Scene, settings: SimulationSettings, count: int, steps: int
+                  ) -> tuple[ChainArrays, np.ndarray, np.ndarray, list[tuple[np.ndarray, ...]]]:
+    """States of real rollouts (tests, microbenchmarks): ``count`` candidates of ``scene`` spread over its grid
+    (far apart first) that pass reachability and IK, each stepped ``steps`` steps by the compiled model and the
+    rollout's semi-implicit Euler. Returns the chain's arrays, the desired table (steps, 24), the gains (5,) and
+    per candidate ``(p_c (3,), Z0, qs (steps, nj), qds (steps, nj))``: the state before step 0 .. steps - 1."""
+    chain, arrays = _chain_for(settings.chain)
+    trajectory, table = _trajectory_for(scene, settings.dt, steps)
+    g = settings.gains
+    gains = np.array([g.a, g.k1, g.k2, g.d1, g.d2])
+    points = np.asarray(scene.candidates.points, dtype=float)
+    spread = np.argsort(np.arange(len(points)) % max(1, len(points) // count), kind="stable")
+    states: list[tuple[np.ndarray, ...]] = []
+    for p_c in points[spread]:
+        start = initial_state(chain, p_c.copy(), trajectory.poses[0], settings)
+        if isinstance(start[0], Outcome):
+            continue
+        q, Z0 = start
+        W, out, qd = fk.make_workspace(arrays.n, arrays.m), np.zeros(q.size), np.zeros(q.size)
+        qs, qds = np.zeros((steps, q.size)), np.zeros((steps, q.size))
+        for phi in range(steps):
+            qs[phi], qds[phi] = q, qd
+            fk.eval_step(q, qd, table, phi, p_c, Z0, gains, arrays.jR, arrays.jt, arrays.jax, arrays.jtype,
+                         arrays.n, arrays.frame_R, arrays.frame_t, W, out)
+            qd = qd + out * settings.dt
+            q = q + qd * settings.dt
+        states.append((p_c.copy(), Z0, qs, qds))
+        if len(states) == count:
+            break
+    return arrays, table, gains, states
 
 
 def isotropy_sequence(jacobians: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -301,7 +301,7 @@ class SimulatorNode(Node):
                 self._trace_markers.publish(trace_markers(entry.frame_id, entry.chain, result.joint_positions,
                                                           point))
         elif (not self.config.publish_joint_states or job.perturbed or job.at_base
-              or getattr(job, "dt_divisor", 0) > 1):
+              or job_dt_divisor(job) != 1):
             # A draw moves the anatomy, never the robot, so its joint states are the nominal candidate's again;
             # a study's bag holds every job's result, not B x K trajectories.
             return
