@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from numba import literally, njit
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ros_ws" / "src" / "incision_planner"))
 
@@ -33,13 +33,17 @@ from incision_planner.core.scene import builtin_scene
 
 
 @njit
-def scalar_driver(calls, qs, qds, des, phis, p_cs, Z0s, gains, jR, jt, jax, jtype, n, frame_R, frame_t, Ws, out):
-    """``calls`` scalar evaluations, state ``i % LANES`` at call i (its own workspace ``Ws[i % LANES]``)."""
+def scalar_driver(calls, qs, qds, des, phis, p_cs, Z0s, gains, jR, jt, jax, jtype, n, m, frame_R, frame_t, Ws,
+                  out):
+    """``calls`` scalar evaluations, state ``i % LANES`` at call i (its own workspace ``Ws[i % LANES]``), the
+    chain's ``n, m`` literal as in the rollout kernel."""
+    literally(n)
+    literally(m)
     acc = 0.0
     for i in range(calls):
         s = i % LANES
         rcm, _, _ = fk.eval_step(qs[s], qds[s], des, phis[s], p_cs[s], Z0s[s], gains, jR, jt, jax, jtype, n,
-                                 frame_R, frame_t, Ws[s], out)
+                                 m, frame_R, frame_t, Ws[s], out)
         acc += rcm
     return acc
 
@@ -89,7 +93,8 @@ def main() -> int:
 
     def run_scalar(calls: int) -> tuple[float, float]:
         cpu, wall = time.process_time(), time.perf_counter()
-        scalar_driver(calls, qs, qds, table, phis, p_cs, Z0s, gains, *chain_args, Ws, out)
+        scalar_driver(calls, qs, qds, table, phis, p_cs, Z0s, gains, *chain_args[:5], arrays.m, *chain_args[5:], Ws,
+                      out)
         return time.process_time() - cpu, time.perf_counter() - wall
 
     def run_lanes(calls: int) -> tuple[float, float]:

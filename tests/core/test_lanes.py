@@ -46,7 +46,7 @@ def setup():
 def _scalar(arrays, gains, table, phi, q, qd, p_c, Z0, W):
     out = np.zeros(q.shape[0])
     errors = fk.eval_step(q, qd, table, phi, p_c, Z0, gains, arrays.jR, arrays.jt, arrays.jax, arrays.jtype,
-                          arrays.n, arrays.frame_R, arrays.frame_t, W, out)
+                          arrays.n, arrays.m, arrays.frame_R, arrays.frame_t, W, out)
     return out, np.array(errors), W[33][-3:].copy()
 
 

@@ -1,10 +1,11 @@
 """Fast rollout engine: the reference rollout (``reference_engine.simulate_candidate``) compiled, same results.
 
 The per-step loop (model, metrics, exclusion rules, integration) runs in one numba function
-(:func:`.kernels.rollout`) on preallocated work arrays, in the reference's order; what runs once per
-candidate (reachability, the initial IK, ``Z0``) stays in Python and is the reference's. Kinematics come from
-the Pinocchio model read once into arrays; time derivatives are analytic; kappa from the two extreme eigenvalues
-of ``J_e J_e^T``; the forbidden cloud is culled exactly. Arrays in the base frame, metres, radians, seconds.
+(:func:`.kernels.rollout`, compiled for the chain's shape by :func:`.kernels.rollout_for`) on preallocated
+work arrays, in the reference's order; what runs once per candidate (reachability, the initial IK, ``Z0``)
+stays in Python and is the reference's. Kinematics come from the Pinocchio model read once into arrays; time
+derivatives are analytic; kappa from the two extreme eigenvalues of ``J_e J_e^T``; the forbidden cloud is culled
+exactly. Arrays in the base frame, metres, radians, seconds.
 The method, and why the results match the reference to ~1e-9 relative: ``doc/design.md`` (Engines).
 """
 
@@ -374,10 +375,10 @@ def fast_rollout(
     info = np.zeros(fk.INFO_SIZE)
     transient_steps = math.ceil(settings.transient_s / settings.dt)
     kernel_started = time.perf_counter()
-    n_rec = fk.rollout(  # type: ignore[call-arg]  # numba's Dispatcher types __call__ without arguments
+    n_rec = fk.rollout_for(n, m)(
         q0, p_c, Z0, gains_arr, table, float(settings.dt), transient_steps, int(settings.record_every),
         float(settings.tip_error_bound), float(settings.rcm_error_bound),
-        arrays.jR, arrays.jt, arrays.jax, arrays.jtype, n, arrays.frame_R, arrays.frame_t,
+        arrays.jR, arrays.jt, arrays.jax, arrays.jtype, arrays.frame_R, arrays.frame_t,
         W, RW,
         float(rep.d_c), float(rep.d_0), float(rep.k_rep), *cloud.arrays, float(margin), buf_p, buf_d,
         np.asarray(scene.tumour_center, dtype=float).reshape(3), float(scene.tumour_radius),
@@ -481,8 +482,8 @@ def kinematics_arrays(arrays: ChainArrays, q: np.ndarray) -> dict[str, np.ndarra
     Rb = np.zeros((nj, 3, 3))
     pts = np.zeros((arrays.m + 2, 3))
     R_e = np.zeros((3, 3))
-    fk.kinematics(q, arrays.jR, arrays.jt, arrays.jax, arrays.jtype, arrays.n, arrays.frame_R, arrays.frame_t,
-                  o, z, Rb, pts, R_e)
+    fk.kinematics(q, arrays.jR, arrays.jt, arrays.jax, arrays.jtype, arrays.n, arrays.m, arrays.frame_R,
+                  arrays.frame_t, o, z, Rb, pts, R_e)
     p_e = pts[-1]
     J_e = np.zeros((6, nj))
     J_e[:3] = np.cross(z, p_e - o).T
@@ -503,7 +504,7 @@ def step_arrays(
         np.asarray(q, float), np.asarray(qdot, float), np.asarray(desired_row, float).reshape(1, 24), 0,
         np.asarray(p_c, float),
         np.ascontiguousarray(Z0), np.asarray(gains, float), arrays.jR, arrays.jt, arrays.jax, arrays.jtype,
-        arrays.n, arrays.frame_R, arrays.frame_t, W, out,
+        arrays.n, arrays.m, arrays.frame_R, arrays.frame_t, W, out,
     )
     return {"qddot": out, "J_e": W[5].copy(), "J_e_dot": W[6].copy(), "A": W[7].copy(), "A_dot": W[8].copy(),
             "Z": W[16].copy(), "Z_dot": W[17].copy(), "J_l": W[20].copy(), "rcm": rcm, "tip": tip,
@@ -533,7 +534,7 @@ def scalar_states(scene: Scene, settings: SimulationSettings, count: int, steps:
         for phi in range(steps):
             qs[phi], qds[phi] = q, qd
             fk.eval_step(q, qd, table, phi, p_c, Z0, gains, arrays.jR, arrays.jt, arrays.jax, arrays.jtype,
-                         arrays.n, arrays.frame_R, arrays.frame_t, W, out)
+                         arrays.n, arrays.m, arrays.frame_R, arrays.frame_t, W, out)
             qd = qd + out * settings.dt
             q = q + qd * settings.dt
         states.append((p_c.copy(), Z0, qs, qds))

@@ -44,7 +44,7 @@ from .options import (
     ST_TRACKING,
 )
 from .repulsion import exact_min_distance, pressure_sum, repulse
-from .rollout import repulse_sequence, rollout
+from .rollout import repulse_sequence, rollout, rollout_for
 from .workspace import make_rollout_workspace, make_workspace, reset_workspace
 
 __all__ = [
@@ -52,5 +52,5 @@ __all__ = [
     "I_MIN_DIST", "I_MIN_LINK", "I_REFRESHES", "I_STATUS", "I_VISITS", "ST_FEASIBLE", "ST_NONFINITE",
     "ST_PENETRATION", "ST_SINGULAR", "ST_TRACKING", "build_bvh", "bvh_nearest", "bvh_range", "eval_step",
     "exact_min_distance", "isotropy_warm", "kinematics", "make_rollout_workspace", "make_workspace", "pressure_sum",
-    "repulse", "repulse_sequence", "reset_workspace", "rollout",
+    "repulse", "repulse_sequence", "reset_workspace", "rollout", "rollout_for",
 ]

@@ -16,7 +16,7 @@ from .options import KERNEL
 
 # ------------------------------------------------------------------------------------- admittance (7-15)
 @njit(**KERNEL)
-def eval_step(q, qd, des, phi, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_t, W, out):
+def eval_step(q, qd, des, phi, p_c, Z0, gains, jR, jt, jax, jtype, n, m, frame_R, frame_t, W, out):
     """The admittance model at ``(q, qd)`` for the desired state ``des[phi]`` (``des`` (N, 24)): eqs 7-15.
 
     Same quantities as ``AdmittanceModel.step`` with ``A_dot``, ``Z_dot`` and ``J_l_dot`` analytic:
@@ -34,10 +34,9 @@ def eval_step(q, qd, des, phi, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, f
     (o, z, Rb, pts, R_e, Je, Jed, A, Ad, G, Ap, ZAp, M, K, Wv, Bk, Zm, Zd, X, Om, Jl, S6, rhs, u, od, w,
      zd, vec, Rt, eq, h1, h2, nu1, tmp) = W
     a_g, k1, k2, d1, d2 = gains[0], gains[1], gains[2], gains[3], gains[4]
-    nj = q.shape[0]
-    m = nj - n
+    nj = n + m
     r = n - 2
-    kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e)
+    kinematics(q, jR, jt, jax, jtype, n, m, frame_R, frame_t, o, z, Rb, pts, R_e)
     pe0, pe1, pe2 = pts[m + 1, 0], pts[m + 1, 1], pts[m + 1, 2]
     # wrist orientation R_w = Rb[n-1] @ frame_R[0] (in Rt, free until R~ below); B = [y_w z_w]
     for a in range(3):
@@ -155,7 +154,7 @@ def eval_step(q, qd, des, phi, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, f
                 s += M[i, c] * M[j, c]
             K[i, j] = s
             K[j, i] = s
-    sym_eig_warm(K, Wv, Bk, X)  # X is free until below
+    sym_eig_warm(K, Wv, Bk, X, r)  # X is free until below
     for a in range(r):
         tmp[a] = math.sqrt(Bk[a, a])  # tmp[:r]: the singular values of M
     # Zm = W diag(1/s) W^T M

@@ -20,10 +20,9 @@ def cross_into(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@njit(**KERNEL)
-def _orthonormalize_columns(V):
-    """Modified Gram-Schmidt on the columns of the square ``V`` (keeps a warm-started eigenbasis orthogonal)."""
-    k = V.shape[0]
+@njit(**KERNEL, inline="always")
+def _orthonormalize_columns(V, k):
+    """Modified Gram-Schmidt on the columns of the square ``V`` (k, k) (keeps a warm-started eigenbasis orthogonal)."""
     for j in range(k):
         for i in range(j):
             d = 0.0
@@ -39,8 +38,8 @@ def _orthonormalize_columns(V):
             V[r, j] /= nrm
 
 
-@njit(**KERNEL)
-def sym_eig_warm(K, V, B, T):
+@njit(**KERNEL, inline="always")
+def sym_eig_warm(K, V, B, T, k):
     """Eigen-decomposition of the symmetric ``K`` (k, k) by cyclic Jacobi, warm-started from the basis ``V``.
 
     ``V`` (k, k, orthonormal columns) is the previous step's eigenbasis on entry and this one's on exit;
@@ -48,9 +47,10 @@ def sym_eig_warm(K, V, B, T):
     is scratch (the caller's, so that a step allocates nothing). The stopping rule
     ``|b_pq| <= eps sqrt(|b_pp b_qq|)`` gives every eigenvalue of a positive definite ``K`` to high relative
     accuracy (so ``kappa`` and ``(M M^T)^{-1/2}`` match the reference's SVD to ~1e-15).
+    ``k`` is the size (an argument, not ``K.shape[0]``): inlined into its callers, whose ``k`` is a constant of
+    the compiled code (``TASK``, or ``n - 2`` for a literal ``n``), the loops get constant trip counts.
     """
-    k = K.shape[0]
-    _orthonormalize_columns(V)
+    _orthonormalize_columns(V, k)
     # B = V^T (K V), T = K V
     for r in range(k):
         for j in range(k):

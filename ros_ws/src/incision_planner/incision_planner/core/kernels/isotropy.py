@@ -156,7 +156,7 @@ def isotropy_warm(Je, JJ, V6, B6, T6, ext, piv):
                 and _shift_is_definite(JJ, lmin * (1.0 - _ISO_MARGIN), 1.0, T6)
                 and _shift_is_definite(JJ, lmax * (1.0 + _ISO_MARGIN), -1.0, T6)):
             return _kappa(lmin, lmax, nj), True
-    sym_eig_warm(JJ, V6, B6, T6)
+    sym_eig_warm(JJ, V6, B6, T6, TASK)
     imin = 0
     imax = 0
     for a in range(1, 6):

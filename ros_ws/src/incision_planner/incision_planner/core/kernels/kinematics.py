@@ -15,7 +15,7 @@ from .options import KERNEL
 
 # --------------------------------------------------------------------------------------------- kinematics
 @njit(**KERNEL)
-def kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e):
+def kinematics(q, jR, jt, jax, jtype, n, m, frame_R, frame_t, o, z, Rb, pts, R_e):
     """Forward kinematics of the serial chain.
 
     Parameters
@@ -24,6 +24,8 @@ def kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e):
     jR, jt : (nj, 3, 3), (nj, 3) placement of joint j in its parent joint frame (Pinocchio jointPlacements).
     jax : (nj, 3) unit joint axis in the joint frame; jtype : (nj,) 0/1/2 = x/y/z axis, 3 = general axis.
     n : number of arm joints (the wrist and the shaft end hang on joint n-1, link k's end on joint n+k-1).
+    m : number of tool joints. ``n`` and ``m`` size every loop (not the arrays' shapes): called with literal
+        ``n, m`` (the rollout's), the loops have constant trip counts that the compiler unrolls.
     frame_R, frame_t : (m + 2, 3, 3), (m + 2, 3) placements of [wrist, shaft end, link 1 end .. link m end]
         in their parent joint frames.
 
@@ -33,7 +35,7 @@ def kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e):
     pts : (m + 2, 3) [p_w, p_s, p_1, ..., p_m = p_e];  R_e : (3, 3) tip orientation.
     The wrist orientation is ``Rb[n - 1] @ frame_R[0]``.
     """
-    nj = q.shape[0]
+    nj = n + m
     for j in range(nj):
         # parent frame
         if j == 0:
@@ -91,7 +93,6 @@ def kinematics(q, jR, jt, jax, jtype, n, frame_R, frame_t, o, z, Rb, pts, R_e):
                 Rb[j, a, 0] = c0 * r00 + c1 * r10 + c2 * r20
                 Rb[j, a, 1] = c0 * r01 + c1 * r11 + c2 * r21
                 Rb[j, a, 2] = c0 * r02 + c1 * r12 + c2 * r22
-    m = nj - n
     for f in range(m + 2):
         j = n - 1 if f < 2 else n + f - 2
         for a in range(3):

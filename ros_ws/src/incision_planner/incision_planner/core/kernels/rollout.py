@@ -6,7 +6,9 @@ Part of the fast engine's kernels (:mod:`.kernels`); arrays are float64 in the r
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numba import njit
@@ -39,7 +41,7 @@ from .repulsion import exact_min_distance, pressure_sum, repulse
 # ----------------------------------------------------------------------------------------- the rollout
 @njit(**KERNEL, nogil=True)
 def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_bound, rcm_bound,
-            jR, jt, jax, jtype, n, frame_R, frame_t, W, RW,
+            jR, jt, jax, jtype, n, m, frame_R, frame_t, W, RW,
             d_c, d_0, k_rep, cloud, lo, hi, start, end, left, right, margin, buf_p, buf_d,
             center, rho, forces, k_delta, k_kappa, rec_q, seg_hist, info):
     """The per-step loop of ``rollout.simulate_candidate`` for one candidate (same order and rules).
@@ -53,8 +55,7 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     :func:`reset_workspace` leaves them: nothing is allocated here.
     """
     steps = des.shape[0]
-    nj = q0.shape[0]
-    m = nj - n
+    nj = n + m
     q, qd, qdd, ref, cnt, stack, rinfo, fout, JJ, V6, B6, T6, ext, piv, xw, lb, last = RW
     for i in range(nj):
         q[i] = q0[i]
@@ -75,7 +76,7 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     o_j, z_j, seg_pts, Je, tmp = W[0], W[1], W[3], W[5], W[33]
     n_rec = 0
     for phi in range(steps):
-        rcm, tip, orient = eval_step(q, qd, des, phi, p_c, Z0, gains, jR, jt, jax, jtype, n, frame_R, frame_t,
+        rcm, tip, orient = eval_step(q, qd, des, phi, p_c, Z0, gains, jR, jt, jax, jtype, n, m, frame_R, frame_t,
                                      W, qdd)
         if phi % record_every == 0:
             for i in range(nj):
@@ -152,6 +153,29 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     info[I_FALLBACK] = fallback
     info[I_VISITS] = visits
     return n_rec
+
+
+@functools.cache
+def rollout_for(n: int, m: int) -> Callable[..., int]:
+    """:func:`rollout` compiled for a chain of ``n`` arm and ``m`` tool joints: the same arguments without ``n``
+    and ``m``, which are constants of the compiled code.
+
+    Why: with ``n`` and ``m`` known to the compiler every loop over joints, links and the ``r = n - 2``
+    null-space rows has a constant trip count, which LLVM unrolls and vectorises (measured on the built-in
+    chain: ``eval_step`` 3.9 -> 2.4 us). The closure's constants are part of numba's cache key, so each chain
+    shape compiles once and is cached with the rest of the kernels.
+    """
+    @njit(**KERNEL, nogil=True)
+    def rollout_nm(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_bound, rcm_bound,
+                   jR, jt, jax, jtype, frame_R, frame_t, W, RW,
+                   d_c, d_0, k_rep, cloud, lo, hi, start, end, left, right, margin, buf_p, buf_d,
+                   center, rho, forces, k_delta, k_kappa, rec_q, seg_hist, info):
+        return rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_bound, rcm_bound,
+                       jR, jt, jax, jtype, n, m, frame_R, frame_t, W, RW,
+                       d_c, d_0, k_rep, cloud, lo, hi, start, end, left, right, margin, buf_p, buf_d,
+                       center, rho, forces, k_delta, k_kappa, rec_q, seg_hist, info)
+
+    return rollout_nm
 
 
 @njit(**KERNEL)
