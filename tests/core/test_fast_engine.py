@@ -6,6 +6,7 @@ model, ``simulate_candidate``, ``generalized_repulsive_force``); the fast engine
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -302,7 +303,18 @@ def test_isotropy_from_eigenvalues_equals_svd() -> None:
     kappa, refined = fast.isotropy_sequence(jacobians)
     np.testing.assert_allclose(kappa, s.max(axis=1) / s.min(axis=1), rtol=1e-10)
     assert not refined[0]  # nothing to refine from at the first matrix
-    assert refined.mean() > 0.9  # the refinement is what runs
+    # the refinement is what runs; the decomposition also runs near the two crossings and wherever J J^T has
+    # drifted by the gap to the inner eigenvalues since the last one (here J J^T moves by about its own size)
+    assert refined.mean() > 0.8
+
+    # a new smallest eigenvalue while the old extreme eigenvector stays an exact eigenvector (residual 0): the
+    # refinement alone would keep lambda = 1; the certificate (the drift of J J^T against the gap) rejects it
+    jjt = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    moved = jjt.copy()
+    moved[3, 3] = 0.5
+    kappa, refined = fast.isotropy_sequence(np.stack([np.sqrt(np.pad(k, ((0, 0), (0, 3)))) for k in (jjt, moved)]))
+    np.testing.assert_allclose(kappa, [math.sqrt(6.0), math.sqrt(12.0)], rtol=1e-14)
+    assert not refined[1]
 
     # rank-deficient (two equal rows) after a regular matrix: inf, as metrics.isotropy
     singular = jacobians[-1].copy()

@@ -555,7 +555,7 @@ def isotropy_sequence(jacobians: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     jacobians = np.asarray(jacobians, dtype=np.float64)
     JJ, V6, B6, T6 = np.zeros((6, 6)), np.eye(6), np.zeros((6, 6)), np.zeros((6, 6))
-    ext = np.full((3, 6), np.nan)
+    ext = np.full((fk.EXT_ROWS, 6), np.nan)
     piv = np.zeros(6, dtype=np.int64)
     kappa = np.zeros(len(jacobians))
     refined = np.zeros(len(jacobians), dtype=bool)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from .admittance import eval_step
 from .bvh import build_bvh, bvh_nearest, bvh_range
-from .isotropy import isotropy_warm
+from .isotropy import EXT_ROWS, isotropy_warm
 from .kinematics import kinematics
 from .options import (
     I_BREAK_RCM,
@@ -48,8 +48,8 @@ from .rollout import repulse_sequence, rollout, rollout_for
 from .workspace import make_rollout_workspace, make_workspace, reset_workspace
 
 __all__ = [
-    "INFO_SIZE", "I_BREAK_RCM", "I_BREAK_TIP", "I_DONE", "I_FALLBACK", "I_MAX_ORIENT", "I_MAX_RCM", "I_MAX_TIP",
-    "I_MIN_DIST", "I_MIN_LINK", "I_REFRESHES", "I_STATUS", "I_VISITS", "ST_FEASIBLE", "ST_NONFINITE",
+    "EXT_ROWS", "INFO_SIZE", "I_BREAK_RCM", "I_BREAK_TIP", "I_DONE", "I_FALLBACK", "I_MAX_ORIENT", "I_MAX_RCM",
+    "I_MAX_TIP", "I_MIN_DIST", "I_MIN_LINK", "I_REFRESHES", "I_STATUS", "I_VISITS", "ST_FEASIBLE", "ST_NONFINITE",
     "ST_PENETRATION", "ST_SINGULAR", "ST_TRACKING", "build_bvh", "bvh_nearest", "bvh_range", "eval_step",
     "exact_min_distance", "isotropy_warm", "kinematics", "make_rollout_workspace", "make_workspace", "pressure_sum",
     "repulse", "repulse_sequence", "reset_workspace", "rollout", "rollout_for",

@@ -11,15 +11,18 @@ import math
 import numpy as np
 from numba import njit
 
-from .algebra import cholesky_lower_inplace, sym_eig_warm
+from .algebra import sym_eig_warm
 from .options import EPS, KERNEL, TASK
 
-# Acceptance bounds of the refined extreme eigenvalues of J_e J_e^T (relative): the residual bound gives an
-# eigenvalue within 1e-11 of each, the definiteness checks that none lies 1e-10 beyond them, so kappa is within
-# ~1e-10 of the exact one (the bench's equivalence bound on k_kappa is 1e-9). Beyond kappa ~ 100 the rounding of
-# J_e J_e^T itself exceeds the residual bound and every step takes the full decomposition (same result, slower).
-_ISO_RESIDUAL = 1e-11
-_ISO_MARGIN = 1e-10
+# Acceptance of the refined extreme eigenvalues of J_e J_e^T: each certified within this relative error (so kappa
+# within ~1e-11; the bench's equivalence bound on k_kappa is 1e-9).
+_ISO_RELATIVE_ERROR = 1e-11
+# Rounding slack of the gap bounds, relative to lambda_max (J J^T, the Frobenius norm and the eigenvalues of the
+# last decomposition are each computed to ~1e-15 of it).
+_ISO_SLACK = 1e-12
+# Rows of the isotropy state ``ext`` (see isotropy_warm).
+_EXT_MIN, _EXT_MAX, _EXT_SCRATCH, _EXT_K, _EXT_INNER = 0, 1, 2, 3, 3 + TASK
+EXT_ROWS = 4 + TASK
 
 
 @njit(**KERNEL)
@@ -102,18 +105,6 @@ def _inverse_iteration(K, V, iv, iy, S, piv):
 
 
 @njit(**KERNEL)
-def _shift_is_definite(K, shift, sign, S):
-    """True when ``sign (K - shift I)`` (6, 6) is positive definite (its Cholesky factorisation in ``S``
-    succeeds)."""
-    k = TASK
-    for a in range(k):
-        for b in range(k):
-            S[a, b] = sign * K[a, b]
-        S[a, a] -= sign * shift
-    return cholesky_lower_inplace(S)
-
-
-@njit(**KERNEL)
 def _kappa(lmin, lmax, cols):
     """``sigma_max / sigma_min`` from the extreme eigenvalues of ``J J^T``; ``inf`` below numpy's rank
     tolerance (``sigma_min <= sigma_max max(rows, cols) eps``), as ``metrics.isotropy``."""
@@ -129,15 +120,24 @@ def isotropy_warm(Je, JJ, V6, B6, T6, ext, piv):
     """``kappa = sigma_max / sigma_min`` of ``J_e`` (6, nj) (eq 24) from the eigenvalues of ``J_e J_e^T``;
     ``inf`` below numpy's rank tolerance, as ``metrics.isotropy``.
 
-    ``sigma_i^2`` are the eigenvalues of the symmetric ``J_e J_e^T`` (6, 6) (``J = U S V^T`` gives
+    ``sigma_i^2`` are the eigenvalues of the symmetric ``K = J_e J_e^T`` (6, 6) (``J = U S V^T`` gives
     ``J J^T = U S^2 U^T``), so ``kappa = sqrt(lambda_max / lambda_min)``: only the two extreme eigenvalues are
-    needed. They are refined from the previous step's extreme eigenvectors (``ext[0]``, ``ext[1]`` (6,);
-    NaN before the first call) by :func:`_inverse_iteration` and accepted when (a) each residual is below
-    ``_ISO_RESIDUAL`` relative (an eigenvalue that close exists) and (b) ``J J^T - lambda_min (1 - m) I`` and
-    ``lambda_max (1 + m) I - J J^T`` are positive definite (``m = _ISO_MARGIN``: no eigenvalue beyond them).
-    Otherwise (first step, an eigenvalue crossing, near-singular ``J_e``) the full warm-started Jacobi
-    decomposition (``V6`` (6, 6) its basis, ``B6``, ``T6`` scratch) gives them and the new extreme vectors.
-    ``ext[2]`` (6,) and ``piv`` (6,) int are scratch.
+    needed. They are refined from the previous step's extreme eigenvectors by :func:`_inverse_iteration`
+    (Rayleigh quotients ``rho``, residuals ``r``) and certified without another factorisation:
+
+    * Weyl: every eigenvalue of ``K`` is within ``e = |K - K_d|_F`` of the same eigenvalue of ``K_d``, the matrix
+      of the last full decomposition, so ``lambda_2 >= beta = lambda_2(K_d) - e`` and
+      ``lambda_5 <= alpha = lambda_5(K_d) + e``;
+    * Kato-Temple: with ``rho_min < beta``, ``rho_min - r_min^2 / (beta - rho_min) <= lambda_min <= rho_min``
+      (and ``lambda_max`` likewise below ``rho_max + r_max^2 / (rho_max - alpha)``).
+
+    Accepted when both bounds are within ``_ISO_RELATIVE_ERROR`` (relative) of ``rho``; otherwise (first step,
+    eigenvalues near a crossing, the matrix drifted by the gap since ``K_d``) the full warm-started Jacobi
+    decomposition (``V6`` (6, 6) its basis, ``B6``, ``T6`` scratch) gives them and becomes the new ``K_d``.
+
+    ``ext`` (``EXT_ROWS``, 6) is the state carried from step to step (all NaN before the first call): rows 0 and
+    1 the extreme eigenvectors, row 2 scratch, rows 3-8 ``K_d``, row 9 ``lambda_2(K_d), lambda_5(K_d)``.
+    ``piv`` (6,) int is scratch.
 
     Returns ``(kappa, refined)``: ``refined`` is True when the refinement was accepted (no decomposition).
     """
@@ -149,12 +149,21 @@ def isotropy_warm(Je, JJ, V6, B6, T6, ext, piv):
                 s += Je[a, c] * Je[b, c]
             JJ[a, b] = s
             JJ[b, a] = s
-    if not math.isnan(ext[0, 0]):
-        lmin, rmin = _inverse_iteration(JJ, ext, 0, 2, T6, piv)
-        lmax, rmax = _inverse_iteration(JJ, ext, 1, 2, T6, piv)
-        if (lmin > 0.0 and rmin <= _ISO_RESIDUAL * lmin and rmax <= _ISO_RESIDUAL * lmax
-                and _shift_is_definite(JJ, lmin * (1.0 - _ISO_MARGIN), 1.0, T6)
-                and _shift_is_definite(JJ, lmax * (1.0 + _ISO_MARGIN), -1.0, T6)):
+    if not math.isnan(ext[_EXT_MIN, 0]):
+        lmin, rmin = _inverse_iteration(JJ, ext, _EXT_MIN, _EXT_SCRATCH, T6, piv)
+        lmax, rmax = _inverse_iteration(JJ, ext, _EXT_MAX, _EXT_SCRATCH, T6, piv)
+        drift = 0.0
+        for a in range(6):
+            for b in range(6):
+                d = JJ[a, b] - ext[_EXT_K + a, b]
+                drift += d * d
+        drift = math.sqrt(drift) + _ISO_SLACK * abs(lmax)
+        beta = ext[_EXT_INNER, 0] - drift
+        alpha = ext[_EXT_INNER, 1] + drift
+        # written so that NaN fails every test
+        if (0.0 < lmin < beta and lmax > alpha
+                and rmin * rmin <= _ISO_RELATIVE_ERROR * lmin * (beta - lmin)
+                and rmax * rmax <= _ISO_RELATIVE_ERROR * lmax * (lmax - alpha)):
             return _kappa(lmin, lmax, nj), True
     sym_eig_warm(JJ, V6, B6, T6, TASK)
     imin = 0
@@ -164,7 +173,17 @@ def isotropy_warm(Je, JJ, V6, B6, T6, ext, piv):
             imax = a
         if B6[a, a] < B6[imin, imin]:
             imin = a
+    inner_min = np.inf  # lambda_2: the smallest of the others
+    inner_max = -np.inf  # lambda_5: the largest of the others
     for a in range(6):
-        ext[0, a] = V6[a, imin]
-        ext[1, a] = V6[a, imax]
+        if a != imin:
+            inner_min = min(inner_min, B6[a, a])
+        if a != imax:
+            inner_max = max(inner_max, B6[a, a])
+        ext[_EXT_MIN, a] = V6[a, imin]
+        ext[_EXT_MAX, a] = V6[a, imax]
+        for b in range(6):
+            ext[_EXT_K + a, b] = JJ[a, b]
+    ext[_EXT_INNER, 0] = inner_min
+    ext[_EXT_INNER, 1] = inner_max
     return _kappa(B6[imin, imin], B6[imax, imax], nj), False

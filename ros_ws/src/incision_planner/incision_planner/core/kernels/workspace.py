@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .isotropy import EXT_ROWS
 from .options import LANES
 
 
@@ -58,14 +59,14 @@ def make_rollout_workspace(n: int, m: int) -> tuple[np.ndarray, ...]:
     """The per-candidate state and scratch of :func:`rollout` beyond :func:`make_workspace`: ``q, qd, qdd``
     (nj,), the cull state ``ref`` (m + 1, 2, 3) and ``cnt`` (m + 1,) int, the traversal / sort ``stack``
     (256,) int, ``rinfo`` (5,), ``fout`` (4 + m,), the isotropy state ``JJ, V6, B6, T6`` (6, 6), ``ext``
-    (3, 6), ``piv`` (6,) int, ``xw`` (3,) and the fallback's ``lb`` (m + 1,), ``last`` (m + 1, 2, 3).
+    (``EXT_ROWS``, 6), ``piv`` (6,) int, ``xw`` (3,) and the fallback's ``lb`` (m + 1,), ``last`` (m + 1, 2, 3).
     Made once per thread and reused (:func:`reset_workspace` restores it before each rollout)."""
     nj = n + m
     f = np.zeros
     return (
         f(nj), f(nj), f(nj), np.full((m + 1, 2, 3), np.nan), f(m + 1, np.int64), f(256, np.int64),  # q .. stack
         f(5), f(4 + m), f((6, 6)), np.eye(6), f((6, 6)), f((6, 6)),  # rinfo fout JJ V6 B6 T6
-        np.full((3, 6), np.nan), f(6, np.int64), f(3), f(m + 1), f((m + 1, 2, 3)),  # ext piv xw lb last
+        np.full((EXT_ROWS, 6), np.nan), f(6, np.int64), f(3), f(m + 1), f((m + 1, 2, 3)),  # ext piv xw lb last
     )
 
 
