@@ -8,8 +8,8 @@ for ``quiet_s`` (else cut short ``result_wait_s`` after the PlanResult), then wr
 Messages are written as they travelled (raw subscriptions), under their names on the graph (``/or2/...`` in
 namespace ``/or2``); the plan scene and the result cut to their exact CDR length. The workers' trajectories (one
 message per rollout) are expanded here into the JointState streams and ``/tf`` (:mod:`.expand`). The latest
-message of each latched scene topic is kept; the streams and the volatile topics are subscribed only while a bag
-is open. Why each of these: ``doc/design.md`` (The recorder).
+message of each latched scene topic is kept; the volatile topics are subscribed only while a bag is open, the
+trajectories (a volatile reader) from the start. Why each of these: ``doc/design.md`` (The recorder).
 """
 
 from __future__ import annotations
@@ -55,9 +55,15 @@ RECORDED = topics.RECORDED
 # the others.
 _SUBSCRIBED = tuple(t for t in RECORDED if not t.expanded) + tuple(
     t for t in topics.TOPICS if t.name == topics.ROLLOUT_TRAJECTORIES)
-# Subscribed only while a bag is open (see the module's docstring): the trajectories, and every volatile
-# topic (jobs, progress, heartbeats), whose messages before a bag opens no bag could hold anyway.
-_WHILE_RECORDING = {t.name for t in _SUBSCRIBED if t.stream or t.qos.durability == DurabilityPolicy.VOLATILE}
+# Subscribed only while a bag is open (see the module's docstring): every volatile topic (jobs, progress,
+# heartbeats), whose messages before a bag opens no bag could hold anyway.
+# The trajectories' (volatile) reader is there from the start: the workers publish them only for recorded plans,
+# so it costs an unrecorded plan nothing, and one made when a bag opens may not yet have matched the workers that
+# a freshly restarted recorder's graph does not show (its wait covers only the publishers it sees): it missed a
+# plan's optimum trajectory.
+_FROM_THE_START_VOLATILE = {topics.ROLLOUT_TRAJECTORIES}
+_WHILE_RECORDING = {t.name for t in _SUBSCRIBED if (t.stream or t.qos.durability == DurabilityPolicy.VOLATILE)
+                    and t.name not in _FROM_THE_START_VOLATILE}
 # State topics (latched, depth 1) as opposed to the worker streams that only keep a history for late readers.
 _LATCHED_TOPICS = {t.name for t in RECORDED if t.qos.durability == topics.LATCHED.durability and t.qos.depth <= 16}
 _SCENES = {t.name for t in topics.SCENE_INPUTS}
@@ -151,7 +157,8 @@ class RecorderNode(Node):
         self._ticks = 0
         for topic in _SUBSCRIBED:
             if topic.name not in _WHILE_RECORDING:
-                self._subscribe(topic.name, self._types[topic.name])
+                self._subscribe(topic.name, self._types[topic.name],
+                                volatile=topic.name in _FROM_THE_START_VOLATILE)
         self._status = self.create_publisher(RecordingStatus, topics.RECORDING, topics.PLAN_SCENE_QOS)
         self.create_service(RecordPlan, "~/record", self._on_record)
         # The close check runs only while a bag is open: each tick of an idle 20 Hz timer cost a wake-up of the
