@@ -25,7 +25,7 @@ from numba import literally, njit
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ros_ws" / "src" / "incision_planner"))
 
-from incision_planner.core import fast
+from incision_planner.core import fast_probes
 from incision_planner.core import kernels as fk
 from incision_planner.core.kernels.lanes import LANES, eval_step_lanes
 from incision_planner.core.kernels.workspace import make_lane_workspace
@@ -62,7 +62,7 @@ def rollout_states(step: int) -> tuple:
     """Four candidates of the built-in scene (far apart on the grid), each at ``step`` of its rollout:
     the chain's arrays, the desired table, the gains and per candidate ``(q, qd, p_c, Z0)``."""
     scene = builtin_scene()
-    arrays, table, gains, states = fast.scalar_states(scene, scene.settings, LANES, step + 1)
+    arrays, table, gains, states = fast_probes.scalar_states(scene, scene.settings, LANES, step + 1)
     return arrays, table, gains, [(qs[step], qds[step], p_c, Z0) for p_c, Z0, qs, qds in states]
 
 

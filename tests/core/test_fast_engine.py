@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from incision_planner.core import fast
+from incision_planner.core import fast, fast_probes
 from incision_planner.core.admittance import (
     AdmittanceModel,
     constraint_coordinates,
@@ -62,7 +62,7 @@ def test_compiled_kinematics_equal_pinocchio(request, robot) -> None:
     for _ in range(25):
         q = rng.uniform(*_limits(chain))
         state = chain.kinematics(q)
-        got = fast.kinematics_arrays(arrays, q)
+        got = fast_probes.kinematics_arrays(arrays, q)
         np.testing.assert_allclose(got["p_w"], state.p_w, atol=1e-14)
         np.testing.assert_allclose(got["R_w"], state.R_w, atol=1e-14)
         np.testing.assert_allclose(got["p_s"], state.p_s, atol=1e-14)
@@ -102,7 +102,7 @@ def test_analytic_rates_equal_central_differences(request, robot, scene) -> None
         phi = int(rng.integers(0, scene.settings.steps))
         ref = model.step(q, qdot, trajectory.sample(phi * scene.settings.dt))
         A_dot, Z_dot, J_l_dot = model._rates(q, qdot)
-        got = fast.step_arrays(arrays, q, qdot, table[phi], p_c, Z0, gains)
+        got = fast_probes.step_arrays(arrays, q, qdot, table[phi], p_c, Z0, gains)
         got_J_l_dot = np.hstack([got["J_e_dot"][:, :n] @ got["Z"].T + got["J_e"][:, :n] @ got["Z_dot"].T,
                                  got["J_e_dot"][:, n:]])
         _, A_c = constraint_coordinates(state, p_c)
@@ -289,7 +289,7 @@ def test_isotropy_from_eigenvalues_equals_svd() -> None:
     rng = np.random.default_rng(7)
     for cols in (7, 9):  # the Panda's and the KUKA's tool chains
         jacobians = rng.normal(size=(100, 6, cols)) * rng.uniform(0.01, 10.0, (100, 6, 1))
-        kappa, _ = fast.isotropy_sequence(jacobians)
+        kappa, _ = fast_probes.isotropy_sequence(jacobians)
         sv = np.linalg.svd(jacobians, compute_uv=False)
         # forming J J^T costs ~eps kappa^2 relative (kappa up to ~1e3 here); 1e-9 is the bench's k_kappa bound
         np.testing.assert_allclose(kappa, sv[:, 0] / sv[:, -1], rtol=1e-9)
@@ -300,7 +300,7 @@ def test_isotropy_from_eigenvalues_equals_svd() -> None:
     skew_u, skew_v = 0.3 * (skew_u - skew_u.T), 0.3 * (skew_v - skew_v.T)
     jacobians = np.array([_cayley(ti * skew_u) @ np.diag(si) @ _cayley(ti * skew_v)[:, :6].T
                           for ti, si in zip(t, s, strict=True)])
-    kappa, refined = fast.isotropy_sequence(jacobians)
+    kappa, refined = fast_probes.isotropy_sequence(jacobians)
     np.testing.assert_allclose(kappa, s.max(axis=1) / s.min(axis=1), rtol=1e-10)
     assert not refined[0]  # nothing to refine from at the first matrix
     # the refinement is what runs; the decomposition also runs near the two crossings and wherever J J^T has
@@ -312,14 +312,15 @@ def test_isotropy_from_eigenvalues_equals_svd() -> None:
     jjt = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     moved = jjt.copy()
     moved[3, 3] = 0.5
-    kappa, refined = fast.isotropy_sequence(np.stack([np.sqrt(np.pad(k, ((0, 0), (0, 3)))) for k in (jjt, moved)]))
+    jacobians = np.stack([np.sqrt(np.pad(k, ((0, 0), (0, 3)))) for k in (jjt, moved)])  # J = [sqrt(K) 0]
+    kappa, refined = fast_probes.isotropy_sequence(jacobians)
     np.testing.assert_allclose(kappa, [math.sqrt(6.0), math.sqrt(12.0)], rtol=1e-14)
     assert not refined[1]
 
     # rank-deficient (two equal rows) after a regular matrix: inf, as metrics.isotropy
     singular = jacobians[-1].copy()
     singular[5] = singular[4]
-    kappa, _ = fast.isotropy_sequence(np.stack([jacobians[-1], singular]))
+    kappa, _ = fast_probes.isotropy_sequence(np.stack([jacobians[-1], singular]))
     assert kappa[1] == np.inf
 
 
@@ -357,7 +358,7 @@ def test_culled_repulsion_equals_brute_force(kuka, size) -> None:
     cloud = fast.FastCloud.build(cloud_points)
     p_c = kuka.kinematics(q0).p_w + 0.1 * kuka.kinematics(q0).x_w
     margin = fast.DEFAULT_MARGIN
-    forces, info, refreshes = fast.repulsion_sequence(cloud, arrays, configurations, p_c, params.d_c,
+    forces, info, refreshes = fast_probes.repulsion_sequence(cloud, arrays, configurations, p_c, params.d_c,
                                                       params.d_0, params.k_rep, margin)
     assert refreshes > 3  # the refresh logic is exercised
     active = 0

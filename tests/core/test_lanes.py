@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from incision_planner.core import fast
+from incision_planner.core import fast, fast_probes
 from incision_planner.core import kernels as fk
 from incision_planner.core.kernels.lanes import LANES, eval_step_lanes
 from incision_planner.core.kernels.workspace import make_lane_workspace, reset_workspace
@@ -39,7 +39,7 @@ class Recorded:
 def setup():
     scene = builtin_scene()
     settings = replace(scene.settings, steps=STEPS, record_every=1)
-    arrays, table, gains, states = fast.scalar_states(scene, settings, LANES, STEPS)
+    arrays, table, gains, states = fast_probes.scalar_states(scene, settings, LANES, STEPS)
     return scene, settings, states, arrays, table, gains
 
 
@@ -53,7 +53,7 @@ def _scalar(arrays, gains, table, phi, q, qd, p_c, Z0, W):
 @pytest.fixture(scope="module")
 def recorded(setup) -> list[Recorded]:
     """Four candidates far apart on the grid that pass reachability and IK, each stepped STEPS steps by the
-    scalar kernel (fast.scalar_states)."""
+    scalar kernel (fast_probes.scalar_states)."""
     states = setup[2]
     assert len(states) == LANES
     return [Recorded(p_c=p_c, Z0=Z0, q=qs, qd=qds) for p_c, Z0, qs, qds in states]
