@@ -13,16 +13,18 @@ import numpy as np
 import pytest
 
 from incision_planner.core import fast, fast_probes
+from incision_planner.core import kernels as fk
 from incision_planner.core.admittance import (
     AdmittanceModel,
     constraint_coordinates,
     null_space_reference,
 )
-from incision_planner.core.chain import RobotSpec, ToolChain
+from incision_planner.core.chain import ChainSpec, RobotSpec, ToolChain
 from incision_planner.core.metrics import cost_terms
 from incision_planner.core.model import Outcome, RepulsionParams, RolloutResult, Scene
 from incision_planner.core.proximity import ToolLinks, closest_points_on_segment, generalized_repulsive_force
 from incision_planner.core.reference_engine import model_A, simulate_candidate
+from incision_planner.core.robots import ROBOTS, robot_spec
 from incision_planner.core.scene import builtin_scene
 from incision_planner.core.trajectory import DesiredTrajectory
 
@@ -187,6 +189,27 @@ def test_builtin_scene_all_candidates_short_runs(scene, kuka) -> None:
     for point in scene.candidates.points:
         ref = simulate_candidate(kuka, geometry, point, settings)
         assert_equivalent(fast.fast_rollout(geometry, point, settings), ref, scene.weights)
+
+
+def test_every_registry_robot_runs_the_rollout_compiled_for_its_shape() -> None:
+    """With the default tool every arm of the registry is one of the shapes set-up compiles specialised."""
+    for name in ROBOTS:
+        arrays = fast.chain_arrays(ChainSpec(robot=robot_spec(name)).build())
+        assert (arrays.n, arrays.m) in fk.SPECIALISED_SHAPES, name
+
+
+def test_the_generic_rollout_matches_the_reference(scene, kuka, monkeypatch) -> None:
+    """A chain of another shape (a custom tool) runs the generic kernel (n, m run-time values): the same
+    equivalence with the reference as the specialised one."""
+    monkeypatch.setattr(fk, "rollout_for", fk.generic_rollout)
+    settings = replace(scene.settings, steps=300, record_every=7)
+    stepped = 0
+    for point in scene.candidates.points[::6]:
+        ref = simulate_candidate(kuka, scene, point, settings)
+        result = fast.fast_rollout(scene, point, settings)
+        assert_equivalent(result, ref, scene.weights)
+        stepped += result.steps_done > 0
+    assert stepped >= 5  # the kernel ran, not only the exclusions before it
 
 
 def test_threaded_batch_equals_one_by_one(scene) -> None:

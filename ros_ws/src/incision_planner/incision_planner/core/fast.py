@@ -327,6 +327,33 @@ def last_stats() -> RolloutStats:
     return getattr(_STATS, "value", RolloutStats())
 
 
+def _run_kernel(
+    kernel: Callable[..., int], arrays: ChainArrays, q0: np.ndarray, p_c: np.ndarray, Z0: np.ndarray,
+    table: np.ndarray, settings: SimulationSettings, cloud: FastCloud, scene: Scene, margin: float,
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One call of a compiled rollout (:func:`.kernels.rollout_for`) from ``q0`` (n + m,) over the desired
+    ``table`` (steps, 24) on this thread's work arrays. Returns ``(records, forces (steps, 4 + m), k_delta,
+    k_kappa (steps,), rec_q (records', n + m), seg_hist (steps, m + 2, 3), info (INFO_SIZE,))``."""
+    n, m = arrays.n, arrays.m
+    steps = table.shape[0]
+    gains, rep = settings.gains, settings.repulsion
+    forces, k_delta, k_kappa = np.zeros((steps, 4 + m)), np.zeros(steps), np.zeros(steps)
+    rec_q = np.zeros((recorded_states(steps, settings.record_every), n + m))
+    seg_hist = np.zeros((steps, m + 2, 3))
+    W, RW, buf_p, buf_d = _work_for(n, m, max(1, len(cloud)))
+    info = np.zeros(fk.INFO_SIZE)
+    n_rec = kernel(
+        q0, p_c, Z0, np.array([gains.a, gains.k1, gains.k2, gains.d1, gains.d2]), table, float(settings.dt),
+        math.ceil(settings.transient_s / settings.dt), int(settings.record_every),
+        float(settings.tip_error_bound), float(settings.rcm_error_bound),
+        arrays.jR, arrays.jt, arrays.jax, arrays.jtype, arrays.frame_R, arrays.frame_t, W, RW,
+        float(rep.d_c), float(rep.d_0), float(rep.k_rep), *cloud.arrays, float(margin), buf_p, buf_d,
+        np.asarray(scene.tumour_center, dtype=float).reshape(3), float(scene.tumour_radius),
+        forces, k_delta, k_kappa, rec_q, seg_hist, info,
+    )
+    return n_rec, forces, k_delta, k_kappa, rec_q, seg_hist, info
+
+
 def fast_rollout(
     scene: Scene, point: np.ndarray, settings: SimulationSettings, *, margin: float = DEFAULT_MARGIN
 ) -> RolloutResult:
@@ -357,29 +384,9 @@ def fast_rollout(
     q0, Z0 = start
     cloud = _cloud_for(scene.forbidden)
 
-    n, m = arrays.n, arrays.m
-    gains = settings.gains
-    gains_arr = np.array([gains.a, gains.k1, gains.k2, gains.d1, gains.d2])
-    rep = settings.repulsion
-    forces = np.zeros((steps, 4 + m))
-    k_delta = np.zeros(steps)
-    k_kappa = np.zeros(steps)
-    n_records = recorded_states(steps, settings.record_every)
-    rec_q = np.zeros((n_records, dof))
-    seg_hist = np.zeros((steps, m + 2, 3))
-    W, RW, buf_p, buf_d = _work_for(n, m, max(1, len(cloud)))
-    info = np.zeros(fk.INFO_SIZE)
-    transient_steps = math.ceil(settings.transient_s / settings.dt)
     kernel_started = time.perf_counter()
-    n_rec = fk.rollout_for(n, m)(
-        q0, p_c, Z0, gains_arr, table, float(settings.dt), transient_steps, int(settings.record_every),
-        float(settings.tip_error_bound), float(settings.rcm_error_bound),
-        arrays.jR, arrays.jt, arrays.jax, arrays.jtype, arrays.frame_R, arrays.frame_t,
-        W, RW,
-        float(rep.d_c), float(rep.d_0), float(rep.k_rep), *cloud.arrays, float(margin), buf_p, buf_d,
-        np.asarray(scene.tumour_center, dtype=float).reshape(3), float(scene.tumour_radius),
-        forces, k_delta, k_kappa, rec_q, seg_hist, info,
-    )
+    n_rec, forces, k_delta, k_kappa, rec_q, seg_hist, info = _run_kernel(
+        fk.rollout_for(arrays.n, arrays.m), arrays, q0, p_c, Z0, table, settings, cloud, scene, margin)
     _STATS.value = RolloutStats(
         refreshes=int(info[fk.I_REFRESHES]), visits=int(info[fk.I_VISITS]), fallback=bool(info[fk.I_FALLBACK]),
         kernel_s=time.perf_counter() - kernel_started,
@@ -400,7 +407,8 @@ def fast_rollout(
         outcome = Outcome.VIOLATES_FORBIDDEN_REGION
         link = int(info[fk.I_MIN_LINK])
         region = scene.region_of(_nearest_point(scene.forbidden, seg_hist[done, link], seg_hist[done, link + 1]))
-        text = violation_text(done, settings.dt, link, float(info[fk.I_BREAK_TIP]), rep.d_c, region)
+        text = violation_text(done, settings.dt, link, float(info[fk.I_BREAK_TIP]), settings.repulsion.d_c,
+                              region)
     trace = StepTrace(times=np.arange(done, dtype=np.float64) * settings.dt, link_points=seg_hist[:done], p_c=p_c)
     sets = StepSets.of_rollout(forces[:done], k_delta[:done], k_kappa[:done], trace)
     times = np.array([phi * settings.dt for phi in range(0, steps, settings.record_every)][:n_rec])
@@ -455,11 +463,24 @@ def fast_rollout_batch(
 
 def warm_up() -> float:
     """Compile (or load from numba's cache) every kernel: a 3-step rollout of the built-in scene's first
-    candidate. Returns the seconds it took (the first call in a fresh environment is the compile time)."""
-    from .scene import builtin_scene  # only the warm-up loads a scene
+    candidate, then a call without steps of the rollout of each registry robot's chain (with the built-in
+    tool: :data:`.kernels.SPECIALISED_SHAPES`) and of the generic one, which other shapes run. Returns the
+    seconds it took (the first call in a fresh environment is the compile time)."""
+    from .robots import ROBOTS, robot_spec  # only the warm-up builds every robot
+    from .scene import builtin_scene  # and loads a scene
 
     started = time.perf_counter()
     scene = builtin_scene()
     settings = replace(scene.settings, steps=3)
     fast_rollout(scene, scene.candidates.points[0], settings)
+    shapes = {}
+    for name in ROBOTS:
+        arrays = _chain_for(replace(settings.chain, robot=robot_spec(name)))[1]
+        shapes[(arrays.n, arrays.m)] = arrays
+    kernels = [(fk.rollout_for(n, m), arrays) for (n, m), arrays in shapes.items()]
+    kernels.append((fk.generic_rollout(arrays.n, arrays.m), arrays))
+    cloud = _cloud_for(scene.forbidden)
+    for kernel, arrays in kernels:
+        _run_kernel(kernel, arrays, np.zeros(arrays.n + arrays.m), np.zeros(3), np.zeros((arrays.n - 2, arrays.n)),
+                    np.zeros((0, 24)), settings, cloud, scene, DEFAULT_MARGIN)
     return time.perf_counter() - started

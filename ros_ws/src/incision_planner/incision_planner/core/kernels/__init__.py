@@ -44,13 +44,14 @@ from .options import (
     ST_TRACKING,
 )
 from .repulsion import exact_min_distance, pressure_sum, repulse
-from .rollout import repulse_sequence, rollout, rollout_for
+from .rollout import SPECIALISED_SHAPES, generic_rollout, repulse_sequence, rollout, rollout_for
 from .workspace import make_rollout_workspace, make_workspace, reset_workspace
 
 __all__ = [
     "EXT_ROWS", "INFO_SIZE", "I_BREAK_RCM", "I_BREAK_TIP", "I_DONE", "I_FALLBACK", "I_MAX_ORIENT", "I_MAX_RCM",
-    "I_MAX_TIP", "I_MIN_DIST", "I_MIN_LINK", "I_REFRESHES", "I_STATUS", "I_VISITS", "ST_FEASIBLE", "ST_NONFINITE",
-    "ST_PENETRATION", "ST_SINGULAR", "ST_TRACKING", "build_bvh", "bvh_nearest", "bvh_range", "eval_step",
-    "exact_min_distance", "isotropy_warm", "kinematics", "make_rollout_workspace", "make_workspace", "pressure_sum",
-    "repulse", "repulse_sequence", "reset_workspace", "rollout", "rollout_for",
+    "I_MAX_TIP", "I_MIN_DIST", "I_MIN_LINK", "I_REFRESHES", "I_STATUS", "I_VISITS", "SPECIALISED_SHAPES",
+    "ST_FEASIBLE", "ST_NONFINITE", "ST_PENETRATION", "ST_SINGULAR", "ST_TRACKING", "build_bvh", "bvh_nearest",
+    "bvh_range", "eval_step", "exact_min_distance", "generic_rollout", "isotropy_warm", "kinematics",
+    "make_rollout_workspace", "make_workspace", "pressure_sum", "repulse", "repulse_sequence", "reset_workspace",
+    "rollout", "rollout_for",
 ]

@@ -8,7 +8,7 @@ import sys
 from . import cache
 
 #: the cold compile measured on 2 cores (doc/design.md, Engines)
-COMPILE_S = "60-80"
+COMPILE_S = "80-120"
 
 
 def main() -> int:

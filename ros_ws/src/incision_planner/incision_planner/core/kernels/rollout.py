@@ -155,16 +155,36 @@ def rollout(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_boun
     return n_rec
 
 
+#: The chain shapes ``(n, m)`` (arm joints, tool joints) whose rollout is compiled for the shape
+#: (:func:`rollout_for`): the registry's arms (core/robots.py: 7 and 6 joints) with the default 2-joint tool.
+#: ``make setup`` compiles them and the generic :func:`rollout`, which any other shape (a custom tool) runs, so
+#: that no plan waits for a compile (tests/core/test_fast_engine.py holds the registry to this set).
+SPECIALISED_SHAPES = frozenset({(7, 2), (6, 2)})
+
+
+def generic_rollout(n: int, m: int) -> Callable[..., int]:
+    """:func:`rollout` for a chain of ``n`` arm and ``m`` tool joints with the arguments of :func:`rollout_for`
+    (``n`` and ``m`` run-time values: one compiled kernel for every shape)."""
+    def rollout_nm(*args: object) -> int:
+        # n, m come after jtype, the 14th argument; numba's Dispatcher types __call__ without arguments
+        return rollout(*args[:14], n, m, *args[14:])  # type: ignore[call-arg]
+
+    return rollout_nm
+
+
 @functools.cache
 def rollout_for(n: int, m: int) -> Callable[..., int]:
-    """:func:`rollout` compiled for a chain of ``n`` arm and ``m`` tool joints: the same arguments without ``n``
-    and ``m``, which are constants of the compiled code.
+    """:func:`rollout` for a chain of ``n`` arm and ``m`` tool joints: the same arguments without ``n`` and
+    ``m``; for the :data:`SPECIALISED_SHAPES` compiled with them as constants, else :func:`generic_rollout`.
 
     Why: with ``n`` and ``m`` known to the compiler every loop over joints, links and the ``r = n - 2``
     null-space rows has a constant trip count, which LLVM unrolls and vectorises (measured on the built-in
-    chain: ``eval_step`` 3.9 -> 2.4 us). The closure's constants are part of numba's cache key, so each chain
-    shape compiles once and is cached with the rest of the kernels.
+    chain: ``eval_step`` 3.9 -> 2.4 us). The closure's constants are part of numba's cache key, so each shape
+    compiles once and is cached with the rest of the kernels.
     """
+    if (n, m) not in SPECIALISED_SHAPES:
+        return generic_rollout(n, m)
+
     @njit(**KERNEL, nogil=True)
     def rollout_nm(q0, p_c, Z0, gains, des, dt, transient_steps, record_every, tip_bound, rcm_bound,
                    jR, jt, jax, jtype, frame_R, frame_t, W, RW,
