@@ -24,34 +24,39 @@ from incision_msgs_py.srv import PlanIncision
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from ..bag.cdr import stamps_of
+from ..bag.cdr import serialize_exact, stamps_of
 from ..bag.reader import read_bag
 from ..core.scene import builtin_scene
 from ..ros import topics
 from ..ros.convert import array_to_cloud, array_to_pose_array
 from ..ros.messages import point_msg
+from ..ros.scene_status import SceneStatusWatch, input_key
 from .local_graph import LocalGraph
 
 
 def _publish_scene_and_wait(node: Node, executor: SingleThreadedExecutor, forbidden: np.ndarray, dtype: type,
                             logs: Path) -> Any:
     """Publish the built-in scene (with ``forbidden`` (M, 3) as its cloud, x/y/z as ``dtype``) latched, and wait
-    until the planner has subscribed and its service is up; returns the PlanIncision client. The publishers
-    live as long as ``node``."""
+    until the planner's scene status shows it holds every message published (the scene hand-over the clients
+    use: :class:`..ros.scene_status.SceneStatusWatch`) and its service is up; returns the PlanIncision client. The
+    publishers live as long as ``node``."""
     scene = builtin_scene()
-    publishers = []
+    watch = SceneStatusWatch(node)
+    publishers, published = [], {}
     for topic, msg in ((topics.SCENE_FORBIDDEN, array_to_cloud(forbidden, scene.frame_id, dtype=dtype)),
                        (topics.SCENE_TUMOUR, array_to_cloud(scene.tumour_cloud, scene.frame_id, dtype=dtype)),
                        (topics.SCENE_PATH, array_to_pose_array(scene.path_poses, scene.frame_id))):
         publisher = node.create_publisher(type(msg), topic, topics.LATCHED)
         publisher.publish(msg)
         publishers.append(publisher)
+        published[node.resolve_topic_name(topic)] = input_key(msg, serialize_exact(msg))
     client = node.create_client(PlanIncision, topics.SERVICE)
     deadline = time.monotonic() + 120
-    while not (client.service_is_ready() and all(p.get_subscription_count() for p in publishers)):
+    while not client.service_is_ready() or watch.lacks(published):
         executor.spin_once(timeout_sec=0.1)
         if time.monotonic() > deadline:
-            raise TimeoutError(f"graph not ready; logs in {logs}")
+            raise TimeoutError(f"graph not ready ({'; '.join(watch.lacks(published)) or 'no service'}); logs in "
+                               f"{logs}")
     return client
 
 
@@ -174,7 +179,6 @@ def plan_times(workers: int, repeats: int = 3, domain: int | None = None,
 
     try:
         client = _publish_scene_and_wait(node, executor, scene.forbidden, np.float64, logs)
-        time.sleep(1.0)
         for attempt in range(repeats + 1):
             started = time.monotonic()
             request = PlanIncision.Request(record=record, bag_dir="bags")
@@ -249,7 +253,6 @@ def peak_rss_with_cloud(cloud: np.ndarray, domain: int | None = None, namespace:
     graph.start()
     try:
         client = _publish_scene_and_wait(node, executor, cloud, np.float32, logs)
-        time.sleep(2.0)  # the 1M-point cloud takes a moment to arrive
         request = PlanIncision.Request(candidates=[point_msg(p) for p in scene.candidates.points[:2]])
         future = client.call_async(request)
         started = time.monotonic()
