@@ -150,6 +150,9 @@ def test_playing_a_plan_bag_into_a_live_graph_changes_nothing(live: SafetyGraph)
     addressed to the live worker's name, its results and scores, its recorded scene inputs): no worker runs a
     rollout, the planner receives no scene, the live answer is the same."""
     bag = Path(live.baseline.bag_path)
+    # a bag is read after its closed status (it closes after the answer)
+    closed = live.client.wait_for_recording(live.baseline.plan_id)
+    assert closed.bag_complete, closed.message
     rollouts = log_count(live.graph, ROLLOUT_LINE, "simulator_1")
     scenes_received = log_count(live.graph, r"received /scene/", "planner")
     assert scenes_received >= 3  # the live scene: forbidden, tumour, path

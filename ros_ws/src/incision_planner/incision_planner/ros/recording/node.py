@@ -60,7 +60,8 @@ _SUBSCRIBED = tuple(t for t in RECORDED if not t.expanded) + tuple(
 # The trajectories' (volatile) reader is there from the start: the workers publish them only for recorded plans,
 # so it costs an unrecorded plan nothing, and one made when a bag opens may not yet have matched the workers that
 # a freshly restarted recorder's graph does not show (its wait covers only the publishers it sees): it missed a
-# plan's optimum trajectory.
+# plan's optimum trajectory. A bag's opening waits for its matches as for the others' (the first plan of a fresh
+# recorder needs that wait).
 _FROM_THE_START_VOLATILE = {topics.ROLLOUT_TRAJECTORIES}
 _WHILE_RECORDING = {t.name for t in _SUBSCRIBED if (t.stream or t.qos.durability == DurabilityPolicy.VOLATILE)
                     and t.name not in _FROM_THE_START_VOLATILE}
@@ -155,10 +156,14 @@ class RecorderNode(Node):
         self._reports: list[threading.Thread] = []
         self._recording_subscriptions: list[tuple[str, Any]] = []
         self._ticks = 0
+        # the volatile readers made at the start: a bag's opening waits for their matches too
+        self._volatile_from_the_start: list[tuple[str, Any]] = []
         for topic in _SUBSCRIBED:
-            if topic.name not in _WHILE_RECORDING:
-                self._subscribe(topic.name, self._types[topic.name],
-                                volatile=topic.name in _FROM_THE_START_VOLATILE)
+            if topic.name in _FROM_THE_START_VOLATILE:
+                self._volatile_from_the_start.append(
+                    (topic.name, self._subscribe(topic.name, self._types[topic.name], volatile=True)))
+            elif topic.name not in _WHILE_RECORDING:
+                self._subscribe(topic.name, self._types[topic.name])
         self._status = self.create_publisher(RecordingStatus, topics.RECORDING, topics.PLAN_SCENE_QOS)
         self.create_service(RecordPlan, "~/record", self._on_record)
         # The close check runs only while a bag is open: each tick of an idle 20 Hz timer cost a wake-up of the
@@ -177,15 +182,16 @@ class RecorderNode(Node):
 
     def _subscribe_while_recording(self) -> None:
         """Subscribe to the topics of :data:`_WHILE_RECORDING` (volatile readers, see the module's docstring) and
-        wait, at most ``match_wait_s``, until each reader has matched every publisher of its topic that the graph
-        shows."""
+        wait, at most ``match_wait_s``, until each of these readers and of those made at the start (the
+        trajectories') has matched every publisher of its topic that the graph shows."""
         if self._recording_subscriptions:
             return
         self._recording_subscriptions = [(t.name, self._subscribe(t.name, self._types[t.name], volatile=True))
                                       for t in _SUBSCRIBED if t.name in _WHILE_RECORDING]
+        readers = self._recording_subscriptions + self._volatile_from_the_start
         deadline = time.monotonic() + self.config.match_wait_s
         while time.monotonic() < deadline and any(sub.get_publisher_count() < self.count_publishers(name)
-                                                  for name, sub in self._recording_subscriptions):
+                                                  for name, sub in readers):
             time.sleep(0.01)  # discovery runs in the middleware's threads
 
     def _receive(self, topic: str, data: bytes) -> None:
