@@ -187,17 +187,16 @@ def bench_issue_baseline(scene: Scene, repeats: int) -> dict[str, Any]:
     note = (f"fast engine of commit {ISSUE_BASELINE_COMMIT} (issue 12 measured {ISSUE_BASELINE_US_PER_STEP} us/step "
             f"for it on its machine), same candidates {list(SIDE_BY_SIDE)}, interleaved with today's engine; "
             f"the ratio is today / baseline on this machine")
-    tree, why_not = baseline_tree()
-    tmp = str(tree)  # shared with bench_engine's section: its kernels compile once
+    tree, why_not = baseline_tree()  # shared with bench_engine's section: its kernels compile once
     if why_not:
         return {"fast_us_per_step_issue_baseline": None, "fast_us_per_step_ratio_to_issue_baseline": None,
                 "issue_baseline": {"commit": ISSUE_BASELINE_COMMIT, "note": f"skipped: {why_not}"}}
-    package = str(Path(tmp) / "ros_ws" / "src" / "incision_planner")
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba_cache"),
+    package = str(tree / "ros_ws" / "src" / "incision_planner")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tree / "numba_cache"),
                PYTHONPATH=os.pathsep.join([package, os.environ.get("PYTHONPATH", "")]))
     timer = subprocess.Popen(
         [sys.executable, "-c", _BASELINE_TIMER, package, ",".join(map(str, SIDE_BY_SIDE))],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=tmp)
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=tree)
     assert timer.stdin is not None and timer.stdout is not None
     try:
         if timer.stdout.readline().strip() != "ready":

@@ -36,13 +36,15 @@ for module in list(sys.modules.values()):
             if isinstance(value, CPUDispatcher) and value.__module__ == module.__name__ and value.signatures:
                 stats[module.__name__ + "." + name] = [sum(value.stats.cache_hits.values()),
                                                        sum(value.stats.cache_misses.values())]
-# the rollout specialised for the built-in chain (a closure of rollout_for, not a module attribute)
+# the rollouts specialised for each shape (closures of rollout_for, not module attributes; the warm-up ran them)
+for n, m in sorted(kernels.SPECIALISED_SHAPES):
+    specialised = kernels.rollout_for(n, m)
+    stats[f"rollout_for({n}, {m})"] = [sum(specialised.stats.cache_hits.values()),
+                                       sum(specialised.stats.cache_misses.values())]
 from incision_planner.core.scene import builtin_scene
-_, arrays = fast._chain_for(builtin_scene().settings.chain)
-specialised = kernels.rollout_for(arrays.n, arrays.m)
-stats["rollout_for(n, m)"] = [sum(specialised.stats.cache_hits.values()),
-                              sum(specialised.stats.cache_misses.values())]
-print(json.dumps({"dir": str(cache.cache_dir()), "kernels": str(cache.KERNELS_DIR), "stats": stats}))
+builtin = fast._chain_for(builtin_scene().settings.chain)[1]
+print(json.dumps({"dir": str(cache.cache_dir()), "kernels": str(cache.KERNELS_DIR), "stats": stats,
+                  "builtin": f"rollout_for({builtin.n}, {builtin.m})"}))
 """
 
 
@@ -78,6 +80,6 @@ def test_a_copy_at_another_path_compiles_what_the_source_tree_then_loads(tmp_pat
     assert loaded["dir"] == compiled["dir"]
     # the rollout kernel (specialised for the chain) comes from the cache with its callees linked in: only it
     # (and none compiled) is typed
-    assert loaded["stats"]["rollout_for(n, m)"][0] > 0
+    assert loaded["stats"][loaded["builtin"]][0] > 0
     missed = {name: counts for name, counts in loaded["stats"].items() if counts[1]}
     assert not missed, f"kernels the source tree compiled again (hits, misses): {missed}"

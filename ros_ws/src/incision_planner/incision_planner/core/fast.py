@@ -473,12 +473,13 @@ def warm_up() -> float:
     scene = builtin_scene()
     settings = replace(scene.settings, steps=3)
     fast_rollout(scene, scene.candidates.points[0], settings)
-    shapes = {}
+    shapes: dict[tuple[int, int], ChainArrays] = {}
     for name in ROBOTS:
         arrays = _chain_for(replace(settings.chain, robot=robot_spec(name)))[1]
         shapes[(arrays.n, arrays.m)] = arrays
+    builtin = _chain_for(settings.chain)[1]  # the generic kernel's types do not depend on the shape
     kernels = [(fk.rollout_for(n, m), arrays) for (n, m), arrays in shapes.items()]
-    kernels.append((fk.generic_rollout(arrays.n, arrays.m), arrays))
+    kernels.append((fk.generic_rollout(builtin.n, builtin.m), builtin))
     cloud = _cloud_for(scene.forbidden)
     for kernel, arrays in kernels:
         _run_kernel(kernel, arrays, np.zeros(arrays.n + arrays.m), np.zeros(3), np.zeros((arrays.n - 2, arrays.n)),

@@ -50,9 +50,9 @@ def _inverse_iteration(K, V, iv, iy, S, piv):
     Rayleigh quotient ``rho0``: two solves with ``K - rho0 I`` (one LU with partial pivoting in ``S`` (6, 6), row swaps
     in ``piv``). From the previous step's eigenvector (angle ``theta``) each solve multiplies the angle by
     ``~theta^2`` (``|lambda - rho0| / gap``), so from ``theta ~ 1e-4`` the result is the eigenvector to
-    rounding (one solve leaves a residual ~``theta^3 gap``, above the caller's bound: measured, it never
-    passes). Returns ``(rho, residual)`` of the refined
-    ``v`` (:func:`_rayleigh`, row ``V[iy]`` its scratch)."""
+    rounding (with the caller's Kato-Temple bound one solve was measured to certify as many steps, at no
+    measurable saving: the LU dominates). Returns ``(rho, residual)`` of the refined ``v`` (:func:`_rayleigh`,
+    row ``V[iy]`` its scratch)."""
     k = TASK
     rho, _ = _rayleigh(K, V, iv, iy)
     scale = 0.0
